@@ -1,0 +1,62 @@
+# One-command set-up: `make demo` and `make test` create .venv on first use and install everything.
+SHELL   := /bin/bash
+PYTHON  ?= python3
+VENV    := .venv
+PY      := $(VENV)/bin/python
+PIP     := $(PY) -m pip
+DATA_DB := data/default_cora_synthetic.db
+
+# Never beyond this machine: every ROS process started from here discovers on localhost only, in a
+# domain of its own (tests give each test a domain of its own on top of this).
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+export ROS_DOMAIN_ID ?= 57
+export RMW_IMPLEMENTATION := rmw_fastrtps_cpp
+export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)
+export PYTHONDONTWRITEBYTECODE := 1
+
+.PHONY: all venv msgs data demo test bench bench-ingest bench-ros report lint clean
+
+all: demo
+
+$(VENV)/.stamp-deps: requirements.txt requirements-ros.txt setup.py setup.cfg
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PIP) install --quiet --disable-pip-version-check -r requirements.txt -r requirements-ros.txt 2>&1 \
+	  | grep -v "^WARNING: Location 'file:" ; test $${PIPESTATUS[0]} -eq 0
+	$(PIP) install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	touch $@
+
+$(VENV)/.stamp-msgs: $(VENV)/.stamp-deps scripts/build_interfaces.sh $(wildcard msg_defs/ocean_current_msgs/*.txt msg_defs/ocean_current_msgs/*.xml msg_defs/ocean_current_msgs/srv/*.srv)
+	bash scripts/build_interfaces.sh $(VENV)
+	touch $@
+
+venv: $(VENV)/.stamp-msgs
+
+msgs: $(VENV)/.stamp-msgs
+
+$(DATA_DB): $(VENV)/.stamp-deps data/make_default_dataset.py ocean_current_core/default_data.py
+	rm -f $(DATA_DB) $(DATA_DB)-wal $(DATA_DB)-shm data/cora_synthetic_*.nc
+	$(PY) data/make_default_dataset.py data
+
+data: $(DATA_DB)
+
+demo: venv data
+	$(PY) -m ocean_current_ros.demo --db $(DATA_DB) --out out/demo
+
+test: venv data
+	$(PY) -m pytest -q tests
+
+bench: venv data
+	$(VENV)/bin/ocean-current bench-ingest
+	$(VENV)/bin/ocean-current bench
+
+bench-ingest: venv
+	$(VENV)/bin/ocean-current bench-ingest
+
+bench-ros: venv data
+	$(PY) -m ocean_current_ros.bench --db $(DATA_DB)
+
+report: venv data
+	$(VENV)/bin/ocean-current report --db $(DATA_DB) --out out/report
+
+clean:
+	rm -rf out build install log .pytest_cache .hypothesis

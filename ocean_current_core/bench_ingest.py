@@ -1,0 +1,88 @@
+"""``ocean-current bench-ingest``: ingest and cold-load figures on CORA-shaped snapshots.
+
+Writes N monthly NetCDF files of the default dataset's grid (101 x 123 x 35 cells), ingests them
+one by one into a fresh database, and times each ingest and a cold ``snapshot()`` load (a new
+``CurrentDatabase`` each time, so the in-process cache is empty; the OS page cache is warm).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import tempfile
+import time
+
+from . import default_data
+from .store import CurrentDatabase
+
+PAPER_MONTHS = 780  # 1958..2022
+
+
+def main(a) -> int:
+    n = a.snapshots
+    work = a.workdir or tempfile.mkdtemp(prefix="ocean-current-bench-")
+    os.makedirs(work, exist_ok=True)
+    files = []
+    for i in range(n):
+        path = os.path.join(work, f"bench_{i:03d}.nc")
+        default_data.write_month(path, i % len(default_data.MONTHS))
+        files.append(path)
+    db_path = os.path.join(work, "bench.db")
+    for suffix in ("", "-wal", "-shm"):
+        if os.path.exists(db_path + suffix):
+            os.remove(db_path + suffix)
+    # Each file holds one of the default months; give every one its own time.
+    ingest_s, load_s, rows = [], [], []
+    with CurrentDatabase(db_path, create=True) as db:
+        for i, path in enumerate(files):
+            year, month = 2000 + i // 12, i % 12 + 1
+            t0 = time.perf_counter()
+            r = db.ingest([path], time=f"{year:04d}-{month:02d}-15")
+            ingest_s.append(time.perf_counter() - t0)
+            rows.append(r[0].rows)
+    first_size = None
+    for i in range(n):
+        year, month = 2000 + i // 12, i % 12 + 1
+        with CurrentDatabase(db_path) as db:
+            t0 = time.perf_counter()
+            db.snapshot(f"{year:04d}-{month:02d}")
+            load_s.append(time.perf_counter() - t0)
+        if first_size is None:
+            first_size = os.path.getsize(db_path)
+    size = os.path.getsize(db_path)
+    per_snapshot_bytes = size / n
+    per_snapshot_rows = statistics.mean(rows)
+    result = {
+        "grid": "101 x 123 x 35 (lon x lat x depth)",
+        "snapshots": n,
+        "ingest_s_per_snapshot_median": statistics.median(ingest_s),
+        "ingest_s_per_snapshot_max": max(ingest_s),
+        "ingest_s_total": sum(ingest_s),
+        "cold_snapshot_load_ms_median": 1e3 * statistics.median(load_s),
+        "cold_snapshot_load_ms_max": 1e3 * max(load_s),
+        "rows_per_snapshot": per_snapshot_rows,
+        "bytes_on_disk_total": size,
+        "bytes_per_snapshot": per_snapshot_bytes,
+        "extrapolated_780_months": {
+            "rows": per_snapshot_rows * PAPER_MONTHS,
+            "bytes": per_snapshot_bytes * PAPER_MONTHS,
+            "ingest_s": statistics.median(ingest_s) * PAPER_MONTHS,
+        },
+        "workdir": work,
+    }
+    if a.json:
+        print(json.dumps(result, indent=2))
+    else:
+        print(f"CORA-shaped snapshots ({result['grid']}), {n} ingested one by one")
+        print(f"  ingest per snapshot   median {result['ingest_s_per_snapshot_median']:.3f} s, "
+              f"max {result['ingest_s_per_snapshot_max']:.3f} s (goal <= 2 s)")
+        print(f"  cold snapshot() load  median {result['cold_snapshot_load_ms_median']:.1f} ms, "
+              f"max {result['cold_snapshot_load_ms_max']:.1f} ms (goal <= 100 ms)")
+        print(f"  rows per snapshot     {per_snapshot_rows:.0f}")
+        print(f"  bytes per snapshot    {per_snapshot_bytes / 1e6:.1f} MB "
+              f"({size / 1e6:.1f} MB for {n})")
+        e = result["extrapolated_780_months"]
+        print(f"  780 months (1958..2022): {e['rows']:.3g} rows, {e['bytes'] / 1e9:.1f} GB, "
+              f"ingest {e['ingest_s'] / 60:.0f} min")
+    return 0

@@ -1,0 +1,86 @@
+"""Every real file of ../shared/data with both components goes in, and every valid cell read
+back from the database equals what netCDF4 reads from the file (after unit conversion)."""
+
+from __future__ import annotations
+
+import netCDF4
+import numpy as np
+import pytest
+
+from ocean_current_core import CurrentDatabase
+from ocean_current_core.errors import InputFileError
+
+# (file, u variable, v variable, factor to m/s, mapping options)
+REAL_FILES = [
+    pytest.param("cmems_glo12_anfc_daily_french_coast_uovo.nc", "uo", "vo", 1.0, {}, id="cmems"),
+    pytest.param("GLORYS_coarse_test_data.nc", "uo", "vo", 1.0, {}, id="glorys-coarse"),
+    pytest.param("GLORYS_NA_20120101.nc", "uo", "vo", 1.0, {}, id="glorys-packed"),
+    pytest.param("cmems_glo12_profile_ship_uv.nc", "uo", "vo", 1.0, {}, id="cmems-profile"),
+    pytest.param("gt4d011.cdf", "U", "V", 0.01, {"u_var": "U", "v_var": "V"}, id="gfdl-mom"),
+]
+
+
+def _independent_cells(path, uname, vname, factor):
+    """{(time index, lon mod 360, lat, depth): (u, v)} read with netCDF4 only."""
+    with netCDF4.Dataset(path) as ds:
+        u, v = ds[uname], ds[vname]
+        dims = u.dimensions
+        coords = {d: np.asarray(ds[d][:], dtype=float) for d in dims}
+        ua = np.ma.filled(np.ma.asarray(u[:]).astype(float), np.nan) * factor
+        va = np.ma.filled(np.ma.asarray(v[:]).astype(float), np.nan) * factor
+    ok = np.isfinite(ua) & np.isfinite(va)
+    roles = []
+    for d in dims:
+        units = ""
+        with netCDF4.Dataset(path) as ds:
+            units = getattr(ds[d], "units", "")
+        roles.append("lon" if "east" in units else "lat" if "north" in units
+                     else "time" if "since" in units else "depth")
+    out = {}
+    for idx in zip(*np.nonzero(ok)):
+        key = {r: coords[d][i] for r, d, i in zip(roles, dims, idx)}
+        t = [i for r, i in zip(roles, idx) if r == "time"]
+        out[(t[0] if t else 0, round(key["lon"] % 360.0, 4), round(key["lat"], 4),
+             round(key["depth"], 3))] = (ua[idx], va[idx])
+    return out, int(ua.size)
+
+
+@pytest.mark.parametrize("name,uname,vname,factor,options", REAL_FILES)
+def test_real_file_round_trip(tmp_path, real, name, uname, vname, factor, options):
+    path = real(name)
+    db = CurrentDatabase(tmp_path / "real.db", create=True)
+    [result] = db.ingest([path], **options)
+    expected, total = _independent_cells(path, uname, vname, factor)
+    assert result.rows == len(expected) and 0 < len(expected) < total + 1
+    got = {}
+    for i, t in enumerate(result.times):
+        for lon, lat, depth, u, v in db.connection.execute(
+                "SELECT lon, lat, depth, u, v FROM current_data WHERE time = ?", (t,)):
+            got[(i, round(lon % 360.0, 4), round(lat, 4), round(depth, 3))] = (u, v)
+    assert got.keys() == expected.keys()  # every valid cell, and no invalid one
+    worst = max(max(abs(got[k][0] - e[0]), abs(got[k][1] - e[1])) for k, e in expected.items())
+    assert worst == 0.0
+    # The fast path holds the same values.
+    snap = db.snapshot(result.times[-1])
+    assert np.isfinite(snap.u).sum() == sum(1 for k in expected if k[0] == len(result.times) - 1)
+    db.close()
+
+
+def test_hycom_file_without_northward_component_is_refused(tmp_path, real):
+    path = real("hycom_glby_test_water_u.nc")
+    db = CurrentDatabase(tmp_path / "real.db", create=True)
+    with pytest.raises(InputFileError, match=r"hycom_glby_test_water_u\.nc: no northward "
+                                             r"velocity component"):
+        db.ingest([path])
+    assert db.times() == []
+
+
+def test_all_real_files_in_one_database(tmp_path, real):
+    db = CurrentDatabase(tmp_path / "all.db", create=True)
+    names = [p.values[0] for p in REAL_FILES]
+    db.ingest([real(n) for n in names if n != "gt4d011.cdf"])
+    db.ingest([real("gt4d011.cdf")], u_var="U", v_var="V")
+    assert len(db.times()) == 9 + 1 + 1 + 5 + 25
+    gfdl = db.snapshot("1982-08-17")
+    assert gfdl.lon.min() == pytest.approx(221.0 - 360.0)  # longitudes > 180 normalised
+    assert np.nanmax(np.abs(gfdl.u)) < 2.0  # cm/sec converted to m/s
