@@ -1,0 +1,146 @@
+"""The current field: the paper's ``[u, v] = f_c(Lng0, Lat0, e, s, h, Date)``.
+
+A :class:`CurrentField` is one instant: either one snapshot, or (``time_interpolation="linear"``,
+the paper's stated future work) a linear blend in time of the two snapshots around the instant,
+so that a month-long run does not jump at month ends. It answers with any method; a method's
+precompute (:class:`~ocean_current_core.interpolation.Interpolator`) is built once per snapshot
+and shared by every field of the same database.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+
+import numpy as np
+
+from .errors import InvalidQueryError, OutOfDomainError, TimeSelectionError
+from .geodesy import offset_to_geographic
+from .interpolation import METHODS, Interpolator, check_method
+from .snapshot import Snapshot
+from .timeutil import classify, epoch_seconds, iso, parse_iso
+
+TIME_INTERPOLATIONS = ("none", "linear")
+_SCALARS = (float, int, np.float64, np.float32, np.int64)
+
+
+class InterpolatorCache:
+    """Interpolators by (snapshot id, method); a replaced snapshot gets a new id."""
+
+    def __init__(self, max_snapshots: int = 4) -> None:
+        self._lock = threading.Lock()
+        self._items: dict[tuple[int, str], Interpolator] = {}
+        self.max_snapshots = max_snapshots
+
+    def get(self, snapshot: Snapshot, method: str) -> Interpolator:
+        key = (snapshot.snapshot_id, method)
+        with self._lock:
+            found = self._items.get(key)
+        if found is not None and found.snapshot is snapshot:
+            return found
+        interp = Interpolator(snapshot, method)
+        with self._lock:
+            self._items[key] = interp
+            ids = list(dict.fromkeys(k[0] for k in self._items))
+            for old in ids[:-self.max_snapshots]:
+                for k in [k for k in self._items if k[0] == old]:
+                    del self._items[k]
+        return interp
+
+
+class CurrentField:
+    """The current at one instant: ``parts`` are ``(weight, snapshot)`` pairs summing to 1."""
+
+    def __init__(self, parts: list[tuple[float, Snapshot]], time: str,
+                 cache: InterpolatorCache | None = None, methods=()) -> None:
+        self.parts = parts
+        self.time = time
+        self._cache = cache or InterpolatorCache()
+        self._fast: dict[str, Interpolator] = {}
+        for m in methods:
+            self.prepare(m)
+
+    @property
+    def snapshots(self) -> list[Snapshot]:
+        return [s for _, s in self.parts]
+
+    def prepare(self, method: str) -> None:
+        """Precompute ``method`` now (otherwise it happens at its first query)."""
+        for _, snap in self.parts:
+            self._cache.get(snap, check_method(method))
+
+    def interpolators(self, method: str) -> list[tuple[float, Interpolator]]:
+        return [(w, self._cache.get(s, method)) for w, s in self.parts]
+
+    def velocity(self, lat, lon, depth, method: str = "spline"):
+        """The current (u east, v north) in m/s at ``lat``/``lon`` (degrees) and ``depth``
+        (metres, positive down).
+
+        Scalars give a pair of floats and raise :class:`OutOfDomainError` (naming the bound
+        crossed) where the point is invalid; arrays give two arrays with NaN in both where a
+        point is invalid. Longitudes may be given in -180..180 or 0..360.
+        """
+        if method not in METHODS:
+            check_method(method)
+        if (type(lat) in _SCALARS and type(lon) in _SCALARS and type(depth) in _SCALARS) or (
+                np.ndim(lat) == 0 and np.ndim(lon) == 0 and np.ndim(depth) == 0):
+            try:
+                lat, lon, depth = float(lat), float(lon), float(depth)
+            except (TypeError, ValueError):
+                raise InvalidQueryError(f"query ({lat!r}, {lon!r}, {depth!r}) is not a number"
+                                        ) from None
+            if len(self.parts) == 1:
+                fast = self._fast.get(method)
+                if fast is None:
+                    fast = self._fast[method] = self._cache.get(self.parts[0][1], method)
+                return fast.velocity_scalar(lat, lon, depth)
+            u = v = 0.0
+            for w, interp in self.interpolators(method):
+                a, b = interp.velocity_scalar(lat, lon, depth)
+                u += w * a
+                v += w * b
+            return u, v
+        u = v = None
+        for w, interp in self.interpolators(method):
+            a, b = interp.velocity(lat, lon, depth)
+            u = w * a if u is None else u + w * a
+            v = w * b if v is None else v + w * b
+        return u, v
+
+    def velocity_at_offset(self, lat0: float, lon0: float, east, north, depth,
+                           method: str = "spline", geodesy: str = "spherical"):
+        """The paper's ``f_c``: the current at ``east``/``north`` metres from the deployment
+        point (``lat0``, ``lon0``) and ``depth`` metres down."""
+        lat, lon = offset_to_geographic(lat0, lon0, east, north, geodesy)
+        return self.velocity(lat, lon, depth, method)
+
+    def describe_invalid(self, lat: float, lon: float, depth: float, method: str) -> str:
+        """Why a point is invalid, in words (the scalar path's message)."""
+        try:
+            self.velocity(float(lat), float(lon), float(depth), method)
+        except (OutOfDomainError, InvalidQueryError) as exc:
+            return str(exc)
+        return ""
+
+
+def field_at(db, time: str | None, time_interpolation: str, cls=CurrentField) -> CurrentField:
+    """Build the field of ``db`` at ``time`` (see :meth:`CurrentDatabase.field`)."""
+    if time_interpolation not in TIME_INTERPOLATIONS:
+        raise TimeSelectionError(f"unknown time_interpolation {time_interpolation!r} "
+                                 f"(choose {' or '.join(TIME_INTERPOLATIONS)})")
+    cache = getattr(db, "_interpolators", None)
+    if cache is None:
+        cache = db._interpolators = InterpolatorCache()
+    if time_interpolation == "none" or time is None:
+        snap = db.snapshot(time)
+        return cls([(1.0, snap)], snap.time, cache)
+    kind, key = classify(time)
+    instant = key if kind == "instant" else iso(parse_iso(key + ("-01" if kind == "month" else "")))
+    (t0, e0), (t1, e1) = db.bracket(instant)
+    if t0 == t1:
+        return cls([(1.0, db.snapshot(t0))], instant, cache)
+    w1 = (epoch_seconds(instant) - e0) / (e1 - e0)
+    return cls([(1.0 - w1, db.snapshot(t0)), (w1, db.snapshot(t1))], instant, cache)
+
+
+__all__ = ["METHODS", "TIME_INTERPOLATIONS", "CurrentField", "InterpolatorCache", "field_at"]
