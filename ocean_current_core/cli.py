@@ -82,6 +82,96 @@ def cmd_info(a: argparse.Namespace) -> int:
     return 0
 
 
+def _field(a):
+    from .store import CurrentDatabase
+
+    db = CurrentDatabase(a.db)
+    return db, db.field(a.time, time_interpolation=a.time_interpolation)
+
+
+def cmd_query(a: argparse.Namespace) -> int:
+    from .geodesy import offset_to_geographic
+    from .interpolation import check_method
+    from .query import query_point, read_points
+
+    check_method(a.method)
+    db, field = _field(a)
+    origin = (a.origin_lat, a.origin_lon) if a.origin_lat is not None else None
+    if a.points:
+        lat, lon, depth, east, north = read_points(a.points, origin, a.geodesy)
+        records = []
+        for k in range(lat.size):
+            rec = query_point(field, float(lat[k]), float(lon[k]), float(depth[k]), a.method)
+            if east is not None:
+                rec["east"], rec["north"] = float(east[k]), float(north[k])
+            records.append(rec)
+    else:
+        if a.depth is None:
+            raise_usage("--depth is required")
+        if a.lat is not None and a.lon is not None:
+            lat, lon = a.lat, a.lon
+        elif origin is not None and a.east is not None and a.north is not None:
+            lat, lon = offset_to_geographic(origin[0], origin[1], a.east, a.north, a.geodesy)
+        else:
+            raise_usage("give --lat and --lon, or --origin-lat --origin-lon --east --north, "
+                        "or --points FILE.csv")
+        records = [query_point(field, lat, lon, a.depth, a.method)]
+        if origin is not None and a.east is not None:
+            records[0]["east"], records[0]["north"] = a.east, a.north
+    if a.json:
+        print(json.dumps(records if a.points else records[0], indent=2))
+    else:
+        for r in records:
+            if r["valid"]:
+                print(f"{r['lat']:.5f} N {r['lon']:.5f} E {r['depth']:g} m  u {r['u']:+.4f} "
+                      f"v {r['v']:+.4f} m/s  speed {r['speed']:.4f} m/s  towards "
+                      f"{r['direction_deg']:.1f} deg  ({r['method']}, {r['time']})")
+            else:
+                print(f"{r['lat']:.5f} N {r['lon']:.5f} E {r['depth']:g} m  invalid: "
+                      f"{r['reason']}")
+    db.close()
+    invalid = [r for r in records if not r["valid"]]
+    if invalid:
+        first = invalid[0]
+        print(f"{PROG}: {len(invalid)} of {len(records)} point(s) invalid; first: "
+              f"{first['reason']}", file=sys.stderr)
+        return 3
+    return 0
+
+
+def raise_usage(message: str):
+    from .errors import InvalidQueryError
+    raise InvalidQueryError(message)
+
+
+def cmd_validate(a: argparse.Namespace) -> int:
+    from .store import CurrentDatabase
+    from .validation import format_table, public, validate_snapshot, write_outputs
+
+    with CurrentDatabase(a.db) as db:
+        snap = db.snapshot(a.time)
+    methods = a.methods.split(",") if a.methods else None
+    from .interpolation import METHODS, check_method
+    for m in methods or ():
+        check_method(m)
+    result = validate_snapshot(snap, methods or METHODS,
+                               progress=None if a.json else _progress)
+    if a.out:
+        write_outputs(result, a.out)
+    if a.json:
+        print(json.dumps(public(result), indent=2))
+    else:
+        print(format_table(result))
+    return 0
+
+
+def _add_time_options(s: argparse.ArgumentParser) -> None:
+    s.add_argument("--db", required=True)
+    s.add_argument("--time", help="snapshot (ISO 8601, YYYY-MM-DD or YYYY-MM); default: first")
+    s.add_argument("--time-interpolation", choices=("none", "linear"), default="none",
+                   help="linear: blend the two snapshots around --time")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=PROG, description="3-D ocean current field service: "
                                 "database, interpolation, validation, benchmarks.")
@@ -112,12 +202,38 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=lambda a: __import__("ocean_current_core.bench_ingest",
                                              fromlist=["main"]).main(a))
 
-    for extra in _EXTENSIONS:
-        extra(sub)
+    s = sub.add_parser("query", help="the current at a point, an offset, or a CSV of points")
+    _add_time_options(s)
+    s.add_argument("--lat", type=float, help="degrees north")
+    s.add_argument("--lon", type=float, help="degrees east")
+    s.add_argument("--origin-lat", type=float, help="deployment point latitude, degrees")
+    s.add_argument("--origin-lon", type=float, help="deployment point longitude, degrees")
+    s.add_argument("--east", type=float, help="metres east of the deployment point")
+    s.add_argument("--north", type=float, help="metres north of the deployment point")
+    s.add_argument("--depth", type=float, help="metres, positive down")
+    s.add_argument("--points", help="CSV with lat,lon,depth or east,north,depth columns")
+    s.add_argument("--method", default="spline",
+                   help="nearest|trilinear|newton|spline|pchip (default spline)")
+    s.add_argument("--geodesy", choices=("spherical", "wgs84"), default="spherical")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=cmd_query)
+
+    s = sub.add_parser("validate", help="node reproduction and hold-out errors per method")
+    s.add_argument("--db", required=True)
+    s.add_argument("--time", help="snapshot; default: the first")
+    s.add_argument("--methods", help="comma-separated subset of the methods")
+    s.add_argument("--json", action="store_true")
+    s.add_argument("--out", help="directory for validation.json and per-point CSVs")
+    s.set_defaults(func=cmd_validate)
+
+    s = sub.add_parser("bench", help="query latency and throughput against scipy and the paper")
+    s.add_argument("--db", help="database with a CORA-shaped snapshot (default: the embedded)")
+    s.add_argument("--time")
+    s.add_argument("--points", type=int, default=1_000_000, help="batch size")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=lambda a: __import__("ocean_current_core.bench",
+                                             fromlist=["main"]).main(a))
     return p
-
-
-_EXTENSIONS: list = []
 
 
 def main(argv: Sequence[str] | None = None) -> int:

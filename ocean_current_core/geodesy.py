@@ -105,12 +105,12 @@ def geographic_to_offset(lat0: float, lon0: float, lat, lon, geodesy: str = "sph
         la, lo = np.broadcast_arrays(la, wrap_lon(lo))
         e, n, _ = t.transform(lo, la, np.zeros(la.shape))
         e, n = np.asarray(e, dtype=np.float64), np.asarray(n, dtype=np.float64)
-        for _ in range(6):
+        for _ in range(12):
             glon, glat, _ = t.transform(e, n, np.zeros(la.shape), direction="INVERSE")
             dn = (la - np.asarray(glat)) * np.pi * 6.3e6 / 180.0
             de = wrap_lon(lo - np.asarray(glon)) * np.pi * 6.3e6 * np.cos(np.radians(la)) / 180.0
             e, n = e + de, n + dn
-            if np.max(np.abs(de), initial=0) < 1e-7 and np.max(np.abs(dn), initial=0) < 1e-7:
+            if np.max(np.abs(de), initial=0) < 1e-9 and np.max(np.abs(dn), initial=0) < 1e-9:
                 break
         east, north = e, n
     if np.ndim(east) == 0:

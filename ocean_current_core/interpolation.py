@@ -267,14 +267,13 @@ class Interpolator:
         ok = (x >= ax[0]) & (x <= ax[-1])
         if name in self._uniform:
             x0, dx = self._uniform[name]
-            i = np.floor((x - x0) / dx)
+            t = (x - x0) / dx
+            i = np.floor(t)
             np.clip(i, 0, n - 2, out=i)
-            i = i.astype(np.intp)
-        else:
-            i = np.searchsorted(ax, x, side="right") - 1
-            np.clip(i, 0, n - 2, out=i)
-        f = (x - ax[i]) / (ax[i + 1] - ax[i])
-        return i, f, ok
+            return i.astype(np.intp), t - i, ok
+        i = np.searchsorted(ax, x, side="right") - 1
+        np.clip(i, 0, n - 2, out=i)
+        return i, (x - ax[i]) / (ax[i + 1] - ax[i]), ok
 
     def _shift_lon(self, lon: np.ndarray) -> np.ndarray:
         """Bring query longitudes (any convention) into the grid's range."""
@@ -320,25 +319,30 @@ class Interpolator:
             return self._nearest(lat, x, h, i, j, corners, ok)
         gx, gy = 1.0 - fx, 1.0 - fy
         n = h.size
-        dzc = dz[:, None]
-        num_u = np.zeros(n)
-        num_v = np.zeros(n)
-        den = np.zeros(n)
         order = self.order
+        dzc = dz[:, None, None]
+        num = np.zeros((n, 2))
+        den = np.zeros(n)
         for b, wy in ((base, gy), (base + dj, fy)):
-            r = np.take(self._pairs, b, axis=0).reshape(n, 2, 2 * order)
+            # (point, corner, component, coefficient): Horner over the last axis for both
+            # corners and both components at once.
             w = np.take(self._wpairs, b, axis=0)
             w[:, 0] *= gx * wy
             w[:, 1] *= fx * wy
-            if order == 2:
-                cu = r[:, :, 0] + dzc * r[:, :, 1]
-                cv = r[:, :, 2] + dzc * r[:, :, 3]
+            if order == 2:  # linear: c0 + dz c1, per corner and component
+                r = np.take(self._pairs, b, axis=0).reshape(n, 2, 4)
+                cu = r[:, :, 0] + dz[:, None] * r[:, :, 1]
+                cv = r[:, :, 2] + dz[:, None] * r[:, :, 3]
+                num[:, 0] += w[:, 0] * cu[:, 0] + w[:, 1] * cu[:, 1]
+                num[:, 1] += w[:, 0] * cv[:, 0] + w[:, 1] * cv[:, 1]
             else:
-                cu = r[:, :, 0] + dzc * (r[:, :, 1] + dzc * (r[:, :, 2] + dzc * r[:, :, 3]))
-                cv = r[:, :, 4] + dzc * (r[:, :, 5] + dzc * (r[:, :, 6] + dzc * r[:, :, 7]))
-            num_u += w[:, 0] * cu[:, 0] + w[:, 1] * cu[:, 1]
-            num_v += w[:, 0] * cv[:, 0] + w[:, 1] * cv[:, 1]
+                r = np.take(self._pairs, b, axis=0).reshape(n, 2, 2, order)
+                c = r[..., order - 1]
+                for q in range(order - 2, -1, -1):
+                    c = r[..., q] + dzc * c
+                num += w[:, 0, None] * c[:, 0] + w[:, 1, None] * c[:, 1]
             den += w[:, 0] + w[:, 1]
+        num_u, num_v = num[:, 0], num[:, 1]
         valid = ok & (den > 0.0)
         with np.errstate(invalid="ignore", divide="ignore"):
             u = np.where(valid, num_u / den, np.nan)

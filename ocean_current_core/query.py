@@ -1,0 +1,69 @@
+"""Point queries as records: what the CLI prints and what the ROS adapter serves."""
+
+from __future__ import annotations
+
+import csv
+import math
+
+import numpy as np
+
+from .errors import InvalidQueryError, OceanCurrentError
+from .geodesy import offset_to_geographic
+from .validation import direction_deg
+
+
+def record(u: float, v: float, method: str, time: str, **where) -> dict:
+    """A result record: u, v (m/s), speed (m/s), direction (degrees clockwise from north,
+    the way the current flows), valid, method, time, and the position."""
+    valid = bool(np.isfinite(u) and np.isfinite(v))
+    rec = {"u": float(u) if valid else None, "v": float(v) if valid else None,
+           "speed": float(math.hypot(u, v)) if valid else None,
+           "direction_deg": float(direction_deg(u, v)) if valid else None,
+           "valid": valid, "method": method, "time": time}
+    rec.update(where)
+    return rec
+
+
+def query_point(field, lat: float, lon: float, depth: float, method: str) -> dict:
+    """One point; an invalid one gets ``valid: false`` and its reason in ``reason``."""
+    try:
+        u, v = field.velocity(lat, lon, depth, method)
+    except OceanCurrentError as exc:
+        if isinstance(exc, InvalidQueryError) and "method" in str(exc):
+            raise
+        rec = record(float("nan"), float("nan"), method, field.time, lat=lat, lon=lon,
+                     depth=depth)
+        rec["reason"] = str(exc)
+        return rec
+    return record(u, v, method, field.time, lat=lat, lon=lon, depth=depth)
+
+
+def read_points(path: str, origin: tuple[float, float] | None, geodesy: str):
+    """Points of a CSV file with a header: ``lat,lon,depth``, or ``east,north,depth`` (metres
+    from ``origin``). Returns arrays lat, lon, depth (and east, north or None)."""
+    try:
+        with open(path, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    except OSError as exc:
+        raise InvalidQueryError(f"{path}: cannot read the points file ({exc})") from None
+    if not rows:
+        raise InvalidQueryError(f"{path}: no points (expected a header and one row a point)")
+    cols = set(rows[0])
+
+    def column(name):
+        try:
+            return np.array([float(r[name]) for r in rows])
+        except (TypeError, ValueError) as exc:
+            raise InvalidQueryError(f"{path}: column {name!r} has a value that is not a "
+                                    f"number ({exc})") from None
+    if {"lat", "lon", "depth"} <= cols:
+        return column("lat"), column("lon"), column("depth"), None, None
+    if {"east", "north", "depth"} <= cols:
+        if origin is None:
+            raise InvalidQueryError(f"{path}: east/north columns need --origin-lat and "
+                                    "--origin-lon")
+        e, n = column("east"), column("north")
+        lat, lon = offset_to_geographic(origin[0], origin[1], e, n, geodesy)
+        return np.atleast_1d(lat), np.atleast_1d(lon), column("depth"), e, n
+    raise InvalidQueryError(f"{path}: expected columns lat,lon,depth or east,north,depth; "
+                            f"found {','.join(rows[0])}")
