@@ -40,10 +40,10 @@ $(DATA_DB): $(VENV)/.stamp-deps data/make_default_dataset.py ocean_current_core/
 data: $(DATA_DB)
 
 demo: venv data
-	$(PY) -m ocean_current_ros.demo --db $(DATA_DB) --out out/demo
+	scripts/isolated.sh $(PY) -m ocean_current_ros.demo --db $(DATA_DB) --out out/demo
 
 test: venv data
-	$(PY) -m pytest -q tests
+	scripts/isolated.sh $(PY) -m pytest -q tests
 
 bench: venv data
 	$(VENV)/bin/ocean-current bench-ingest
@@ -53,7 +53,7 @@ bench-ingest: venv
 	$(VENV)/bin/ocean-current bench-ingest
 
 bench-ros: venv data
-	$(PY) -m ocean_current_ros.bench --db $(DATA_DB)
+	scripts/isolated.sh $(PY) -m ocean_current_ros.bench --db $(DATA_DB)
 
 report: venv data
 	$(VENV)/bin/ocean-current report --db $(DATA_DB) --out out/report

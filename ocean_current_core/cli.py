@@ -233,6 +233,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=lambda a: __import__("ocean_current_core.bench",
                                              fromlist=["main"]).main(a))
+    s = sub.add_parser("bag-summary", help="summarise a recorded bag (and plot it)")
+    s.add_argument("bag")
+    s.add_argument("--plot", help="write a PNG of the track and the current along it")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=lambda a: __import__("ocean_current_core.bag", fromlist=["main"]).main(a))
     return p
 
 

@@ -1,0 +1,1 @@
+"""ocean_current_ros: the rclpy node, a thin adapter over ocean_current_core."""

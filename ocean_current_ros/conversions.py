@@ -1,0 +1,80 @@
+"""Messages <-> core values, in one place, testable without ``rclpy.init()``.
+
+Frames (REP-103/REP-105): ``enu`` x east, y north, z up (depth = -z); ``ned`` x north, y east,
+z down (depth = z). A pose's position is the vehicle's offset in metres from the deployment
+point; a current is published in the same convention.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from geometry_msgs.msg import TwistStamped
+
+FRAME_CONVENTIONS = ("enu", "ned")
+
+
+def pose_to_offset(position, convention: str) -> tuple[float, float, float]:
+    """(east, north, depth) in metres from a ``geometry_msgs/Point``."""
+    if convention == "ned":
+        return float(position.y), float(position.x), float(position.z)
+    return float(position.x), float(position.y), -float(position.z)
+
+
+def current_to_twist(u: float, v: float, convention: str, stamp, frame_id: str) -> TwistStamped:
+    """A ``TwistStamped`` of the current (u east, v north; m/s): ENU x=u, y=v, z=0; NED x=v,
+    y=u, z=0 (down); angular zero."""
+    msg = TwistStamped()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    if convention == "ned":
+        msg.twist.linear.x, msg.twist.linear.y = float(v), float(u)
+    else:
+        msg.twist.linear.x, msg.twist.linear.y = float(u), float(v)
+    msg.twist.linear.z = 0.0
+    return msg
+
+
+def fill_point_response(response, u: float, v: float):
+    """QueryCurrent response: velocity x east, y north, z up (0)."""
+    response.success = True
+    response.message = ""
+    response.velocity.x, response.velocity.y, response.velocity.z = float(u), float(v), 0.0
+    return response
+
+
+def fail(response, message: str):
+    response.success = False
+    response.message = message
+    return response
+
+
+def batch_arrays(request) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The batch request's arrays; unequal lengths raise ValueError naming them."""
+    lat = np.asarray(request.latitude, dtype=np.float64)
+    lon = np.asarray(request.longitude, dtype=np.float64)
+    depth = np.asarray(request.depth, dtype=np.float64)
+    if not (lat.size == lon.size == depth.size):
+        raise ValueError(f"latitude, longitude and depth must have equal lengths "
+                         f"(got {lat.size}, {lon.size}, {depth.size})")
+    return lat, lon, depth
+
+
+def fill_batch_response(response, u: np.ndarray, v: np.ndarray):
+    valid = np.isfinite(u) & np.isfinite(v)
+    response.success = True
+    bad = int((~valid).sum())
+    response.message = f"{bad} of {valid.size} points not valid" if bad else ""
+    response.east = u.astype(np.float64)
+    response.north = v.astype(np.float64)
+    response.valid = valid.tolist()
+    return response
+
+
+def check_point(lat: float, lon: float, depth: float) -> str:
+    """Why a point request is bad ('' when it is fine)."""
+    for name, x in (("latitude", lat), ("longitude", lon), ("depth", depth)):
+        if not math.isfinite(x):
+            return f"{name} is {x}: not a finite number"
+    return ""

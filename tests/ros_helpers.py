@@ -1,0 +1,103 @@
+"""Real rclpy processes for the tests: a node started by its console script, and a client in the
+test process with a private Context, an executor spinning in a thread, bounded waits."""
+
+from __future__ import annotations
+
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+
+TIMEOUT = 20.0
+_domains = itertools.count()
+
+
+def new_domain() -> int:
+    """A ROS domain of this test's own (the range 110..199 is left to the tests)."""
+    return 110 + (os.getpid() * 7 + next(_domains)) % 90
+
+
+def ros_env(domain: int) -> dict:
+    env = dict(os.environ)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # never beyond this machine
+    env["ROS_DOMAIN_ID"] = str(domain)
+    return env
+
+
+def script(name: str) -> str:
+    return os.path.join(os.path.dirname(sys.executable), name)
+
+
+class Process:
+    """A console script in its own process; stopped with SIGINT (then killed) at close."""
+
+    def __init__(self, args: list[str], domain: int, cwd: str | None = None) -> None:
+        self.proc = subprocess.Popen(args, env=ros_env(domain), cwd=cwd,
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        self.output = ""
+
+    def close(self, timeout: float = 15.0) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.output, _ = self.proc.communicate(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.output, _ = self.proc.communicate(timeout=timeout)
+        else:
+            self.output, _ = self.proc.communicate(timeout=timeout)
+        return self.proc.returncode
+
+
+class Client:
+    """A test-side node in a private context, its executor spinning in a thread."""
+
+    def __init__(self, domain: int, name: str = "test_client") -> None:
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
+
+    def call(self, client, request, timeout: float = TIMEOUT):
+        assert client.wait_for_service(timeout_sec=timeout), f"{client.srv_name} not there"
+        done = threading.Event()
+        future = client.call_async(request)
+        future.add_done_callback(lambda _f: done.set())
+        assert done.wait(timeout), f"{client.srv_name}: no answer in {timeout} s"
+        return future.result()
+
+    def collect(self, msg_type, topic: str):
+        """Subscribe and collect messages into a list; returns (list, event set on each)."""
+        got: list = []
+        event = threading.Event()
+
+        def on_msg(msg):
+            got.append(msg)
+            event.set()
+        self.node.create_subscription(msg_type, topic, on_msg, 100)
+        return got, event
+
+    def wait_for(self, predicate, timeout: float = TIMEOUT, step: float = 0.02) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if predicate():
+                return True
+            time.sleep(step)
+        return predicate()
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=5.0)
+        self.thread.join(timeout=10.0)
+        assert not self.thread.is_alive(), "the executor thread did not stop"
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)

@@ -1,0 +1,287 @@
+"""The ROS 2 node, in its own process, against a client in this one: topics, services,
+parameters, NED, remapping, and the recorder's bag read back with rosbags."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+import yaml
+from geometry_msgs.msg import PoseStamped, TwistStamped
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import GetParameters, SetParameters, SetParametersAtomically
+from ros_helpers import Client, Process, new_domain, script
+from std_msgs.msg import String
+
+from ocean_current_core import CurrentDatabase
+from ocean_current_msgs.srv import QueryCurrent, QueryCurrentBatch
+
+ORIGIN = (29.0, 117.5)
+
+
+def params_file(tmp_path, db_path, **overrides) -> str:
+    params = {"database": db_path, "time": "2020-01", "method": "spline",
+              "origin_latitude": ORIGIN[0], "origin_longitude": ORIGIN[1],
+              "frame_convention": "enu", "frame_id": "world"}
+    params.update(overrides)
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump({"ocean_current": {"ros__parameters": params}}))
+    return str(path)
+
+
+class Rig:
+    """A node process and a client, in a domain of their own."""
+
+    def __init__(self, tmp_path, db_path, remap=(), **overrides) -> None:
+        self.domain = new_domain()
+        args = [script("current_node"), "--ros-args", "--params-file",
+                params_file(tmp_path, db_path, **overrides)]
+        for r in remap:
+            args += ["-r", r]
+        self.node = Process(args, self.domain)
+        self.client = Client(self.domain)
+        n = self.client.node
+        self.query = n.create_client(QueryCurrent, "/query_current")
+        self.batch = n.create_client(QueryCurrentBatch, "/query_current_batch")
+        self.set_params = n.create_client(SetParameters, "/ocean_current/set_parameters")
+        self.get_params = n.create_client(GetParameters, "/ocean_current/get_parameters")
+        self.set_atomic = n.create_client(SetParametersAtomically,
+                                          "/ocean_current/set_parameters_atomically")
+        self.pose_pub = n.create_publisher(PoseStamped, "/pose", 100)
+        assert self.query.wait_for_service(timeout_sec=30), "the node did not come up"
+
+    def set(self, atomically=False, **values):
+        req = (SetParametersAtomically if atomically else SetParameters).Request()
+        for name, value in values.items():
+            if isinstance(value, float):
+                pv = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value)
+            else:
+                pv = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value)
+            req.parameters.append(Parameter(name=name, value=pv))
+        if atomically:
+            return [self.client.call(self.set_atomic, req).result]
+        return self.client.call(self.set_params, req).results
+
+    def get(self, *names):
+        res = self.client.call(self.get_params, GetParameters.Request(names=list(names)))
+        return [v.string_value if v.type == ParameterType.PARAMETER_STRING else v.double_value
+                for v in res.values]
+
+    def publish_pose(self, east, north, z, sec, nanosec=0):
+        msg = PoseStamped()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+        msg.header.frame_id = "vehicle"
+        msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = east, north, z
+        msg.pose.orientation.w = 1.0
+        self.pose_pub.publish(msg)
+
+    def wait_publisher_matched(self):
+        assert self.client.wait_for(lambda: self.pose_pub.get_subscription_count() > 0), \
+            "the node never subscribed to /pose"
+
+    def close(self):
+        self.client.close()
+        code = self.node.close()
+        assert code == 0, self.node.output
+
+
+@pytest.fixture
+def rig(tmp_path, default_db_path):
+    r = Rig(tmp_path, default_db_path)
+    yield r
+    r.close()
+
+
+@pytest.fixture(scope="module")
+def core_field(default_db_path):
+    db = CurrentDatabase(default_db_path)
+    yield db
+    db.close()
+
+
+def test_pose_in_twist_out_equals_the_core(rig, core_field):
+    got, _ = rig.client.collect(TwistStamped, "/current_velocity")
+    rig.wait_publisher_matched()
+    poses = [(0.0, 0.0, -5.0), (2000.0, -1000.0, -50.0), (15000.0, 4000.0, -300.0)]
+    for k, (e, n, z) in enumerate(poses):
+        rig.publish_pose(e, n, z, sec=100 + k, nanosec=5)
+    assert rig.client.wait_for(lambda: len(got) == len(poses)), f"got {len(got)}"
+    field = core_field.field("2020-01")
+    for k, (msg, (e, n, z)) in enumerate(zip(got, poses)):
+        assert msg.header.stamp.sec == 100 + k and msg.header.stamp.nanosec == 5
+        assert msg.header.frame_id == "world"
+        u, v = field.velocity_at_offset(*ORIGIN, e, n, -z, "spline")
+        assert abs(msg.twist.linear.x - u) < 1e-9 and abs(msg.twist.linear.y - v) < 1e-9
+        assert msg.twist.linear.z == 0.0
+        assert (msg.twist.angular.x, msg.twist.angular.y, msg.twist.angular.z) == (0, 0, 0)
+
+
+def test_services(rig, core_field):
+    field = core_field.field("2020-01")
+    r = rig.client.call(rig.query, QueryCurrent.Request(latitude=29.3, longitude=118.1,
+                                                        depth=75.0))
+    u, v = field.velocity(29.3, 118.1, 75.0, "spline")
+    assert r.success and abs(r.velocity.x - u) < 1e-9 and abs(r.velocity.y - v) < 1e-9
+    assert r.velocity.z == 0.0
+    r = rig.client.call(rig.query, QueryCurrent.Request(latitude=29.3, longitude=118.1,
+                                                        depth=75.0, method="nearest",
+                                                        time="2020-02"))
+    u, v = core_field.field("2020-02").velocity(29.3, 118.1, 75.0, "nearest")
+    assert r.success and abs(r.velocity.x - u) < 1e-9
+    for req, pattern in (
+            (QueryCurrent.Request(latitude=29.3, longitude=118.1, depth=5.0, method="magic"),
+             "unknown interpolation method 'magic'"),
+            (QueryCurrent.Request(latitude=29.3, longitude=118.1, depth=5.0, time="1999-01"),
+             "no snapshot at '1999-01'"),
+            (QueryCurrent.Request(latitude=float("nan"), longitude=118.1, depth=5.0),
+             "latitude is nan"),
+            (QueryCurrent.Request(latitude=60.0, longitude=118.1, depth=5.0),
+             "latitude 60.0 is outside the data"),
+            (QueryCurrent.Request(latitude=29.3, longitude=118.1, depth=9000.0),
+             "below the deepest level")):
+        r = rig.client.call(rig.query, req)
+        assert not r.success and pattern in r.message, r.message
+    lat = np.array([29.3, 30.0, 60.0, 25.0, float("nan")])
+    lon = np.array([118.1, 125.0, 118.0, 135.0, 120.0])
+    depth = np.array([75.0, 10.0, 10.0, 1000.0, 5.0])
+    r = rig.client.call(rig.batch, QueryCurrentBatch.Request(
+        latitude=lat.tolist(), longitude=lon.tolist(), depth=depth.tolist(), method="pchip"))
+    eu, ev = field.velocity(lat, lon, depth, "pchip")
+    assert r.success and list(r.valid) == np.isfinite(eu).tolist()
+    assert np.allclose(np.array(r.east), eu, atol=1e-9, equal_nan=True)
+    assert np.allclose(np.array(r.north), ev, atol=1e-9, equal_nan=True)
+    assert "2 of 5 points not valid" in r.message
+    r = rig.client.call(rig.batch, QueryCurrentBatch.Request(
+        latitude=[1.0, 2.0], longitude=[1.0], depth=[1.0, 2.0]))
+    assert not r.success and "equal lengths (got 2, 1, 2)" in r.message
+    r = rig.client.call(rig.batch, QueryCurrentBatch.Request(
+        latitude=[29.0], longitude=[118.0], depth=[1.0], method="bad"))
+    assert not r.success and "unknown interpolation method" in r.message
+
+
+def test_parameters_change_at_run_time_and_bad_ones_are_rejected(rig, core_field, tmp_path):
+    got, _ = rig.client.collect(TwistStamped, "/current_velocity")
+    rig.wait_publisher_matched()
+    [res] = rig.set(method="magic")
+    assert not res.successful and "method 'magic' is not one of" in res.reason
+    assert rig.get("method") == ["spline"]
+    [res] = rig.set(time="1990-01")
+    assert not res.successful and "no snapshot at '1990-01'" in res.reason
+    [res] = rig.set(database=str(tmp_path / "missing.db"))
+    assert not res.successful and "no such database" in res.reason
+    assert rig.get("time", "method") == ["2020-01", "spline"]
+    res = rig.set(method="trilinear", time="2020-03", origin_latitude=29.5)
+    assert all(r.successful for r in res)
+    rig.publish_pose(1000.0, 1000.0, -20.0, sec=7)
+    assert rig.client.wait_for(lambda: len(got) == 1)
+    u, v = core_field.field("2020-03").velocity_at_offset(29.5, ORIGIN[1], 1000.0, 1000.0, 20.0,
+                                                          "trilinear")
+    assert abs(got[0].twist.linear.x - u) < 1e-9 and abs(got[0].twist.linear.y - v) < 1e-9
+    # Time interpolation: an instant between two months.
+    res = rig.set(time_interpolation="linear", time="2020-02-01T00:00:00Z")
+    assert all(r.successful for r in res)
+    r = rig.client.call(rig.query, QueryCurrent.Request(latitude=29.3, longitude=118.1,
+                                                        depth=75.0))
+    f = core_field.field("2020-02-01T00:00:00Z", time_interpolation="linear")
+    assert abs(r.velocity.x - f.velocity(29.3, 118.1, 75.0, "trilinear")[0]) < 1e-9
+    # A database of its own, at run time.
+    from nc_factory import write_grid
+    nc = write_grid(tmp_path / "small.nc", lon=[117.0, 118.0, 119.0], lat=[28.0, 29.0, 30.0],
+                    depth=[0.0, 100.0], u=np.full((1, 2, 3, 3), 0.5),
+                    v=np.full((1, 2, 3, 3), -0.25))
+    small = tmp_path / "small.db"
+    with CurrentDatabase(small, create=True) as db:
+        db.ingest([str(nc)])
+    # One by one, the database comes first and fails against the linear time: rejected, and
+    # the old values stay. Together (atomically) the three changes go in as one.
+    res = rig.set(database=str(small), time="", time_interpolation="none")
+    assert not res[0].successful and "outside the snapshots" in res[0].reason
+    res = rig.set(atomically=True, database=str(small), time="", time_interpolation="linear")
+    assert res[0].successful, res[0].reason
+    r = rig.client.call(rig.query, QueryCurrent.Request(latitude=29.3, longitude=118.1,
+                                                        depth=50.0))
+    assert r.success and r.velocity.x == pytest.approx(0.5) and r.velocity.y == \
+        pytest.approx(-0.25)
+
+
+def test_a_pose_outside_the_data_publishes_nothing_and_is_counted(rig):
+    got, _ = rig.client.collect(TwistStamped, "/current_velocity")
+    status, _ = rig.client.collect(String, "/ocean_current/status")
+    rig.wait_publisher_matched()
+    rig.publish_pose(0.0, 5.0e6, -10.0, sec=1)       # 5000 km north: outside the grid
+    rig.publish_pose(0.0, 0.0, -9000.0, sec=2)       # below every column
+    rig.publish_pose(0.0, 0.0, -10.0, sec=3)         # fine
+    assert rig.client.wait_for(lambda: len(got) >= 1)
+    assert rig.client.wait_for(
+        lambda: any(json.loads(s.data)["poses_outside"] == 2 for s in status), timeout=5)
+    assert [m.header.stamp.sec for m in got] == [3]
+    last = json.loads(status[-1].data)
+    assert last["poses_received"] == 3 and last["currents_published"] == 1
+
+
+def test_ned_convention(tmp_path, default_db_path, core_field):
+    rig = Rig(tmp_path, default_db_path, frame_convention="ned", frame_id="world_ned")
+    try:
+        got, _ = rig.client.collect(TwistStamped, "/current_velocity")
+        rig.wait_publisher_matched()
+        rig.publish_pose(3000.0, -2000.0, 40.0, sec=11)  # NED: 3 km north, 2 km west, 40 m down
+        assert rig.client.wait_for(lambda: len(got) == 1)
+        u, v = core_field.field("2020-01").velocity_at_offset(*ORIGIN, -2000.0, 3000.0, 40.0)
+        msg = got[0]
+        assert msg.header.frame_id == "world_ned"
+        assert abs(msg.twist.linear.x - v) < 1e-9 and abs(msg.twist.linear.y - u) < 1e-9
+        assert msg.twist.linear.z == 0.0
+    finally:
+        rig.close()
+
+
+def test_remapping_to_the_uuv_simulator_topic(tmp_path, default_db_path):
+    rig = Rig(tmp_path, default_db_path,
+              remap=["current_velocity:=/hydrodynamics/current_velocity"])
+    try:
+        got, _ = rig.client.collect(TwistStamped, "/hydrodynamics/current_velocity")
+        rig.wait_publisher_matched()
+        assert rig.client.wait_for(
+            lambda: rig.client.node.count_publishers("/hydrodynamics/current_velocity") > 0)
+        rig.publish_pose(0.0, 0.0, -10.0, sec=5)
+        assert rig.client.wait_for(lambda: len(got) == 1)
+        assert math.hypot(got[0].twist.linear.x, got[0].twist.linear.y) > 0.1
+    finally:
+        rig.close()
+
+
+def test_recorder_bag_matches_what_was_published(tmp_path, default_db_path):
+    from ocean_current_core.bag import read_bag, summarise
+    rig = Rig(tmp_path, default_db_path)
+    bag = tmp_path / "bag"
+    recorder = Process([script("current_recorder"), "--output", str(bag), "--duration", "60"],
+                       rig.domain)
+    try:
+        got, _ = rig.client.collect(TwistStamped, "/current_velocity")
+        assert rig.client.wait_for(lambda: rig.pose_pub.get_subscription_count() >= 2), \
+            f"node and recorder did not both subscribe: {rig.pose_pub.get_subscription_count()}"
+        n = rig.client.node
+        assert rig.client.wait_for(lambda: n.count_subscribers("/current_velocity") >= 2), \
+            f"current subscribers: {n.count_subscribers('/current_velocity')}"
+        import time
+        for k in range(20):
+            rig.publish_pose(500.0 * k, 100.0 * k, -30.0, sec=200 + k)
+            time.sleep(0.02)
+        assert rig.client.wait_for(lambda: len(got) == 20), f"{len(got)} currents"
+        time.sleep(1.0)
+    finally:
+        assert recorder.close() == 0, recorder.output
+        rig.close()
+    data = read_bag(str(bag))
+    assert os.path.exists(bag / "metadata.yaml")
+    assert any(f.endswith(".mcap") for f in os.listdir(bag))
+    recorded = [(c[0], c[2], c[3]) for c in data["currents"]]
+    published = [(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, m.twist.linear.x,
+                  m.twist.linear.y) for m in got]
+    assert recorded == published
+    assert [p[0] for p in data["poses"]] == [200.0 + k for k in range(20)]
+    s = summarise(str(bag))
+    assert s["currents"] == 20 and s["poses"] == 20 and s["max_speed_m_s"] > 0
