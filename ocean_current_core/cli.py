@@ -165,6 +165,55 @@ def cmd_validate(a: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_float(a: argparse.Namespace) -> int:
+    from .float_model import load_parameters, run_float
+    from .interpolation import check_method
+    from .store import CurrentDatabase
+
+    methods = a.methods.split(",")
+    for m in methods:
+        check_method(m)
+    if a.cycles < 1:
+        raise_usage(f"--cycles must be at least 1 (got {a.cycles})")
+    params = load_parameters(a.config)
+    with CurrentDatabase(a.db) as db:
+        s = run_float(db, a.time, (a.origin_lat, a.origin_lon), a.cycles, methods, a.out,
+                      params, dt=a.dt, time_interpolation=a.time_interpolation,
+                      geodesy=a.geodesy, progress=_progress)
+    for note in s["parameter_notes"]:
+        print(f"note: {note}; using {s['effective_mass_kg']:.3f} kg")
+    for m, e in s["methods"].items():
+        last = e["cycle_ends"][-1] if e["cycle_ends"] else None
+        where = f"ends at {last[2]:.5f} N {last[3]:.5f} E after {last[1] / 3600:.2f} h" \
+            if last else "no cycle completed"
+        print(f"{m:10s} {where}{'; ' + e['stopped'] if e['stopped'] else ''}")
+    if s["separations"]:
+        print("separation between methods at the end of each cycle (m):")
+        for sep in s["separations"]:
+            print(f"  {sep['a']:>9s} - {sep['b']:<9s} cycle {sep['cycle']}: "
+                  f"{sep['separation_m']:10.1f}")
+    print(f"wrote {a.out}: float_<method>.csv, float_3d.png, float_plan.png, float_summary.json")
+    return 0
+
+
+def cmd_report(a: argparse.Namespace) -> int:
+    from .report import write_report
+    from .store import CurrentDatabase
+
+    point = None
+    if a.point:
+        try:
+            lat, lon = (float(x) for x in a.point.split(","))
+        except ValueError:
+            raise_usage(f"--point {a.point!r}: expected LAT,LON in degrees")
+        point = (lat, lon)
+    with CurrentDatabase(a.db) as db:
+        r = write_report(db, a.time, a.out, point, bench_points=a.bench_points,
+                         float_cycles=a.float_cycles, progress=_progress)
+    print(f"report written to {r['index']} ({len(r['figures'])} figures, {r['seconds']:.0f} s)")
+    return 0
+
+
 def _add_time_options(s: argparse.ArgumentParser) -> None:
     s.add_argument("--db", required=True)
     s.add_argument("--time", help="snapshot (ISO 8601, YYYY-MM-DD or YYYY-MM); default: first")
@@ -233,6 +282,32 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=lambda a: __import__("ocean_current_core.bench",
                                              fromlist=["main"]).main(a))
+    s = sub.add_parser("float", help="profiling-float trajectories, one per method")
+    s.add_argument("--db", required=True)
+    s.add_argument("--time", help="start: a snapshot, or (with linear time interpolation) any "
+                   "instant; default: the first snapshot")
+    s.add_argument("--origin-lat", type=float, required=True)
+    s.add_argument("--origin-lon", type=float, required=True)
+    s.add_argument("--cycles", type=int, default=3)
+    s.add_argument("--methods", default=",".join(("nearest", "trilinear", "newton", "spline",
+                                                   "pchip")))
+    s.add_argument("--config", help="YAML file overriding the float's parameters")
+    s.add_argument("--dt", type=float, default=2.0, help="integration step, s")
+    s.add_argument("--time-interpolation", choices=("none", "linear"), default="linear")
+    s.add_argument("--geodesy", choices=("spherical", "wgs84"), default="spherical")
+    s.add_argument("--out", required=True)
+    s.set_defaults(func=cmd_float)
+
+    s = sub.add_parser("report", help="all figures, validation and timing tables, index.html")
+    s.add_argument("--db", required=True)
+    s.add_argument("--time")
+    s.add_argument("--point", help="LAT,LON of the profile and the float (default: a deep "
+                   "column near the grid's centre)")
+    s.add_argument("--out", default="report")
+    s.add_argument("--bench-points", type=int, default=200_000)
+    s.add_argument("--float-cycles", type=int, default=2)
+    s.set_defaults(func=cmd_report)
+
     s = sub.add_parser("bag-summary", help="summarise a recorded bag (and plot it)")
     s.add_argument("bag")
     s.add_argument("--plot", help="write a PNG of the track and the current along it")

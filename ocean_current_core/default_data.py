@@ -92,11 +92,12 @@ def velocity(month_index: int, lon: np.ndarray = LON, lat: np.ndarray = LAT,
     g = (1 - x) * (1 - np.exp(-x / delta))
     dg = -(1 - np.exp(-x / delta)) + (1 - x) * np.exp(-x / delta) / delta
     inside = (la >= 14.0) & (la <= 46.0)
-    # psi = A sin(pi y) g(x); u = -dpsi/dy, v = dpsi/dx (per unit distance; scaled below).
+    # psi = A sin^2(pi y) g(x): u = -dpsi/dy, v = dpsi/dx (per unit distance; scaled below),
+    # both zero at the gyre's northern and southern edges, so the field is continuous there.
     m_per_x = width * 111e3 * np.cos(np.radians(la))
     m_per_y = 32.0 * 111e3
-    u = np.where(inside, -np.pi * np.cos(np.pi * y) * g / m_per_y, 0.0)
-    v = np.where(inside, np.sin(np.pi * y) * dg / m_per_x, 0.0)
+    u = np.where(inside, -np.pi * np.sin(2 * np.pi * y) * g / m_per_y, 0.0)
+    v = np.where(inside, np.sin(np.pi * y) ** 2 * dg / m_per_x, 0.0)
     scale = 1.25 / np.nanmax(np.hypot(u, v))
     u, v = u * scale * season, v * scale * season
     # Equatorial bands: the North Equatorial Counter Current (east) and the South Equatorial

@@ -144,3 +144,59 @@ def field_at(db, time: str | None, time_interpolation: str, cls=CurrentField) ->
 
 
 __all__ = ["METHODS", "TIME_INTERPOLATIONS", "CurrentField", "InterpolatorCache", "field_at"]
+
+
+class TimeVaryingCurrent:
+    """The current at any instant of a database, blending the two snapshots around it
+    linearly (or holding the one snapshot of ``time`` when ``time_interpolation="none"``).
+
+    For long runs (a float over weeks): the bracket is found by bisection on the snapshot times,
+    and the interpolators come from the database's shared cache, so nothing is refitted.
+    """
+
+    def __init__(self, db, time_interpolation: str = "linear", time: str | None = None) -> None:
+        if time_interpolation not in TIME_INTERPOLATIONS:
+            raise TimeSelectionError(f"unknown time_interpolation {time_interpolation!r}")
+        self.db = db
+        self.mode = time_interpolation
+        cache = getattr(db, "_interpolators", None)
+        if cache is None:
+            cache = db._interpolators = InterpolatorCache(max_snapshots=6)
+        self._cache = cache
+        self.times = db.times()
+        if not self.times:
+            raise TimeSelectionError(f"{db.path}: the database has no snapshot")
+        self.epochs = [epoch_seconds(t) for t in self.times]
+        self._fixed = db.resolve_time(time) if time_interpolation == "none" else None
+        self._held: dict[tuple[str, str], Interpolator] = {}
+
+    def velocity(self, lat: float, lon: float, depth: float, epoch: float, method: str):
+        """(u, v) m/s at ``epoch`` (seconds since 1970); raises where the point is invalid."""
+        import bisect as _bisect
+        if self._fixed is not None:
+            return self._interpolator(self._fixed, method).velocity_scalar(lat, lon, depth)
+        e = self.epochs
+        if epoch < e[0] or epoch > e[-1]:
+            raise TimeSelectionError(
+                f"time {iso_from_epoch(epoch)} is outside the snapshots ({self.times[0]} .. "
+                f"{self.times[-1]}); nothing is extrapolated in time")
+        k = min(max(_bisect.bisect_right(e, epoch) - 1, 0), len(e) - 1)
+        a = self._interpolator(self.times[k], method).velocity_scalar(lat, lon, depth)
+        if k + 1 >= len(e) or epoch == e[k]:
+            return a
+        w = (epoch - e[k]) / (e[k + 1] - e[k])
+        b = self._interpolator(self.times[k + 1], method).velocity_scalar(lat, lon, depth)
+        return (1 - w) * a[0] + w * b[0], (1 - w) * a[1] + w * b[1]
+
+    def _interpolator(self, time: str, method: str) -> Interpolator:
+        # Held for the whole run: a run sees the database as it was when it started.
+        key = (time, method)
+        found = self._held.get(key)
+        if found is None:
+            found = self._held[key] = self._cache.get(self.db.snapshot(time), method)
+        return found
+
+
+def iso_from_epoch(epoch: float) -> str:
+    import datetime as _dt
+    return iso(_dt.datetime.fromtimestamp(epoch, _dt.timezone.utc))

@@ -16,6 +16,7 @@ Axes are ENU (x east, y north, z up; depth = -z, REP-103).
 from __future__ import annotations
 
 import functools
+import math
 
 import numpy as np
 
@@ -60,6 +61,8 @@ def offset_to_geographic(lat0: float, lon0: float, east, north, geodesy: str = "
     Scalars or arrays. Longitudes are wrapped into [-180, 180). A result at or beyond a pole is
     a :class:`GeodesyError`.
     """
+    if geodesy == "spherical" and type(east) is float and type(north) is float:
+        return _spherical_scalar(lat0, lon0, east, north)
     _check_model(geodesy)
     _check_origin(lat0, lon0)
     e = np.asarray(east, dtype=np.float64)
@@ -84,6 +87,23 @@ def offset_to_geographic(lat0: float, lon0: float, east, north, geodesy: str = "
     if lat.ndim == 0:
         return float(lat), float(lon)
     return lat, lon
+
+
+def _spherical_scalar(lat0: float, lon0: float, east: float, north: float):
+    """Equation 3 for one point in plain Python (the hot path of poses and floats)."""
+    if not (math.isfinite(lat0) and math.isfinite(lon0) and math.isfinite(east)
+            and math.isfinite(north)):
+        raise GeodesyError(f"origin ({lat0}, {lon0}) and offsets ({east}, {north}) must be "
+                           "finite numbers")
+    if abs(lat0) > MAX_ABS_LAT:
+        raise GeodesyError(f"origin latitude {lat0} is at a pole (|lat| must be < "
+                           f"{MAX_ABS_LAT}): east offsets are undefined there")
+    lat = lat0 + 180.0 * north / (math.pi * R_PAPER)
+    if abs(lat) > MAX_ABS_LAT:
+        raise GeodesyError(f"a north offset of {abs(north):.0f} m from latitude {lat0} reaches "
+                           "a pole")
+    lon = lon0 + 180.0 * east / (math.pi * R_PAPER * math.cos(math.radians(lat)))
+    return lat, (lon + 180.0) % 360.0 - 180.0
 
 
 def geographic_to_offset(lat0: float, lon0: float, lat, lon, geodesy: str = "spherical"):

@@ -1,0 +1,272 @@
+"""The figures of the report (matplotlib, PNG): each with a title, axes with units, a colour
+bar or legend, and the data attribution where real data are shown."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+
+from .interpolation import METHODS, Interpolator
+from .validation import direction_deg
+
+FIGSIZE = (12, 7)   # inches at DPI: every figure is 1200 x 700 pixels
+DPI = 100
+COLORS = {"data": "black", "nearest": "tab:gray", "trilinear": "tab:blue",
+          "newton": "tab:orange", "spline": "tab:green", "pchip": "tab:red"}
+ATTRIBUTIONS = (
+    (("cmems", "glorys", "copernicus", "mercator"),
+     "Generated using E.U. Copernicus Marine Service Information"),
+    (("gfdl", "gt4d", "mom"),
+     "NOAA/GFDL model output distributed with the PMEL Ferret benchmarks (public domain)"),
+    (("hycom",), "HYCOM consortium data, approved for public release; distribution unlimited"),
+)
+
+
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def attribution_for(db) -> str:
+    """The attribution line the shown data require (from the catalog)."""
+    rows = db.connection.execute("SELECT name, attributes, synthetic FROM source_file").fetchall()
+    lines = []
+    for name, attrs, synthetic in rows:
+        if synthetic:
+            text = "SYNTHETIC data: the ocean_current default dataset (not observations)"
+        else:
+            blob = (name + attrs).lower()
+            text = next((t for keys, t in ATTRIBUTIONS if any(k in blob for k in keys)),
+                        f"Data: {name}")
+        if text not in lines:
+            lines.append(text)
+    return "; ".join(lines)
+
+
+def _finish(fig, path: str, attribution: str) -> str:
+    if attribution:
+        fig.text(0.01, 0.005, attribution, fontsize=8, color="dimgray", ha="left", va="bottom")
+    fig.savefig(path, dpi=DPI)
+    import matplotlib.pyplot as plt
+    plt.close(fig)
+    return path
+
+
+def default_point(snap) -> tuple[float, float]:
+    """A deep column (at least 80 % of the most valid levels) with the strongest surface
+    current, half a cell off its node where the neighbours are as deep: a point where the
+    methods have something to show."""
+    depth_count = np.isfinite(snap.u).sum(axis=0)
+    deep = depth_count >= max(1, int(0.8 * depth_count.max()))
+    top = np.where(np.isfinite(snap.u[0]), np.hypot(snap.u[0], snap.v[0]), -1.0)
+    top = np.where(deep, top, -1.0)
+    j, i = np.unravel_index(int(np.argmax(top)), top.shape)
+    lat, lon = float(snap.lat[j]), float(snap.lon[i])
+    if j + 1 < snap.lat.size and deep[j + 1, i]:
+        lat += 0.5 * float(snap.lat[j + 1] - snap.lat[j])
+    if i + 1 < snap.lon.size and deep[j, i + 1]:
+        lon += 0.5 * float(snap.lon[i + 1] - snap.lon[i])
+    return lat, lon
+
+
+def profile_figure(snap, lat: float, lon: float, path: str, attribution: str,
+                   max_depth: float = 4000.0) -> str:
+    """Speed and direction over 0..max_depth at one point: the nearest data column and the
+    five methods over it (the paper's Figures 12-13)."""
+    plt = _plt()
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=FIGSIZE, sharey=True)
+    zmax = min(max_depth, float(snap.depth[-1]))
+    z = np.linspace(0.0, zmax, 800)
+    for m in METHODS:
+        it = Interpolator(snap, m)
+        u, v = it.velocity(np.full(z.size, lat), np.full(z.size, lon), z)
+        a1.plot(np.hypot(u, v), z, color=COLORS[m], lw=1.3, label=m)
+        a2.plot(direction_deg(u, v), z, color=COLORS[m], lw=1.0, label=m)
+    i = int(np.argmin(np.abs(snap.lon - lon)))
+    j = int(np.argmin(np.abs(snap.lat - lat)))
+    cu, cv = snap.u[:, j, i], snap.v[:, j, i]
+    ok = np.isfinite(cu) & (snap.depth <= zmax)
+    a1.plot(np.hypot(cu, cv)[ok], snap.depth[ok], "o", color="black", ms=4,
+            label=f"data, nearest column ({snap.lat[j]:.2f} N, {snap.lon[i]:.2f} E)")
+    a2.plot(direction_deg(cu, cv)[ok], snap.depth[ok], "o", color="black", ms=4, label="data")
+    a1.set_xlabel("current speed (m/s)")
+    a2.set_xlabel("direction the current flows to (degrees clockwise from north)")
+    a1.set_ylabel("depth (m)")
+    a1.invert_yaxis()
+    a2.set_xlim(0, 360)
+    for a in (a1, a2):
+        a.grid(True, alpha=0.3)
+    a1.legend(fontsize=8, loc="lower right")
+    fig.suptitle(f"Vertical profile at {lat:.3f} N, {lon:.3f} E, {snap.time}: data and the "
+                 "five interpolation methods")
+    fig.tight_layout(rect=(0, 0.03, 1, 0.96))
+    return _finish(fig, path, attribution)
+
+
+def quiver_figure(snap, depth_index: int, lat: float, lon: float, path: str, attribution: str,
+                  half_width: float | None = None, method: str = "spline") -> str:
+    """One depth before interpolation (the grid) and after it at 0.1 and 0.05 deg, with the land
+    mask (the paper's Figures 14-18, 21-22). The interpolated panels zoom on a window."""
+    plt = _plt()
+    depth = float(snap.depth[depth_index])
+    fig, axes = plt.subplots(1, 3, figsize=FIGSIZE)
+    it = Interpolator(snap, method)
+    dlon = float(np.median(np.diff(snap.lon))) if snap.lon.size > 1 else 1.0
+    hw = half_width or max(4 * dlon, 0.5)
+    lon0, lon1 = max(lon - hw, snap.lon[0]), min(lon + hw, snap.lon[-1])
+    lat0, lat1 = max(lat - hw, snap.lat[0]), min(lat + hw, snap.lat[-1])
+    valid = np.isfinite(snap.u[depth_index])
+    speed_max = float(np.nanmax(np.hypot(snap.u[depth_index], snap.v[depth_index])) or 1.0)
+    for ax, res in zip(axes, (None, 0.1, 0.05)):
+        ax.pcolormesh(snap.lon, snap.lat, np.where(valid, np.nan, 1.0), cmap="Greys", vmin=0,
+                      vmax=1.6, shading="nearest")
+        if res is None:
+            lo, la = np.meshgrid(snap.lon, snap.lat)
+            u, v = snap.u[depth_index], snap.v[depth_index]
+            step = max(1, int(max(snap.lon.size, snap.lat.size) / 45))
+            lo, la, u, v = lo[::step, ::step], la[::step, ::step], u[::step, ::step], \
+                v[::step, ::step]
+            spacing = dlon * step
+            title = f"data grid ({dlon:.3g} deg)" + (f", one arrow in {step}" if step > 1
+                                                     else "")
+            ax.add_patch(plt.Rectangle((lon0, lat0), lon1 - lon0, lat1 - lat0, fill=False,
+                                       ec="tab:red", lw=1))
+        else:
+            gl = np.arange(lon0, lon1 + 1e-9, res)
+            ga = np.arange(lat0, lat1 + 1e-9, res)
+            lo, la = np.meshgrid(gl, ga)
+            u, v = it.velocity(la.ravel(), lo.ravel(), np.full(lo.size, depth))
+            u, v = u.reshape(lo.shape), v.reshape(lo.shape)
+            step = max(1, int(max(gl.size, ga.size) / 45))
+            lo, la, u, v = lo[::step, ::step], la[::step, ::step], u[::step, ::step], \
+                v[::step, ::step]
+            spacing = res * step
+            title = f"{method} at {res} deg" + (f" (one arrow in {step})" if step > 1 else "")
+            ax.set_xlim(lon0, lon1)
+            ax.set_ylim(lat0, lat1)
+        local = float(np.nanmax(np.hypot(u, v))) if np.isfinite(u).any() else 1.0
+        # The longest arrow of a panel spans about one arrow spacing.
+        q = ax.quiver(lo, la, u, v, np.hypot(u, v), cmap="viridis", clim=(0, speed_max),
+                      angles="uv", scale_units="xy", scale=max(local, 1e-6) / spacing,
+                      width=0.004)
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel("longitude (degrees east)")
+        ax.set_ylabel("latitude (degrees north)")
+        ax.set_aspect(1.0 / max(np.cos(np.radians(lat)), 0.2), adjustable="datalim")
+    fig.colorbar(q, ax=axes, orientation="horizontal", fraction=0.05, pad=0.12,
+                 label="current speed (m/s), arrows scaled per panel; grey: land or below "
+                       "the seabed")
+    fig.suptitle(f"Currents at {depth:g} m, {snap.time}: before and after interpolation")
+    return _finish(fig, path, attribution)
+
+
+def holdout_maps(result: dict, path: str, attribution: str, method: str = "spline",
+                 kind: str = "horizontal") -> str:
+    """Where the hold-out errors are (the honest form of Figures 19-20, 23-24): absolute speed
+    and direction errors of the dropped nodes, at the shallowest level."""
+    plt = _plt()
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=FIGSIZE)
+    cols = result["points"].get((method, kind))
+    if cols is None or cols[0].size == 0:
+        for a in (a1, a2):
+            a.text(0.5, 0.5, f"no {kind} hold-out on this grid", ha="center",
+                   transform=a.transAxes)
+    else:
+        lon, lat, depth, pu, pv, tu, tv = cols
+        top = depth == depth.min()
+        es = np.abs(np.hypot(pu, pv) - np.hypot(tu, tv))[top]
+        ed = np.abs((direction_deg(pu, pv) - direction_deg(tu, tv) + 180) % 360 - 180)[top]
+        for a, e, label, cmap in ((a1, es, "absolute speed error (m/s)", "magma_r"),
+                                  (a2, ed, "absolute direction error (degrees)", "cividis_r")):
+            sc = a.scatter(lon[top], lat[top], c=e, s=8, cmap=cmap)
+            fig.colorbar(sc, ax=a, label=label)
+            a.set_xlabel("longitude (degrees east)")
+            a.set_ylabel("latitude (degrees north)")
+        a1.set_title(f"speed: RMSE {np.sqrt(np.mean(es ** 2)):.4f} m/s over {es.size} nodes")
+        a2.set_title(f"direction: median {np.median(ed):.1f} deg")
+        depth0 = float(depth.min())
+        fig.suptitle(f"{kind.capitalize()} hold-out, {method}: every other node dropped and "
+                     f"predicted, at {depth0:g} m ({result['time']})")
+    fig.tight_layout(rect=(0, 0.03, 1, 0.95))
+    return _finish(fig, path, attribution)
+
+
+def timing_figure(bench: dict, path: str) -> str:
+    """Query time of each method (the paper's Figures 25-26), with scipy and the paper's way."""
+    plt = _plt()
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=FIGSIZE)
+    names = list(bench["methods"])
+    single = [bench["methods"][m]["single_median_us"] for m in names]
+    labels = names + ["scipy RGI linear", "paper's way\n(SQL + fit)", "paper\n(reported)"]
+    values = single + [bench["scipy_rgi"]["linear"]["single_us"],
+                       bench["paper_baseline"]["median_ms"] * 1e3,
+                       bench["paper_baseline"]["paper_reported_ms"] * 1e3]
+    colors = [COLORS[m] for m in names] + ["tab:purple", "tab:brown", "black"]
+    a1.bar(range(len(values)), values, color=colors)
+    a1.set_yscale("log")
+    a1.set_xticks(range(len(values)), labels, rotation=30, ha="right", fontsize=8)
+    a1.set_ylabel("single-point query time (microseconds, log scale)")
+    a1.set_title("One point, hot snapshot (median)")
+    thr = [bench["methods"][m]["batch_points_per_s"] for m in names]
+    labels2 = names + ["scipy RGI linear", "scipy RGI cubic"]
+    thr += [bench["scipy_rgi"]["linear"]["points_per_s"],
+            bench["scipy_rgi"]["cubic"]["points_per_s"]]
+    a2.bar(range(len(thr)), thr, color=[COLORS[m] for m in names] + ["tab:purple", "violet"])
+    a2.set_yscale("log")
+    a2.set_xticks(range(len(thr)), labels2, rotation=30, ha="right", fontsize=8)
+    a2.set_ylabel("batch throughput (points per second, log scale)")
+    a2.set_title("Batch of random ocean points, one core")
+    m = bench["machine"]
+    fig.suptitle(f"Query cost per method ({m['cpu']}, {m['cores']} cores)")
+    fig.tight_layout(rect=(0, 0.03, 1, 0.95))
+    return _finish(fig, path, "")
+
+
+def float_plots(trajectories: dict, out: str, attribution: str) -> list[str]:
+    """The float trajectories (the paper's Figure 27): 3-D and plan view, one line per method."""
+    plt = _plt()
+    paths = []
+    fig = plt.figure(figsize=FIGSIZE)
+    ax = fig.add_subplot(111, projection="3d")
+    for m, t in trajectories.items():
+        r = np.array([row[:6] for row in t.rows], dtype=float)
+        if r.size:
+            ax.plot(r[:, 2], r[:, 1], -r[:, 5], color=COLORS.get(m, None), lw=1.2, label=m)
+    ax.ticklabel_format(useOffset=False)
+    ax.set_xlabel("longitude (degrees east)", labelpad=12)
+    ax.set_ylabel("latitude (degrees north)", labelpad=12)
+    ax.set_zlabel("elevation (m, 0 = surface)")
+    ax.legend(fontsize=8)
+    ax.set_title("Profiling-float trajectories, one per interpolation method")
+    paths.append(_finish(fig, os.path.join(out, "float_3d.png"), attribution))
+    fig, ax = plt.subplots(figsize=FIGSIZE)
+    for m, t in trajectories.items():
+        r = np.array([row[:6] for row in t.rows], dtype=float)
+        if r.size:
+            ax.plot(r[:, 3] / 1e3, r[:, 4] / 1e3, color=COLORS.get(m, None), lw=1.2, label=m)
+            ends = np.array([[c[2], c[3]] for c in t.cycle_ends])
+            if ends.size:
+                from .geodesy import geographic_to_offset
+                lat0, lon0 = r[0, 1], r[0, 2]
+                e, n = geographic_to_offset(lat0, lon0, ends[:, 0], ends[:, 1])
+                ax.plot(np.atleast_1d(e) / 1e3, np.atleast_1d(n) / 1e3, "o",
+                        color=COLORS.get(m, None), ms=4)
+    ax.plot([0], [0], "k*", ms=12, label="deployment point")
+    ax.set_xlabel("east of the deployment point (km)")
+    ax.set_ylabel("north of the deployment point (km)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("Float trajectories in plan view (dots: surfacing at the end of each cycle)")
+    paths.append(_finish(fig, os.path.join(out, "float_plan.png"), attribution))
+    return paths
+
+
+def save_json(obj, path: str) -> str:
+    with open(path, "w") as fh:
+        json.dump(obj, fh, indent=2, default=float)
+    return path

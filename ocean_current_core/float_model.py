@@ -1,0 +1,364 @@
+"""A profiling float (the paper's Section 3.4, Table 6), moving with the modelled current.
+
+Vertical motion: buoyancy, gravity and quadratic drag, ``z`` positive down, ``w = dz/dt``::
+
+    m dw/dt = m g - rho(z) V(z, oil) g - 1/2 rho(z) Cd A w |w|
+
+with the hull volume ``V`` and the water density ``rho`` linear in depth between the table's
+values at 0 m and 100 m (and extrapolated linearly beyond), ``Cd`` 0.77 diving and 0.46 rising,
+no added mass (as in the paper). The oil bladder moves the table's 100 mL: in to dive, out to
+rise. The cycle is an explicit state machine: DESCENT (oil in) -> DRIFT at the dive depth (held:
+the pump trims the bladder to neutral) -> ASCENT (oil out) -> SURFACE -> DESCENT ... The
+integrator is classical RK4 with a fixed step; a step that would cross the target depth is
+shortened to land on it exactly, so the float never overshoots.
+
+Horizontal motion: the float moves with the water, ``d(east, north)/dt = (u, v)`` of the model at
+its position, depth and time (RK4 as well), its geographic position kept with the project's
+geodesy (offsets from the deployment point).
+
+Table 6 checked against itself. As printed, the float (54.7 kg) is heavier than the water it
+displaces at the surface (1025.32 x 0.052884 = 54.223 kg) and at 100 m even with the oil out
+(1026.66 x (0.052734 + 0.0001) = 54.243 kg): taken literally it can never rise. Every other value
+is consistent with a working float, so we keep them and re-ballast the float, as a float engineer
+would, to the middle of the only mass window in which it both sinks at the surface with the oil
+in and rises from the dive depth with the oil out: 54.223 .. 54.243 kg -> 54.233 kg
+(``ballast="auto"``; give ``mass_kg`` and ``ballast="as_given"`` to take a mass literally).
+"""
+
+from __future__ import annotations
+
+import csv
+import enum
+import math
+import os
+from dataclasses import asdict, dataclass, field, fields, replace
+
+from .errors import ConfigError, OceanCurrentError
+from .geodesy import geographic_to_offset, great_circle_distance, offset_to_geographic
+
+G = 9.81  # m s-2
+
+
+@dataclass(frozen=True)
+class FloatParameters:
+    """Table 6 of the paper (SI units), plus the mission's timing."""
+
+    mass_kg: float = 54.7
+    volume_surface_m3: float = 0.052884
+    volume_100m_m3: float = 0.052734
+    density_surface_kg_m3: float = 1025.32
+    density_100m_kg_m3: float = 1026.66
+    area_m2: float = 0.77
+    drag_dive: float = 0.77
+    drag_rise: float = 0.46
+    dive_depth_m: float = 100.0
+    oil_volume_m3: float = 100e-6
+    drift_s: float = 7200.0          # time held at the dive depth (not in Table 6)
+    surface_s: float = 900.0         # time at the surface between dives (not in Table 6)
+    ballast: str = "auto"            # "auto": re-ballast (see the module docstring); "as_given"
+
+    def volume(self, z: float, oil_out: float) -> float:
+        """Displaced volume (m3) at depth z (m) with ``oil_out`` (0..1) of the bladder out."""
+        return self.volume_surface_m3 + (self.volume_100m_m3 - self.volume_surface_m3) * z / 100.0 \
+            + oil_out * self.oil_volume_m3
+
+    def density(self, z: float) -> float:
+        return self.density_surface_kg_m3 + (self.density_100m_kg_m3 -
+                                             self.density_surface_kg_m3) * z / 100.0
+
+    def mass_window(self) -> tuple[float, float]:
+        """(lowest, highest) mass that sinks at the surface with the oil in and rises from the
+        dive depth with the oil out."""
+        return (self.density(0.0) * self.volume(0.0, 0.0),
+                self.density(self.dive_depth_m) * self.volume(self.dive_depth_m, 1.0))
+
+    def effective_mass(self) -> float:
+        if self.ballast == "as_given":
+            return self.mass_kg
+        lo, hi = self.mass_window()
+        if lo < self.mass_kg < hi:
+            return self.mass_kg
+        return 0.5 * (lo + hi)
+
+    def check(self) -> list[str]:
+        """What is inconsistent in the parameters, in words ([] when consistent)."""
+        notes = []
+        lo, hi = self.mass_window()
+        if not lo < self.mass_kg < hi:
+            notes.append(f"mass {self.mass_kg} kg is outside the window {lo:.3f} .. {hi:.3f} kg "
+                         "in which the float sinks at the surface with the oil in and rises from "
+                         f"{self.dive_depth_m:g} m with the oil out")
+        if lo >= hi:
+            notes.append("no mass makes this float work: the bladder is too small for the "
+                         "hull's compression and the density change")
+        return notes
+
+
+def load_parameters(path: str | None) -> FloatParameters:
+    """Defaults, overridden by the keys of a YAML file (any FloatParameters field)."""
+    p = FloatParameters()
+    if not path:
+        return p
+    import yaml
+    try:
+        with open(path) as fh:
+            data = yaml.safe_load(fh) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise ConfigError(f"{path}: cannot read the float parameters ({exc})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping of float parameters")
+    known = {f.name: f.type for f in fields(FloatParameters)}
+    unknown = sorted(set(data) - set(known))
+    if unknown:
+        raise ConfigError(f"{path}: unknown float parameter(s) {', '.join(unknown)} "
+                          f"(known: {', '.join(known)})")
+    try:
+        values = {k: (str(v) if k == "ballast" else float(v)) for k, v in data.items()}
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{path}: a float parameter is not a number ({exc})") from None
+    p = replace(p, **values)
+    if p.ballast not in ("auto", "as_given"):
+        raise ConfigError(f"{path}: ballast {p.ballast!r} must be 'auto' or 'as_given'")
+    for name in ("volume_surface_m3", "volume_100m_m3", "density_surface_kg_m3",
+                 "density_100m_kg_m3", "area_m2", "drag_dive", "drag_rise", "dive_depth_m",
+                 "mass_kg"):
+        if getattr(p, name) <= 0:
+            raise ConfigError(f"{path}: {name} must be positive (got {getattr(p, name)})")
+    return p
+
+
+class Phase(enum.Enum):
+    DESCENT = "descent"
+    DRIFT = "drift"
+    ASCENT = "ascent"
+    SURFACE = "surface"
+
+
+NEXT = {Phase.DESCENT: Phase.DRIFT, Phase.DRIFT: Phase.ASCENT, Phase.ASCENT: Phase.SURFACE,
+        Phase.SURFACE: Phase.DESCENT}
+
+
+def vertical_acceleration(p: FloatParameters, mass: float, z: float, w: float,
+                          oil_out: float, drag: float) -> float:
+    """dw/dt (m s-2, positive down) of the float at depth z moving at w."""
+    rho = p.density(max(z, 0.0))
+    buoyancy = rho * p.volume(max(z, 0.0), oil_out) * G
+    return (mass * G - buoyancy - 0.5 * rho * drag * p.area_m2 * w * abs(w)) / mass
+
+
+def terminal_velocity(p: FloatParameters, mass: float, z: float, oil_out: float,
+                      drag: float) -> float:
+    """The analytic balance of buoyancy and drag at depth z (m/s, positive down)."""
+    rho = p.density(z)
+    net = (mass - rho * p.volume(z, oil_out)) * G
+    return math.copysign(math.sqrt(2 * abs(net) / (rho * drag * p.area_m2)), net)
+
+
+def neutral_depth(p: FloatParameters, mass: float, oil_out: float) -> float | None:
+    """Depth (m) where rho(z) V(z) = mass (linear model, may be beyond 100 m), or None."""
+    # rho(z) V(z) is quadratic in z: (r0 + r1 z)(v0 + v1 z) = mass
+    r0, r1 = p.density_surface_kg_m3, (p.density_100m_kg_m3 - p.density_surface_kg_m3) / 100.0
+    v0 = p.volume_surface_m3 + oil_out * p.oil_volume_m3
+    v1 = (p.volume_100m_m3 - p.volume_surface_m3) / 100.0
+    a, b, c = r1 * v1, r0 * v1 + r1 * v0, r0 * v0 - mass
+    if abs(a) < 1e-18:
+        return -c / b if b else None
+    disc = b * b - 4 * a * c
+    if disc < 0:
+        return None
+    roots = sorted(((-b - math.sqrt(disc)) / (2 * a), (-b + math.sqrt(disc)) / (2 * a)))
+    pos = [r for r in roots if r >= 0]
+    return pos[0] if pos else None
+
+
+def rk4_vertical(p, mass, z, w, oil_out, drag, dt):
+    """One RK4 step of (z, w)."""
+    def f(zz, ww):
+        return ww, vertical_acceleration(p, mass, zz, ww, oil_out, drag)
+    k1 = f(z, w)
+    k2 = f(z + 0.5 * dt * k1[0], w + 0.5 * dt * k1[1])
+    k3 = f(z + 0.5 * dt * k2[0], w + 0.5 * dt * k2[1])
+    k4 = f(z + dt * k3[0], w + dt * k3[1])
+    return (z + dt / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0]),
+            w + dt / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1]))
+
+
+@dataclass
+class FloatState:
+    t: float            # s since the start
+    east: float         # m from the deployment point
+    north: float
+    z: float            # m, positive down
+    w: float            # m/s, positive down
+    phase: Phase
+    cycle: int
+    phase_t: float = 0.0
+
+
+@dataclass
+class Trajectory:
+    method: str
+    rows: list = field(default_factory=list)  # (t, lat, lon, east, north, depth, u, v, phase)
+    cycle_ends: list = field(default_factory=list)  # (cycle, t, lat, lon)
+    stopped: str = ""
+
+    def write_csv(self, path: str, start_epoch: float) -> None:
+        from .field import iso_from_epoch
+        with open(path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["time", "t_s", "lat", "lon", "east_m", "north_m", "depth_m", "u_m_s",
+                        "v_m_s", "phase"])
+            for r in self.rows:
+                w.writerow([iso_from_epoch(start_epoch + r[0]), f"{r[0]:.1f}",
+                            f"{r[1]:.7f}", f"{r[2]:.7f}", f"{r[3]:.3f}", f"{r[4]:.3f}",
+                            f"{r[5]:.3f}", f"{r[6]:.6f}", f"{r[7]:.6f}", r[8]])
+
+
+def simulate(current, params: FloatParameters, origin: tuple[float, float], start_epoch: float,
+             cycles: int, method: str, dt: float = 2.0, geodesy: str = "spherical",
+             record_every: float = 60.0, progress=None) -> Trajectory:
+    """Run ``cycles`` dive cycles from the surface at ``origin``. ``current.velocity(lat, lon,
+    depth, epoch, method)`` gives (u, v); ``current=None`` is still water."""
+    mass = params.effective_mass()
+    s = FloatState(0.0, 0.0, 0.0, 0.0, 0.0, Phase.DESCENT, 1)
+    traj = Trajectory(method)
+    next_record = 0.0
+    lat0, lon0 = origin
+
+    def uv(east, north, z, t):
+        if current is None:
+            return 0.0, 0.0
+        lat, lon = offset_to_geographic(lat0, lon0, east, north, geodesy)
+        return current.velocity(lat, lon, max(z, 0.0), start_epoch + t, method)
+
+    u, v = uv(0.0, 0.0, 0.0, 0.0) if current is not None else (0.0, 0.0)
+    max_steps = int(cycles * (params.drift_s + params.surface_s + 4 * 3600) / dt) + 10
+    for _ in range(max_steps):
+        if s.t >= next_record - 1e-9:
+            lat, lon = offset_to_geographic(lat0, lon0, s.east, s.north, geodesy)
+            traj.rows.append((s.t, lat, lon, s.east, s.north, s.z, u, v, s.phase.value))
+            next_record = s.t + record_every
+        step = dt
+        # Vertical: the phase machine.
+        if s.phase in (Phase.DESCENT, Phase.ASCENT):
+            oil, drag = (0.0, params.drag_dive) if s.phase is Phase.DESCENT else \
+                (1.0, params.drag_rise)
+            target = params.dive_depth_m if s.phase is Phase.DESCENT else 0.0
+            z1, w1 = rk4_vertical(params, mass, s.z, s.w, oil, drag, step)
+            crossed = (z1 >= target) if s.phase is Phase.DESCENT else (z1 <= target)
+            if crossed:
+                # Shorten the step to land on the target (linear in the step; bisect for
+                # exactness), never beyond it.
+                lo_dt, hi_dt = 0.0, step
+                for _ in range(40):
+                    mid = 0.5 * (lo_dt + hi_dt)
+                    zm, _ = rk4_vertical(params, mass, s.z, s.w, oil, drag, mid)
+                    if (zm >= target) if s.phase is Phase.DESCENT else (zm <= target):
+                        hi_dt = mid
+                    else:
+                        lo_dt = mid
+                step = hi_dt
+                z1, w1 = target, 0.0
+            z_new, w_new = z1, w1
+        else:
+            crossed = False
+            limit = params.drift_s if s.phase is Phase.DRIFT else params.surface_s
+            step = min(step, max(limit - s.phase_t, 0.0)) or step
+            z_new, w_new = s.z, 0.0
+            crossed = s.phase_t + step >= limit - 1e-9
+        # Horizontal: RK4 with the current at the float's depth along the step.
+        try:
+            zm = 0.5 * (s.z + z_new)
+            k1 = uv(s.east, s.north, s.z, s.t)
+            k2 = uv(s.east + 0.5 * step * k1[0], s.north + 0.5 * step * k1[1], zm,
+                    s.t + 0.5 * step)
+            k3 = uv(s.east + 0.5 * step * k2[0], s.north + 0.5 * step * k2[1], zm,
+                    s.t + 0.5 * step)
+            k4 = uv(s.east + step * k3[0], s.north + step * k3[1], z_new, s.t + step)
+        except OceanCurrentError as exc:
+            traj.stopped = f"stopped at t = {s.t:.0f} s: {exc}"
+            break
+        s.east += step / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+        s.north += step / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+        u, v = k4
+        s.t += step
+        s.phase_t += step
+        s.z, s.w = z_new, w_new
+        if crossed:
+            if s.phase is Phase.SURFACE:
+                lat, lon = offset_to_geographic(lat0, lon0, s.east, s.north, geodesy)
+                traj.cycle_ends.append((s.cycle, s.t, lat, lon))
+                if progress:
+                    progress(f"{method}: cycle {s.cycle}/{cycles} done at t = {s.t / 3600:.2f} h")
+                if s.cycle >= cycles:
+                    lat, lon = offset_to_geographic(lat0, lon0, s.east, s.north, geodesy)
+                    traj.rows.append((s.t, lat, lon, s.east, s.north, s.z, u, v, "end"))
+                    break
+                s.cycle += 1
+            s.phase = NEXT[s.phase]
+            s.phase_t = 0.0
+    else:
+        traj.stopped = traj.stopped or "stopped: step limit reached"
+    return traj
+
+
+def pairwise_separation(trajectories: dict[str, Trajectory]) -> list[dict]:
+    """Distance (m) between every two methods' floats at the end of each cycle."""
+    names = list(trajectories)
+    out = []
+    for a in range(len(names)):
+        for b in range(a + 1, len(names)):
+            ta, tb = trajectories[names[a]], trajectories[names[b]]
+            for (ca, _, la, lo), (cb, _, lb, lob) in zip(ta.cycle_ends, tb.cycle_ends):
+                out.append({"a": names[a], "b": names[b], "cycle": ca,
+                            "separation_m": great_circle_distance(la, lo, lb, lob)})
+    return out
+
+
+def run_float(db, time: str | None, origin, cycles: int, methods, out: str,
+              params: FloatParameters, dt: float = 2.0, time_interpolation: str = "linear",
+              geodesy: str = "spherical", progress=None) -> dict:
+    """The ``ocean-current float`` job: one trajectory per method, CSVs, plots, separations."""
+    import json
+
+    from .field import TimeVaryingCurrent
+    from .timeutil import classify, epoch_seconds, iso, parse_iso
+
+    os.makedirs(out, exist_ok=True)
+    if time_interpolation != "none" and time and classify(time)[0] == "instant":
+        start = iso(parse_iso(time))  # any instant between the snapshots
+    else:
+        start = db.resolve_time(time)
+    current = TimeVaryingCurrent(db, time_interpolation, start)
+    start_epoch = epoch_seconds(start)
+    trajectories = {}
+    for m in methods:
+        traj = simulate(current, params, origin, start_epoch, cycles, m, dt=dt, geodesy=geodesy,
+                        progress=progress)
+        traj.write_csv(os.path.join(out, f"float_{m}.csv"), start_epoch)
+        trajectories[m] = traj
+    seps = pairwise_separation(trajectories)
+    summary = {
+        "start": start, "origin": list(origin), "cycles": cycles, "dt_s": dt,
+        "time_interpolation": time_interpolation,
+        "parameters": asdict(params), "effective_mass_kg": params.effective_mass(),
+        "mass_window_kg": list(params.mass_window()), "parameter_notes": params.check(),
+        "methods": {m: {"cycle_ends": t.cycle_ends, "stopped": t.stopped,
+                        "points": len(t.rows)} for m, t in trajectories.items()},
+        "separations": seps,
+    }
+    with open(os.path.join(out, "float_summary.json"), "w") as fh:
+        json.dump(summary, fh, indent=2)
+    from .figures import float_plots
+    summary["figures"] = float_plots(trajectories, out, attribution=_attribution(db))
+    return summary
+
+
+def _attribution(db) -> str:
+    from .figures import attribution_for
+    return attribution_for(db)
+
+
+__all__ = ["FloatParameters", "Phase", "Trajectory", "load_parameters", "neutral_depth",
+           "pairwise_separation", "run_float", "simulate", "terminal_velocity",
+           "geographic_to_offset"]

@@ -1,0 +1,125 @@
+"""``ocean-current report``: every figure, the validation table and the timing table of one
+database and time, in one folder with an ``index.html`` that shows them with captions."""
+
+from __future__ import annotations
+
+import html
+import json
+import os
+import time as _time
+
+from . import figures
+from .bench import run as run_bench
+from .float_model import FloatParameters, run_float
+from .interpolation import METHODS
+from .validation import public, validate_snapshot
+
+
+def _table(headers, rows) -> str:
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in headers)
+    body = "".join("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in r) + "</tr>"
+                   for r in rows)
+    return f"<table><tr>{head}</tr>{body}</table>"
+
+
+def _f(x, p=4):
+    return f"{x:.{p}f}" if isinstance(x, float) else "-"
+
+
+def write_report(db, time: str | None, out: str, point=None, bench_points: int = 200_000,
+                 float_cycles: int = 2, progress=None) -> dict:
+    say = progress or (lambda m: None)
+    os.makedirs(out, exist_ok=True)
+    t_start = _time.perf_counter()
+    snap = db.snapshot(time)
+    attribution = figures.attribution_for(db)
+    lat, lon = point or figures.default_point(snap)
+    made = []
+
+    say("[1/6] vertical profiles")
+    made.append(("profile.png", "Vertical profiles of speed and direction at "
+                 f"{lat:.3f} N, {lon:.3f} E: the data of the nearest column (dots) and the five "
+                 "methods over them (the paper's Figures 12-13). Above the shallowest level "
+                 "each method holds that level's value; below the seabed nothing is drawn.",
+                 figures.profile_figure(snap, lat, lon, os.path.join(out, "profile.png"),
+                                        attribution)))
+    say("[2/6] quiver maps before and after interpolation")
+    made.append(("quiver.png", f"Currents at {snap.depth[0]:g} m: the data grid (left, the red "
+                 "box is the zoom window) and the spline field resampled at 0.1 and 0.05 deg "
+                 "(the paper's Figures 14-18, 21-22); grey is land or below the seabed.",
+                 figures.quiver_figure(snap, 0, lat, lon, os.path.join(out, "quiver.png"),
+                                       attribution)))
+    say("[3/6] validation (node reproduction, hold-out)")
+    val = validate_snapshot(snap, METHODS)
+    with open(os.path.join(out, "validation.json"), "w") as fh:
+        json.dump(public(val), fh, indent=2)
+    made.append(("holdout.png", "Where the horizontal hold-out errors are: every other "
+                 "longitude/latitude node dropped and predicted by the spline method from the "
+                 "rest, at the shallowest level (the honest form of the paper's Figures 19-20, "
+                 "23-24).",
+                 figures.holdout_maps(val, os.path.join(out, "holdout.png"), attribution)))
+    say(f"[4/6] benchmark ({bench_points} points)")
+    bench = run_bench(db, snap.time, bench_points)
+    with open(os.path.join(out, "bench.json"), "w") as fh:
+        json.dump(bench, fh, indent=2)
+    made.append(("timing.png", "Query cost of each method on this snapshot (the paper's Figures "
+                 "25-26): one point (median, log scale) with scipy's RegularGridInterpolator, the "
+                 "paper's way re-implemented (SQL range retrieval + a spline fit per query) and "
+                 "the 22 ms the paper reports; and batch throughput.",
+                 figures.timing_figure(bench, os.path.join(out, "timing.png"))))
+    say(f"[5/6] profiling float, {float_cycles} cycles x {len(METHODS)} methods")
+    fl = run_float(db, snap.time, (lat, lon), float_cycles, METHODS, out, FloatParameters(),
+                   time_interpolation="none", progress=say)
+    made.append(("float_3d.png", "Profiling-float trajectories in 3-D, one per method (the "
+                 "paper's Figure 27): descent, drift at the dive depth, ascent, surface.",
+                 os.path.join(out, "float_3d.png")))
+    made.append(("float_plan.png", "The same trajectories in plan view; dots mark the surfacing "
+                 "at the end of each cycle.", os.path.join(out, "float_plan.png")))
+    say("[6/6] index.html")
+    vrows = []
+    for m, e in val["methods"].items():
+        for kind in ("horizontal", "vertical"):
+            h = e[kind]
+            if "skipped" in h:
+                vrows.append([m, f"{e['node_max_error']:.1e}", kind, "skipped", "", "", "", ""])
+                continue
+            vrows.append([m, f"{e['node_max_error']:.1e}", kind, h["n_points"],
+                          _f(h["rmse_u"]), _f(h["rmse_v"]), _f(h["rmse_speed"]),
+                          _f(h["rmse_direction_deg"], 1)])
+    trows = [[m, f"{e['single_median_us']:.1f}", f"{e['single_p99_us']:.1f}",
+              f"{e['batch_points_per_s']:.3g}", f"{e['precompute_ms']:.0f}"]
+             for m, e in bench["methods"].items()]
+    srows = [[s["a"], s["b"], s["cycle"], f"{s['separation_m']:.1f}"] for s in fl["separations"]]
+    figs = "".join(
+        f"<figure><a href='{name}'><img src='{name}' alt='{html.escape(name)}'></a>"
+        f"<figcaption>{html.escape(cap)}</figcaption></figure>" for name, cap, _ in made)
+    page = f"""<!doctype html><html><head><meta charset="utf-8">
+<title>Ocean current report: {html.escape(snap.source)} {snap.time}</title>
+<style>body{{font-family:sans-serif;max-width:1250px;margin:auto}}img{{max-width:100%}}
+table{{border-collapse:collapse;margin:1em 0}}td,th{{border:1px solid #bbb;padding:2px 8px;
+text-align:right}}figcaption{{color:#333;margin-bottom:2em}}</style></head><body>
+<h1>Ocean current report</h1>
+<p>Database <code>{html.escape(db.path)}</code>, snapshot {snap.time} from
+<code>{html.escape(snap.source)}</code>, grid {snap.lon.size} x {snap.lat.size} x
+{snap.depth.size} (lon x lat x depth), point {lat:.3f} N {lon:.3f} E.</p>
+<p><b>Data:</b> {html.escape(attribution)}</p>
+{figs}
+<h2>Validation</h2><p>Node reproduction (max error at every grid node, m/s) and hold-out errors
+(every other node or level dropped and predicted; m/s, direction in degrees over points faster
+than {val['direction_min_speed_m_s']} m/s).</p>
+{_table(["method", "node max", "hold-out", "points", "RMSE u", "RMSE v", "RMSE speed",
+         "RMSE direction"], vrows)}
+<h2>Timing</h2><p>{html.escape(bench['machine']['cpu'])}, {bench['machine']['cores']} cores;
+the paper's way: {bench['paper_baseline']['median_ms']:.2f} ms a query (the paper reports
+{bench['paper_baseline']['paper_reported_ms']} ms).</p>
+{_table(["method", "single median (us)", "single p99 (us)", "batch (points/s)",
+         "precompute (ms)"], trows)}
+<h2>Float: separation between methods at the end of each cycle</h2>
+{_table(["method", "method", "cycle", "separation (m)"], srows)}
+<p>Float mass used: {fl['effective_mass_kg']:.3f} kg ({html.escape('; '.join(fl['parameter_notes'])
+    or 'Table 6 consistent')}).</p>
+</body></html>"""
+    with open(os.path.join(out, "index.html"), "w") as fh:
+        fh.write(page)
+    return {"out": out, "figures": [p for _, _, p in made], "index": os.path.join(out,
+            "index.html"), "seconds": _time.perf_counter() - t_start}

@@ -1,0 +1,59 @@
+"""The report: every figure a valid PNG of the stated size, all linked from index.html; and
+the float command's outputs."""
+
+from __future__ import annotations
+
+import json
+import os
+import struct
+import subprocess
+import sys
+
+from ocean_current_core import CurrentDatabase
+from ocean_current_core.figures import DPI, FIGSIZE
+from ocean_current_core.report import write_report
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def png_size(path) -> tuple[int, int]:
+    with open(path, "rb") as fh:
+        head = fh.read(24)
+    assert head[:8] == b"\x89PNG\r\n\x1a\n", f"{path} is not a PNG"
+    return struct.unpack(">II", head[16:24])
+
+
+def test_report_writes_every_figure_and_links_them(tmp_path, default_db_path):
+    out = tmp_path / "report"
+    with CurrentDatabase(default_db_path) as db:
+        r = write_report(db, "2020-02", str(out), bench_points=5000, float_cycles=1)
+    page = (out / "index.html").read_text()
+    expected = {"profile.png", "quiver.png", "holdout.png", "timing.png", "float_3d.png",
+                "float_plan.png"}
+    assert {os.path.basename(p) for p in r["figures"]} == expected
+    for name in expected:
+        path = out / name
+        assert path.stat().st_size > 10_000, name
+        assert png_size(path) == (FIGSIZE[0] * DPI, FIGSIZE[1] * DPI), name
+        assert f"src='{name}'" in page, name
+    assert "SYNTHETIC" in page and "<h2>Validation</h2>" in page and "spline" in page
+    v = json.loads((out / "validation.json").read_text())
+    assert all(e["node_max_error"] <= 1e-6 for e in v["methods"].values())
+
+
+def test_float_command(tmp_path, default_db_path):
+    out = tmp_path / "float"
+    p = subprocess.run([sys.executable, "-m", "ocean_current_core.cli", "float", "--db",
+                        default_db_path, "--time", "2020-01", "--origin-lat", "29.0",
+                        "--origin-lon", "118.0", "--cycles", "1", "--methods",
+                        "trilinear,spline", "--out", str(out)], capture_output=True, text=True,
+                       cwd=ROOT, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert "trilinear - spline    cycle 1" in p.stdout
+    assert "using 54.233 kg" in p.stdout
+    header = (out / "float_spline.csv").read_text().splitlines()[0]
+    assert header == "time,t_s,lat,lon,east_m,north_m,depth_m,u_m_s,v_m_s,phase"
+    summary = json.loads((out / "float_summary.json").read_text())
+    assert summary["separations"][0]["separation_m"] >= 0
+    for name in ("float_3d.png", "float_plan.png"):
+        assert png_size(out / name) == (1200, 700)
