@@ -42,7 +42,7 @@ METHODS = ("nearest", "trilinear", "newton", "spline", "pchip")
 NEWTON_LINEAR_ABOVE_M = 10.0    # the paper: linear in depth for h < 10 m ...
 NEWTON_LINEAR_BELOW_M = 3500.0  # ... and for h > 3500 m
 _AXIS_TOL = 1e-9                # degrees: how close to a single-node axis a query must be
-_CHUNK = 65536                  # points per vectorised block (keeps gathers in cache)
+_CHUNK = 16384                  # points per vectorised block (keeps gathers in cache)
 
 
 def check_method(method: str) -> str:
