@@ -24,6 +24,7 @@ import rclpy
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
+from std_msgs.msg import String
 
 from ocean_current_msgs.srv import QueryCurrent, QueryCurrentBatch
 
@@ -42,7 +43,7 @@ def run(db: str, stream_seconds: float = 30.0, rate_hz: float = 1000.0) -> dict:
     domain = int(env.get("ROS_DOMAIN_ID", "57"))
     exe = os.path.join(os.path.dirname(sys.executable), "current_node")
     node_proc = subprocess.Popen([exe, "--ros-args", "-p", f"database:={db}", "-p",
-                                  "origin_latitude:=29.0", "-p", "origin_longitude:=117.5"],
+                                  "origin_latitude:=29.0", "-p", "origin_longitude:=119.5"],
                                  env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
@@ -68,7 +69,7 @@ def run(db: str, stream_seconds: float = 30.0, rate_hz: float = 1000.0) -> dict:
 
         rng = np.random.default_rng(0)
         lat = rng.uniform(28.5, 30.0, 2000)
-        lon = rng.uniform(117.5, 120.0, 2000)
+        lon = rng.uniform(119.0, 121.0, 2000)
         dep = rng.uniform(0.0, 500.0, 2000)
         for k in range(50):  # warm-up
             call(cli, QueryCurrent.Request(latitude=lat[k], longitude=lon[k], depth=dep[k]))
@@ -90,6 +91,9 @@ def run(db: str, stream_seconds: float = 30.0, rate_hz: float = 1000.0) -> dict:
                 latencies.append((_now_ns() - sent) / 1e6)
                 received[0] += 1
         node.create_subscription(TwistStamped, "/current_velocity", on_current, 1000)
+        status: list[dict] = []
+        node.create_subscription(String, "/ocean_current/status",
+                                 lambda m: status.append(json.loads(m.data)), 10)
         pub = node.create_publisher(PoseStamped, "/pose", 1000)
         # Warm up until a current comes back: both directions are matched then.
         end = time.monotonic() + 20
@@ -138,8 +142,10 @@ def run(db: str, stream_seconds: float = 30.0, rate_hz: float = 1000.0) -> dict:
                             "latency_ms_p99": _pct(lat_ms, 99),
                             "latency_ms_max": max(lat_ms) if lat_ms else None}
 
+        time.sleep(1.2)
+        result["node_status"] = status[-1] if status else None
         blat = rng.uniform(28.5, 30.0, 10000).tolist()
-        blon = rng.uniform(117.5, 120.0, 10000).tolist()
+        blon = rng.uniform(119.0, 121.0, 10000).tolist()
         bdep = rng.uniform(0.0, 500.0, 10000).tolist()
         req = QueryCurrentBatch.Request(latitude=blat, longitude=blon, depth=bdep)
         call(batch, req)
@@ -185,6 +191,10 @@ def main(argv=None) -> int:
           f"answered, achieved {st['achieved_rate_hz']:.0f} Hz, latency median "
           f"{st['latency_ms_median']:.3f} ms, p99 {st['latency_ms_p99']:.3f} ms, max "
           f"{st['latency_ms_max']:.3f} ms")
+    if r.get("node_status"):
+        ns = r["node_status"]
+        print(f"node: {ns['poses_received']} poses received, {ns['currents_published']} "
+              f"currents published, {ns['poses_outside']} outside the data")
     b = r["batch_10000_ms"]
     print(f"query_current_batch 10 000 points: median {b['median']:.2f} ms, p99 {b['p99']:.2f} ms")
     return 0

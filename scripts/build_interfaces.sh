@@ -17,7 +17,8 @@ npinc=$("$py" -c 'import numpy; print(numpy.get_include())')
 tag=$("$py" -c 'import sys; print(f"cp{sys.version_info[0]}{sys.version_info[1]}")')
 ver=$("$py" -c 'import sys; print(f"{sys.version_info[0]}.{sys.version_info[1]}")')
 built="/opt/python/$tag-$tag"
-grep -rlF "$built" "$venv/share" --include='*.cmake' 2>/dev/null | while read -r f; do
+# (grep finds nothing once they are patched: that is fine, hence the `|| true`.)
+{ grep -rlF "$built" "$venv/share" --include='*.cmake' 2>/dev/null || true; } | while read -r f; do
   sed -i "s#$built/lib/python$ver/site-packages/numpy/_core/include#$npinc#g; s#$built/include/python$ver#$pyinc#g" "$f"
 done
 export AMENT_PREFIX_PATH="$venv${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"
