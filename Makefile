@@ -60,3 +60,6 @@ report: venv data
 
 clean:
 	rm -rf out build install log .pytest_cache .hypothesis
+
+lint: venv
+	$(VENV)/bin/ruff check ocean_current_core ocean_current_ros tests data scripts

@@ -1,4 +1,4 @@
-"""``ocean-current``: the command line of the core (ingest, catalog, query, validate, bench, ...)."""
+"""``ocean-current``: the core's command line (ingest, catalog, query, validate, bench, ...)."""
 
 from __future__ import annotations
 

@@ -9,7 +9,6 @@ and shared by every field of the same database.
 
 from __future__ import annotations
 
-import math
 import threading
 
 import numpy as np

@@ -214,13 +214,64 @@ class Trajectory:
                             f"{r[5]:.3f}", f"{r[6]:.6f}", f"{r[7]:.6f}", r[8]])
 
 
+class FloatDynamics:
+    """The float's vertical phase machine, one step at a time (the horizontal motion is the
+    caller's: it knows where its currents come from, a database or a ROS node)."""
+
+    def __init__(self, params: FloatParameters, dt: float) -> None:
+        self.p = params
+        self.dt = dt
+        self.mass = params.effective_mass()
+        self.state = FloatState(0.0, 0.0, 0.0, 0.0, 0.0, Phase.DESCENT, 1)
+
+    def vertical_step(self) -> tuple[float, float, float, bool]:
+        """(step length, new depth, new vertical speed, phase done) of the next step; a step
+        that would cross the target depth is shortened to land on it."""
+        s, p = self.state, self.p
+        step = self.dt
+        if s.phase in (Phase.DESCENT, Phase.ASCENT):
+            down = s.phase is Phase.DESCENT
+            oil, drag = (0.0, p.drag_dive) if down else (1.0, p.drag_rise)
+            target = p.dive_depth_m if down else 0.0
+            z1, w1 = rk4_vertical(p, self.mass, s.z, s.w, oil, drag, step)
+            if (z1 >= target) if down else (z1 <= target):
+                lo, hi = 0.0, step  # bisect the step length that reaches the target
+                for _ in range(40):
+                    mid = 0.5 * (lo + hi)
+                    zm, _ = rk4_vertical(p, self.mass, s.z, s.w, oil, drag, mid)
+                    if (zm >= target) if down else (zm <= target):
+                        hi = mid
+                    else:
+                        lo = mid
+                return hi, target, 0.0, True
+            return step, z1, w1, False
+        limit = p.drift_s if s.phase is Phase.DRIFT else p.surface_s
+        step = min(step, limit - s.phase_t) if limit - s.phase_t > 0 else step
+        return step, s.z, 0.0, s.phase_t + step >= limit - 1e-9
+
+    def advance(self, step: float, z: float, w: float, done: bool, de: float, dn: float) -> bool:
+        """Apply a step (and the caller's horizontal displacement); True when a cycle ended."""
+        s = self.state
+        s.east += de
+        s.north += dn
+        s.t += step
+        s.phase_t += step
+        s.z, s.w = z, w
+        if not done:
+            return False
+        ended = s.phase is Phase.SURFACE
+        s.phase = NEXT[s.phase]
+        s.phase_t = 0.0
+        return ended
+
+
 def simulate(current, params: FloatParameters, origin: tuple[float, float], start_epoch: float,
              cycles: int, method: str, dt: float = 2.0, geodesy: str = "spherical",
              record_every: float = 60.0, progress=None) -> Trajectory:
     """Run ``cycles`` dive cycles from the surface at ``origin``. ``current.velocity(lat, lon,
     depth, epoch, method)`` gives (u, v); ``current=None`` is still water."""
-    mass = params.effective_mass()
-    s = FloatState(0.0, 0.0, 0.0, 0.0, 0.0, Phase.DESCENT, 1)
+    dyn = FloatDynamics(params, dt)
+    s = dyn.state
     traj = Trajectory(method)
     next_record = 0.0
     lat0, lon0 = origin
@@ -231,41 +282,20 @@ def simulate(current, params: FloatParameters, origin: tuple[float, float], star
         lat, lon = offset_to_geographic(lat0, lon0, east, north, geodesy)
         return current.velocity(lat, lon, max(z, 0.0), start_epoch + t, method)
 
-    u, v = uv(0.0, 0.0, 0.0, 0.0) if current is not None else (0.0, 0.0)
+    def here():
+        return offset_to_geographic(lat0, lon0, s.east, s.north, geodesy)
+
+    try:
+        u, v = uv(0.0, 0.0, 0.0, 0.0)
+    except OceanCurrentError as exc:
+        traj.stopped = f"stopped at t = 0 s: {exc}"
+        return traj
     max_steps = int(cycles * (params.drift_s + params.surface_s + 4 * 3600) / dt) + 10
     for _ in range(max_steps):
         if s.t >= next_record - 1e-9:
-            lat, lon = offset_to_geographic(lat0, lon0, s.east, s.north, geodesy)
-            traj.rows.append((s.t, lat, lon, s.east, s.north, s.z, u, v, s.phase.value))
+            traj.rows.append((s.t, *here(), s.east, s.north, s.z, u, v, s.phase.value))
             next_record = s.t + record_every
-        step = dt
-        # Vertical: the phase machine.
-        if s.phase in (Phase.DESCENT, Phase.ASCENT):
-            oil, drag = (0.0, params.drag_dive) if s.phase is Phase.DESCENT else \
-                (1.0, params.drag_rise)
-            target = params.dive_depth_m if s.phase is Phase.DESCENT else 0.0
-            z1, w1 = rk4_vertical(params, mass, s.z, s.w, oil, drag, step)
-            crossed = (z1 >= target) if s.phase is Phase.DESCENT else (z1 <= target)
-            if crossed:
-                # Shorten the step to land on the target (linear in the step; bisect for
-                # exactness), never beyond it.
-                lo_dt, hi_dt = 0.0, step
-                for _ in range(40):
-                    mid = 0.5 * (lo_dt + hi_dt)
-                    zm, _ = rk4_vertical(params, mass, s.z, s.w, oil, drag, mid)
-                    if (zm >= target) if s.phase is Phase.DESCENT else (zm <= target):
-                        hi_dt = mid
-                    else:
-                        lo_dt = mid
-                step = hi_dt
-                z1, w1 = target, 0.0
-            z_new, w_new = z1, w1
-        else:
-            crossed = False
-            limit = params.drift_s if s.phase is Phase.DRIFT else params.surface_s
-            step = min(step, max(limit - s.phase_t, 0.0)) or step
-            z_new, w_new = s.z, 0.0
-            crossed = s.phase_t + step >= limit - 1e-9
+        step, z_new, w_new, done = dyn.vertical_step()
         # Horizontal: RK4 with the current at the float's depth along the step.
         try:
             zm = 0.5 * (s.z + z_new)
@@ -278,25 +308,18 @@ def simulate(current, params: FloatParameters, origin: tuple[float, float], star
         except OceanCurrentError as exc:
             traj.stopped = f"stopped at t = {s.t:.0f} s: {exc}"
             break
-        s.east += step / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
-        s.north += step / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
         u, v = k4
-        s.t += step
-        s.phase_t += step
-        s.z, s.w = z_new, w_new
-        if crossed:
-            if s.phase is Phase.SURFACE:
-                lat, lon = offset_to_geographic(lat0, lon0, s.east, s.north, geodesy)
-                traj.cycle_ends.append((s.cycle, s.t, lat, lon))
-                if progress:
-                    progress(f"{method}: cycle {s.cycle}/{cycles} done at t = {s.t / 3600:.2f} h")
-                if s.cycle >= cycles:
-                    lat, lon = offset_to_geographic(lat0, lon0, s.east, s.north, geodesy)
-                    traj.rows.append((s.t, lat, lon, s.east, s.north, s.z, u, v, "end"))
-                    break
-                s.cycle += 1
-            s.phase = NEXT[s.phase]
-            s.phase_t = 0.0
+        cycle = s.cycle
+        if dyn.advance(step, z_new, w_new, done,
+                       step / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0]),
+                       step / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])):
+            traj.cycle_ends.append((cycle, s.t, *here()))
+            if progress:
+                progress(f"{method}: cycle {cycle}/{cycles} done at t = {s.t / 3600:.2f} h")
+            if cycle >= cycles:
+                traj.rows.append((s.t, *here(), s.east, s.north, s.z, u, v, "end"))
+                break
+            s.cycle += 1
     else:
         traj.stopped = traj.stopped or "stopped: step limit reached"
     return traj
@@ -309,7 +332,7 @@ def pairwise_separation(trajectories: dict[str, Trajectory]) -> list[dict]:
     for a in range(len(names)):
         for b in range(a + 1, len(names)):
             ta, tb = trajectories[names[a]], trajectories[names[b]]
-            for (ca, _, la, lo), (cb, _, lb, lob) in zip(ta.cycle_ends, tb.cycle_ends):
+            for (ca, _, la, lo), (_, _, lb, lob) in zip(ta.cycle_ends, tb.cycle_ends):
                 out.append({"a": names[a], "b": names[b], "cycle": ca,
                             "separation_m": great_circle_distance(la, lo, lb, lob)})
     return out

@@ -122,7 +122,7 @@ class CurrentFile:
         }
 
     def read_step(self, index: int) -> tuple[np.ndarray, np.ndarray]:
-        """Velocities of time step ``index``: ``(u, v)``, shape (depth, lat, lon), m/s, NaN invalid."""
+        """Velocities of step ``index``: ``(u, v)``, shape (depth, lat, lon), m/s, NaN invalid."""
         try:
             u = self._read_var(self.u_name, index) * self._u_factor
             v = self._read_var(self.v_name, index) * self._v_factor
@@ -144,7 +144,8 @@ class CurrentFile:
             sel.append(index if role == "time" else (slice(None) if role else 0))
         raw = var[tuple(sel)]
         data = np.ma.filled(np.ma.asarray(raw).astype(np.float64), np.nan)
-        kept = [d for d in self._dims if any(a.dim == d for r, a in self.axes.items() if r != "time")]
+        kept = [d for d in self._dims
+                if any(a.dim == d for r, a in self.axes.items() if r != "time")]
         order = [kept.index(self.axes[r].dim) for r in ("depth", "lat", "lon")]
         data = np.transpose(data, order)
         for i, role in enumerate(("depth", "lat", "lon")):
@@ -349,7 +350,8 @@ def _describe(ds, path, size, u_var, v_var, lon_var, lat_var, depth_var, time_va
         if chosen is None:
             if len(ds.dimensions[dim]) == 1:
                 continue  # a singleton dimension with no meaning: read index 0
-            raise InputFileError(f"{path}: cannot tell which axis dimension {dim!r} of {u_name!r} is; "
+            raise InputFileError(f"{path}: cannot tell which axis dimension {dim!r} of "
+                                 f"{u_name!r} is; "
                                  "name it with --lon-var/--lat-var/--depth-var/--time-var")
         role, name = chosen
         if role in roles:

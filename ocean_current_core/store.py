@@ -57,7 +57,7 @@ CREATE TABLE source_file (
     synthetic   INTEGER NOT NULL DEFAULT 0
 );
 CREATE TABLE snapshot (
-    id          INTEGER PRIMARY KEY AUTOINCREMENT,  -- never reused: a replaced snapshot gets a new id
+    id          INTEGER PRIMARY KEY AUTOINCREMENT,  -- never reused: a replacement gets a new id
     time        TEXT    NOT NULL UNIQUE,            -- ISO 8601 UTC, YYYY-MM-DDTHH:MM:SSZ
     epoch       REAL    NOT NULL,                   -- seconds since 1970-01-01T00:00:00Z
     source_id   INTEGER NOT NULL REFERENCES source_file(id),
@@ -71,7 +71,7 @@ CREATE TABLE snapshot (
     lon         BLOB    NOT NULL,                   -- '<f8', degrees east, ascending
     lat         BLOB    NOT NULL,                   -- '<f8', degrees north, ascending
     depth       BLOB    NOT NULL,                   -- '<f8', metres, positive down, ascending
-    u           BLOB    NOT NULL,                   -- codec(value_dtype), m/s, (depth, lat, lon), NaN invalid
+    u           BLOB    NOT NULL,                   -- codec(value_dtype), m/s, (depth, lat, lon)
     v           BLOB    NOT NULL
 );
 CREATE TABLE current (

@@ -49,7 +49,7 @@ def classify(text: str) -> tuple[str, str]:
     """
     text = text.strip()
     if _MONTH.match(text):
-        y, mo = int(text[:4]), int(text[5:7])
+        mo = int(text[5:7])
         if not 1 <= mo <= 12:
             raise TimeSelectionError(f"time {text!r}: month {mo} is not 1..12")
         return "month", text

@@ -47,6 +47,9 @@ def main(argv=None) -> int:
     p.add_argument("--db", required=True)
     p.add_argument("--out", default="out/demo")
     p.add_argument("--duration", type=float, default=15.0, help="vehicle run, seconds")
+    p.add_argument("--vehicle", choices=("lawnmower", "float"), default="lawnmower",
+                   help="the scripted survey, or the profiling float drifting with the node's "
+                        "currents")
     a = p.parse_args(argv)
     env = ros_environment()
     oc = executable("ocean-current")
@@ -63,8 +66,10 @@ def main(argv=None) -> int:
     print(f"\n== node + vehicle + recorder for {a.duration:.0f} s "
           f"(ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, localhost only)", flush=True)
     params = os.path.join(HERE, "config", "ocean_current.yaml")
+    # The float dives to 100 m: deploy it offshore of the jet, where the sea is deeper.
+    where = ["-p", "origin_longitude:=119.5"] if a.vehicle == "float" else []
     node = subprocess.Popen([executable("current_node"), "--ros-args", "--params-file", params,
-                             "-p", f"database:={os.path.abspath(a.db)}"], env=env)
+                             "-p", f"database:={os.path.abspath(a.db)}", *where], env=env)
     procs = [node]
     try:
         time.sleep(2.0)
@@ -72,8 +77,9 @@ def main(argv=None) -> int:
                                      "--duration", str(a.duration + 20)], env=env)
         procs.append(recorder)
         time.sleep(1.5)
+        extra = ["--float", "--speedup", "1200"] if a.vehicle == "float" else []
         vehicle = subprocess.Popen([executable("current_demo_vehicle"), "--duration",
-                                    str(a.duration), "--wait-subscribers", "2"], env=env)
+                                    str(a.duration), "--wait-subscribers", "2", *extra], env=env)
         procs.append(vehicle)
         vehicle.wait(timeout=a.duration + 30)
         time.sleep(1.0)

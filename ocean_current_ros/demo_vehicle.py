@@ -1,7 +1,9 @@
 """``current_demo_vehicle``: a scripted vehicle publishing ``PoseStamped`` offsets at 10 Hz.
 
-A lawnmower survey at a constant depth (or, with ``--float``, the profiling float of the core
-model drifting with the current). Bounded: it stops after ``--duration`` seconds.
+A lawnmower survey at a constant depth, or (``--float``) the profiling float of the core model
+running against the node: its dive cycle comes from ``FloatDynamics``, and it drifts with the
+currents the node publishes for its own poses (forward Euler with the last current received, in
+2 s sub-steps). Bounded: it stops after ``--duration`` seconds.
 """
 
 from __future__ import annotations
@@ -12,8 +14,10 @@ import sys
 import time
 
 import rclpy
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import PoseStamped, TwistStamped
 from rclpy.executors import ExternalShutdownException
+
+from ocean_current_core.float_model import FloatDynamics, load_parameters
 
 
 def lawnmower(t: float, speed: float = 1.5, leg: float = 40e3, spacing: float = 5e3,
@@ -31,6 +35,25 @@ def lawnmower(t: float, speed: float = 1.5, leg: float = 40e3, spacing: float = 
     return east, north, depth + 10.0 * math.sin(2 * math.pi * t / 3600.0)
 
 
+class _Float:
+    """The float's state, advanced in simulated time with the node's last current."""
+
+    def __init__(self, params) -> None:
+        self.dyn = FloatDynamics(params, dt=2.0)
+        self.u = self.v = 0.0
+
+    def on_current(self, msg: TwistStamped) -> None:
+        self.u, self.v = msg.twist.linear.x, msg.twist.linear.y
+
+    def advance_to(self, t: float) -> tuple[float, float, float]:
+        s = self.dyn.state
+        while s.t < t - 1e-9:
+            step, z, w, done = self.dyn.vertical_step()
+            if self.dyn.advance(step, z, w, done, self.u * step, self.v * step):
+                s.cycle += 1
+        return s.east, s.north, s.z
+
+
 def main(args=None) -> int:
     argv = rclpy.utilities.remove_ros_args(args if args is not None else sys.argv)[1:]
     p = argparse.ArgumentParser(prog="current_demo_vehicle")
@@ -42,10 +65,18 @@ def main(args=None) -> int:
                    help="simulated seconds per wall-clock second")
     p.add_argument("--wait-subscribers", type=int, default=0,
                    help="wait (at most 10 s) until this many subscribers have matched")
+    p.add_argument("--float", action="store_true", help="the profiling float instead of a "
+                   "lawnmower (ENU offsets, drifting with the node's currents)")
+    p.add_argument("--float-config", help="YAML overriding the float's parameters")
+    p.add_argument("--current-topic", default="current_velocity")
     a = p.parse_args(argv)
     rclpy.init(args=args)
     node = rclpy.create_node("current_demo_vehicle")
     pub = node.create_publisher(PoseStamped, a.topic, 10)
+    floater = None
+    if a.float:
+        floater = _Float(load_parameters(a.float_config))
+        node.create_subscription(TwistStamped, a.current_topic, floater.on_current, 10)
     sent = 0
     try:
         deadline = time.monotonic() + 10.0
@@ -56,7 +87,10 @@ def main(args=None) -> int:
             now = time.monotonic() - start
             if now >= a.duration:
                 break
-            east, north, depth = lawnmower(now * a.speedup)
+            if floater is None:
+                east, north, depth = lawnmower(now * a.speedup)
+            else:
+                east, north, depth = floater.advance_to(now * a.speedup)
             msg = PoseStamped()
             msg.header.stamp = node.get_clock().now().to_msg()
             msg.header.frame_id = a.frame_id
@@ -69,7 +103,12 @@ def main(args=None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        print(f"current_demo_vehicle: sent {sent} poses", file=sys.stderr)
+        extra = ""
+        if floater is not None:
+            st = floater.dyn.state
+            extra = (f"; float at cycle {st.cycle}, {st.phase.value}, depth {st.z:.1f} m, "
+                     f"{st.east:.0f} m east, {st.north:.0f} m north")
+        print(f"current_demo_vehicle: sent {sent} poses{extra}", file=sys.stderr)
         node.destroy_node()
         rclpy.try_shutdown()
     return 0

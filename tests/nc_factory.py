@@ -53,8 +53,7 @@ def write_grid(path, *, lon=None, lat=None, depth=None, times=(0.0,), u=None, v=
             t.assignValue(times[0])
         dims = tuple(role_name[r] for r in dims_in_file)
         perm = [("time", "depth", "lat", "lon").index(r) for r in order]
-        for name, data, std, present in ((uv_names[0], u, "eastward", True),
-                                         (uv_names[1], v, "northward", v_present)):
+        for name, data, present in ((uv_names[0], u, True), (uv_names[1], v, v_present)):
             if not present:
                 continue
             kwargs = {"fill_value": fill} if fill is not None else {}

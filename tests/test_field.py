@@ -146,7 +146,7 @@ def test_validate_real_files(tmp_path, real, name, opts):
     p = run("validate", "--db", db, "--json")
     assert p.returncode == 0, p.stderr
     r = json.loads(p.stdout)
-    for m, e in r["methods"].items():
+    for e in r["methods"].values():
         assert e["node_max_error"] <= 1e-6
         assert e["vertical"]["n_points"] > 0
     if name.startswith("cmems_glo12_profile"):

@@ -285,3 +285,28 @@ def test_recorder_bag_matches_what_was_published(tmp_path, default_db_path):
     assert [p[0] for p in data["poses"]] == [200.0 + k for k in range(20)]
     s = summarise(str(bag))
     assert s["currents"] == 20 and s["poses"] == 20 and s["max_speed_m_s"] > 0
+
+
+def test_the_float_runs_against_the_node(tmp_path, default_db_path):
+    rig = Rig(tmp_path, default_db_path, origin_longitude=119.5)  # offshore: deeper than 100 m
+    vehicle = None
+    try:
+        poses, _ = rig.client.collect(PoseStamped, "/pose")
+        currents, _ = rig.client.collect(TwistStamped, "/current_velocity")
+        vehicle = Process([script("current_demo_vehicle"), "--float", "--duration", "6",
+                           "--rate", "20", "--speedup", "1200", "--wait-subscribers", "2"],
+                          rig.domain)
+        assert rig.client.wait_for(lambda: vehicle.proc.poll() is not None, timeout=40)
+        assert rig.client.wait_for(lambda: len(currents) >= len(poses) - 2, timeout=5), \
+            (len(currents), len(poses), vehicle.close(), vehicle.output)
+    finally:
+        if vehicle is not None:
+            assert vehicle.close() == 0, vehicle.output
+        rig.close()
+    depth = [-p.pose.position.z for p in poses]
+    assert len(poses) > 50 and max(depth) <= 100.0 and min(depth) >= 0.0
+    assert max(depth) > 30.0               # it dived
+    north = poses[-1].pose.position.y
+    assert north > 100.0                   # carried north by the jet the node reports
+    assert all(c.twist.linear.y > 0 for c in currents)
+    assert "float at cycle" in vehicle.output
