@@ -37,9 +37,9 @@ def ocean_points(field, n: int, seed: int = 0):
     while sum(a.size for a in lat) < n:
         la = rng.uniform(snap.lat[0], snap.lat[-1], 2 * n)
         lo = rng.uniform(snap.lon[0], snap.lon[-1], 2 * n)
-        zz = rng.uniform(0.0, snap.depth[-1], 2 * n) ** 1.0
+        zz = rng.uniform(0.0, snap.depth[-1], 2 * n)
         # Half of them in the upper 1000 m, where vehicles are.
-        zz[: n] = rng.uniform(0.0, min(1000.0, snap.depth[-1]), n)
+        zz[:n] = rng.uniform(0.0, min(1000.0, snap.depth[-1]), n)
         ok = np.isfinite(it.velocity(la, lo, zz)[0])
         lat.append(la[ok])
         lon.append(lo[ok])

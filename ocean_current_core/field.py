@@ -13,7 +13,7 @@ import threading
 
 import numpy as np
 
-from .errors import InvalidQueryError, OutOfDomainError, TimeSelectionError
+from .errors import InvalidQueryError, TimeSelectionError
 from .geodesy import offset_to_geographic
 from .interpolation import METHODS, Interpolator, check_method
 from .snapshot import Snapshot
@@ -113,16 +113,8 @@ class CurrentField:
         lat, lon = offset_to_geographic(lat0, lon0, east, north, geodesy)
         return self.velocity(lat, lon, depth, method)
 
-    def describe_invalid(self, lat: float, lon: float, depth: float, method: str) -> str:
-        """Why a point is invalid, in words (the scalar path's message)."""
-        try:
-            self.velocity(float(lat), float(lon), float(depth), method)
-        except (OutOfDomainError, InvalidQueryError) as exc:
-            return str(exc)
-        return ""
 
-
-def field_at(db, time: str | None, time_interpolation: str, cls=CurrentField) -> CurrentField:
+def field_at(db, time: str | None, time_interpolation: str) -> CurrentField:
     """Build the field of ``db`` at ``time`` (see :meth:`CurrentDatabase.field`)."""
     if time_interpolation not in TIME_INTERPOLATIONS:
         raise TimeSelectionError(f"unknown time_interpolation {time_interpolation!r} "
@@ -132,14 +124,14 @@ def field_at(db, time: str | None, time_interpolation: str, cls=CurrentField) ->
         cache = db._interpolators = InterpolatorCache()
     if time_interpolation == "none" or time is None:
         snap = db.snapshot(time)
-        return cls([(1.0, snap)], snap.time, cache)
+        return CurrentField([(1.0, snap)], snap.time, cache)
     kind, key = classify(time)
     instant = key if kind == "instant" else iso(parse_iso(key + ("-01" if kind == "month" else "")))
     (t0, e0), (t1, e1) = db.bracket(instant)
     if t0 == t1:
-        return cls([(1.0, db.snapshot(t0))], instant, cache)
+        return CurrentField([(1.0, db.snapshot(t0))], instant, cache)
     w1 = (epoch_seconds(instant) - e0) / (e1 - e0)
-    return cls([(1.0 - w1, db.snapshot(t0)), (w1, db.snapshot(t1))], instant, cache)
+    return CurrentField([(1.0 - w1, db.snapshot(t0)), (w1, db.snapshot(t1))], instant, cache)
 
 
 __all__ = ["METHODS", "TIME_INTERPOLATIONS", "CurrentField", "InterpolatorCache", "field_at"]

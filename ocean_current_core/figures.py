@@ -3,7 +3,6 @@ bar or legend, and the data attribution where real data are shown."""
 
 from __future__ import annotations
 
-import json
 import os
 
 import numpy as np
@@ -265,8 +264,3 @@ def float_plots(trajectories: dict, out: str, attribution: str) -> list[str]:
     paths.append(_finish(fig, os.path.join(out, "float_plan.png"), attribution))
     return paths
 
-
-def save_json(obj, path: str) -> str:
-    with open(path, "w") as fh:
-        json.dump(obj, fh, indent=2, default=float)
-    return path

@@ -34,7 +34,7 @@ import os
 from dataclasses import asdict, dataclass, field, fields, replace
 
 from .errors import ConfigError, OceanCurrentError
-from .geodesy import geographic_to_offset, great_circle_distance, offset_to_geographic
+from .geodesy import great_circle_distance, offset_to_geographic
 
 G = 9.81  # m s-2
 
@@ -382,6 +382,5 @@ def _attribution(db) -> str:
     return attribution_for(db)
 
 
-__all__ = ["FloatParameters", "Phase", "Trajectory", "load_parameters", "neutral_depth",
-           "pairwise_separation", "run_float", "simulate", "terminal_velocity",
-           "geographic_to_offset"]
+__all__ = ["FloatDynamics", "FloatParameters", "Phase", "Trajectory", "load_parameters",
+           "neutral_depth", "pairwise_separation", "run_float", "simulate", "terminal_velocity"]

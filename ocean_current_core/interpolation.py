@@ -35,7 +35,6 @@ import numpy as np
 from scipy.interpolate import CubicSpline, PchipInterpolator, PPoly
 
 from .errors import InvalidQueryError, OutOfDomainError
-from .geodesy import R_PAPER
 from .snapshot import Snapshot
 
 METHODS = ("nearest", "trilinear", "newton", "spline", "pchip")
@@ -470,8 +469,3 @@ class Interpolator:
             raise OutOfDomainError(f"no valid column around ({lat}, {x}) at {depth} m")
         return best[1], best[2]
 
-
-def corner_distance_m(lat, lon, clat, clon) -> np.ndarray:
-    """Great-circle distance (m) on the paper's sphere; used by tests and the report."""
-    from .geodesy import great_circle_distance
-    return great_circle_distance(lat, lon, clat, clon, R_PAPER)

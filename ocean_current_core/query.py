@@ -29,8 +29,6 @@ def query_point(field, lat: float, lon: float, depth: float, method: str) -> dic
     try:
         u, v = field.velocity(lat, lon, depth, method)
     except OceanCurrentError as exc:
-        if isinstance(exc, InvalidQueryError) and "method" in str(exc):
-            raise
         rec = record(float("nan"), float("nan"), method, field.time, lat=lat, lon=lon,
                      depth=depth)
         rec["reason"] = str(exc)

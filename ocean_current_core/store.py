@@ -129,7 +129,6 @@ class CurrentDatabase:
         self.path = os.fspath(path)
         self._lock = threading.RLock()
         self._cache: dict[str, Snapshot] = {}
-        self._fields: dict[tuple, object] = {}
         exists = os.path.exists(self.path) and os.path.getsize(self.path) > 0
         if not exists and not create:
             raise DatabaseError(f"{self.path}: no such database (create one with "
@@ -461,5 +460,5 @@ class CurrentDatabase:
         ``"linear"``: ``time`` is any instant between the first and last snapshots, and the
         field blends the two snapshots around it linearly in time.
         """
-        from .field import CurrentField, field_at
-        return field_at(self, time, time_interpolation, CurrentField)
+        from .field import field_at
+        return field_at(self, time, time_interpolation)
