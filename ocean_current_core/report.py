@@ -7,6 +7,9 @@ import html
 import json
 import os
 import time as _time
+from dataclasses import replace
+
+import numpy as np
 
 from . import figures
 from .bench import run as run_bench
@@ -67,11 +70,21 @@ def write_report(db, time: str | None, out: str, point=None, bench_points: int =
                  "paper's way re-implemented (SQL range retrieval + a spline fit per query) and "
                  "the 22 ms the paper reports; and batch throughput.",
                  figures.timing_figure(bench, os.path.join(out, "timing.png"))))
-    say(f"[5/6] profiling float, {float_cycles} cycles x {len(METHODS)} methods")
-    fl = run_float(db, snap.time, (lat, lon), float_cycles, METHODS, out, FloatParameters(),
+    # The float dives to Table 6's 100 m, or to 90 % of the water column at the point where
+    # the data are shallower (the GFDL file ends at 95 m, say).
+    column = np.isfinite(snap.u[:, int(np.argmin(np.abs(snap.lat - lat))),
+                                int(np.argmin(np.abs(snap.lon - lon)))])
+    bottom = float(snap.depth[column][-1]) if column.any() else float(snap.depth[-1])
+    params = FloatParameters()
+    if bottom < params.dive_depth_m:
+        params = replace(params, dive_depth_m=round(0.9 * bottom, 1))
+    say(f"[5/6] profiling float to {params.dive_depth_m:g} m, {float_cycles} cycles x "
+        f"{len(METHODS)} methods")
+    fl = run_float(db, snap.time, (lat, lon), float_cycles, METHODS, out, params,
                    time_interpolation="none", progress=say)
     made.append(("float_3d.png", "Profiling-float trajectories in 3-D, one per method (the "
-                 "paper's Figure 27): descent, drift at the dive depth, ascent, surface.",
+                 "paper's Figure 27): descent, drift at the dive depth "
+                 f"({params.dive_depth_m:g} m), ascent, surface.",
                  os.path.join(out, "float_3d.png")))
     made.append(("float_plan.png", "The same trajectories in plan view; dots mark the surfacing "
                  "at the end of each cycle.", os.path.join(out, "float_plan.png")))

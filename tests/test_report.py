@@ -57,3 +57,25 @@ def test_float_command(tmp_path, default_db_path):
     assert summary["separations"][0]["separation_m"] >= 0
     for name in ("float_3d.png", "float_plan.png"):
         assert png_size(out / name) == (1200, 700)
+
+
+def test_report_on_a_small_shallow_database(tmp_path):
+    import numpy as np
+    from nc_factory import write_grid
+
+    rng = np.random.default_rng(2)
+    u = rng.normal(0.2, 0.05, (1, 4, 6, 8))
+    nc = write_grid(tmp_path / "small.nc", lon=120 + 0.25 * np.arange(8),
+                    lat=20 + 0.25 * np.arange(6), depth=[0.0, 10.0, 30.0, 50.0], u=u,
+                    v=-u, dtype="f8")
+    with CurrentDatabase(tmp_path / "small.db", create=True) as db:
+        db.ingest([str(nc)])
+        r = write_report(db, None, str(tmp_path / "rep"), bench_points=2000, float_cycles=1)
+    assert len(r["figures"]) == 6
+    for p in r["figures"]:
+        assert png_size(p) == (1200, 700)
+    summary = json.loads((tmp_path / "rep" / "float_summary.json").read_text())
+    # The data end at 50 m: the float dives to 90 % of the column instead of 100 m.
+    assert summary["parameters"]["dive_depth_m"] == 45.0
+    assert all(not m["stopped"] for m in summary["methods"].values())
+    assert "Data: small.nc" in (tmp_path / "rep" / "index.html").read_text()
