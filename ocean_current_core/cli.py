@@ -31,11 +31,21 @@ def _add_reader_options(p: argparse.ArgumentParser) -> None:
 def cmd_ingest(a: argparse.Namespace) -> int:
     from .store import CurrentDatabase
 
+    import os
+
     opts = {k: getattr(a, k) for k in ("u_var", "v_var", "lon_var", "lat_var", "depth_var",
                                        "time_var", "time", "units")}
-    with CurrentDatabase(a.db, create=True) as db:
-        results = db.ingest(a.files, replace=a.replace, progress=None if a.quiet else _progress,
-                            **opts)
+    new = not os.path.exists(a.db)
+    try:
+        with CurrentDatabase(a.db, create=True) as db:
+            results = db.ingest(a.files, replace=a.replace,
+                                progress=None if a.quiet else _progress, **opts)
+    except BaseException:
+        if new:  # a failed first ingest leaves no empty database behind
+            for suffix in ("", "-wal", "-shm"):
+                if os.path.exists(a.db + suffix):
+                    os.remove(a.db + suffix)
+        raise
     for r in results:
         extra = f", replaced {len(r.replaced)}" if r.replaced else ""
         print(f"ingested {r.file}: {len(r.times)} snapshot(s), {r.rows} rows{extra}")

@@ -168,6 +168,14 @@ def test_bad_inputs_leave_the_database_byte_for_byte(tmp_path):
             os.path.getsize(str(db_path) + "-wal") == 0, name
 
 
+def test_a_failed_first_ingest_leaves_no_database(tmp_path):
+    db_path = tmp_path / "new.db"
+    p = subprocess.run(CLI + ["ingest", "--db", str(db_path), str(tmp_path / "missing.nc")],
+                       capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert p.returncode == 2 and "missing.nc: no such file" in p.stderr
+    assert not os.path.exists(db_path) and not os.path.exists(str(db_path) + "-wal")
+
+
 def test_all_invalid_step_rolls_the_whole_file_back(tmp_path):
     db = CurrentDatabase(tmp_path / "c.db", create=True)
     u = np.full((2, 3, 3, 4), 0.1)
