@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Sequence
 
@@ -30,8 +31,6 @@ def _add_reader_options(p: argparse.ArgumentParser) -> None:
 
 def cmd_ingest(a: argparse.Namespace) -> int:
     from .store import CurrentDatabase
-
-    import os
 
     opts = {k: getattr(a, k) for k in ("u_var", "v_var", "lon_var", "lat_var", "depth_var",
                                        "time_var", "time", "units")}
