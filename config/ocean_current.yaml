@@ -13,6 +13,9 @@ ocean_current:
     method: spline
     # none | linear (blend the two snapshots around `time`)
     time_interpolation: none
+    # With time_interpolation linear: each pose's current at `time` + (its stamp - the first
+    # pose's stamp), so that a month-long run moves smoothly through the months.
+    follow_stamp: false
     # The deployment point: pose positions are offsets in metres from it.
     origin_latitude: 29.0     # degrees north (in the Kuroshio-like jet of the default data)
     origin_longitude: 117.5   # degrees east

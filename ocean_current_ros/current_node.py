@@ -22,18 +22,19 @@ from std_msgs.msg import String
 
 from ocean_current_core.default_data import ensure_default_database
 from ocean_current_core.errors import OceanCurrentError
-from ocean_current_core.field import TIME_INTERPOLATIONS
+from ocean_current_core.field import TIME_INTERPOLATIONS, TimeVaryingCurrent
 from ocean_current_core.geodesy import GEODESY_MODELS, offset_to_geographic
 from ocean_current_core.interpolation import METHODS
 from ocean_current_core.store import CurrentDatabase
+from ocean_current_core.timeutil import epoch_seconds
 from ocean_current_msgs.srv import QueryCurrent, QueryCurrentBatch
 
 from .conversions import (FRAME_CONVENTIONS, batch_arrays, check_point, current_to_twist, fail,
                           fill_batch_response, fill_point_response, pose_to_offset)
 
 NODE_NAME = "ocean_current"
-RUNTIME = ("database", "time", "method", "time_interpolation", "origin_latitude",
-           "origin_longitude", "geodesy", "frame_convention", "frame_id")
+RUNTIME = ("database", "time", "method", "time_interpolation", "follow_stamp",
+           "origin_latitude", "origin_longitude", "geodesy", "frame_convention", "frame_id")
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,7 @@ class Settings:
     time: str
     method: str
     time_interpolation: str
+    follow_stamp: bool
     origin_latitude: float
     origin_longitude: float
     geodesy: str
@@ -66,6 +68,9 @@ class Serving:
                 raise ValueError(f"{name} {value!r} is not one of {', '.join(allowed)}")
         if not s.frame_id:
             raise ValueError("frame_id must not be empty")
+        if s.follow_stamp and s.time_interpolation != "linear":
+            raise ValueError("follow_stamp needs time_interpolation 'linear' (the field's time "
+                             "then advances with the poses' stamps)")
         path = s.database or ensure_default_database()
         if previous is not None and previous.db.path == path:
             self.db = previous.db
@@ -74,6 +79,10 @@ class Serving:
         self.settings = replace(s, database=path)
         self.field = self.db.field(s.time or None, time_interpolation=s.time_interpolation)
         self.field.prepare(s.method)
+        # follow_stamp: a pose's current is taken at `time` + (its stamp - the first stamp).
+        self.varying = TimeVaryingCurrent(self.db, "linear") if s.follow_stamp else None
+        self.start_epoch = epoch_seconds(self.field.time)
+        self.first_stamp: float | None = None
         offset_to_geographic(s.origin_latitude, s.origin_longitude, 0.0, 0.0, s.geodesy)
         self._fields: dict[str, object] = {}
 
@@ -113,6 +122,10 @@ class OceanCurrentNode(Node):
             "interpolation method: " + "|".join(METHODS)))
         self.declare_parameter("time_interpolation", "none", _descriptor(
             "none: one snapshot; linear: blend the two snapshots around `time`"))
+        self.declare_parameter("follow_stamp", False, _descriptor(
+            "with time_interpolation linear: take each pose's current at `time` plus the time "
+            "since the first pose's stamp, so a long run moves through the months",
+            kind=ParameterType.PARAMETER_BOOL))
         self.declare_parameter("origin_latitude", 30.0, _descriptor(
             "deployment point latitude, degrees north", low=-89.999, high=89.999, kind=dbl))
         self.declare_parameter("origin_longitude", 130.0, _descriptor(
@@ -178,7 +191,14 @@ class OceanCurrentNode(Node):
         try:
             lat, lon = offset_to_geographic(s.origin_latitude, s.origin_longitude, east, north,
                                             s.geodesy)
-            u, v = serving.field.velocity(lat, lon, depth, s.method)
+            if serving.varying is None:
+                u, v = serving.field.velocity(lat, lon, depth, s.method)
+            else:
+                stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+                if serving.first_stamp is None:
+                    serving.first_stamp = stamp
+                u, v = serving.varying.velocity(
+                    lat, lon, depth, serving.start_epoch + stamp - serving.first_stamp, s.method)
         except OceanCurrentError as exc:
             self.poses_outside += 1
             self.last_outside_reason = str(exc)

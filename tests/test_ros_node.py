@@ -56,7 +56,9 @@ class Rig:
     def set(self, atomically=False, **values):
         req = (SetParametersAtomically if atomically else SetParameters).Request()
         for name, value in values.items():
-            if isinstance(value, float):
+            if isinstance(value, bool):
+                pv = ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=value)
+            elif isinstance(value, float):
                 pv = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value)
             else:
                 pv = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value)
@@ -310,3 +312,28 @@ def test_the_float_runs_against_the_node(tmp_path, default_db_path):
     assert north > 100.0                   # carried north by the jet the node reports
     assert all(c.twist.linear.y > 0 for c in currents)
     assert "float at cycle" in vehicle.output
+
+
+def test_follow_stamp_moves_through_the_months(rig, core_field):
+    from ocean_current_core.field import TimeVaryingCurrent
+    from ocean_current_core.geodesy import offset_to_geographic
+    from ocean_current_core.timeutil import epoch_seconds
+    got, _ = rig.client.collect(TwistStamped, "/current_velocity")
+    rig.wait_publisher_matched()
+    [res] = rig.set(follow_stamp=True)
+    assert not res.successful and "needs time_interpolation 'linear'" in res.reason
+    [res] = rig.set(atomically=True, time="2020-01-15T00:00:00Z", time_interpolation="linear",
+                    follow_stamp=True)
+    assert res.successful, res.reason
+    half_month = 15 * 86400
+    for k, stamp in enumerate((1000, 1000 + half_month, 1000 + 2 * half_month + 3 * 86400)):
+        rig.publish_pose(3000.0, 1000.0, -40.0, sec=stamp)
+        assert rig.client.wait_for(lambda n=k + 1: len(got) == n)
+    varying = TimeVaryingCurrent(core_field, "linear")
+    lat, lon = offset_to_geographic(*ORIGIN, 3000.0, 1000.0)
+    start = epoch_seconds("2020-01-15T00:00:00Z")
+    for msg, dt in zip(got, (0, half_month, 2 * half_month + 3 * 86400)):
+        u, v = varying.velocity(lat, lon, 40.0, start + dt, "spline")
+        assert abs(msg.twist.linear.x - u) < 1e-9 and abs(msg.twist.linear.y - v) < 1e-9
+    jan = core_field.field("2020-01").velocity(lat, lon, 40.0)
+    assert abs(got[0].twist.linear.y - jan[1]) < 1e-9 and abs(got[1].twist.linear.y - jan[1]) > 0
