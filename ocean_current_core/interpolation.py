@@ -203,6 +203,16 @@ class Interpolator:
         self.axis = self.columns.axis
         self.nx, self.ny = self.lon.size, self.lat.size
         self.nseg = self.columns.nseg
+        self._uniform = {}
+        for name, ax in (("lon", self.lon), ("lat", self.lat)):
+            d = np.diff(ax)
+            if d.size and np.allclose(d, d[0], rtol=0, atol=1e-9 * max(1.0, abs(d[0]))):
+                self._uniform[name] = (float(ax[0]), float(d[0]))
+        # A global grid (uniform longitudes closing the circle): the cell east of the last
+        # longitude wraps to the first, so no point is lost between them.
+        dlon = self._uniform.get("lon", (0.0, 0.0))[1]
+        self.periodic = bool(self.nx > 2 and dlon > 0 and
+                             abs(self.lon[-1] + dlon - self.lon[0] - 360.0) < 1e-6 * dlon)
         rows = self.columns.rows
         if self.method == "nearest":
             self.rows = rows
@@ -227,6 +237,10 @@ class Interpolator:
             if self.nx > 1:
                 self._pairs[:-1, width:] = zeroed[1:]
                 self._wpairs[:-1, 1] = weight[1:]
+                if self.periodic:
+                    last = np.arange(self.nx - 1, m, self.nx)
+                    self._pairs[last, width:] = zeroed[last - (self.nx - 1)]
+                    self._wpairs[last, 1] = weight[last - (self.nx - 1)]
             else:
                 self._pairs[:, width:] = zeroed
                 self._wpairs[:, 1] = weight
@@ -243,11 +257,6 @@ class Interpolator:
         self._lon_list = self.lon.tolist()
         self._lat_list = self.lat.tolist()
         self._axis_list = self.axis.tolist()
-        self._uniform = {}
-        for name, ax in (("lon", self.lon), ("lat", self.lat)):
-            d = np.diff(ax)
-            if d.size and np.allclose(d, d[0], rtol=0, atol=1e-9 * max(1.0, abs(d[0]))):
-                self._uniform[name] = (float(ax[0]), float(d[0]))
 
     @property
     def nbytes(self) -> int:
@@ -263,6 +272,12 @@ class Interpolator:
         if n == 1:
             ok = np.abs(x - ax[0]) <= _AXIS_TOL
             return np.zeros(x.shape, np.intp), np.zeros(x.shape), ok
+        if name == "lon" and self.periodic:  # x is in [lon0, lon0 + 360): always inside
+            x0, dx = self._uniform[name]
+            t = (x - x0) / dx
+            i = np.floor(t)
+            np.clip(i, 0, n - 1, out=i)
+            return i.astype(np.intp), t - i, np.ones(x.shape, bool)
         ok = (x >= ax[0]) & (x <= ax[-1])
         if name in self._uniform:
             x0, dx = self._uniform[name]
@@ -314,6 +329,8 @@ class Interpolator:
         base = (k * self.ny + j) * self.nx + i
         base[~ok] = 0
         if self.method == "nearest":
+            if self.periodic:
+                di = np.where(i == self.nx - 1, 1 - self.nx, 1)
             corners = (base, base + di, base + dj, base + dj + di)
             return self._nearest(lat, x, h, i, j, corners, ok)
         gx, gy = 1.0 - fx, 1.0 - fy
@@ -363,7 +380,7 @@ class Interpolator:
         return k
 
     def _nearest(self, lat, x, h, i, j, corners, ok):
-        ii = (i, i + (1 if self.nx > 1 else 0))
+        ii = (i, (i + 1) % self.nx if self.nx > 1 else i)
         jj = (j, j + (1 if self.ny > 1 else 0))
         best_d = np.full(h.size, np.inf)
         u = np.full(h.size, np.nan)
@@ -406,7 +423,7 @@ class Interpolator:
         k = min(max(bisect.bisect_left(ax, depth) - 1, 0), self.nseg - 1)
         dz = depth - ax[k]
         nx, ny = self.nx, self.ny
-        di = 1 if nx > 1 else 0
+        di = (1 if i < nx - 1 else 1 - nx) if nx > 1 else 0  # wraps east on a global grid
         dj = nx if ny > 1 else 0
         base = (k * ny + j) * nx + i
         rows = self.rows
@@ -439,6 +456,10 @@ class Interpolator:
             if abs(x - ax[0]) > _AXIS_TOL:
                 raise OutOfDomainError(f"{name} {given} is not the data's only {name} {ax[0]}")
             return 0, 0.0
+        if name == "longitude" and self.periodic:
+            x0, dx = self._uniform["lon"]
+            i = min(int((x - x0) / dx), n - 1)
+            return i, (x - x0) / dx - i
         if x < ax[0] or x > ax[-1]:
             if name == "longitude":  # x was shifted east of the grid's west edge: which is nearer?
                 west = (ax[0] - x) % 360.0 < (x - ax[-1]) % 360.0

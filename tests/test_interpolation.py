@@ -321,3 +321,27 @@ def test_nan_and_inf_are_refused_or_invalid(bad, which, method):
     assert np.isnan(u[0]) and np.isnan(v[0])
     with pytest.raises(InvalidQueryError, match="not finite"):
         PROP[method].velocity_scalar(*q)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_a_global_grid_wraps_east_of_its_last_longitude(method):
+    lon = np.arange(0.0, 360.0, 10.0)  # 0 .. 350: the cell 350 -> 360 closes the circle
+    snap = make_snapshot(lambda x, y, z: np.cos(np.radians(x)) + 0 * z, lon=lon)
+    it = Interpolator(snap, method)
+    assert it.periodic
+    for q in (355.0, -5.0, 359.999, 0.0, 725.0):
+        u, _ = it.velocity_scalar(21.0, q, 50.0)
+        uu, _ = it.velocity(np.array([21.0]), np.array([q]), np.array([50.0]))
+        west = np.floor((q % 360.0) / 10.0) * 10.0
+        frac = ((q % 360.0) - west) / 10.0
+        cw, ce = np.cos(np.radians(west)), np.cos(np.radians(west + 10.0))
+        if method == "nearest":
+            # On the equator-ish row the nearest of the 4 is the nearer longitude (a tie goes
+            # to the western corner, the first of the four).
+            expected = cw if frac <= 0.5 else ce
+        else:
+            expected = (1 - frac) * cw + frac * ce
+        assert u == pytest.approx(expected, abs=1e-12), q
+        assert uu[0] == pytest.approx(u, abs=1e-12), q
+    # A regional grid does not wrap.
+    assert not Interpolator(make_snapshot(linear), method).periodic
