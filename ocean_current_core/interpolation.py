@@ -190,6 +190,14 @@ class ColumnCoefficients:
         return res
 
 
+def _aligned_zeros(shape: tuple[int, int], align: int = 64) -> np.ndarray:
+    """Zeros whose rows start on cache-line boundaries (a 64-byte row is then one line)."""
+    n = shape[0] * shape[1]
+    raw = np.zeros(n + align // 8)
+    offset = (-raw.ctypes.data % align) // 8
+    return raw[offset:offset + n].reshape(shape)
+
+
 # ---------------------------------------------------------------------------- the interpolator
 class Interpolator:
     """Queries of one snapshot with one method. Construction validates and precomputes."""
@@ -230,7 +238,7 @@ class Interpolator:
             # b + 1, so that one gather fetches both corners; ``rows`` is a view of its first
             # half. A single-longitude grid pairs each row with itself.
             m, width = zeroed.shape
-            self._pairs = np.zeros((m, 2 * width))
+            self._pairs = _aligned_zeros((m, 2 * width))
             self._wpairs = np.zeros((m, 2))
             self._pairs[:, :width] = zeroed
             self._wpairs[:, 0] = weight
