@@ -207,7 +207,7 @@ def format_result(r: dict) -> str:
     lines.append(f"paper's way (SQL range + spline fit): median {p['median_ms']:.2f} ms/query "
                  f"(the paper reports {p['paper_reported_ms']} ms)")
     for k, v in r["ratios"].items():
-        lines.append(f"ratio {k}: {v:.0f}x")
+        lines.append(f"ratio {k}: {v:.1f}x" if v < 10 else f"ratio {k}: {v:.0f}x")
     lines.append(f"memory per loaded snapshot with all 5 methods: "
                  f"{r['memory_per_snapshot_bytes'] / 1e6:.0f} MB")
     return "\n".join(lines)
