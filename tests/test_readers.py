@@ -219,3 +219,34 @@ def test_curvilinear_grid_is_refused(tmp_path):
             var[:] = 0.1
     with pytest.raises(InputFileError, match="curvilinear grid"):
         open_current_file(str(p), time="2020-01-01")
+
+
+def test_old_hycom_with_regular_2d_coordinates(tmp_path):
+    import netCDF4
+    p = tmp_path / "hycom_old.nc"
+    lon = np.array([140.0, 140.08, 140.16, 140.24])
+    lat = np.array([10.0, 10.08, 10.16])
+    with netCDF4.Dataset(p, "w") as ds:
+        for name, n in (("MT", 1), ("Depth", 2), ("Y", lat.size), ("X", lon.size)):
+            ds.createDimension(name, n)
+        mt = ds.createVariable("MT", "f8", ("MT",))
+        mt.units = "days since 1900-12-31 00:00:00"
+        mt[:] = [44000.0]
+        d = ds.createVariable("Depth", "f8", ("Depth",))
+        d.units = "m"
+        d[:] = [0.0, 10.0]
+        lo = ds.createVariable("Longitude", "f8", ("Y", "X"))
+        lo.units = "degrees_east"
+        lo[:] = np.tile(lon, (lat.size, 1))
+        la = ds.createVariable("Latitude", "f8", ("Y", "X"))
+        la.units = "degrees_north"
+        la[:] = np.tile(lat[:, None], (1, lon.size))
+        for n, value in (("u", 0.3), ("v", -0.1)):
+            var = ds.createVariable(n, "f4", ("MT", "Depth", "Y", "X"), fill_value=1.267e30)
+            var.units = "m/s"
+            var[:] = value
+    f, steps = read(p)
+    assert f.lon.tolist() == pytest.approx(lon.tolist())
+    assert f.lat.tolist() == pytest.approx(lat.tolist())
+    assert f.times == ["2021-06-19T00:00:00Z"]  # 1900-12-31 + 44000 days
+    assert np.allclose(steps[0][0], 0.3) and np.allclose(steps[0][1], -0.1)
