@@ -70,16 +70,16 @@ def plot(path: str, out_png: str) -> str:
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 5))
     matched = [(poses[round(c[0], 9)], c) for c in cur if round(c[0], 9) in poses]
     if matched:
-        e = [m[0][2] for m in matched]
-        n = [m[0][3] for m in matched]
+        e = [m[0][2] / 1e3 for m in matched]
+        n = [m[0][3] / 1e3 for m in matched]
         sp = [math.hypot(m[1][2], m[1][3]) for m in matched]
         sc = ax1.scatter(e, n, c=sp, s=6, cmap="viridis")
         fig.colorbar(sc, ax=ax1, label="current speed (m/s)")
         step = max(1, len(matched) // 40)
         ax1.quiver(e[::step], n[::step], [m[1][2] for m in matched][::step],
                    [m[1][3] for m in matched][::step], color="tab:red", width=0.003)
-    ax1.set_xlabel("x: east of the deployment point (m)")
-    ax1.set_ylabel("y: north of the deployment point (m)")
+    ax1.set_xlabel("x: east of the deployment point (km)")
+    ax1.set_ylabel("y: north of the deployment point (km)")
     ax1.set_title("Vehicle track, coloured by the current it met")
     ax1.set_aspect("equal", adjustable="datalim")
     if cur:

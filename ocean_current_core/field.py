@@ -126,7 +126,13 @@ def field_at(db, time: str | None, time_interpolation: str) -> CurrentField:
         snap = db.snapshot(time)
         return CurrentField([(1.0, snap)], snap.time, cache)
     kind, key = classify(time)
-    instant = key if kind == "instant" else iso(parse_iso(key + ("-01" if kind == "month" else "")))
+    if kind == "instant":
+        instant = key
+    else:  # a month or day: its one snapshot if it has one, else the period's first instant
+        try:
+            instant = db.resolve_time(key)
+        except TimeSelectionError:
+            instant = iso(parse_iso(key + ("-01" if kind == "month" else "")))
     (t0, e0), (t1, e1) = db.bracket(instant)
     if t0 == t1:
         return CurrentField([(1.0, db.snapshot(t0))], instant, cache)

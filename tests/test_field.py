@@ -40,6 +40,11 @@ def test_time_interpolation_is_linear_between_snapshots(two_months):
     assert u[0] == pytest.approx(0.2 + w * 0.4) and np.isnan(u[1])
     at = db.field("2000-02-15T00:00:00Z", time_interpolation="linear")
     assert at.velocity(41.0, 11.5, 5.0)[0] == pytest.approx(0.6)
+    # A month names its snapshot; a day without one is its first instant.
+    assert db.field("2000-02", time_interpolation="linear").time == "2000-02-15T00:00:00Z"
+    day = db.field("2000-01-31", time_interpolation="linear")
+    assert day.time == "2000-01-31T00:00:00Z" and day.velocity(41.0, 11.5, 5.0)[0] == \
+        pytest.approx(0.2 + w * 0.4)
     with pytest.raises(TimeSelectionError, match="outside the snapshots"):
         db.field("2000-03-01", time_interpolation="linear")
     with pytest.raises(TimeSelectionError, match="unknown time_interpolation 'cubic'"):
