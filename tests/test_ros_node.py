@@ -37,6 +37,8 @@ class Rig:
 
     def __init__(self, tmp_path, db_path, remap=(), **overrides) -> None:
         self.domain = new_domain()
+        # A warm-up pose 10 m down, in the rig's convention (NED: z is down).
+        self.warm_z = 10.0 if overrides.get("frame_convention") == "ned" else -10.0
         args = [script("current_node"), "--ros-args", "--params-file",
                 params_file(tmp_path, db_path, **overrides)]
         for r in remap:
@@ -84,6 +86,22 @@ class Rig:
         assert self.client.wait_for(lambda: self.pose_pub.get_subscription_count() > 0), \
             "the node never subscribed to /pose"
 
+    def ready(self, got) -> int:
+        """Warm up until a current comes back on ``got`` (the graph shows a subscription
+        before the publisher has matched it), then empty ``got``. Returns the poses sent."""
+        import time
+        self.wait_publisher_matched()
+        end = time.monotonic() + 20.0
+        sent = 0
+        while not got and time.monotonic() < end:
+            self.publish_pose(0.0, 0.0, self.warm_z, sec=0)
+            sent += 1
+            time.sleep(0.1)
+        assert got, "no current came back during the warm-up"
+        time.sleep(0.5)  # the last warm-up answers
+        got.clear()
+        return sent
+
     def close(self):
         self.client.close()
         code = self.node.close()
@@ -106,7 +124,7 @@ def core_field(default_db_path):
 
 def test_pose_in_twist_out_equals_the_core(rig, core_field):
     got, _ = rig.client.collect(TwistStamped, "/current_velocity")
-    rig.wait_publisher_matched()
+    rig.ready(got)
     poses = [(0.0, 0.0, -5.0), (2000.0, -1000.0, -50.0), (15000.0, 4000.0, -300.0)]
     for k, (e, n, z) in enumerate(poses):
         rig.publish_pose(e, n, z, sec=100 + k, nanosec=5)
@@ -166,7 +184,7 @@ def test_services(rig, core_field):
 
 def test_parameters_change_at_run_time_and_bad_ones_are_rejected(rig, core_field, tmp_path):
     got, _ = rig.client.collect(TwistStamped, "/current_velocity")
-    rig.wait_publisher_matched()
+    rig.ready(got)
     [res] = rig.set(method="magic")
     assert not res.successful and "method 'magic' is not one of" in res.reason
     assert rig.get("method") == ["spline"]
@@ -212,23 +230,26 @@ def test_parameters_change_at_run_time_and_bad_ones_are_rejected(rig, core_field
 def test_a_pose_outside_the_data_publishes_nothing_and_is_counted(rig):
     got, _ = rig.client.collect(TwistStamped, "/current_velocity")
     status, _ = rig.client.collect(String, "/ocean_current/status")
-    rig.wait_publisher_matched()
+    warm = rig.ready(got)
     rig.publish_pose(0.0, 5.0e6, -10.0, sec=1)       # 5000 km north: outside the grid
     rig.publish_pose(0.0, 0.0, -9000.0, sec=2)       # below every column
     rig.publish_pose(0.0, 0.0, -10.0, sec=3)         # fine
     assert rig.client.wait_for(lambda: len(got) >= 1)
-    assert rig.client.wait_for(
-        lambda: any(json.loads(s.data)["poses_outside"] == 2 for s in status), timeout=5)
+    expected = {"poses_received": warm + 3, "currents_published": warm + 1, "poses_outside": 2}
+
+    def seen():
+        return any(all(json.loads(s.data)[k] == v for k, v in expected.items()) for s in status)
+    assert rig.client.wait_for(seen, timeout=5), [s.data for s in status[-3:]]
     assert [m.header.stamp.sec for m in got] == [3]
-    last = json.loads(status[-1].data)
-    assert last["poses_received"] == 3 and last["currents_published"] == 1
+    assert "outside the data" in json.loads(status[-1].data)["last_outside_reason"] or \
+        "below the deepest level" in json.loads(status[-1].data)["last_outside_reason"]
 
 
 def test_ned_convention(tmp_path, default_db_path, core_field):
     rig = Rig(tmp_path, default_db_path, frame_convention="ned", frame_id="world_ned")
     try:
         got, _ = rig.client.collect(TwistStamped, "/current_velocity")
-        rig.wait_publisher_matched()
+        rig.ready(got)
         rig.publish_pose(3000.0, -2000.0, 40.0, sec=11)  # NED: 3 km north, 2 km west, 40 m down
         assert rig.client.wait_for(lambda: len(got) == 1)
         u, v = core_field.field("2020-01").velocity_at_offset(*ORIGIN, -2000.0, 3000.0, 40.0)
@@ -245,9 +266,8 @@ def test_remapping_to_the_uuv_simulator_topic(tmp_path, default_db_path):
               remap=["current_velocity:=/hydrodynamics/current_velocity"])
     try:
         got, _ = rig.client.collect(TwistStamped, "/hydrodynamics/current_velocity")
-        rig.wait_publisher_matched()
-        assert rig.client.wait_for(
-            lambda: rig.client.node.count_publishers("/hydrodynamics/current_velocity") > 0)
+        rig.ready(got)
+        assert rig.client.node.count_publishers("/current_velocity") == 0
         rig.publish_pose(0.0, 0.0, -10.0, sec=5)
         assert rig.client.wait_for(lambda: len(got) == 1)
         assert math.hypot(got[0].twist.linear.x, got[0].twist.linear.y) > 0.1
@@ -269,10 +289,22 @@ def test_recorder_bag_matches_what_was_published(tmp_path, default_db_path):
         assert rig.client.wait_for(lambda: n.count_subscribers("/current_velocity") >= 2), \
             f"current subscribers: {n.count_subscribers('/current_velocity')}"
         import time
+        # Warm up for 2 s after the first current comes back: the graph shows the recorder's
+        # subscription before the node's publisher has matched it.
+        first = None
+        for k in range(100):
+            rig.publish_pose(0.0, 0.0, -30.0, sec=1 + k)
+            time.sleep(0.1)
+            if got and first is None:
+                first = time.monotonic()
+            if first is not None and time.monotonic() - first > 2.0:
+                break
+        assert got, "no current came back during the warm-up"
+        warm = len(got)
         for k in range(20):
             rig.publish_pose(500.0 * k, 100.0 * k, -30.0, sec=200 + k)
             time.sleep(0.02)
-        assert rig.client.wait_for(lambda: len(got) == 20), f"{len(got)} currents"
+        assert rig.client.wait_for(lambda: len(got) == warm + 20), f"{len(got)} currents"
         time.sleep(1.0)
     finally:
         assert recorder.close() == 0, recorder.output
@@ -280,21 +312,22 @@ def test_recorder_bag_matches_what_was_published(tmp_path, default_db_path):
     data = read_bag(str(bag))
     assert os.path.exists(bag / "metadata.yaml")
     assert any(f.endswith(".mcap") for f in os.listdir(bag))
-    recorded = [(c[0], c[2], c[3]) for c in data["currents"]]
+    recorded = [(c[0], c[2], c[3]) for c in data["currents"] if c[0] >= 200]
     published = [(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, m.twist.linear.x,
-                  m.twist.linear.y) for m in got]
-    assert recorded == published
-    assert [p[0] for p in data["poses"]] == [200.0 + k for k in range(20)]
+                  m.twist.linear.y) for m in got if m.header.stamp.sec >= 200]
+    assert len(published) == 20 and recorded == published
+    assert [p[0] for p in data["poses"] if p[0] >= 200] == [200.0 + k for k in range(20)]
     s = summarise(str(bag))
-    assert s["currents"] == 20 and s["poses"] == 20 and s["max_speed_m_s"] > 0
+    assert s["currents"] >= 20 and s["poses"] >= 20 and s["max_speed_m_s"] > 0
 
 
 def test_the_float_runs_against_the_node(tmp_path, default_db_path):
     rig = Rig(tmp_path, default_db_path, origin_longitude=119.5)  # offshore: deeper than 100 m
     vehicle = None
     try:
-        poses, _ = rig.client.collect(PoseStamped, "/pose")
         currents, _ = rig.client.collect(TwistStamped, "/current_velocity")
+        rig.ready(currents)
+        poses, _ = rig.client.collect(PoseStamped, "/pose")
         vehicle = Process([script("current_demo_vehicle"), "--float", "--duration", "6",
                            "--rate", "20", "--speedup", "1200", "--wait-subscribers", "2"],
                           rig.domain)
@@ -319,7 +352,7 @@ def test_follow_stamp_moves_through_the_months(rig, core_field):
     from ocean_current_core.geodesy import offset_to_geographic
     from ocean_current_core.timeutil import epoch_seconds
     got, _ = rig.client.collect(TwistStamped, "/current_velocity")
-    rig.wait_publisher_matched()
+    rig.ready(got)
     [res] = rig.set(follow_stamp=True)
     assert not res.successful and "needs time_interpolation 'linear'" in res.reason
     [res] = rig.set(atomically=True, time="2020-01-15T00:00:00Z", time_interpolation="linear",
