@@ -135,13 +135,16 @@ class ColumnCoefficients:
         cols_v = snapshot.v.reshape(nz, -1)
         vflat = valid.reshape(nz, -1)
         # Group columns by their pattern of valid levels: one fit per group, vectorised.
-        weights = (1 << np.arange(min(nz, 63), dtype=np.uint64))
-        keys = (vflat[:63].astype(np.uint64) * weights[:, None]).sum(axis=0)
-        if nz > 63:
-            keys = np.array([hash(col.tobytes()) for col in vflat.T])
+        # The key of a column is its mask packed into bytes: exact for any number of levels.
+        packed = np.ascontiguousarray(np.packbits(vflat.T, axis=1))
+        keys = packed.view(np.dtype((np.void, packed.shape[1]))).ravel()
+        _, group = np.unique(keys, return_inverse=True)
+        group = group.ravel()
+        order = np.argsort(group, kind="stable")
+        starts = np.searchsorted(group[order], np.arange(group.max() + 2))
         flat_out = out.reshape(nseg, ny * nx, width)
-        for key in np.unique(keys):
-            cols = np.nonzero(keys == key)[0]
+        for g in range(starts.size - 1):
+            cols = order[starts[g]:starts[g + 1]]
             levels = np.nonzero(vflat[:, cols[0]])[0]
             if levels.size == 0:
                 continue
