@@ -114,14 +114,24 @@ class CurrentField:
         return self.velocity(lat, lon, depth, method)
 
 
-def field_at(db, time: str | None, time_interpolation: str) -> CurrentField:
-    """Build the field of ``db`` at ``time`` (see :meth:`CurrentDatabase.field`)."""
+def shared_cache(db) -> InterpolatorCache:
+    """The one interpolator cache of a database, shared by all its fields and runs."""
+    cache = getattr(db, "_interpolators", None)
+    if cache is None:
+        cache = db._interpolators = InterpolatorCache(max_snapshots=6)
+    return cache
+
+
+def _check_time_interpolation(time_interpolation: str) -> None:
     if time_interpolation not in TIME_INTERPOLATIONS:
         raise TimeSelectionError(f"unknown time_interpolation {time_interpolation!r} "
                                  f"(choose {' or '.join(TIME_INTERPOLATIONS)})")
-    cache = getattr(db, "_interpolators", None)
-    if cache is None:
-        cache = db._interpolators = InterpolatorCache()
+
+
+def field_at(db, time: str | None, time_interpolation: str) -> CurrentField:
+    """Build the field of ``db`` at ``time`` (see :meth:`CurrentDatabase.field`)."""
+    _check_time_interpolation(time_interpolation)
+    cache = shared_cache(db)
     if time_interpolation == "none" or time is None:
         snap = db.snapshot(time)
         return CurrentField([(1.0, snap)], snap.time, cache)
@@ -152,14 +162,10 @@ class TimeVaryingCurrent:
     """
 
     def __init__(self, db, time_interpolation: str = "linear", time: str | None = None) -> None:
-        if time_interpolation not in TIME_INTERPOLATIONS:
-            raise TimeSelectionError(f"unknown time_interpolation {time_interpolation!r}")
+        _check_time_interpolation(time_interpolation)
         self.db = db
         self.mode = time_interpolation
-        cache = getattr(db, "_interpolators", None)
-        if cache is None:
-            cache = db._interpolators = InterpolatorCache(max_snapshots=6)
-        self._cache = cache
+        self._cache = shared_cache(db)
         self.times = db.times()
         if not self.times:
             raise TimeSelectionError(f"{db.path}: the database has no snapshot")

@@ -372,14 +372,9 @@ def run_float(db, time: str | None, origin, cycles: int, methods, out: str,
     }
     with open(os.path.join(out, "float_summary.json"), "w") as fh:
         json.dump(summary, fh, indent=2)
-    from .figures import float_plots
-    summary["figures"] = float_plots(trajectories, out, attribution=_attribution(db))
+    from .figures import attribution_for, float_plots
+    summary["figures"] = float_plots(trajectories, out, attribution=attribution_for(db))
     return summary
-
-
-def _attribution(db) -> str:
-    from .figures import attribution_for
-    return attribution_for(db)
 
 
 __all__ = ["FloatDynamics", "FloatParameters", "Phase", "Trajectory", "load_parameters",
