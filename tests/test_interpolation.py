@@ -345,3 +345,19 @@ def test_a_global_grid_wraps_east_of_its_last_longitude(method):
         assert uu[0] == pytest.approx(u, abs=1e-12), q
     # A regional grid does not wrap.
     assert not Interpolator(make_snapshot(linear), method).periodic
+
+
+def test_columns_with_many_levels_and_gaps_group_exactly():
+    depth = np.linspace(0.0, 5500.0, 70)  # more levels than fit a 64-bit mask
+    mask = np.zeros((70, LAT.size, LON.size), bool)
+    mask[65:, 0, 0] = True          # two columns that differ only below level 64
+    mask[66:, 0, 1] = True
+    snap = make_snapshot(cubic, depth=depth, mask=mask)
+    it = Interpolator(snap, "spline")
+    z = np.linspace(0.0, depth[64], 50)
+    u, _ = it.velocity(np.full(50, LAT[0]), np.full(50, LON[0]), z)
+    assert np.max(np.abs(u - cubic(0, 0, z))) < 1e-9
+    assert np.isnan(it.velocity(np.array([LAT[0]]), np.array([LON[0]]),
+                                np.array([depth[65]]))[0][0])
+    assert np.isfinite(it.velocity(np.array([LAT[0]]), np.array([LON[1]]),
+                                   np.array([depth[65]]))[0][0])
