@@ -18,11 +18,16 @@ import cftime
 import netCDF4
 import numpy as np
 
-from .errors import InputFileError
+from .errors import InputFileError, TimeSelectionError
 from .timeutil import iso, parse_iso
 
-EAST_STANDARD_NAMES = ("eastward_sea_water_velocity", "sea_water_x_velocity")
-NORTH_STANDARD_NAMES = ("northward_sea_water_velocity", "sea_water_y_velocity")
+EAST_STANDARD_NAMES = ("eastward_sea_water_velocity",)
+NORTH_STANDARD_NAMES = ("northward_sea_water_velocity",)
+# Components along a model grid's own axes (CF x_/y_ names, and the ROMS/CROCO conventions
+# "sea_water_x_velocity_at_u_location"): they are not east/north until rotated, which this
+# reader does not do, so they are refused by name.
+GRID_RELATIVE_PREFIXES = ("x_sea_water_velocity", "y_sea_water_velocity", "sea_water_x_velocity",
+                          "sea_water_y_velocity")
 # Product names: CORA (NMDC) u/v, HYCOM water_u/water_v (older files: u/v), CMEMS/GLORYS uo/vo.
 EAST_NAMES = ("u", "water_u", "uo", "U", "UO")
 NORTH_NAMES = ("v", "water_v", "vo", "V", "VO")
@@ -32,8 +37,15 @@ LAT_NAMES = ("lat", "latitude", "Latitude", "LATITUDE", "nav_lat", "y_lat")
 DEPTH_NAMES = ("depth", "Depth", "DEPTH", "lev", "level", "deptht", "depthu", "z", "Z")
 TIME_NAMES = ("time", "Time", "TIME", "MT", "t", "time_counter")
 
-LON_UNITS = {"degrees_east", "degree_east", "degrees_e", "degree_e", "degreese", "degreee"}
-LAT_UNITS = {"degrees_north", "degree_north", "degrees_n", "degree_n", "degreesn", "degreen"}
+# CF's spellings of degrees east/north (CF 1.11, sections 4.1 and 4.2), compared as written
+# except for case. Nothing else makes an axis a longitude or latitude in degrees.
+LON_UNITS = {"degrees_east", "degree_east", "degree_e", "degrees_e", "degreee", "degreese"}
+LAT_UNITS = {"degrees_north", "degree_north", "degree_n", "degrees_n", "degreen", "degreesn"}
+PROJECTED_STANDARD_NAMES = ("projection_x_coordinate", "projection_y_coordinate",
+                            "projection_x_angular_coordinate", "projection_y_angular_coordinate")
+ROTATED_STANDARD_NAMES = ("grid_longitude", "grid_latitude")
+SUPPORTED = "only regular longitude/latitude grids with eastward/northward components are " \
+    "supported"
 DEPTH_UNITS = {"m", "meter", "meters", "metre", "metres"}
 
 # Velocity units accepted, to the factor that turns them into m/s. Anything else is refused.
@@ -200,15 +212,61 @@ def _find_velocity(ds: netCDF4.Dataset, path: str, explicit: str | None,
         f"{' or '.join(std_names)}, nor one named {'/'.join(names)}); map it with {option} NAME")
 
 
+C_GRID_DIMS = ("xi_u", "eta_u", "xi_v", "eta_v", "xi_rho", "eta_rho")
+
+
+def _check_components(ds: netCDF4.Dataset, path: str, u_name: str, v_name: str) -> None:
+    """Refuse what would be read as east/north but is not: one variable for both components,
+    components swapped against their standard names, grid-relative components, a C-grid, a
+    projected or rotated grid mapping."""
+    if u_name == v_name:
+        raise InputFileError(f"{path}: {u_name!r} is given as both the eastward and the "
+                             "northward component; name two different variables")
+    for name, other, option in ((u_name, NORTH_STANDARD_NAMES, "--u-var"),
+                                (v_name, EAST_STANDARD_NAMES, "--v-var")):
+        var = ds.variables[name]
+        staggered = [d for d in var.dimensions if d in C_GRID_DIMS]
+        if staggered:
+            raise InputFileError(f"{path}: {name!r} is on the dimensions {var.dimensions}: a "
+                                 "ROMS/CROCO staggered C-grid (curvilinear, grid-relative "
+                                 f"components); {SUPPORTED}")
+        std = _attr(var, "standard_name").strip().lower()
+        if std in other:
+            raise InputFileError(f"{path}: {option} {name!r} has standard_name {std!r}, the "
+                                 "other component; are --u-var and --v-var swapped?")
+        if std.startswith(GRID_RELATIVE_PREFIXES):
+            raise InputFileError(f"{path}: {name!r} has standard_name {std!r}: a component "
+                                 "along the model grid's axes (grid-relative), not "
+                                 f"eastward/northward; {SUPPORTED}")
+        mapping = _attr(var, "grid_mapping").strip()
+        if mapping:
+            key = mapping.split(":")[0].split()[0]
+            gm = ds.variables.get(key)
+            kind = _attr(gm, "grid_mapping_name").strip().lower() if gm is not None else ""
+            if gm is None:
+                raise InputFileError(f"{path}: {name!r} names grid_mapping {mapping!r}, but the "
+                                     "file has no such variable")
+            if kind == "rotated_latitude_longitude":
+                raise InputFileError(f"{path}: {name!r} is on a rotated-pole grid (grid_mapping "
+                                     f"{key!r}: rotated_latitude_longitude); {SUPPORTED}")
+            if kind != "latitude_longitude":
+                raise InputFileError(f"{path}: {name!r} is on a projected grid (grid_mapping "
+                                     f"{key!r}: {kind or 'no grid_mapping_name'}); {SUPPORTED}")
+
+
 def _classify(ds: netCDF4.Dataset, name: str) -> str | None:
-    """Which axis a coordinate variable is, from its standard_name, axis, units, positive, name."""
+    """Which axis a coordinate variable claims to be, from its standard_name, axis, units,
+    positive and name. Claiming is not being: a horizontal axis is then checked to be in
+    degrees (:func:`_check_degrees`)."""
     var = ds.variables[name]
     std = _attr(var, "standard_name").lower()
     axis = _attr(var, "axis").upper()
     units = _attr(var, "units").strip().lower()
-    if std == "longitude" or axis == "X" or units in LON_UNITS:
+    if std in ("longitude", "grid_longitude", "projection_x_coordinate") or axis == "X" \
+            or units in LON_UNITS:
         return "lon"
-    if std == "latitude" or axis == "Y" or units in LAT_UNITS:
+    if std in ("latitude", "grid_latitude", "projection_y_coordinate") or axis == "Y" \
+            or units in LAT_UNITS:
         return "lat"
     if std == "time" or axis == "T" or " since " in units:
         return "time"
@@ -221,6 +279,36 @@ def _classify(ds: netCDF4.Dataset, name: str) -> str | None:
     return None
 
 
+def _check_degrees(ds: netCDF4.Dataset, path: str, name: str, role: str) -> None:
+    """A longitude/latitude axis must say it is in degrees: CF's units, or no units and the
+    standard_name ``longitude``/``latitude``. Projected and rotated-pole axes are refused."""
+    var = ds.variables[name]
+    std = _attr(var, "standard_name").strip().lower()
+    units = _attr(var, "units").strip()
+    word = "longitude" if role == "lon" else "latitude"
+    if std in ROTATED_STANDARD_NAMES:
+        raise InputFileError(f"{path}: axis {name!r} has standard_name {std!r}: a rotated-pole "
+                             f"grid; {SUPPORTED}")
+    if std in PROJECTED_STANDARD_NAMES:
+        raise InputFileError(f"{path}: axis {name!r} has standard_name {std!r}: projected "
+                             f"coordinates (units {units or 'none'}), not degrees; {SUPPORTED}")
+    own, other = (LON_UNITS, LAT_UNITS) if role == "lon" else (LAT_UNITS, LON_UNITS)
+    key = units.lower()
+    if key in own:
+        return
+    expected = "degrees_east" if role == "lon" else "degrees_north"
+    if key in other:
+        raise InputFileError(f"{path}: {name!r} is taken as the {word} axis but its units "
+                             f"{units!r} say it is the other horizontal axis")
+    if not key:
+        if std == word:
+            return
+        raise InputFileError(f"{path}: {word} axis {name!r} has no units and no standard_name "
+                             f"{word!r}: cannot tell it is in degrees (CF: units {expected!r})")
+    raise InputFileError(f"{path}: {word} axis {name!r} has units {units!r}, not degrees "
+                         f"(CF: {expected!r}); projected or other coordinates: {SUPPORTED}")
+
+
 def _varies_along(ds: netCDF4.Dataset, path: str, name: str) -> str:
     """The one dimension a 2-D coordinate varies along; both: a curvilinear grid (refused)."""
     var = ds.variables[name]
@@ -228,8 +316,9 @@ def _varies_along(ds: netCDF4.Dataset, path: str, name: str) -> str:
     along = [var.dimensions[ax] for ax in (0, 1)
              if not np.allclose(a, np.take(a, [0], axis=ax), atol=1e-6)]
     if len(along) != 1:
-        raise InputFileError(f"{path}: {name!r} varies in {len(along)} dimensions: a curvilinear "
-                             "grid; only regular longitude/latitude grids are supported")
+        raise InputFileError(f"{path}: {name!r} is a 2-D coordinate that varies along "
+                             f"{len(along)} dimensions {var.dimensions}: a curvilinear grid; "
+                             f"{SUPPORTED}")
     return along[0]
 
 
@@ -252,7 +341,8 @@ def _decode_times(var: netCDF4.Variable | None, values: np.ndarray, path: str) -
     calendar = _attr(var, "calendar", "standard") if var is not None else "standard"
     if " since " not in units.lower():
         raise InputFileError(f"{path}: time variable {var.name!r} has units {units!r}, "
-                             "expected '<unit> since <date>'")
+                             "expected '<unit> since <date>' (a file with one time step "
+                             "takes --time ISO instead)")
     try:
         dates = cftime.num2date(np.asarray(values, dtype=np.float64), units, calendar,
                                 only_use_cftime_datetimes=True)
@@ -309,31 +399,62 @@ def open_current_file(path: str, *, u_var: str | None = None, v_var: str | None 
         raise InputFileError(f"{path}: cannot read the file's layout ({exc})") from None
 
 
-def _describe(ds, path, size, u_var, v_var, lon_var, lat_var, depth_var, time_var, time,
-              units_override) -> CurrentFile:
-    u_name = _find_velocity(ds, path, u_var, EAST_STANDARD_NAMES, EAST_NAMES, "eastward",
-                            "--u-var")
-    v_name = _find_velocity(ds, path, v_var, NORTH_STANDARD_NAMES, NORTH_NAMES, "northward",
-                            "--v-var")
-    uv, vv = ds.variables[u_name], ds.variables[v_name]
-    if uv.dimensions != vv.dimensions:
-        raise InputFileError(f"{path}: {u_name!r} has dimensions {uv.dimensions} but {v_name!r} "
-                             f"has {vv.dimensions}; both components must share one grid")
-    dims = uv.dimensions
-
-    explicit = {"lon": lon_var, "lat": lat_var, "depth": depth_var, "time": time_var}
+def _explicit_axes(ds: netCDF4.Dataset, path: str, u_name: str, dims: tuple[str, ...],
+                   explicit: dict[str, str | None]) -> dict[str, tuple[str, str]]:
+    """The axes the user named: role -> (dimension of the velocity, variable). Every option
+    given must name a coordinate of one of the velocity's dimensions, or it is refused."""
+    roles: dict[str, tuple[str, str]] = {}
     for role, name in explicit.items():
-        if name and name not in ds.variables:
-            raise InputFileError(f"{path}: --{role}-var {name!r}: no such variable")
+        if not name:
+            continue
+        option = f"--{role}-var"
+        if name not in ds.variables:
+            raise InputFileError(f"{path}: {option} {name!r}: no such variable")
+        var = ds.variables[name]
+        claimed = _classify(ds, name)
+        if role in ("lon", "lat") and claimed in ("lon", "lat") and claimed != role:
+            raise InputFileError(f"{path}: {option} {name!r} is a "
+                                 f"{'longitude' if claimed == 'lon' else 'latitude'} "
+                                 f"(units {_attr(var, 'units')!r}), not a "
+                                 f"{'longitude' if role == 'lon' else 'latitude'}")
+        shared = [d for d in var.dimensions if d in dims]
+        if role == "time" and var.ndim == 0:
+            if any(_classify(ds, d) == "time" for d in dims if d in ds.variables):
+                raise InputFileError(f"{path}: {option} {name!r} is a scalar, but {u_name!r} "
+                                     f"{dims} has a time dimension")
+            continue  # a scalar time: the time of the file's one snapshot
+        if var.ndim > 2 or not shared or (var.ndim == 2 and role not in ("lon", "lat")):
+            raise InputFileError(f"{path}: {option} {name!r} has dimensions {var.dimensions}, "
+                                 f"which are not one axis of the velocity {u_name!r} {dims}")
+        if var.ndim == 2:
+            if len(shared) != 2:
+                raise InputFileError(f"{path}: {option} {name!r} has dimensions "
+                                     f"{var.dimensions}, not two of the velocity's {dims}")
+            dim = _varies_along(ds, path, name)
+        else:
+            dim = shared[0]
+        for other, (odim, oname) in roles.items():
+            if odim == dim:
+                raise InputFileError(f"{path}: --{other}-var {oname!r} and {option} {name!r} "
+                                     f"are both along dimension {dim!r}")
+        roles[role] = (dim, name)
+    return roles
 
-    roles: dict[str, tuple[str, str | None]] = {}  # role -> (dim, coordinate variable)
+
+def _find_axes(ds: netCDF4.Dataset, path: str, u_name: str, v_name: str,
+               dims: tuple[str, ...], explicit: dict[str, str | None]
+               ) -> dict[str, tuple[str, str]]:
+    """role -> (dimension, coordinate variable) for every meaningful dimension of the
+    velocity: the user's options first, then coordinate variables and their attributes."""
+    roles = _explicit_axes(ds, path, u_name, dims, explicit)
+    taken = {d for d, _ in roles.values()}
+    missing_options = "/".join(f"--{r}-var" for r in ("lon", "lat", "depth", "time")
+                               if not explicit.get(r))
     for dim in dims:
+        if dim in taken:
+            continue
         chosen = None
-        for role, name in explicit.items():
-            if name and ds.variables[name].dimensions and dim in ds.variables[name].dimensions \
-                    and ds.variables[name].ndim == 1:
-                chosen = (role, name)
-        if chosen is None and dim in ds.variables and ds.variables[dim].ndim == 1:
+        if dim in ds.variables and ds.variables[dim].ndim == 1:
             role = _classify(ds, dim)
             if role:
                 chosen = (role, dim)
@@ -351,18 +472,71 @@ def _describe(ds, path, size, u_var, v_var, lon_var, lat_var, depth_var, time_va
             if len(ds.dimensions[dim]) == 1:
                 continue  # a singleton dimension with no meaning: read index 0
             raise InputFileError(f"{path}: cannot tell which axis dimension {dim!r} of "
-                                 f"{u_name!r} is; "
-                                 "name it with --lon-var/--lat-var/--depth-var/--time-var")
+                                 f"{u_name!r} is; name it with {missing_options or 'an option'}")
         role, name = chosen
         if role in roles:
-            raise InputFileError(f"{path}: two dimensions of {u_name!r} look like the {role} axis "
-                                 f"({roles[role][0]!r} and {dim!r}); name it with --{role}-var")
+            odim, oname = roles[role]
+            how = (f"named by --{role}-var" if explicit.get(role) == oname
+                   else "by its attributes")
+            raise InputFileError(f"{path}: dimensions {odim!r} ({oname!r}, {how}) and {dim!r} "
+                                 f"({name!r}, by its attributes) of {u_name!r} both look like "
+                                 f"the {role} axis")
         roles[role] = (dim, name)
+    return roles
+
+
+def _check_auxiliary(ds: netCDF4.Dataset, path: str, u_name: str,
+                     axes: dict[str, AxisInfo]) -> None:
+    """2-D latitude/longitude named in the velocity's ``coordinates`` must agree with the 1-D
+    axes (within half a cell): a file that says where its cells are twice must say it once."""
+    names = _attr(ds.variables[u_name], "coordinates").split()
+    for name in names:
+        var = ds.variables.get(name)
+        if var is None or var.ndim != 2 or name in (a.variable for a in axes.values()):
+            continue
+        role = _classify(ds, name)
+        if role not in ("lon", "lat"):
+            continue
+        _check_degrees(ds, path, name, role)
+        a = np.ma.filled(np.ma.asarray(var[:]).astype(np.float64), np.nan)
+        dlon, dlat = (axes[r].dim for r in ("lon", "lat"))
+        if set(var.dimensions) != {dlon, dlat}:
+            continue
+        grid = axes[role]
+        line = grid.values[::-1] if grid.flip else grid.values
+        along = var.dimensions.index(grid.dim)
+        expected = np.expand_dims(line, 1 - along)
+        diff = a - expected
+        if role == "lon":
+            diff = (diff + 180.0) % 360.0 - 180.0
+        cell = float(np.min(np.abs(np.diff(grid.values)))) if grid.values.size > 1 else 1e-6
+        worst = float(np.nanmax(np.abs(diff))) if np.isfinite(diff).any() else 0.0
+        if worst > 0.5 * cell:
+            raise InputFileError(f"{path}: the 1-D axis {grid.variable!r} and the 2-D coordinate "
+                                 f"{name!r} disagree by up to {worst:.4g} degrees (more than half "
+                                 f"a cell, {0.5 * cell:.4g}); which one is right is not known")
+
+
+def _describe(ds, path, size, u_var, v_var, lon_var, lat_var, depth_var, time_var, time,
+              units_override) -> CurrentFile:
+    u_name = _find_velocity(ds, path, u_var, EAST_STANDARD_NAMES, EAST_NAMES, "eastward",
+                            "--u-var")
+    v_name = _find_velocity(ds, path, v_var, NORTH_STANDARD_NAMES, NORTH_NAMES, "northward",
+                            "--v-var")
+    _check_components(ds, path, u_name, v_name)
+    uv, vv = ds.variables[u_name], ds.variables[v_name]
+    if uv.dimensions != vv.dimensions:
+        raise InputFileError(f"{path}: {u_name!r} has dimensions {uv.dimensions} but {v_name!r} "
+                             f"has {vv.dimensions}; both components must share one grid")
+    dims = uv.dimensions
+    explicit = {"lon": lon_var, "lat": lat_var, "depth": depth_var, "time": time_var}
+    roles = _find_axes(ds, path, u_name, v_name, dims, explicit)
 
     for role in ("lon", "lat", "depth"):
         if role not in roles:
-            raise InputFileError(f"{path}: {u_name!r} {dims} has no {role} axis "
-                                 f"(name its variable with --{role}-var)")
+            hint = (f"--{role}-var names no axis of it" if explicit.get(role)
+                    else f"name its variable with --{role}-var")
+            raise InputFileError(f"{path}: {u_name!r} {dims} has no {role} axis ({hint})")
 
     axes: dict[str, AxisInfo] = {}
     for role in ("lon", "lat", "depth"):
@@ -374,17 +548,23 @@ def _describe(ds, path, size, u_var, v_var, lon_var, lat_var, depth_var, time_va
             line = np.take(raw, 0, axis=1 - along)
             if not np.allclose(raw, np.expand_dims(line, 1 - along), atol=1e-6, equal_nan=False):
                 raise InputFileError(f"{path}: {name!r} varies in two dimensions: a curvilinear "
-                                     "grid; only regular longitude/latitude grids are supported")
+                                     f"grid; {SUPPORTED}")
             raw = line
         if not np.all(np.isfinite(raw)):
             raise InputFileError(f"{path}: axis {name!r} has missing values")
         units = _attr(var, "units")
+        if role in ("lon", "lat"):
+            _check_degrees(ds, path, name, role)
         if role == "lon":
             raw = _normalise_lon(raw)
         elif role == "lat" and (raw.min() < -90 or raw.max() > 90):
             raise InputFileError(f"{path}: latitude {name!r} leaves -90..90 "
-                                 f"({raw.min()}..{raw.max()})")
+                                 f"({raw.min():g}..{raw.max():g})")
         elif role == "depth":
+            std = _attr(var, "standard_name").lower()
+            if std.startswith(("ocean_s_coordinate", "ocean_sigma", "ocean_double_sigma")):
+                raise InputFileError(f"{path}: depth axis {name!r} is terrain-following "
+                                     f"({std}); only depths in metres are supported")
             if units and units.strip().lower() not in DEPTH_UNITS:
                 raise InputFileError(f"{path}: depth {name!r} has units {units!r}; expected metres")
             positive = _attr(var, "positive").lower()
@@ -392,33 +572,18 @@ def _describe(ds, path, size, u_var, v_var, lon_var, lat_var, depth_var, time_va
                 raw = -raw
             if raw.min() < 0:
                 raise InputFileError(f"{path}: depth {name!r} has negative values "
-                                     f"({raw.min()}) with positive={positive or 'down'}")
+                                     f"({raw.min():g}) with positive={positive or 'down'}")
         flip = _monotonic(raw, path, name)
         values = raw[::-1].copy() if flip else raw
         if role == "lon" and values[-1] - values[0] >= 360.0:
             raise InputFileError(f"{path}: longitude {name!r} spans 360 degrees or more")
         axes[role] = AxisInfo(role, dim, name, values, flip, units)
+    _check_auxiliary(ds, path, u_name, axes)
 
+    times = _snapshot_times(ds, path, roles, time_var, time)
     if "time" in roles:
-        dim, name = roles["time"]
-        tvar = ds.variables[name]
-        times = (_decode_times(tvar, tvar[:], path) if time is None
-                 else [iso(parse_iso(time))])
-        if time is not None and len(ds.dimensions[dim]) != 1:
-            raise InputFileError(f"{path}: --time given but the file has "
-                                 f"{len(ds.dimensions[dim])} time steps")
-        axes["time"] = AxisInfo("time", dim, name, np.arange(len(times), dtype=float))
-    else:
-        scalar = time_var or next((n for n in TIME_NAMES if n in ds.variables
-                                   and ds.variables[n].ndim == 0), None)
-        if time is not None:
-            times = [iso(parse_iso(time))]
-        elif scalar is not None:
-            tvar = ds.variables[scalar]
-            times = _decode_times(tvar, np.atleast_1d(tvar[...]), path)
-        else:
-            raise InputFileError(f"{path}: no time coordinate; give the snapshot time with "
-                                 "--time YYYY-MM-DD")
+        axes["time"] = AxisInfo("time", roles["time"][0], roles["time"][1],
+                                np.arange(len(times), dtype=float))
     if len(set(times)) != len(times):
         raise InputFileError(f"{path}: repeated time steps ({', '.join(times)})")
 
@@ -444,3 +609,48 @@ def _describe(ds, path, size, u_var, v_var, lon_var, lat_var, depth_var, time_va
         lon=axes["lon"].values, lat=axes["lat"].values, depth=axes["depth"].values,
         times=times, axes=axes, attributes=attributes, size_bytes=size, _ds=ds,
         _u_factor=factors[0], _v_factor=factors[1], _dims=dims)
+
+
+def _option_time(path: str, time: str) -> str:
+    try:
+        return iso(parse_iso(time))
+    except TimeSelectionError as exc:
+        raise InputFileError(f"{path}: --time: {exc}") from None
+
+
+def _snapshot_times(ds, path: str, roles: dict[str, tuple[str, str]], time_var: str | None,
+                    time: str | None) -> list[str]:
+    """The snapshot times: the file's own time coordinate, or ``--time`` where it has none
+    that can be used (none at all, or one that does not decode to a real date). ``--time`` on
+    a file with a usable time coordinate is refused: it would silently override it."""
+    if "time" in roles:
+        dim, name = roles["time"]
+        tvar = ds.variables[name]
+        steps = len(ds.dimensions[dim])
+        values = tvar[:]
+    else:
+        name = time_var or next((n for n in TIME_NAMES if n in ds.variables
+                                 and ds.variables[n].ndim == 0), None)
+        if name is None:
+            if time is None:
+                raise InputFileError(f"{path}: no time coordinate; give the snapshot time with "
+                                     "--time YYYY-MM-DD")
+            return [_option_time(path, time)]
+        tvar = ds.variables[name]
+        steps = 1
+        values = np.atleast_1d(tvar[...])
+    try:
+        own = _decode_times(tvar, values, path)
+    except InputFileError:
+        if time is None:
+            raise
+        if steps != 1:
+            raise InputFileError(f"{path}: --time gives one time but the file has {steps} time "
+                                 "steps") from None
+        return [_option_time(path, time)]
+    if time is not None:
+        raise InputFileError(f"{path}: --time {time!r} given, but the file has its own time "
+                             f"coordinate {name!r} ({', '.join(own[:3])}"
+                             f"{' ...' if len(own) > 3 else ''}); --time is only for files "
+                             "without a usable one")
+    return own

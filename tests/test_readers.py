@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from nc_factory import write_grid
 
-from ocean_current_core.errors import InputFileError, TimeSelectionError
+from ocean_current_core.errors import InputFileError
 from ocean_current_core.readers import open_current_file
 
 
@@ -59,12 +59,29 @@ def test_axes_from_units_and_explicit_velocity_names(tmp_path):
 
 
 def test_unknown_axis_dimension_can_be_named(tmp_path):
-    attrs = {"lon": {}, "lat": {}, "depth": {"units": "m"},
+    # Horizontal axes say they are degrees (units); depth and time give no clue but a name.
+    attrs = {"lon": {"units": "degrees_east"}, "lat": {"units": "degrees_north"},
+             "depth": {"units": "m"}, "time": {"units": "days since 2000-01-01"}}
+    p = write_grid(tmp_path / "x.nc", names=("xx", "yy", "zz", "tt"), coord_attrs=attrs)
+    with pytest.raises(InputFileError, match="cannot tell which axis dimension 'zz'"):
+        open_current_file(str(p))
+    f, _ = read(p, depth_var="zz", time_var="tt")
+    assert f.lon.tolist() == [10.0, 11.0, 12.0, 13.0]
+    assert f.depth.tolist() == [0.0, 10.0, 50.0]
+
+
+def test_axes_without_units_are_not_taken_as_degrees_even_when_named(tmp_path):
+    # Until the issue-8 fix an explicit --lon-var made any numbers degrees; a unit-less axis
+    # may be projected metres or grid indices, so it is refused by name.
+    attrs = {"lon": {}, "lat": {"units": "degrees_north"}, "depth": {"units": "m"},
              "time": {"units": "days since 2000-01-01"}}
     p = write_grid(tmp_path / "x.nc", names=("xx", "yy", "zz", "tt"), coord_attrs=attrs)
-    with pytest.raises(InputFileError, match="cannot tell which axis dimension"):
-        open_current_file(str(p))
-    f, _ = read(p, lon_var="xx", lat_var="yy", depth_var="zz", time_var="tt")
+    with pytest.raises(InputFileError, match="axis 'xx' has no units and no standard_name"):
+        open_current_file(str(p), lon_var="xx", depth_var="zz", time_var="tt")
+    # With no units, the standard_name alone says degrees (CF).
+    attrs["lon"] = {"standard_name": "longitude"}
+    p = write_grid(tmp_path / "y.nc", names=("xx", "yy", "zz", "tt"), coord_attrs=attrs)
+    f, _ = read(p, depth_var="zz", time_var="tt")
     assert f.lon.tolist() == [10.0, 11.0, 12.0, 13.0]
 
 
@@ -150,7 +167,9 @@ def test_scalar_time_and_no_time(tmp_path):
     with pytest.raises(InputFileError, match=r"n\.nc: no time coordinate; give the snapshot time "
                                              r"with --time"):
         open_current_file(str(p))
-    with pytest.raises(TimeSelectionError, match="'2019-07' is not an ISO 8601 timestamp"):
+    # Every time error names the file (issue 8): a bad --time is an error of this file's input.
+    with pytest.raises(InputFileError, match=r"n\.nc: --time: time '2019-07' is not an ISO 8601 "
+                                             "timestamp"):
         open_current_file(str(p), time="2019-07")
 
 
