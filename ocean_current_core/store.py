@@ -11,15 +11,29 @@ Two representations of each snapshot are written in the same transaction:
 A catalog (``source_file``) records every ingested file; ``schema_version`` and SQLite's
 ``application_id``/``user_version`` identify the file as ours. WAL mode lets readers go on while
 a file is ingested; each file goes in as one transaction, whole or not at all.
+
+Schema version 2 adds a checksum (CRC-32 of each blob) to every snapshot, checked when it is
+loaded, so that a damaged file is named as damaged instead of decoding to garbage or a zlib
+traceback. A version-1 database is read as it is (without checksums, said once) and upgraded,
+in one transaction, on its next write.
+
+A database is opened read-only unless it is written to (``create=True`` or an ingest), so that
+it can be read from a read-only directory or image; where SQLite cannot even read it there (a
+WAL database needs its ``-shm`` file), it is opened ``immutable``, which is safe because
+nothing can write in such a directory either.
 """
 
 from __future__ import annotations
 
 import datetime as _dt
+import functools
 import json
+import logging
+import math
 import os
 import sqlite3
 import threading
+import urllib.parse
 import zlib
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -32,7 +46,7 @@ from .snapshot import Snapshot
 from .timeutil import classify, epoch_seconds, iso
 
 APPLICATION_ID = 0x4F43464C  # "OCFL": ocean current field
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 SQLITE_MAGIC = b"SQLite format 3\x00"
 
 SCHEMA = """
@@ -72,7 +86,8 @@ CREATE TABLE snapshot (
     lat         BLOB    NOT NULL,                   -- '<f8', degrees north, ascending
     depth       BLOB    NOT NULL,                   -- '<f8', metres, positive down, ascending
     u           BLOB    NOT NULL,                   -- codec(value_dtype), m/s, (depth, lat, lon)
-    v           BLOB    NOT NULL
+    v           BLOB    NOT NULL,
+    checksum    TEXT                                -- 'crc32:' + lon,lat,depth,u,v (schema 2)
 );
 CREATE TABLE current (
     snapshot_id INTEGER NOT NULL REFERENCES snapshot(id),
@@ -100,6 +115,16 @@ class IngestResult:
     replaced: list[str]
 
 
+log = logging.getLogger("ocean_current")
+_SAID: set[str] = set()
+
+
+def _say_once(key: str, message: str) -> None:
+    if key not in _SAID:
+        _SAID.add(key)
+        log.warning(message)
+
+
 def _now() -> str:
     return iso(_dt.datetime.now(_dt.timezone.utc))
 
@@ -117,36 +142,74 @@ def _lossless_dtype(u: np.ndarray, v: np.ndarray) -> str:
     return "<f4"
 
 
+BLOB_NAMES = ("lon", "lat", "depth", "u", "v")
+
+
+def checksum(blobs: Sequence[bytes]) -> str:
+    """The stored checksum of a snapshot's blobs (lon, lat, depth, u, v): CRC-32 of each."""
+    return "crc32:" + ",".join(f"{zlib.crc32(b):08x}" for b in blobs)
+
+
+def check_database_path(path: str) -> None:
+    """Refuse a path that cannot be a database file before SQLite sees it."""
+    if not path or not path.strip():
+        raise DatabaseError("the database path is empty; give a file name, e.g. --db "
+                            "currents.db")
+    if os.path.isdir(path):
+        raise DatabaseError(f"{path}: is a directory, not a database file")
+    parent = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(parent):
+        raise DatabaseError(f"{path}: the directory {parent} does not exist")
+
+
+def _sql_errors(what: str):
+    """Turn SQLite's own errors into a DatabaseError naming the file (a damaged file, a lock
+    held too long, a read-only file...), so that no ``sqlite3`` traceback reaches a user."""
+    def wrap(method):
+        @functools.wraps(method)
+        def inner(self, *args, **kwargs):
+            try:
+                return method(self, *args, **kwargs)
+            except sqlite3.Error as exc:
+                raise DatabaseError(f"{self.path}: cannot {what}: {exc} "
+                                    f"({self._diagnosis()})") from None
+        return inner
+    return wrap
+
+
 class CurrentDatabase:
     """An ocean current database in one SQLite file.
 
-    ``CurrentDatabase(path)`` opens an existing database; ``create=True`` makes a new one when
-    the file does not exist (or is empty). A file that is not ours, or that has a newer schema
-    version, is refused before anything is written.
+    ``CurrentDatabase(path)`` opens an existing database (read-only until it is written to);
+    ``create=True`` makes a new one when the file does not exist (or is empty) and opens it
+    for writing. A file that is not ours, or that has a newer schema version, is refused before
+    anything is written.
     """
 
     def __init__(self, path: str | os.PathLike[str], *, create: bool = False) -> None:
         self.path = os.fspath(path)
+        check_database_path(self.path)
         self._lock = threading.RLock()
         self._cache: dict[str, Snapshot] = {}
+        self._writable = False
+        self.immutable = False
         exists = os.path.exists(self.path) and os.path.getsize(self.path) > 0
         if not exists and not create:
             raise DatabaseError(f"{self.path}: no such database (create one with "
                                 f"'ocean-current ingest --db {self.path} FILE')")
         if exists:
             self._check_header()
+        if create:
+            self._conn = self._open_for_writing()
+        else:
+            self._conn = self._open_for_reading()
         try:
-            self._conn = sqlite3.connect(self.path, timeout=30.0, isolation_level=None,
-                                         check_same_thread=False)
-            self._conn.execute("PRAGMA busy_timeout = 30000")
-            # WAL + NORMAL: a crash or kill never leaves a partial transaction; only a power
-            # loss may forget the very last commit.
-            self._conn.execute("PRAGMA synchronous = NORMAL")
             app_id = self._conn.execute("PRAGMA application_id").fetchone()[0]
             version = self._conn.execute("PRAGMA user_version").fetchone()[0]
             tables = self._conn.execute(
                 "SELECT count(*) FROM sqlite_master WHERE type = 'table'").fetchone()[0]
         except sqlite3.DatabaseError as exc:
+            self._conn.close()
             raise DatabaseError(f"{self.path}: not a usable SQLite database ({exc})") from None
         if app_id == 0 and tables == 0 and version == 0:
             if not create:
@@ -154,6 +217,7 @@ class CurrentDatabase:
                 raise DatabaseError(f"{self.path}: an empty SQLite file, not an ocean current "
                                     "database")
             self._initialise()
+            version = SCHEMA_VERSION
         elif app_id != APPLICATION_ID:
             self._conn.close()
             raise DatabaseError(f"{self.path}: not an ocean current database (SQLite "
@@ -165,6 +229,11 @@ class CurrentDatabase:
         elif version < 1:
             self._conn.close()
             raise DatabaseError(f"{self.path}: schema version {version} is not valid")
+        self.schema_version = version
+        if version < SCHEMA_VERSION:
+            _say_once(f"v{version}:{os.path.abspath(self.path)}",
+                      f"{self.path}: schema version {version}, read without blob checksums; "
+                      f"it is upgraded to version {SCHEMA_VERSION} on its next write")
 
     # ------------------------------------------------------------------ set-up
     def _check_header(self) -> None:
@@ -176,6 +245,79 @@ class CurrentDatabase:
         if head != SQLITE_MAGIC:
             raise DatabaseError(f"{self.path}: not an SQLite database (first bytes {head[:8]!r}); "
                                 "refusing to touch it")
+
+    def _uri(self, **params: str) -> str:
+        query = "&".join(f"{k}={v}" for k, v in params.items())
+        return f"file:{urllib.parse.quote(os.path.abspath(self.path))}?{query}"
+
+    def _connect(self, uri: str) -> sqlite3.Connection:
+        conn = sqlite3.connect(uri, uri=True, timeout=30.0, isolation_level=None,
+                               check_same_thread=False)
+        conn.execute("PRAGMA busy_timeout = 30000")
+        return conn
+
+    def _open_for_reading(self) -> sqlite3.Connection:
+        try:
+            conn = self._connect(self._uri(mode="ro"))
+            conn.execute("SELECT count(*) FROM sqlite_master").fetchone()
+            return conn
+        except sqlite3.OperationalError as exc:
+            first = exc
+        # A WAL database in a directory where its -shm cannot be made: nothing can write there
+        # either, so reading it as immutable is safe.
+        try:
+            conn = self._connect(self._uri(mode="ro", immutable="1"))
+            conn.execute("SELECT count(*) FROM sqlite_master").fetchone()
+        except sqlite3.Error as exc:
+            raise DatabaseError(f"{self.path}: cannot open the database for reading ({first}; "
+                                f"immutable: {exc})") from None
+        self.immutable = True
+        return conn
+
+    def _open_for_writing(self) -> sqlite3.Connection:
+        """A read-write connection, or a DatabaseError that names why not, leaving no -wal/-shm
+        file behind that this attempt made."""
+        side = [self.path + s for s in ("-wal", "-shm", "-journal")]
+        before = {p for p in side if os.path.exists(p)}
+        existed = os.path.exists(self.path)
+        conn = None
+        try:
+            conn = self._connect(self._uri(mode="rwc"))
+            # WAL + NORMAL: a crash or kill never leaves a partial transaction; only a power
+            # loss may forget the very last commit.
+            conn.execute("PRAGMA synchronous = NORMAL")
+            # Prove that the file can be written: SQLite opens a write-protected file read-only
+            # without a word, and only the first write would fail.
+            conn.execute("BEGIN IMMEDIATE")
+            try:
+                conn.execute("CREATE TABLE _ocean_current_write_probe (x)")
+            finally:
+                conn.execute("ROLLBACK")
+        except sqlite3.Error as exc:
+            if conn is not None:
+                conn.close()
+            for p in side:
+                if p not in before and os.path.exists(p):
+                    try:
+                        os.remove(p)
+                    except OSError:
+                        pass
+            if not existed and os.path.exists(self.path) and os.path.getsize(self.path) == 0:
+                os.remove(self.path)
+            raise DatabaseError(f"{self.path}: cannot write the database ({exc}): a read-only "
+                                "file, directory or filesystem?") from None
+        self._writable = True
+        return conn
+
+    def _writer(self) -> sqlite3.Connection:
+        """The connection, reopened for writing (and the schema upgraded) on the first write."""
+        if not self._writable:
+            conn = self._open_for_writing()
+            self._conn.close()
+            self._conn = conn
+        if self.schema_version < SCHEMA_VERSION:
+            self._upgrade()
+        return self._conn
 
     def _initialise(self) -> None:
         c = self._conn
@@ -194,6 +336,47 @@ class CurrentDatabase:
             c.execute("ROLLBACK")
             raise
 
+    def _upgrade(self) -> None:
+        """Version 1 -> 2 in one transaction: a checksum for every snapshot, computed after its
+        blobs have been proved whole (zlib's own Adler-32 check on decompression)."""
+        c = self._conn
+        with self._lock:
+            c.execute("BEGIN IMMEDIATE")
+            try:
+                c.execute("ALTER TABLE snapshot ADD COLUMN checksum TEXT")
+                rows = c.execute("SELECT id, time, lon, lat, depth, u, v, codec FROM snapshot"
+                                 ).fetchall()
+                for sid, time, *blobs, codec in rows:
+                    if codec == "zlib":
+                        for name, blob in zip(("u", "v"), blobs[3:]):
+                            try:
+                                zlib.decompress(blob)
+                            except zlib.error as exc:
+                                raise DatabaseError(
+                                    f"{self.path}: snapshot {time} is damaged ({name}: {exc}); "
+                                    "the upgrade to schema version 2 is not made") from None
+                    c.execute("UPDATE snapshot SET checksum = ? WHERE id = ?",
+                              (checksum(blobs), sid))
+                c.execute("INSERT INTO schema_version VALUES (?, ?, ?)",
+                          (SCHEMA_VERSION, "ocean_current", _now()))
+                c.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+                c.execute("COMMIT")
+            except BaseException:
+                c.execute("ROLLBACK")
+                raise
+        self.schema_version = SCHEMA_VERSION
+        log.warning(f"{self.path}: upgraded to schema version {SCHEMA_VERSION} "
+                    f"({len(rows)} snapshot checksums)")
+
+    def _diagnosis(self) -> str:
+        """SQLite's quick_check, where a statement failed: says whether the file is damaged."""
+        try:
+            rows = self._conn.execute("PRAGMA quick_check(3)").fetchall()
+        except sqlite3.Error as exc:
+            return f"quick_check failed: {exc}"
+        found = "; ".join(r[0] for r in rows)
+        return "quick_check: ok" if found == "ok" else f"quick_check: damaged: {found}"
+
     def close(self) -> None:
         """Close the connection (the WAL is checkpointed when the last one closes)."""
         with self._lock:
@@ -211,6 +394,7 @@ class CurrentDatabase:
         return self._conn
 
     # ------------------------------------------------------------------ ingest
+    @_sql_errors("ingest into the database")
     def ingest(self, paths: Sequence[str], *, replace: bool = False,
                progress=None, **reader_options) -> list[IngestResult]:
         """Ingest NetCDF files, one transaction per file.
@@ -236,6 +420,7 @@ class CurrentDatabase:
                         raise SnapshotExistsError(
                             f"{f.path}: snapshot {existing[0]} is already in {self.path} "
                             f"(from {self._source_of(existing[0])}); use --replace to replace it")
+            self._writer()
             results = []
             for f in files:
                 results.append(self._ingest_file(f, replace, progress))
@@ -292,14 +477,14 @@ class CurrentDatabase:
                         c.execute("DELETE FROM snapshot WHERE id = ?", (old[0],))
                         replaced.append(time)
                     dtype = _lossless_dtype(u, v)
+                    blobs = (_pack(f.lon, "<f8"), _pack(f.lat, "<f8"), _pack(f.depth, "<f8"),
+                             zlib.compress(_pack(u, dtype), 1), zlib.compress(_pack(v, dtype), 1))
                     cur = c.execute(
                         "INSERT INTO snapshot (time, epoch, source_id, step_index, n_depth, "
-                        "n_lat, n_lon, valid_cells, value_dtype, codec, lon, lat, depth, u, v) "
-                        "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                        "n_lat, n_lon, valid_cells, value_dtype, codec, lon, lat, depth, u, v, "
+                        "checksum) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                         (time, epoch_seconds(time), source_id, step, *u.shape, n_valid, dtype,
-                         "zlib", _pack(f.lon, "<f8"), _pack(f.lat, "<f8"),
-                         _pack(f.depth, "<f8"), zlib.compress(_pack(u, dtype), 1),
-                         zlib.compress(_pack(v, dtype), 1)))
+                         "zlib", *blobs, checksum(blobs)))
                     sid = cur.lastrowid
                     # Rows in primary-key order (lon, lat, depth): the B-tree is appended to.
                     ut, vt = u.transpose(2, 1, 0), v.transpose(2, 1, 0)
@@ -313,6 +498,10 @@ class CurrentDatabase:
                     rows_total += n_valid
                     if progress:
                         progress(f"{f.name}: {time} ({n_valid} cells)")
+                # The catalog says exactly what the database holds: a source whose snapshots
+                # have all been replaced goes.
+                c.execute("DELETE FROM source_file WHERE id NOT IN "
+                          "(SELECT DISTINCT source_id FROM snapshot)")
                 c.execute("COMMIT")
             except BaseException:
                 c.execute("ROLLBACK")
@@ -320,11 +509,13 @@ class CurrentDatabase:
         return IngestResult(f.path, list(f.times), rows_total, replaced)
 
     # ------------------------------------------------------------------ catalog
+    @_sql_errors("list the snapshots")
     def times(self) -> list[str]:
         """Every snapshot time, ascending."""
         with self._lock:
             return [r[0] for r in self._conn.execute("SELECT time FROM snapshot ORDER BY time")]
 
+    @_sql_errors("list the snapshots")
     def months(self) -> list[dict]:
         """One entry per snapshot: time, source file, grid shape, valid cells."""
         q = ("SELECT s.time, f.name, s.n_depth, s.n_lat, s.n_lon, s.valid_cells, f.synthetic "
@@ -334,6 +525,7 @@ class CurrentDatabase:
                      "synthetic": bool(sy)}
                     for t, n, a, b, c, vc, sy in self._conn.execute(q)]
 
+    @_sql_errors("read the catalog")
     def info(self) -> dict:
         """Sources, grid, depth range and row counts."""
         with self._lock:
@@ -354,21 +546,27 @@ class CurrentDatabase:
                 })
             snap = c.execute("SELECT count(*), min(time), max(time), sum(valid_cells) "
                              "FROM snapshot").fetchone()
-            rows = c.execute("SELECT count(*) FROM current").fetchone()[0]
-            depth = c.execute("SELECT min(depth), max(depth) FROM current").fetchone()
-            lon = c.execute("SELECT min(lon), max(lon) FROM current").fetchone()
-            lat = c.execute("SELECT min(lat), max(lat) FROM current").fetchone()
+            # Ranges from the snapshots' own axes (a few kB each), not from a scan of the row
+            # table (which holds one row per valid cell: minutes at the paper's 1.9e8 rows).
+            ranges: dict[str, list[float]] = {}
+            for axes in c.execute("SELECT lon, lat, depth FROM snapshot"):
+                for name, blob in zip(("lon", "lat", "depth"), axes):
+                    a = np.frombuffer(blob, dtype="<f8")
+                    lo, hi = ranges.get(name, [math.inf, -math.inf])
+                    ranges[name] = [min(lo, float(a.min())), max(hi, float(a.max()))]
             version = c.execute("SELECT max(version) FROM schema_version").fetchone()[0]
+        empty = [None, None]
         return {
             "database": self.path, "schema_version": version,
             "size_bytes": os.path.getsize(self.path),
             "snapshots": snap[0], "first": snap[1], "last": snap[2],
-            "rows": rows, "valid_cells": snap[3] or 0,
-            "depth_range_m": list(depth), "lon_range": list(lon), "lat_range": list(lat),
-            "sources": sources,
+            "rows": snap[3] or 0, "valid_cells": snap[3] or 0,
+            "depth_range_m": ranges.get("depth", empty), "lon_range": ranges.get("lon", empty),
+            "lat_range": ranges.get("lat", empty), "sources": sources,
         }
 
     # ------------------------------------------------------------------ retrieval
+    @_sql_errors("find the snapshot")
     def resolve_time(self, time: str | None) -> str:
         """The one snapshot time that ``time`` names (full timestamp, YYYY-MM-DD or YYYY-MM);
         ``None`` is the first snapshot."""
@@ -396,6 +594,7 @@ class CurrentDatabase:
         raise TimeSelectionError(f"{time!r} matches {len(found)} snapshots: "
                                  f"{', '.join(found)}; give the full timestamp")
 
+    @_sql_errors("find the snapshots around an instant")
     def bracket(self, instant: str) -> tuple[tuple[str, float], tuple[str, float]]:
         """The snapshots just before/at and just after ``instant`` (ISO): for time interpolation."""
         e = epoch_seconds(instant)
@@ -410,43 +609,57 @@ class CurrentDatabase:
                                      f"({first} .. {last}); nothing is extrapolated in time")
         return (lo[0], lo[1]), (hi[0], hi[1])
 
+    @_sql_errors("read the time range")
     def time_range(self) -> tuple[str | None, str | None]:
         with self._lock:
             row = self._conn.execute("SELECT min(time), max(time) FROM snapshot").fetchone()
         return row[0], row[1]
 
+    @_sql_errors("load the snapshot")
     def snapshot(self, time: str | None = None) -> Snapshot:
         """The snapshot that ``time`` names, as arrays (cached; reloaded if replaced)."""
         key = self.resolve_time(time)
         with self._lock:
+            check = ", s.checksum" if self.schema_version >= 2 else ", NULL"
             row = self._conn.execute(
                 "SELECT s.id, s.n_depth, s.n_lat, s.n_lon, s.value_dtype, s.lon, s.lat, "
-                "s.depth, s.u, s.v, f.name, s.codec FROM snapshot s JOIN source_file f "
-                "ON f.id = s.source_id WHERE s.time = ?", (key,)).fetchone()
+                "s.depth, s.u, s.v, f.name, s.codec" + check + " FROM snapshot s JOIN "
+                "source_file f ON f.id = s.source_id WHERE s.time = ?", (key,)).fetchone()
             if row is None:  # replaced or removed between the two statements
                 raise TimeSelectionError(f"snapshot {key} vanished from {self.path}; try again")
             cached = self._cache.get(key)
             if cached is not None and cached.snapshot_id == row[0]:
                 return cached
             sid, nz, ny, nx, dtype = row[:5]
-            shape = (nz, ny, nx)
-            codec = row[11]
-
-            def arr(blob: bytes, dt: str, shp, packed: bool = False) -> np.ndarray:
-                if packed and codec == "zlib":
-                    blob = zlib.decompress(blob)
-                a = np.frombuffer(blob, dtype=np.dtype(dt)).astype(np.float64)
-                a = a.reshape(shp)
+            blobs, source, codec, stored = row[5:10], row[10], row[11], row[12]
+            damaged = (f"{self.path}: snapshot {key} is damaged ({{}}); re-ingest it from "
+                       f"{source} with --replace")
+            if stored is not None:
+                found = checksum(blobs)
+                if found != stored:
+                    bad = [n for n, a, b in zip(BLOB_NAMES, found[6:].split(","),
+                                                stored[6:].split(",")) if a != b]
+                    raise DatabaseError(damaged.format(
+                        f"the checksum of its {'/'.join(bad) or 'data'} does not match"))
+            shapes = ((nx,), (ny,), (nz,), (nz, ny, nx), (nz, ny, nx))
+            arrays = []
+            for name, blob, shape in zip(BLOB_NAMES, blobs, shapes):
+                packed = name in ("u", "v")
+                try:
+                    if packed and codec == "zlib":
+                        blob = zlib.decompress(blob)
+                    a = np.frombuffer(blob, dtype=np.dtype(dtype if packed else "<f8"))
+                    a = a.astype(np.float64).reshape(shape)
+                except (zlib.error, ValueError) as exc:
+                    raise DatabaseError(damaged.format(f"{name}: {exc}")) from None
                 a.flags.writeable = False
-                return a
-
-            snap = Snapshot(time=key, lon=arr(row[5], "<f8", (nx,)),
-                            lat=arr(row[6], "<f8", (ny,)), depth=arr(row[7], "<f8", (nz,)),
-                            u=arr(row[8], dtype, shape, True), v=arr(row[9], dtype, shape, True),
-                            source=row[10], snapshot_id=sid)
+                arrays.append(a)
+            snap = Snapshot(time=key, lon=arrays[0], lat=arrays[1], depth=arrays[2],
+                            u=arrays[3], v=arrays[4], source=source, snapshot_id=sid)
             self._cache[key] = snap
             return snap
 
+    @_sql_errors("find the snapshot")
     def snapshot_id(self, time: str) -> int | None:
         """The current row id of snapshot ``time`` (changes when it is replaced)."""
         with self._lock:

@@ -70,3 +70,14 @@ def write_grid(path, *, lon=None, lat=None, depth=None, times=(0.0,), u=None, v=
                 arr = np.take(arr, 0, axis=list(order).index("time"))
             var[:] = np.ma.masked_invalid(arr)
     return path
+
+
+def month_file(tmp_path, name, days, value=None, shape=(3, 3, 4)):
+    """A file of ``len(days)`` snapshots on a (depth, lat, lon) grid of ``shape``."""
+    nz, ny, nx = shape
+    full = (len(days), *shape)
+    u = np.random.default_rng(len(days)).normal(0, 0.3, full) if value is None \
+        else np.full(full, value)
+    return str(write_grid(tmp_path / name, times=days, u=u, v=-u,
+                          lon=10.0 + np.arange(nx), lat=40.0 + 0.5 * np.arange(ny),
+                          depth=[0.0, 10.0, 50.0] if nz == 3 else 5.0 * np.arange(nz)))

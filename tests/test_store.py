@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 import pytest
-from nc_factory import write_grid
+from nc_factory import month_file, write_grid
 
 from ocean_current_core import CurrentDatabase
 from ocean_current_core.errors import (DatabaseError, InputFileError, SnapshotExistsError,
@@ -26,17 +26,6 @@ CLI = [sys.executable, "-m", "ocean_current_core.cli"]
 
 def sha(path) -> str:
     return hashlib.sha256(open(path, "rb").read()).hexdigest()
-
-
-def month_file(tmp_path, name, days, value=None, shape=(3, 3, 4)):
-    """A file of ``len(days)`` snapshots on a (depth, lat, lon) grid of ``shape``."""
-    nz, ny, nx = shape
-    full = (len(days), *shape)
-    u = np.random.default_rng(len(days)).normal(0, 0.3, full) if value is None \
-        else np.full(full, value)
-    return str(write_grid(tmp_path / name, times=days, u=u, v=-u,
-                          lon=10.0 + np.arange(nx), lat=40.0 + 0.5 * np.arange(ny),
-                          depth=[0.0, 10.0, 50.0] if nz == 3 else 5.0 * np.arange(nz)))
 
 
 def test_round_trip_rows_and_snapshot(tmp_path):
@@ -103,7 +92,13 @@ def test_duplicate_refused_and_replace_reloads_the_cache(tmp_path):
     other = CurrentDatabase(db_path)
     other.ingest([month_file(tmp_path, "c.nc", (0.0,), value=0.75)], replace=True)
     assert np.all(db.snapshot("2000-01").u == 0.75)
-    assert len(db.info()["sources"]) == 3  # the catalog keeps the history of files
+    # The catalog says exactly what the database holds (issue 8: replaced files used to stay
+    # as "0 snapshot(s)" sources): only c.nc is left.
+    sources = db.info()["sources"]
+    assert [(s["name"], s["snapshots"]) for s in sources] == [("c.nc", 1)]
+    assert db.connection.execute(
+        "SELECT count(*) FROM source_file WHERE id NOT IN (SELECT source_id FROM snapshot)"
+    ).fetchone()[0] == 0
     other.close()
     db.close()
 
@@ -114,7 +109,7 @@ def test_new_months_can_be_added(tmp_path):
     db.ingest([month_file(tmp_path, "b.nc", (31.0,))])
     assert [m["time"][:7] for m in db.months()] == ["2000-01", "2000-02"]
     info = db.info()
-    assert info["rows"] == 72 and info["snapshots"] == 2 and info["schema_version"] == 1
+    assert info["rows"] == 72 and info["snapshots"] == 2 and info["schema_version"] == 2
     src = info["sources"][0]
     assert src["name"] == "a.nc" and len(src["sha256"]) == 64 and src["units"] == ["m s-1"] * 2
 
