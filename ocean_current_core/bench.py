@@ -149,6 +149,13 @@ def run(db, time_arg=None, n_points: int = 1_000_000, progress=None) -> dict:
     pts = np.column_stack([z, lat, lon])
     sc = {}
     for method, n in (("linear", n_points), ("cubic", min(n_points, 20000))):
+        need = 2 if method == "linear" else 4
+        short = [f"{name} {a.size}" for name, a in zip(("depth", "lat", "lon"), grid)
+                 if a.size < need]
+        if short:
+            sc[method] = {"skipped": f"scipy's {method} needs {need} points per axis; the grid "
+                                     f"has {', '.join(short)}"}
+            continue
         say(f"scipy RegularGridInterpolator {method} on {n} points")
         rgi = RegularGridInterpolator(grid, u0, method=method, bounds_error=False)
         s = time.perf_counter()
@@ -171,17 +178,20 @@ def run(db, time_arg=None, n_points: int = 1_000_000, progress=None) -> dict:
     result["paper_baseline"] = {"queries": 200, "median_ms": 1e3 * statistics.median(ts),
                                 "paper_reported_ms": PAPER_MS}
     ours = result["methods"]
-    result["ratios"] = {
+    ratios = {
         "spline_single_vs_paper_baseline":
             result["paper_baseline"]["median_ms"] * 1e3 / ours["spline"]["single_median_us"],
         "spline_single_vs_paper_reported_22ms": PAPER_MS * 1e3 / ours["spline"]["single_median_us"],
-        "trilinear_batch_vs_scipy_linear":
-            ours["trilinear"]["batch_points_per_s"] / sc["linear"]["points_per_s"],
-        "spline_batch_vs_scipy_cubic":
-            ours["spline"]["batch_points_per_s"] / sc["cubic"]["points_per_s"],
-        "trilinear_single_vs_scipy_linear_single":
-            sc["linear"]["single_us"] / ours["trilinear"]["single_median_us"],
     }
+    if "skipped" not in sc["linear"]:
+        ratios["trilinear_batch_vs_scipy_linear"] = \
+            ours["trilinear"]["batch_points_per_s"] / sc["linear"]["points_per_s"]
+        ratios["trilinear_single_vs_scipy_linear_single"] = \
+            sc["linear"]["single_us"] / ours["trilinear"]["single_median_us"]
+    if "skipped" not in sc["cubic"]:
+        ratios["spline_batch_vs_scipy_cubic"] = \
+            ours["spline"]["batch_points_per_s"] / sc["cubic"]["points_per_s"]
+    result["ratios"] = ratios
     result["memory_per_snapshot_bytes"] = snap.nbytes + sum(
         v["table_bytes"] for v in ours.values())
     return result
@@ -201,6 +211,9 @@ def format_result(r: dict) -> str:
                      f"{e['batch_points_per_s']:12.3g} {e['precompute_ms']:9.0f}ms "
                      f"{e['table_bytes'] / 1e6:6.1f}MB")
     for name, e in r["scipy_rgi"].items():
+        if "skipped" in e:
+            lines.append(f"scipy RGI {name:7s} skipped: {e['skipped']}")
+            continue
         lines.append(f"scipy RGI {name:7s} batch {e['points_per_s']:.3g} pts/s "
                      f"({e['points']} points), single {e['single_us']:.0f} us")
     p = r["paper_baseline"]

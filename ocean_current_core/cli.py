@@ -4,13 +4,30 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
+import math
 import os
 import sys
 from collections.abc import Sequence
 
-from .errors import OceanCurrentError
+from .errors import InvalidQueryError, OceanCurrentError
 
 PROG = "ocean-current"
+
+
+def _num(x: float, decimals: int = 5) -> str:
+    """A number for a person: fixed decimals, or short scientific form when it is huge."""
+    if not math.isfinite(x) or abs(x) >= 1e7:
+        return f"{x:.6g}"
+    return f"{x:.{decimals}f}"
+
+
+def _inward(x: float, up: bool, decimals: int = 6) -> str:
+    """A bound rounded inwards to ``decimals``, so that the printed bound is inside the data."""
+    scale = 10 ** decimals
+    y = (math.ceil(x * scale - 1e-9) if up else math.floor(x * scale + 1e-9)) / scale
+    text = f"{y:.{decimals}f}".rstrip("0").rstrip(".")
+    return "0" if text == "-0" else text
 
 
 def _progress(message: str) -> None:
@@ -19,21 +36,26 @@ def _progress(message: str) -> None:
 
 def _add_reader_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("variable mapping (when names and attributes do not tell)")
-    g.add_argument("--u-var", help="eastward velocity variable")
-    g.add_argument("--v-var", help="northward velocity variable")
-    g.add_argument("--lon-var", help="longitude coordinate variable")
-    g.add_argument("--lat-var", help="latitude coordinate variable")
-    g.add_argument("--depth-var", help="depth coordinate variable")
-    g.add_argument("--time-var", help="time coordinate variable")
-    g.add_argument("--time", help="snapshot time (ISO 8601) of a file with no time coordinate")
-    g.add_argument("--units", help="velocity unit, overriding the variables' units attribute")
+    g.add_argument("--u-var", help="eastward velocity variable (default: by CF standard_name, "
+                   "then product names)")
+    g.add_argument("--v-var", help="northward velocity variable (default: as --u-var)")
+    g.add_argument("--lon-var", help="longitude coordinate variable, 1-D or a regular 2-D one "
+                   "(default: from the velocity's dimensions)")
+    g.add_argument("--lat-var", help="latitude coordinate variable (default: as --lon-var)")
+    g.add_argument("--depth-var", help="depth coordinate variable (default: as --lon-var)")
+    g.add_argument("--time-var", help="time coordinate variable (default: as --lon-var)")
+    g.add_argument("--time", help="snapshot time (ISO 8601) of a file with no usable time "
+                   "coordinate (default: the file's own times; refused when it has them)")
+    g.add_argument("--units", help="velocity unit, overriding the variables' units attribute "
+                   "(default: the attribute)")
 
 
 def cmd_ingest(a: argparse.Namespace) -> int:
-    from .store import CurrentDatabase
+    from .store import CurrentDatabase, check_database_path
 
     opts = {k: getattr(a, k) for k in ("u_var", "v_var", "lon_var", "lat_var", "depth_var",
                                        "time_var", "time", "units")}
+    check_database_path(a.db)
     new = not os.path.exists(a.db)
     try:
         with CurrentDatabase(a.db, create=True) as db:
@@ -61,8 +83,9 @@ def cmd_months(a: argparse.Namespace) -> int:
     else:
         for m in months:
             tag = "  [synthetic]" if m["synthetic"] else ""
-            print(f"{m['time']}  {m['valid_cells']:>9} cells  {'x'.join(map(str, m['shape']))}"
-                  f"  {m['source']}{tag}")
+            nz, ny, nx = m["shape"]
+            print(f"{m['time']}  {m['valid_cells']:>9} cells  grid {nx}x{ny}x{nz} "
+                  f"(lon x lat x depth)  {m['source']}{tag}")
     return 0
 
 
@@ -79,15 +102,19 @@ def cmd_info(a: argparse.Namespace) -> int:
     print(f"snapshots       {info['snapshots']}  ({info['first']} .. {info['last']})")
     print(f"rows            {info['rows']}")
     if info["rows"]:
-        print(f"longitude       {info['lon_range'][0]:.3f} .. {info['lon_range'][1]:.3f} deg E")
-        print(f"latitude        {info['lat_range'][0]:.3f} .. {info['lat_range'][1]:.3f} deg N")
-        print(f"depth           {info['depth_range_m'][0]:g} .. {info['depth_range_m'][1]:g} m")
+        # Rounded inwards: a bound typed back as printed is inside the data.
+        for label, key, unit in (("longitude", "lon_range", "deg E"),
+                                 ("latitude", "lat_range", "deg N"),
+                                 ("depth", "depth_range_m", "m")):
+            lo, hi = info[key]
+            print(f"{label:<16}{_inward(lo, True)} .. {_inward(hi, False)} {unit}")
     for s in info["sources"]:
         g = s["grid"]
         tag = "  SYNTHETIC" if s["synthetic"] else ""
         print(f"source          {s['name']}{tag}: {s['snapshots']} snapshot(s), "
               f"{'/'.join(s['variables'])} [{'/'.join(s['units'])}], grid "
-              f"{g['lon']['n']}x{g['lat']['n']}x{g['depth']['n']}, sha256 {s['sha256'][:12]}")
+              f"{g['lon']['n']}x{g['lat']['n']}x{g['depth']['n']} (lon x lat x depth), "
+              f"sha256 {s['sha256'][:12]}")
     return 0
 
 
@@ -104,8 +131,8 @@ def cmd_query(a: argparse.Namespace) -> int:
     from .query import query_point, read_points
 
     check_method(a.method)
+    origin = _query_origin(a)
     db, field = _field(a)
-    origin = (a.origin_lat, a.origin_lon) if a.origin_lat is not None else None
     if a.points:
         lat, lon, depth, east, north = read_points(a.points, origin, a.geodesy)
         records = []
@@ -131,13 +158,13 @@ def cmd_query(a: argparse.Namespace) -> int:
         print(json.dumps(records if a.points else records[0], indent=2))
     else:
         for r in records:
+            where = f"{_num(r['lat'])} N {_num(r['lon'])} E {r['depth']:.6g} m"
             if r["valid"]:
-                print(f"{r['lat']:.5f} N {r['lon']:.5f} E {r['depth']:g} m  u {r['u']:+.4f} "
-                      f"v {r['v']:+.4f} m/s  speed {r['speed']:.4f} m/s  towards "
-                      f"{r['direction_deg']:.1f} deg  ({r['method']}, {r['time']})")
+                print(f"{where}  u {r['u']:+.4f} v {r['v']:+.4f} m/s  speed {r['speed']:.4f} "
+                      f"m/s  towards {r['direction_deg']:.1f} deg  ({r['method']}, "
+                      f"{r['time']})")
             else:
-                print(f"{r['lat']:.5f} N {r['lon']:.5f} E {r['depth']:g} m  invalid: "
-                      f"{r['reason']}")
+                print(f"{where}  invalid: {r['reason']}")
     db.close()
     invalid = [r for r in records if not r["valid"]]
     if invalid:
@@ -149,8 +176,31 @@ def cmd_query(a: argparse.Namespace) -> int:
 
 
 def raise_usage(message: str):
-    from .errors import InvalidQueryError
     raise InvalidQueryError(message)
+
+
+def _query_origin(a: argparse.Namespace) -> tuple[float, float] | None:
+    """The deployment point, after refusing combinations of options of which one would be
+    silently ignored."""
+    given = {name: getattr(a, name.replace("-", "_")) is not None
+             for name in ("lat", "lon", "origin-lat", "origin-lon", "east", "north", "depth")}
+    if a.points:
+        ignored = [n for n in ("lat", "lon", "east", "north", "depth") if given[n]]
+        if ignored:
+            raise_usage(f"--points takes its positions and depths from the file; "
+                        f"--{', --'.join(ignored)} would be ignored: leave them out")
+    elif (given["lat"] or given["lon"]) and (given["east"] or given["north"]):
+        raise_usage("give either --lat/--lon or --east/--north (with --origin-lat/--origin-lon),"
+                    " not both")
+    elif given["lat"] or given["lon"]:
+        if given["origin-lat"] or given["origin-lon"]:
+            raise_usage("--origin-lat/--origin-lon go with --east/--north, not with --lat/--lon")
+    if given["origin-lat"] != given["origin-lon"]:
+        raise_usage("give both --origin-lat and --origin-lon")
+    if (given["east"] or given["north"]) and not given["origin-lat"]:
+        raise_usage("--east/--north are metres from the deployment point: give --origin-lat "
+                    "and --origin-lon")
+    return (a.origin_lat, a.origin_lon) if given["origin-lat"] else None
 
 
 def cmd_validate(a: argparse.Namespace) -> int:
@@ -175,7 +225,7 @@ def cmd_validate(a: argparse.Namespace) -> int:
 
 
 def cmd_float(a: argparse.Namespace) -> int:
-    from .float_model import load_parameters, run_float
+    from .float_model import check_dt, load_parameters, run_float
     from .interpolation import check_method
     from .store import CurrentDatabase
 
@@ -184,6 +234,7 @@ def cmd_float(a: argparse.Namespace) -> int:
         check_method(m)
     if a.cycles < 1:
         raise_usage(f"--cycles must be at least 1 (got {a.cycles})")
+    check_dt(a.dt)
     params = load_parameters(a.config)
     with CurrentDatabase(a.db) as db:
         s = run_float(db, a.time, (a.origin_lat, a.origin_lon), a.cycles, methods, a.out,
@@ -191,17 +242,26 @@ def cmd_float(a: argparse.Namespace) -> int:
                       geodesy=a.geodesy, progress=_progress)
     for note in s["parameter_notes"]:
         print(f"note: {note}; using {s['effective_mass_kg']:.3f} kg")
+    print(f"dive depth: {s['dive_depth_rule']}")
+    unfinished = []
     for m, e in s["methods"].items():
         last = e["cycle_ends"][-1] if e["cycle_ends"] else None
         where = f"ends at {last[2]:.5f} N {last[3]:.5f} E after {last[1] / 3600:.2f} h" \
             if last else "no cycle completed"
         print(f"{m:10s} {where}{'; ' + e['stopped'] if e['stopped'] else ''}")
+        if e["stopped"] or len(e["cycle_ends"]) < a.cycles:
+            unfinished.append(m)
     if s["separations"]:
         print("separation between methods at the end of each cycle (m):")
         for sep in s["separations"]:
             print(f"  {sep['a']:>9s} - {sep['b']:<9s} cycle {sep['cycle']}: "
                   f"{sep['separation_m']:10.1f}")
     print(f"wrote {a.out}: float_<method>.csv, float_3d.png, float_plan.png, float_summary.json")
+    if unfinished:
+        first = s["methods"][unfinished[0]]["stopped"] or "no cycle completed"
+        print(f"{PROG}: {len(unfinished)} of {len(methods)} float(s) did not complete "
+              f"{a.cycles} cycle(s) ({', '.join(unfinished)}); first: {first}", file=sys.stderr)
+        return 3
     return 0
 
 
@@ -220,114 +280,170 @@ def cmd_report(a: argparse.Namespace) -> int:
         r = write_report(db, a.time, a.out, point, bench_points=a.bench_points,
                          float_cycles=a.float_cycles, progress=_progress)
     print(f"report written to {r['index']} ({len(r['figures'])} figures, {r['seconds']:.0f} s)")
+    for what in r["left_out"]:
+        print(f"  left out or incomplete: {what}")
     return 0
 
 
+def _add_db(s: argparse.ArgumentParser, what: str = "the current database") -> None:
+    s.add_argument("--db", required=True, metavar="DB", help=f"{what} (SQLite file; required)")
+
+
+def _add_json(s: argparse.ArgumentParser) -> None:
+    s.add_argument("--json", action="store_true",
+                   help="print JSON instead of text (default: text)")
+
+
 def _add_time_options(s: argparse.ArgumentParser) -> None:
-    s.add_argument("--db", required=True)
-    s.add_argument("--time", help="snapshot (ISO 8601, YYYY-MM-DD or YYYY-MM); default: first")
+    _add_db(s)
+    s.add_argument("--time", help="snapshot (ISO 8601, YYYY-MM-DD or YYYY-MM), or with "
+                   "--time-interpolation linear any instant; default: the first snapshot")
     s.add_argument("--time-interpolation", choices=("none", "linear"), default="none",
-                   help="linear: blend the two snapshots around --time")
+                   help="linear: blend the two snapshots around --time (default: none)")
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+    from .interpolation import METHODS as METHOD_NAMES
+
     p = argparse.ArgumentParser(prog=PROG, description="3-D ocean current field service: "
                                 "database, interpolation, validation, benchmarks.")
+    p.add_argument("--version", action="version", version=f"{PROG} {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("ingest", help="ingest gridded u/v NetCDF files into the database")
-    s.add_argument("--db", required=True, help="SQLite database (created if missing)")
-    s.add_argument("--replace", action="store_true", help="replace snapshots already there")
-    s.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    s.add_argument("files", nargs="+", metavar="FILE")
+    _add_db(s, "the database to write (created if missing)")
+    s.add_argument("--replace", action="store_true",
+                   help="replace snapshots already there (default: refuse them)")
+    s.add_argument("--quiet", action="store_true",
+                   help="no progress on stderr (default: progress)")
+    s.add_argument("files", nargs="+", metavar="FILE", help="NetCDF files (all are validated "
+                   "before any is written)")
     _add_reader_options(s)
     s.set_defaults(func=cmd_ingest)
 
     s = sub.add_parser("months", help="list the snapshots")
-    s.add_argument("--db", required=True)
-    s.add_argument("--json", action="store_true")
+    _add_db(s)
+    _add_json(s)
     s.set_defaults(func=cmd_months)
 
     s = sub.add_parser("info", help="sources, grid, depth range, row counts")
-    s.add_argument("--db", required=True)
-    s.add_argument("--json", action="store_true")
+    _add_db(s)
+    _add_json(s)
     s.set_defaults(func=cmd_info)
 
     s = sub.add_parser("bench-ingest", help="benchmark ingest and snapshot load")
-    s.add_argument("--snapshots", type=int, default=24)
-    s.add_argument("--json", action="store_true")
+    s.add_argument("--snapshots", type=int, default=24,
+                   help="CORA-shaped snapshots to ingest (default: 24)")
+    _add_json(s)
     s.add_argument("--workdir", help="where to write the benchmark files (default: a temp dir)")
     s.set_defaults(func=lambda a: __import__("ocean_current_core.bench_ingest",
                                              fromlist=["main"]).main(a))
 
     s = sub.add_parser("query", help="the current at a point, an offset, or a CSV of points")
     _add_time_options(s)
-    s.add_argument("--lat", type=float, help="degrees north")
-    s.add_argument("--lon", type=float, help="degrees east")
-    s.add_argument("--origin-lat", type=float, help="deployment point latitude, degrees")
-    s.add_argument("--origin-lon", type=float, help="deployment point longitude, degrees")
+    s.add_argument("--lat", type=float, help="degrees north (with --lon)")
+    s.add_argument("--lon", type=float, help="degrees east, -180..180 or 0..360 (with --lat)")
+    s.add_argument("--origin-lat", type=float,
+                   help="deployment point latitude, degrees (with --east/--north)")
+    s.add_argument("--origin-lon", type=float,
+                   help="deployment point longitude, degrees (with --east/--north)")
     s.add_argument("--east", type=float, help="metres east of the deployment point")
     s.add_argument("--north", type=float, help="metres north of the deployment point")
-    s.add_argument("--depth", type=float, help="metres, positive down")
-    s.add_argument("--points", help="CSV with lat,lon,depth or east,north,depth columns")
+    s.add_argument("--depth", type=float, help="metres, positive down (required unless --points)")
+    s.add_argument("--points", help="CSV with lat,lon,depth or east,north,depth columns "
+                   "(instead of --lat/--lon/--depth)")
     s.add_argument("--method", default="spline",
-                   help="nearest|trilinear|newton|spline|pchip (default spline)")
-    s.add_argument("--geodesy", choices=("spherical", "wgs84"), default="spherical")
-    s.add_argument("--json", action="store_true")
+                   help=f"{'|'.join(METHOD_NAMES)} (default: spline)")
+    s.add_argument("--geodesy", choices=("spherical", "wgs84"), default="spherical",
+                   help="offset -> latitude/longitude (default: spherical, the paper's Eq. 3)")
+    _add_json(s)
     s.set_defaults(func=cmd_query)
 
     s = sub.add_parser("validate", help="node reproduction and hold-out errors per method")
-    s.add_argument("--db", required=True)
+    _add_db(s)
     s.add_argument("--time", help="snapshot; default: the first")
-    s.add_argument("--methods", help="comma-separated subset of the methods")
-    s.add_argument("--json", action="store_true")
-    s.add_argument("--out", help="directory for validation.json and per-point CSVs")
+    s.add_argument("--methods", help="comma-separated subset of the methods (default: all five)")
+    _add_json(s)
+    s.add_argument("--out", help="directory for validation.json and per-point CSVs "
+                   "(default: none written)")
     s.set_defaults(func=cmd_validate)
 
     s = sub.add_parser("bench", help="query latency and throughput against scipy and the paper")
     s.add_argument("--db", help="database with a CORA-shaped snapshot (default: the embedded)")
-    s.add_argument("--time")
-    s.add_argument("--points", type=int, default=1_000_000, help="batch size")
-    s.add_argument("--json", action="store_true")
+    s.add_argument("--time", help="snapshot; default: the first")
+    s.add_argument("--points", type=int, default=1_000_000,
+                   help="batch size (default: 1000000)")
+    _add_json(s)
     s.set_defaults(func=lambda a: __import__("ocean_current_core.bench",
                                              fromlist=["main"]).main(a))
     s = sub.add_parser("float", help="profiling-float trajectories, one per method")
-    s.add_argument("--db", required=True)
+    _add_db(s)
     s.add_argument("--time", help="start: a snapshot, or (with linear time interpolation) any "
                    "instant; default: the first snapshot")
-    s.add_argument("--origin-lat", type=float, required=True)
-    s.add_argument("--origin-lon", type=float, required=True)
-    s.add_argument("--cycles", type=int, default=3)
-    s.add_argument("--methods", default=",".join(("nearest", "trilinear", "newton", "spline",
-                                                   "pchip")))
-    s.add_argument("--config", help="YAML file overriding the float's parameters")
-    s.add_argument("--dt", type=float, default=2.0, help="integration step, s")
-    s.add_argument("--time-interpolation", choices=("none", "linear"), default="linear")
-    s.add_argument("--geodesy", choices=("spherical", "wgs84"), default="spherical")
-    s.add_argument("--out", required=True)
+    s.add_argument("--origin-lat", type=float, required=True,
+                   help="deployment latitude, degrees (required)")
+    s.add_argument("--origin-lon", type=float, required=True,
+                   help="deployment longitude, degrees (required)")
+    s.add_argument("--cycles", type=int, default=3, help="dive cycles per float (default: 3)")
+    s.add_argument("--methods", default=",".join(METHOD_NAMES),
+                   help="comma-separated methods, one float each (default: all five)")
+    s.add_argument("--config", help="YAML file overriding the float's parameters "
+                   "(default: Table 6 of the paper)")
+    s.add_argument("--dt", type=float, default=2.0,
+                   help="integration step, s, in (0, 600] (default: 2)")
+    s.add_argument("--time-interpolation", choices=("none", "linear"), default="linear",
+                   help="linear: the current moves between snapshots with the float's time; "
+                   "none: the --time snapshot throughout (default: linear)")
+    s.add_argument("--geodesy", choices=("spherical", "wgs84"), default="spherical",
+                   help="offset -> latitude/longitude (default: spherical)")
+    s.add_argument("--out", required=True,
+                   help="directory for the CSVs, plots and summary (required)")
     s.set_defaults(func=cmd_float)
 
     s = sub.add_parser("report", help="all figures, validation and timing tables, index.html")
-    s.add_argument("--db", required=True)
-    s.add_argument("--time")
+    _add_db(s)
+    s.add_argument("--time", help="snapshot; default: the first")
     s.add_argument("--point", help="LAT,LON of the profile and the float (default: a deep "
-                   "column near the grid's centre)")
-    s.add_argument("--out", default="report")
-    s.add_argument("--bench-points", type=int, default=200_000)
-    s.add_argument("--float-cycles", type=int, default=2)
+                   "data column with a strong surface current)")
+    s.add_argument("--out", default="report", help="output directory (default: report)")
+    s.add_argument("--bench-points", type=int, default=200_000,
+                   help="batch size of the timing step (default: 200000)")
+    s.add_argument("--float-cycles", type=int, default=2,
+                   help="dive cycles of the report's floats (default: 2)")
     s.set_defaults(func=cmd_report)
 
     s = sub.add_parser("bag-summary", help="summarise a recorded bag (and plot it)")
-    s.add_argument("bag")
-    s.add_argument("--plot", help="write a PNG of the track and the current along it")
-    s.add_argument("--json", action="store_true")
+    s.add_argument("bag", help="a rosbag2 directory (metadata.yaml + .mcap/.db3 files)")
+    s.add_argument("--plot", help="write a PNG of the track and the current along it "
+                   "(default: no plot)")
+    _add_json(s)
     s.set_defaults(func=lambda a: __import__("ocean_current_core.bag", fromlist=["main"]).main(a))
     return p
+
+
+class _NoteFormatter(logging.Formatter):
+    def format(self, record: logging.LogRecord) -> str:
+        return f"{PROG}: note: {record.getMessage()}"
+
+
+def _notes_to_stderr() -> None:
+    """The library's notes (an old schema read, an upgrade, a steady field held) go to stderr,
+    one line each."""
+    log = logging.getLogger("ocean_current")
+    if not any(getattr(h, "_ocean_current", False) for h in log.handlers):
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(_NoteFormatter())
+        handler._ocean_current = True  # type: ignore[attr-defined]
+        log.addHandler(handler)
+        log.setLevel(logging.INFO)
+        log.propagate = False
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    _notes_to_stderr()
     try:
         return int(args.func(args) or 0)
     except OceanCurrentError as exc:

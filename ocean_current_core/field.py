@@ -16,6 +16,7 @@ import numpy as np
 from .errors import InvalidQueryError, TimeSelectionError
 from .geodesy import offset_to_geographic
 from .interpolation import METHODS, Interpolator, check_method
+from .notes import say_once
 from .snapshot import Snapshot
 from .timeutil import classify, epoch_seconds, iso, parse_iso
 
@@ -143,6 +144,10 @@ def field_at(db, time: str | None, time_interpolation: str) -> CurrentField:
             instant = db.resolve_time(key)
         except TimeSelectionError:
             instant = iso(parse_iso(key + ("-01" if kind == "month" else "")))
+    times = db.times()
+    if len(times) == 1:  # a steady field: held at every instant (said once)
+        say_steady(db.path, times[0])
+        return CurrentField([(1.0, db.snapshot(times[0]))], instant, cache)
     (t0, e0), (t1, e1) = db.bracket(instant)
     if t0 == t1:
         return CurrentField([(1.0, db.snapshot(t0))], instant, cache)
@@ -157,6 +162,10 @@ class TimeVaryingCurrent:
     """The current at any instant of a database, blending the two snapshots around it
     linearly (or holding the one snapshot of ``time`` when ``time_interpolation="none"``).
 
+    A database with exactly one snapshot is a steady field: it is held for the whole run (as
+    OpenDrift and Parcels treat a field with one time step), and a note says so once. This is
+    the one exception to "nothing is extrapolated in time".
+
     For long runs (a float over weeks): the bracket is found by bisection on the snapshot times,
     and the interpolators come from the database's shared cache, so nothing is refitted.
     """
@@ -170,26 +179,46 @@ class TimeVaryingCurrent:
         if not self.times:
             raise TimeSelectionError(f"{db.path}: the database has no snapshot")
         self.epochs = [epoch_seconds(t) for t in self.times]
-        self._fixed = db.resolve_time(time) if time_interpolation == "none" else None
+        self.steady = len(self.times) == 1
+        if self.steady:
+            self._fixed = self.times[0]
+            if time_interpolation != "none":
+                say_steady(db.path, self.times[0])
+        else:
+            self._fixed = db.resolve_time(time) if time_interpolation == "none" else None
         self._held: dict[tuple[str, str], Interpolator] = {}
 
-    def velocity(self, lat: float, lon: float, depth: float, epoch: float, method: str):
-        """(u, v) m/s at ``epoch`` (seconds since 1970); raises where the point is invalid."""
+    def _parts(self, epoch: float) -> list[tuple[float, str]]:
+        """(weight, snapshot time) pairs at ``epoch``."""
         import bisect as _bisect
         if self._fixed is not None:
-            return self._interpolator(self._fixed, method).velocity_scalar(lat, lon, depth)
+            return [(1.0, self._fixed)]
         e = self.epochs
         if epoch < e[0] or epoch > e[-1]:
             raise TimeSelectionError(
                 f"time {iso_from_epoch(epoch)} is outside the snapshots ({self.times[0]} .. "
                 f"{self.times[-1]}); nothing is extrapolated in time")
         k = min(max(_bisect.bisect_right(e, epoch) - 1, 0), len(e) - 1)
-        a = self._interpolator(self.times[k], method).velocity_scalar(lat, lon, depth)
         if k + 1 >= len(e) or epoch == e[k]:
-            return a
+            return [(1.0, self.times[k])]
         w = (epoch - e[k]) / (e[k + 1] - e[k])
-        b = self._interpolator(self.times[k + 1], method).velocity_scalar(lat, lon, depth)
-        return (1 - w) * a[0] + w * b[0], (1 - w) * a[1] + w * b[1]
+        return [(1.0 - w, self.times[k]), (w, self.times[k + 1])]
+
+    def velocity(self, lat: float, lon: float, depth: float, epoch: float, method: str):
+        """(u, v) m/s at ``epoch`` (seconds since 1970); raises where the point is invalid."""
+        parts = self._parts(epoch)
+        if len(parts) == 1:
+            return self._interpolator(parts[0][1], method).velocity_scalar(lat, lon, depth)
+        (wa, ta), (wb, tb) = parts
+        a = self._interpolator(ta, method).velocity_scalar(lat, lon, depth)
+        b = self._interpolator(tb, method).velocity_scalar(lat, lon, depth)
+        return wa * a[0] + wb * b[0], wa * a[1] + wb * b[1]
+
+    def bottom(self, lat: float, lon: float, epoch: float, method: str) -> float:
+        """The deepest depth (m) with a value at (lat, lon) and ``epoch``: where two snapshots
+        are blended, the shallower of their bottoms (the blend needs both)."""
+        return min(self._interpolator(t, method).column_bottom(lat, lon)
+                   for _, t in self._parts(epoch))
 
     def _interpolator(self, time: str, method: str) -> Interpolator:
         # Held for the whole run: a run sees the database as it was when it started.
@@ -198,6 +227,12 @@ class TimeVaryingCurrent:
         if found is None:
             found = self._held[key] = self._cache.get(self.db.snapshot(time), method)
         return found
+
+
+def say_steady(path: str, time: str) -> None:
+    """The one note of a one-snapshot database used over time."""
+    say_once(f"steady:{path}", f"{path} has one snapshot ({time}): it is held as a steady "
+              "field at every time")
 
 
 def iso_from_epoch(epoch: float) -> str:

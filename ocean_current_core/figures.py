@@ -10,6 +10,7 @@ import numpy as np
 from .interpolation import METHODS, Interpolator
 from .validation import direction_deg
 
+OUTSIDE_COLOR = "#c9d6e3"  # map background: outside the data grid
 FIGSIZE = (12, 7)   # inches at DPI: every figure is 1200 x 700 pixels
 DPI = 100
 COLORS = {"data": "black", "nearest": "tab:gray", "trilinear": "tab:blue",
@@ -56,26 +57,42 @@ def _finish(fig, path: str, attribution: str) -> str:
 
 
 def default_point(snap) -> tuple[float, float]:
-    """A deep column (at least 80 % of the most valid levels) with the strongest surface
-    current, half a cell off its node where the neighbours are as deep: a point where the
-    methods have something to show."""
+    """A deep data column (at least 80 % of the most valid levels) with the strongest surface
+    current: at a grid node, so that every method's profile there is the column's own and the
+    data dots are the data the methods interpolate."""
     depth_count = np.isfinite(snap.u).sum(axis=0)
     deep = depth_count >= max(1, int(0.8 * depth_count.max()))
     top = np.where(np.isfinite(snap.u[0]), np.hypot(snap.u[0], snap.v[0]), -1.0)
     top = np.where(deep, top, -1.0)
     j, i = np.unravel_index(int(np.argmax(top)), top.shape)
-    lat, lon = float(snap.lat[j]), float(snap.lon[i])
-    if j + 1 < snap.lat.size and deep[j + 1, i]:
-        lat += 0.5 * float(snap.lat[j + 1] - snap.lat[j])
-    if i + 1 < snap.lon.size and deep[j, i + 1]:
-        lon += 0.5 * float(snap.lon[i + 1] - snap.lon[i])
-    return lat, lon
+    return float(snap.lat[j]), float(snap.lon[i])
+
+
+def surrounding_columns(snap, lat: float, lon: float) -> list[tuple[int, int, float]]:
+    """The data columns a point's value comes from: ``(j, i, bilinear weight)`` of the (up to)
+    four surrounding nodes with non-zero weight, heaviest first."""
+    def locate(ax, x):
+        if ax.size == 1:
+            return [(0, 1.0)]
+        k = int(np.clip(np.searchsorted(ax, x, side="right") - 1, 0, ax.size - 2))
+        f = float(np.clip((x - ax[k]) / (ax[k + 1] - ax[k]), 0.0, 1.0))
+        return [(k, 1.0 - f), (k + 1, f)]
+    x = float(snap.lon[0] + (lon - snap.lon[0]) % 360.0)
+    cols = [(j, i, wj * wi) for j, wj in locate(snap.lat, lat) for i, wi in locate(snap.lon, x)]
+    return sorted([c for c in cols if c[2] > 1e-12], key=lambda c: -c[2])
+
+
+# Line styles that keep every method visible where two coincide (newton and spline often do).
+STYLES = {"nearest": dict(ls="-", lw=1.0, drawstyle="steps-mid"),
+          "trilinear": dict(ls=":", lw=2.2), "newton": dict(ls=(0, (6, 3)), lw=2.4),
+          "spline": dict(ls="-", lw=1.2), "pchip": dict(ls="-.", lw=1.6)}
+MARKERS = ("o", "s", "^", "D")
 
 
 def profile_figure(snap, lat: float, lon: float, path: str, attribution: str,
                    max_depth: float = 4000.0) -> str:
-    """Speed and direction over 0..max_depth at one point: the nearest data column and the
-    five methods over it (the paper's Figures 12-13)."""
+    """Speed and direction over 0..max_depth at one point: the data of the columns the point's
+    value comes from, and the five methods (the paper's Figures 12-13)."""
     plt = _plt()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=FIGSIZE, sharey=True)
     zmax = min(max_depth, float(snap.depth[-1]))
@@ -83,15 +100,20 @@ def profile_figure(snap, lat: float, lon: float, path: str, attribution: str,
     for m in METHODS:
         it = Interpolator(snap, m)
         u, v = it.velocity(np.full(z.size, lat), np.full(z.size, lon), z)
-        a1.plot(np.hypot(u, v), z, color=COLORS[m], lw=1.3, label=m)
-        a2.plot(direction_deg(u, v), z, color=COLORS[m], lw=1.0, label=m)
-    i = int(np.argmin(np.abs(snap.lon - lon)))
-    j = int(np.argmin(np.abs(snap.lat - lat)))
-    cu, cv = snap.u[:, j, i], snap.v[:, j, i]
-    ok = np.isfinite(cu) & (snap.depth <= zmax)
-    a1.plot(np.hypot(cu, cv)[ok], snap.depth[ok], "o", color="black", ms=4,
-            label=f"data, nearest column ({snap.lat[j]:.2f} N, {snap.lon[i]:.2f} E)")
-    a2.plot(direction_deg(cu, cv)[ok], snap.depth[ok], "o", color="black", ms=4, label="data")
+        a1.plot(np.hypot(u, v), z, color=COLORS[m], label=m, **STYLES[m])
+        a2.plot(direction_deg(u, v), z, color=COLORS[m], label=m, **STYLES[m])
+    cols = surrounding_columns(snap, lat, lon)
+    for n, (j, i, w) in enumerate(cols):
+        cu, cv = snap.u[:, j, i], snap.v[:, j, i]
+        ok = np.isfinite(cu) & (snap.depth <= zmax)
+        where = f"{snap.lat[j]:.3f} N, {snap.lon[i]:.3f} E"
+        label = (f"data at this column ({where})" if len(cols) == 1 else
+                 f"data, column {where} (bilinear weight {w:.2f})")
+        mk = MARKERS[n % len(MARKERS)]
+        a1.plot(np.hypot(cu, cv)[ok], snap.depth[ok], mk, color="black", ms=4, mfc="none"
+                if n else "black", label=label)
+        a2.plot(direction_deg(cu, cv)[ok], snap.depth[ok], mk, color="black", ms=4, mfc="none"
+                if n else "black")
     a1.set_xlabel("current speed (m/s)")
     a2.set_xlabel("direction the current flows to (degrees clockwise from north)")
     a1.set_ylabel("depth (m)")
@@ -100,8 +122,10 @@ def profile_figure(snap, lat: float, lon: float, path: str, attribution: str,
     for a in (a1, a2):
         a.grid(True, alpha=0.3)
     a1.legend(fontsize=8, loc="lower right")
+    note = ("" if len(cols) == 1 else "; nearest takes, at each depth, the closest of these "
+            "columns with data there")
     fig.suptitle(f"Vertical profile at {lat:.3f} N, {lon:.3f} E, {snap.time}: data and the "
-                 "five interpolation methods")
+                 f"five interpolation methods{note}", fontsize=11)
     fig.tight_layout(rect=(0, 0.03, 1, 0.96))
     return _finish(fig, path, attribution)
 
@@ -112,7 +136,7 @@ def quiver_figure(snap, depth_index: int, lat: float, lon: float, path: str, att
     mask (the paper's Figures 14-18, 21-22). The interpolated panels zoom on a window."""
     plt = _plt()
     depth = float(snap.depth[depth_index])
-    fig, axes = plt.subplots(1, 3, figsize=FIGSIZE)
+    fig, axes = plt.subplots(1, 3, figsize=FIGSIZE, gridspec_kw={"wspace": 0.35})
     it = Interpolator(snap, method)
     dlon = float(np.median(np.diff(snap.lon))) if snap.lon.size > 1 else 1.0
     hw = half_width or max(4 * dlon, 0.5)
@@ -121,8 +145,10 @@ def quiver_figure(snap, depth_index: int, lat: float, lon: float, path: str, att
     valid = np.isfinite(snap.u[depth_index])
     speed_max = float(np.nanmax(np.hypot(snap.u[depth_index], snap.v[depth_index])) or 1.0)
     for ax, res in zip(axes, (None, 0.1, 0.05)):
-        ax.pcolormesh(snap.lon, snap.lat, np.where(valid, np.nan, 1.0), cmap="Greys", vmin=0,
-                      vmax=1.6, shading="nearest")
+        # Outside the grid: blue-grey background; land or below the seabed: grey; water: white.
+        ax.set_facecolor(OUTSIDE_COLOR)
+        ax.pcolormesh(snap.lon, snap.lat, np.where(valid, 0.0, 1.0), cmap="Greys", vmin=0,
+                      vmax=1.6, shading="nearest", zorder=1)
         if res is None:
             lo, la = np.meshgrid(snap.lon, snap.lat)
             u, v = snap.u[depth_index], snap.v[depth_index]
@@ -149,16 +175,17 @@ def quiver_figure(snap, depth_index: int, lat: float, lon: float, path: str, att
             ax.set_ylim(lat0, lat1)
         local = float(np.nanmax(np.hypot(u, v))) if np.isfinite(u).any() else 1.0
         # The longest arrow of a panel spans about one arrow spacing.
-        q = ax.quiver(lo, la, u, v, np.hypot(u, v), cmap="viridis", clim=(0, speed_max),
+        q = ax.quiver(lo, la, u, v, np.hypot(u, v), cmap="viridis", clim=(0, speed_max), zorder=2,
                       angles="uv", scale_units="xy", scale=max(local, 1e-6) / spacing,
                       width=0.004)
         ax.set_title(title, fontsize=10)
         ax.set_xlabel("longitude (degrees east)")
-        ax.set_ylabel("latitude (degrees north)")
+        if res is None:
+            ax.set_ylabel("latitude (degrees north)")
         ax.set_aspect(1.0 / max(np.cos(np.radians(lat)), 0.2), adjustable="datalim")
     fig.colorbar(q, ax=axes, orientation="horizontal", fraction=0.05, pad=0.12,
-                 label="current speed (m/s), arrows scaled per panel; grey: land or below "
-                       "the seabed")
+                 label="current speed (m/s), arrows scaled per panel; white: water, grey: "
+                       "land or below the seabed, blue-grey: outside the data grid")
     fig.suptitle(f"Currents at {depth:g} m, {snap.time}: before and after interpolation")
     return _finish(fig, path, attribution)
 
@@ -200,21 +227,25 @@ def timing_figure(bench: dict, path: str) -> str:
     fig, (a1, a2) = plt.subplots(1, 2, figsize=FIGSIZE)
     names = list(bench["methods"])
     single = [bench["methods"][m]["single_median_us"] for m in names]
-    labels = names + ["scipy RGI linear", "paper's way\n(SQL + fit)", "paper\n(reported)"]
-    values = single + [bench["scipy_rgi"]["linear"]["single_us"],
-                       bench["paper_baseline"]["median_ms"] * 1e3,
-                       bench["paper_baseline"]["paper_reported_ms"] * 1e3]
-    colors = [COLORS[m] for m in names] + ["tab:purple", "tab:brown", "black"]
+    sc = {k: e for k, e in bench["scipy_rgi"].items() if "skipped" not in e}
+    labels = names + (["scipy RGI linear"] if "linear" in sc else []) + \
+        ["paper's way\n(SQL + fit)", "paper\n(reported)"]
+    values = single + ([sc["linear"]["single_us"]] if "linear" in sc else []) + \
+        [bench["paper_baseline"]["median_ms"] * 1e3,
+         bench["paper_baseline"]["paper_reported_ms"] * 1e3]
+    colors = [COLORS[m] for m in names] + (["tab:purple"] if "linear" in sc else []) + \
+        ["tab:brown", "black"]
     a1.bar(range(len(values)), values, color=colors)
     a1.set_yscale("log")
     a1.set_xticks(range(len(values)), labels, rotation=30, ha="right", fontsize=8)
     a1.set_ylabel("single-point query time (microseconds, log scale)")
     a1.set_title("One point, hot snapshot (median)")
     thr = [bench["methods"][m]["batch_points_per_s"] for m in names]
-    labels2 = names + ["scipy RGI linear", "scipy RGI cubic"]
-    thr += [bench["scipy_rgi"]["linear"]["points_per_s"],
-            bench["scipy_rgi"]["cubic"]["points_per_s"]]
-    a2.bar(range(len(thr)), thr, color=[COLORS[m] for m in names] + ["tab:purple", "violet"])
+    extra = [k for k in ("linear", "cubic") if k in sc]
+    labels2 = names + [f"scipy RGI {k}" for k in extra]
+    thr += [sc[k]["points_per_s"] for k in extra]
+    a2.bar(range(len(thr)), thr, color=[COLORS[m] for m in names] +
+           [{"linear": "tab:purple", "cubic": "violet"}[k] for k in extra])
     a2.set_yscale("log")
     a2.set_xticks(range(len(thr)), labels2, rotation=30, ha="right", fontsize=8)
     a2.set_ylabel("batch throughput (points per second, log scale)")

@@ -37,6 +37,16 @@ from .errors import ConfigError, OceanCurrentError
 from .geodesy import great_circle_distance, offset_to_geographic
 
 G = 9.81  # m s-2
+MAX_DT_S = 600.0    # the longest integration step accepted
+BOTTOM_FRACTION = 0.9  # the float dives at most to this fraction of the data's deepest level
+
+
+def check_dt(dt: float) -> float:
+    """An integration step in (0, 600] s, or a ConfigError saying what is wrong."""
+    if not isinstance(dt, (int, float)) or not math.isfinite(dt) or dt <= 0 or dt > MAX_DT_S:
+        raise ConfigError(f"--dt {dt!r}: the integration step must be a finite number of "
+                          f"seconds in (0, {MAX_DT_S:g}]")
+    return float(dt)
 
 
 @dataclass(frozen=True)
@@ -201,6 +211,7 @@ class Trajectory:
     rows: list = field(default_factory=list)  # (t, lat, lon, east, north, depth, u, v, phase)
     cycle_ends: list = field(default_factory=list)  # (cycle, t, lat, lon)
     stopped: str = ""
+    deepest_target: float = 0.0  # m: the deepest dive target used (bottom rule applied)
 
     def write_csv(self, path: str, start_epoch: float) -> None:
         from .field import iso_from_epoch
@@ -220,19 +231,25 @@ class FloatDynamics:
 
     def __init__(self, params: FloatParameters, dt: float) -> None:
         self.p = params
-        self.dt = dt
+        self.dt = check_dt(dt)
         self.mass = params.effective_mass()
         self.state = FloatState(0.0, 0.0, 0.0, 0.0, 0.0, Phase.DESCENT, 1)
+        # The depth the float dives to and drifts at: the configured one, lowered by the
+        # caller where the data end shallower (see ``simulate``).
+        self.target_depth = params.dive_depth_m
 
     def vertical_step(self) -> tuple[float, float, float, bool]:
         """(step length, new depth, new vertical speed, phase done) of the next step; a step
         that would cross the target depth is shortened to land on it."""
         s, p = self.state, self.p
         step = self.dt
+        if s.phase is Phase.DESCENT and s.z >= self.target_depth:
+            # The seabed rose under the descending float: the dive ends where it is allowed.
+            return 0.0, self.target_depth, 0.0, True
         if s.phase in (Phase.DESCENT, Phase.ASCENT):
             down = s.phase is Phase.DESCENT
             oil, drag = (0.0, p.drag_dive) if down else (1.0, p.drag_rise)
-            target = p.dive_depth_m if down else 0.0
+            target = self.target_depth if down else 0.0
             z1, w1 = rk4_vertical(p, self.mass, s.z, s.w, oil, drag, step)
             if (z1 >= target) if down else (z1 <= target):
                 lo, hi = 0.0, step  # bisect the step length that reaches the target
@@ -247,7 +264,9 @@ class FloatDynamics:
             return step, z1, w1, False
         limit = p.drift_s if s.phase is Phase.DRIFT else p.surface_s
         step = min(step, limit - s.phase_t) if limit - s.phase_t > 0 else step
-        return step, s.z, 0.0, s.phase_t + step >= limit - 1e-9
+        # Drifting, the float is held at its depth, or rises with a seabed that rises under it.
+        z = min(s.z, self.target_depth) if s.phase is Phase.DRIFT else s.z
+        return step, z, 0.0, s.phase_t + step >= limit - 1e-9
 
     def advance(self, step: float, z: float, w: float, done: bool, de: float, dn: float) -> bool:
         """Apply a step (and the caller's horizontal displacement); True when a cycle ended."""
@@ -269,8 +288,15 @@ def simulate(current, params: FloatParameters, origin: tuple[float, float], star
              cycles: int, method: str, dt: float = 2.0, geodesy: str = "spherical",
              record_every: float = 60.0, progress=None) -> Trajectory:
     """Run ``cycles`` dive cycles from the surface at ``origin``. ``current.velocity(lat, lon,
-    depth, epoch, method)`` gives (u, v); ``current=None`` is still water."""
+    depth, epoch, method)`` gives (u, v); ``current=None`` is still water.
+
+    The dive target is the lesser of the configured dive depth and 90 % of the deepest level
+    with data under the float (``current.bottom(lat, lon, epoch, method)``, where the current
+    has one), re-evaluated at every step of the descent and the drift: where the seabed of the
+    data rises under a drifting float, the float rises with it. So the float never leaves the
+    data through the bottom."""
     dyn = FloatDynamics(params, dt)
+    bottom_of = getattr(current, "bottom", None)
     s = dyn.state
     traj = Trajectory(method)
     next_record = 0.0
@@ -295,6 +321,14 @@ def simulate(current, params: FloatParameters, origin: tuple[float, float], star
         if s.t >= next_record - 1e-9:
             traj.rows.append((s.t, *here(), s.east, s.north, s.z, u, v, s.phase.value))
             next_record = s.t + record_every
+        if bottom_of is not None and s.phase in (Phase.DESCENT, Phase.DRIFT):
+            try:
+                deepest = bottom_of(*here(), start_epoch + s.t, method)
+            except OceanCurrentError as exc:
+                traj.stopped = f"stopped at t = {s.t:.0f} s: {exc}"
+                break
+            dyn.target_depth = min(params.dive_depth_m, BOTTOM_FRACTION * deepest)
+            traj.deepest_target = max(traj.deepest_target, dyn.target_depth)
         step, z_new, w_new, done = dyn.vertical_step()
         # Horizontal: RK4 with the current at the float's depth along the step.
         try:
@@ -347,6 +381,7 @@ def run_float(db, time: str | None, origin, cycles: int, methods, out: str,
     from .field import TimeVaryingCurrent
     from .timeutil import classify, epoch_seconds, iso, parse_iso
 
+    check_dt(dt)
     os.makedirs(out, exist_ok=True)
     if time_interpolation != "none" and time and classify(time)[0] == "instant":
         start = iso(parse_iso(time))  # any instant between the snapshots
@@ -366,8 +401,13 @@ def run_float(db, time: str | None, origin, cycles: int, methods, out: str,
         "time_interpolation": time_interpolation,
         "parameters": asdict(params), "effective_mass_kg": params.effective_mass(),
         "mass_window_kg": list(params.mass_window()), "parameter_notes": params.check(),
+        "dive_depth_rule": f"the lesser of {params.dive_depth_m:g} m and "
+                           f"{BOTTOM_FRACTION:.0%} of the deepest level with data under the "
+                           "float, re-evaluated as it drifts",
+        "steady_field": current.steady,
         "methods": {m: {"cycle_ends": t.cycle_ends, "stopped": t.stopped,
-                        "points": len(t.rows)} for m, t in trajectories.items()},
+                        "points": len(t.rows), "deepest_target_m": t.deepest_target}
+                    for m, t in trajectories.items()},
         "separations": seps,
     }
     with open(os.path.join(out, "float_summary.json"), "w") as fh:

@@ -40,8 +40,26 @@ from .snapshot import Snapshot
 METHODS = ("nearest", "trilinear", "newton", "spline", "pchip")
 NEWTON_LINEAR_ABOVE_M = 10.0    # the paper: linear in depth for h < 10 m ...
 NEWTON_LINEAR_BELOW_M = 3500.0  # ... and for h > 3500 m
-_AXIS_TOL = 1e-9                # degrees: how close to a single-node axis a query must be
+# A point this close to a bound is on it (a user types -0.4583333 for a bound stored as float32
+# -0.458333313); also how close to a single-node axis a query must be.
+EDGE_TOL_DEG = 1e-6             # degrees, horizontally
+EDGE_TOL_M = 1e-6               # metres, in depth
 _CHUNK = 16384                  # points per vectorised block (keeps gathers in cache)
+
+
+def _short(x: float) -> str:
+    """A number in an error message: as Python writes it, or in short form when huge."""
+    return repr(float(x)) if abs(x) < 1e15 else f"{x:.6g}"
+
+
+def _refuse_point(lat: float, lon: float, depth: float):
+    """Why a scalar query is not a point (numbers in short form: 1e+300, not 300 digits)."""
+    for name, x in (("latitude", lat), ("longitude", lon), ("depth", depth)):
+        if not math.isfinite(x):
+            raise InvalidQueryError(f"{name} {x} is not finite")
+        if abs(x) >= 1e300:
+            raise InvalidQueryError(f"{name} {x:.6g} is not a position on the Earth")
+    raise InvalidQueryError(f"query ({lat:.6g}, {lon:.6g}, {depth:.6g}) is not a point")
 
 
 def check_method(method: str) -> str:
@@ -257,6 +275,10 @@ class Interpolator:
                 self._wpairs[:, 1] = weight
             self.rows = self._pairs[:, :width]
         self.depth_max = float(self.axis[-1])
+        # Deepest valid level of every column (NaN: no valid level), for column_bottom().
+        valid = np.isfinite(snapshot.u) & np.isfinite(snapshot.v)
+        last = snapshot.depth.size - 1 - np.argmax(valid[::-1], axis=0)
+        self._bottom = np.where(valid.any(axis=0), snapshot.depth[last], np.nan).tolist()
         self._depth_table = None
         if self.axis.size > 1:
             step = float(np.min(np.diff(self.axis)))
@@ -281,7 +303,7 @@ class Interpolator:
         """Cell index and fraction along one horizontal axis; ok=False outside."""
         n = ax.size
         if n == 1:
-            ok = np.abs(x - ax[0]) <= _AXIS_TOL
+            ok = np.abs(x - ax[0]) <= EDGE_TOL_DEG
             return np.zeros(x.shape, np.intp), np.zeros(x.shape), ok
         if name == "lon" and self.periodic:  # x is in [lon0, lon0 + 360): always inside
             x0, dx = self._uniform[name]
@@ -289,7 +311,8 @@ class Interpolator:
             i = np.floor(t)
             np.clip(i, 0, n - 1, out=i)
             return i.astype(np.intp), t - i, np.ones(x.shape, bool)
-        ok = (x >= ax[0]) & (x <= ax[-1])
+        ok = (x >= ax[0] - EDGE_TOL_DEG) & (x <= ax[-1] + EDGE_TOL_DEG)
+        x = np.clip(x, ax[0], ax[-1])  # within the tolerance of a bound: on it
         if name in self._uniform:
             x0, dx = self._uniform[name]
             t = (x - x0) / dx
@@ -305,7 +328,11 @@ class Interpolator:
         lo = self.lon[0]
         if lon.size and lon.min() >= lo and lon.max() < lo + 360.0:
             return lon
-        return lo + np.mod(lon - lo, 360.0)
+        x = lo + np.mod(lon - lo, 360.0)
+        if not self.periodic:  # just west of the west edge: not 360 degrees east of it
+            x = np.where((x > self.lon[-1] + EDGE_TOL_DEG) & (x - 360.0 >= lo - EDGE_TOL_DEG),
+                         x - 360.0, x)
+        return x
 
     def velocity(self, lat, lon, depth) -> tuple[np.ndarray, np.ndarray]:
         """u, v (m/s) at arrays of points; NaN in both where a point is invalid."""
@@ -332,7 +359,8 @@ class Interpolator:
             x = self._shift_lon(lon)
             i, fx, okx = self._locate_axis(self.lon, x, "lon")
             j, fy, oky = self._locate_axis(self.lat, lat, "lat")
-            ok = finite & okx & oky & (h >= 0.0) & (h <= self.depth_max)
+            ok = finite & okx & oky & (h >= -EDGE_TOL_M) & (h <= self.depth_max + EDGE_TOL_M)
+            h = np.clip(h, 0.0, self.depth_max)
             k = self._depth_index(h, ok)
             dz = h - self.axis[k]
         di = 1 if self.nx > 1 else 0
@@ -420,16 +448,24 @@ class Interpolator:
         """u, v (m/s) at one point, in plain Python (no numpy per call). Raises
         :class:`OutOfDomainError`, naming the bound crossed, where the point is invalid."""
         if not (-1e300 < lat < 1e300 and -1e300 < lon < 1e300 and -1e300 < depth < 1e300):
-            raise InvalidQueryError(f"query ({lat}, {lon}, {depth}) is not finite")
+            _refuse_point(lat, lon, depth)
         lo, la = self._lon_list, self._lat_list
         x = lo[0] + (lon - lo[0]) % 360.0
+        if x > lo[-1] + EDGE_TOL_DEG and x - 360.0 >= lo[0] - EDGE_TOL_DEG \
+                and not self.periodic:
+            x -= 360.0  # just west of the west edge
         i, fx = self._locate_scalar(lo, x, "longitude", lon)
         j, fy = self._locate_scalar(la, lat, "latitude", lat)
         if depth < 0.0:
-            raise OutOfDomainError(f"depth {depth} m is above the sea surface (depth >= 0)")
+            if depth < -EDGE_TOL_M:
+                raise OutOfDomainError(f"depth {_short(depth)} m is above the sea surface "
+                                       "(depth >= 0)")
+            depth = 0.0
         if depth > self.depth_max:
-            raise OutOfDomainError(f"depth {depth} m is below the deepest level "
-                                   f"{self.depth_max} m of the data")
+            if depth > self.depth_max + EDGE_TOL_M:
+                raise OutOfDomainError(f"depth {_short(depth)} m is below the deepest level "
+                                       f"{_short(self.depth_max)} m of the data")
+            depth = self.depth_max
         ax = self._axis_list
         k = min(max(bisect.bisect_left(ax, depth) - 1, 0), self.nseg - 1)
         dz = depth - ax[k]
@@ -461,16 +497,45 @@ class Interpolator:
                                    "(land, or below the seabed of every surrounding column)")
         return num_u / den, num_v / den
 
+    def column_bottom(self, lat: float, lon: float) -> float:
+        """The deepest depth (m) at which this method has a value at (lat, lon): the deepest
+        valid level of the surrounding columns that the point's value can come from (those of
+        non-zero bilinear weight; all four for ``nearest``). Raises where the point is outside
+        the grid or no column around it has data."""
+        lo = self._lon_list
+        x = lo[0] + (lon - lo[0]) % 360.0
+        if x > lo[-1] + EDGE_TOL_DEG and x - 360.0 >= lo[0] - EDGE_TOL_DEG \
+                and not self.periodic:
+            x -= 360.0
+        i, fx = self._locate_scalar(lo, x, "longitude", lon)
+        j, fy = self._locate_scalar(self._lat_list, lat, "latitude", lat)
+        nx, ny = self.nx, self.ny
+        i1 = (i + 1) % nx if nx > 1 else i
+        j1 = j + 1 if ny > 1 else j
+        corners = ((j, i, (1 - fx) * (1 - fy)), (j, i1, fx * (1 - fy)), (j1, i, (1 - fx) * fy),
+                   (j1, i1, fx * fy))
+        near = self.method == "nearest"
+        found = [self._bottom[a][b] for a, b, w in corners if (w > 0.0 or near)]
+        found = [z for z in found if z == z]
+        if not found:
+            raise OutOfDomainError(f"no valid column around ({lat:.6g}, {lon:.6g})")
+        return max(found)
+
     def _locate_scalar(self, ax: list, x: float, name: str, given: float):
         n = len(ax)
         if n == 1:
-            if abs(x - ax[0]) > _AXIS_TOL:
-                raise OutOfDomainError(f"{name} {given} is not the data's only {name} {ax[0]}")
+            if abs(x - ax[0]) > EDGE_TOL_DEG:
+                raise OutOfDomainError(f"{name} {_short(given)} is not the data's only "
+                                       f"{name} {_short(ax[0])}")
             return 0, 0.0
         if name == "longitude" and self.periodic:
             x0, dx = self._uniform["lon"]
             i = min(int((x - x0) / dx), n - 1)
             return i, (x - x0) / dx - i
+        if ax[0] - EDGE_TOL_DEG <= x < ax[0]:
+            x = ax[0]
+        elif ax[-1] < x <= ax[-1] + EDGE_TOL_DEG:
+            x = ax[-1]
         if x < ax[0] or x > ax[-1]:
             if name == "longitude":  # x was shifted east of the grid's west edge: which is nearer?
                 west = (ax[0] - x) % 360.0 < (x - ax[-1]) % 360.0
@@ -479,7 +544,8 @@ class Interpolator:
             side = ("west" if name == "longitude" else "south") if west else \
                 ("east" if name == "longitude" else "north")
             bound = ax[0] if west else ax[-1]
-            raise OutOfDomainError(f"{name} {given} is outside the data ({side} bound {bound})")
+            raise OutOfDomainError(f"{name} {_short(given)} is outside the data ({side} bound "
+                                   f"{_short(bound)})")
         i = min(max(bisect.bisect_right(ax, x) - 1, 0), n - 2)
         return i, (x - ax[i]) / (ax[i + 1] - ax[i])
 

@@ -7,9 +7,6 @@ import html
 import json
 import os
 import time as _time
-from dataclasses import replace
-
-import numpy as np
 
 from . import figures
 from .bench import run as run_bench
@@ -39,19 +36,29 @@ def write_report(db, time: str | None, out: str, point=None, bench_points: int =
     lat, lon = point or figures.default_point(snap)
     made = []
 
+    left_out: list[str] = []
     say("[1/6] vertical profiles")
+    cols = figures.surrounding_columns(snap, lat, lon)
+    dots = ("the data of the point's own column (dots)" if len(cols) == 1 else
+            f"the data of the {len(cols)} surrounding columns the point's value comes from "
+            "(dots, with their bilinear weights)")
     made.append(("profile.png", "Vertical profiles of speed and direction at "
-                 f"{lat:.3f} N, {lon:.3f} E: the data of the nearest column (dots) and the five "
-                 "methods over them (the paper's Figures 12-13). Above the shallowest level "
-                 "each method holds that level's value; below the seabed nothing is drawn.",
+                 f"{lat:.3f} N, {lon:.3f} E: {dots} and the five methods (the paper's Figures "
+                 "12-13; line styles keep coinciding methods visible). Above the shallowest "
+                 "level each method holds that level's value; below the seabed nothing is drawn.",
                  figures.profile_figure(snap, lat, lon, os.path.join(out, "profile.png"),
                                         attribution)))
     say("[2/6] quiver maps before and after interpolation")
-    made.append(("quiver.png", f"Currents at {snap.depth[0]:g} m: the data grid (left, the red "
-                 "box is the zoom window) and the spline field resampled at 0.1 and 0.05 deg "
-                 "(the paper's Figures 14-18, 21-22); grey is land or below the seabed.",
-                 figures.quiver_figure(snap, 0, lat, lon, os.path.join(out, "quiver.png"),
-                                       attribution)))
+    if snap.lon.size < 2 or snap.lat.size < 2:
+        left_out.append(f"quiver maps: the grid is {snap.lon.size} x {snap.lat.size} columns "
+                        "(lon x lat), so there is no horizontal field to map")
+    else:
+        made.append(("quiver.png", f"Currents at {snap.depth[0]:g} m: the data grid (left, the "
+                     "red box is the zoom window) and the spline field resampled at 0.1 and 0.05 "
+                     "deg (the paper's Figures 14-18, 21-22); white is water, grey land or below "
+                     "the seabed, blue-grey outside the data grid.",
+                     figures.quiver_figure(snap, 0, lat, lon, os.path.join(out, "quiver.png"),
+                                           attribution)))
     say("[3/6] validation (node reproduction, hold-out)")
     val = validate_snapshot(snap, METHODS)
     with open(os.path.join(out, "validation.json"), "w") as fh:
@@ -70,24 +77,29 @@ def write_report(db, time: str | None, out: str, point=None, bench_points: int =
                  "paper's way re-implemented (SQL range retrieval + a spline fit per query) and "
                  "the 22 ms the paper reports; and batch throughput.",
                  figures.timing_figure(bench, os.path.join(out, "timing.png"))))
-    # The float dives to Table 6's 100 m, or to 90 % of the water column at the point where
-    # the data are shallower (the GFDL file ends at 95 m, say).
-    column = np.isfinite(snap.u[:, int(np.argmin(np.abs(snap.lat - lat))),
-                                int(np.argmin(np.abs(snap.lon - lon)))])
-    bottom = float(snap.depth[column][-1]) if column.any() else float(snap.depth[-1])
+    # The float's dive rule is the float command's own: the lesser of Table 6's 100 m and 90 % of
+    # the deepest level with data under the float, re-evaluated as it drifts.
     params = FloatParameters()
-    if bottom < params.dive_depth_m:
-        params = replace(params, dive_depth_m=round(0.9 * bottom, 1))
-    say(f"[5/6] profiling float to {params.dive_depth_m:g} m, {float_cycles} cycles x "
-        f"{len(METHODS)} methods")
-    fl = run_float(db, snap.time, (lat, lon), float_cycles, METHODS, out, params,
-                   time_interpolation="none", progress=say)
-    made.append(("float_3d.png", "Profiling-float trajectories in 3-D, one per method (the "
-                 "paper's Figure 27): descent, drift at the dive depth "
-                 f"({params.dive_depth_m:g} m), ascent, surface.",
-                 os.path.join(out, "float_3d.png")))
-    made.append(("float_plan.png", "The same trajectories in plan view; dots mark the surfacing "
-                 "at the end of each cycle.", os.path.join(out, "float_plan.png")))
+    fl = {"separations": [], "effective_mass_kg": params.effective_mass(),
+          "parameter_notes": params.check()}
+    if snap.lon.size < 2 or snap.lat.size < 2:
+        left_out.append("float: a single data column, which the float leaves with its first "
+                        "step")
+    else:
+        say(f"[5/6] profiling float, {float_cycles} cycles x {len(METHODS)} methods")
+        fl = run_float(db, snap.time, (lat, lon), float_cycles, METHODS, out, params,
+                       time_interpolation="none", progress=say)
+        deepest = max(e["deepest_target_m"] for e in fl["methods"].values())
+        made.append(("float_3d.png", "Profiling-float trajectories in 3-D, one per method "
+                     "(the paper's Figure 27): descent, drift at the dive depth ("
+                     + fl["dive_depth_rule"] + f"; at most {deepest:.1f} m here), ascent, "
+                     "surface.",
+                     os.path.join(out, "float_3d.png")))
+        for m, e in fl["methods"].items():
+            if e["stopped"]:
+                left_out.append(f"float ({m}): {e['stopped']}")
+        made.append(("float_plan.png", "The same trajectories in plan view; dots mark the "
+                     "surfacing at the end of each cycle.", os.path.join(out, "float_plan.png")))
     say("[6/6] index.html")
     vrows = []
     for m, e in val["methods"].items():
@@ -115,8 +127,9 @@ text-align:right}}figcaption{{color:#333;margin-bottom:2em}}</style></head><body
 <p>Database <code>{html.escape(db.path)}</code>, snapshot {snap.time} from
 <code>{html.escape(snap.source)}</code>, grid {snap.lon.size} x {snap.lat.size} x
 {snap.depth.size} (lon x lat x depth), point {lat:.3f} N {lon:.3f} E.</p>
-<p><b>Data:</b> {html.escape(attribution)}</p>
+<p><b>Attribution:</b> {html.escape(attribution)}</p>
 {figs}
+{"".join(f"<p><b>Left out or incomplete:</b> {html.escape(x)}</p>" for x in left_out)}
 <h2>Validation</h2><p>Node reproduction (max error at every grid node, m/s) and hold-out errors
 (every other node or level dropped and predicted; m/s, direction in degrees over points faster
 than {val['direction_min_speed_m_s']} m/s).</p>
@@ -135,4 +148,4 @@ the paper's way: {bench['paper_baseline']['median_ms']:.2f} ms a query (the pape
     with open(os.path.join(out, "index.html"), "w") as fh:
         fh.write(page)
     return {"out": out, "figures": [p for _, _, p in made], "index": os.path.join(out,
-            "index.html"), "seconds": _time.perf_counter() - t_start}
+            "index.html"), "seconds": _time.perf_counter() - t_start, "left_out": left_out}

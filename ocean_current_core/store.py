@@ -28,7 +28,6 @@ from __future__ import annotations
 import datetime as _dt
 import functools
 import json
-import logging
 import math
 import os
 import sqlite3
@@ -41,6 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import DatabaseError, InputFileError, SnapshotExistsError, TimeSelectionError
+from .notes import log, say_once
 from .readers import CurrentFile, open_current_file
 from .snapshot import Snapshot
 from .timeutil import classify, epoch_seconds, iso
@@ -113,16 +113,6 @@ class IngestResult:
     times: list[str]
     rows: int
     replaced: list[str]
-
-
-log = logging.getLogger("ocean_current")
-_SAID: set[str] = set()
-
-
-def _say_once(key: str, message: str) -> None:
-    if key not in _SAID:
-        _SAID.add(key)
-        log.warning(message)
 
 
 def _now() -> str:
@@ -231,7 +221,7 @@ class CurrentDatabase:
             raise DatabaseError(f"{self.path}: schema version {version} is not valid")
         self.schema_version = version
         if version < SCHEMA_VERSION:
-            _say_once(f"v{version}:{os.path.abspath(self.path)}",
+            say_once(f"v{version}:{os.path.abspath(self.path)}",
                       f"{self.path}: schema version {version}, read without blob checksums; "
                       f"it is upgraded to version {SCHEMA_VERSION} on its next write")
 

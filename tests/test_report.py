@@ -75,7 +75,14 @@ def test_report_on_a_small_shallow_database(tmp_path):
     for p in r["figures"]:
         assert png_size(p) == (1200, 700)
     summary = json.loads((tmp_path / "rep" / "float_summary.json").read_text())
-    # The data end at 50 m: the float dives to 90 % of the column instead of 100 m.
-    assert summary["parameters"]["dive_depth_m"] == 45.0
+    # The data end at 50 m: the float dives to 90 % of the column instead of 100 m (the float
+    # command's own rule, applied as it drifts).
+    assert summary["parameters"]["dive_depth_m"] == 100.0
+    assert {m["deepest_target_m"] for m in summary["methods"].values()} == {45.0}
     assert all(not m["stopped"] for m in summary["methods"].values())
-    assert "Data: small.nc" in (tmp_path / "rep" / "index.html").read_text()
+    for m in summary["methods"]:
+        depths = np.loadtxt(tmp_path / "rep" / f"float_{m}.csv", delimiter=",", skiprows=1,
+                            usecols=6)
+        assert depths.max() == 45.0
+    page = (tmp_path / "rep" / "index.html").read_text()
+    assert "Attribution:</b> Data: small.nc" in page and "Data: Data:" not in page

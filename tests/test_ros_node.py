@@ -209,9 +209,10 @@ def test_parameters_change_at_run_time_and_bad_ones_are_rejected(rig, core_field
     assert abs(r.velocity.x - f.velocity(29.3, 118.1, 75.0, "trilinear")[0]) < 1e-9
     # A database of its own, at run time.
     from nc_factory import write_grid
+    # Two snapshots (a database of one would be a steady field, held at any time).
     nc = write_grid(tmp_path / "small.nc", lon=[117.0, 118.0, 119.0], lat=[28.0, 29.0, 30.0],
-                    depth=[0.0, 100.0], u=np.full((1, 2, 3, 3), 0.5),
-                    v=np.full((1, 2, 3, 3), -0.25))
+                    depth=[0.0, 100.0], times=(0.0, 1.0), u=np.full((2, 2, 3, 3), 0.5),
+                    v=np.full((2, 2, 3, 3), -0.25))
     small = tmp_path / "small.db"
     with CurrentDatabase(small, create=True) as db:
         db.ingest([str(nc)])
