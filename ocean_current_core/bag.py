@@ -20,8 +20,13 @@ def read_bag(path: str) -> dict:
     from rosbags.rosbag2 import ReaderError
     from pathlib import Path
 
+    if os.path.isfile(path):
+        raise InputFileError(f"{path} is a file; a rosbag2 bag is a directory holding "
+                             "metadata.yaml and its storage files (.mcap or .db3): give the "
+                             "directory")
     if not os.path.isdir(path):
-        raise InputFileError(f"{path}: no such bag directory")
+        raise InputFileError(f"{path}: no such bag directory (a rosbag2 bag is a directory "
+                             "holding metadata.yaml and .mcap or .db3 files)")
     out = {"topics": {}, "currents": [], "poses": []}
     try:
         with AnyReader([Path(path)]) as reader:

@@ -342,17 +342,20 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("query", help="the current at a point, an offset, or a CSV of points")
     _add_time_options(s)
-    s.add_argument("--lat", type=float, help="degrees north (with --lon)")
-    s.add_argument("--lon", type=float, help="degrees east, -180..180 or 0..360 (with --lat)")
+    s.add_argument("--lat", type=float, help="degrees north, with --lon (no default)")
+    s.add_argument("--lon", type=float,
+                   help="degrees east, -180..180 or 0..360, with --lat (no default)")
     s.add_argument("--origin-lat", type=float,
-                   help="deployment point latitude, degrees (with --east/--north)")
+                   help="deployment point latitude, degrees, with --east/--north (no default)")
     s.add_argument("--origin-lon", type=float,
-                   help="deployment point longitude, degrees (with --east/--north)")
-    s.add_argument("--east", type=float, help="metres east of the deployment point")
-    s.add_argument("--north", type=float, help="metres north of the deployment point")
-    s.add_argument("--depth", type=float, help="metres, positive down (required unless --points)")
+                   help="deployment point longitude, degrees, with --east/--north (no default)")
+    s.add_argument("--east", type=float, help="metres east of the deployment point (no default)")
+    s.add_argument("--north", type=float,
+                   help="metres north of the deployment point (no default)")
+    s.add_argument("--depth", type=float,
+                   help="metres, positive down; no default: required unless --points")
     s.add_argument("--points", help="CSV with lat,lon,depth or east,north,depth columns "
-                   "(instead of --lat/--lon/--depth)")
+                   "(instead of --lat/--lon/--depth; no default)")
     s.add_argument("--method", default="spline",
                    help=f"{'|'.join(METHOD_NAMES)} (default: spline)")
     s.add_argument("--geodesy", choices=("spherical", "wgs84"), default="spherical",

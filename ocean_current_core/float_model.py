@@ -264,9 +264,8 @@ class FloatDynamics:
             return step, z1, w1, False
         limit = p.drift_s if s.phase is Phase.DRIFT else p.surface_s
         step = min(step, limit - s.phase_t) if limit - s.phase_t > 0 else step
-        # Drifting, the float is held at its depth, or rises with a seabed that rises under it.
-        z = min(s.z, self.target_depth) if s.phase is Phase.DRIFT else s.z
-        return step, z, 0.0, s.phase_t + step >= limit - 1e-9
+        # Drifting, the float is held at its depth (``simulate`` raises it with the seabed).
+        return step, s.z, 0.0, s.phase_t + step >= limit - 1e-9
 
     def advance(self, step: float, z: float, w: float, done: bool, de: float, dn: float) -> bool:
         """Apply a step (and the caller's horizontal displacement); True when a cycle ended."""
@@ -322,13 +321,19 @@ def simulate(current, params: FloatParameters, origin: tuple[float, float], star
             traj.rows.append((s.t, *here(), s.east, s.north, s.z, u, v, s.phase.value))
             next_record = s.t + record_every
         if bottom_of is not None and s.phase in (Phase.DESCENT, Phase.DRIFT):
+            # The bottom where the step starts and where the last current takes it by its end:
+            # the whole step stays above the data's bottom.
+            ahead = offset_to_geographic(lat0, lon0, s.east + u * dt, s.north + v * dt, geodesy)
             try:
-                deepest = bottom_of(*here(), start_epoch + s.t, method)
+                deepest = min(bottom_of(*here(), start_epoch + s.t, method),
+                              bottom_of(*ahead, start_epoch + s.t + dt, method))
             except OceanCurrentError as exc:
                 traj.stopped = f"stopped at t = {s.t:.0f} s: {exc}"
                 break
             dyn.target_depth = min(params.dive_depth_m, BOTTOM_FRACTION * deepest)
             traj.deepest_target = max(traj.deepest_target, dyn.target_depth)
+            if s.phase is Phase.DRIFT and s.z > dyn.target_depth:
+                s.z = dyn.target_depth  # the seabed rose under the drifting float: up with it
         step, z_new, w_new, done = dyn.vertical_step()
         # Horizontal: RK4 with the current at the float's depth along the step.
         try:
