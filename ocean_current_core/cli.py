@@ -22,6 +22,30 @@ def _num(x: float, decimals: int = 5) -> str:
     return f"{x:.{decimals}f}"
 
 
+def _count(text: str) -> int:
+    """An argparse type: a whole number of at least 1 (a count of zero does nothing)."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"{n} must be at least 1")
+    return n
+
+
+def _methods(text: str, option: str) -> list[str]:
+    """A comma-separated list of methods, each known and none twice."""
+    from .interpolation import check_method
+
+    methods = [m.strip() for m in text.split(",")]
+    for m in methods:
+        check_method(m)
+    twice = sorted({m for m in methods if methods.count(m) > 1})
+    if twice:
+        raise_usage(f"{option} names {', '.join(twice)} more than once")
+    return methods
+
+
 def _inward(x: float, up: bool, decimals: int = 6) -> str:
     """A bound rounded inwards to ``decimals``, so that the printed bound is inside the data."""
     scale = 10 ** decimals
@@ -81,6 +105,8 @@ def cmd_months(a: argparse.Namespace) -> int:
     if a.json:
         print(json.dumps(months, indent=2))
     else:
+        if not months:
+            print(f"{a.db}: no snapshots")
         for m in months:
             tag = "  [synthetic]" if m["synthetic"] else ""
             nz, ny, nx = m["shape"]
@@ -207,13 +233,11 @@ def cmd_validate(a: argparse.Namespace) -> int:
     from .store import CurrentDatabase
     from .validation import format_table, public, validate_snapshot, write_outputs
 
+    from .interpolation import METHODS
+    methods = _methods(a.methods, "--methods") if a.methods else METHODS
     with CurrentDatabase(a.db) as db:
         snap = db.snapshot(a.time)
-    methods = a.methods.split(",") if a.methods else None
-    from .interpolation import METHODS, check_method
-    for m in methods or ():
-        check_method(m)
-    result = validate_snapshot(snap, methods or METHODS,
+    result = validate_snapshot(snap, methods,
                                progress=None if a.json else _progress)
     if a.out:
         write_outputs(result, a.out)
@@ -226,14 +250,9 @@ def cmd_validate(a: argparse.Namespace) -> int:
 
 def cmd_float(a: argparse.Namespace) -> int:
     from .float_model import check_dt, load_parameters, run_float
-    from .interpolation import check_method
     from .store import CurrentDatabase
 
-    methods = a.methods.split(",")
-    for m in methods:
-        check_method(m)
-    if a.cycles < 1:
-        raise_usage(f"--cycles must be at least 1 (got {a.cycles})")
+    methods = _methods(a.methods, "--methods")
     check_dt(a.dt)
     params = load_parameters(a.config)
     with CurrentDatabase(a.db) as db:
@@ -333,7 +352,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_info)
 
     s = sub.add_parser("bench-ingest", help="benchmark ingest and snapshot load")
-    s.add_argument("--snapshots", type=int, default=24,
+    s.add_argument("--snapshots", type=_count, default=24,
                    help="CORA-shaped snapshots to ingest (default: 24)")
     _add_json(s)
     s.add_argument("--workdir", help="where to write the benchmark files (default: a temp dir)")
@@ -375,7 +394,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("bench", help="query latency and throughput against scipy and the paper")
     s.add_argument("--db", help="database with a CORA-shaped snapshot (default: the embedded)")
     s.add_argument("--time", help="snapshot; default: the first")
-    s.add_argument("--points", type=int, default=1_000_000,
+    s.add_argument("--points", type=_count, default=1_000_000,
                    help="batch size (default: 1000000)")
     _add_json(s)
     s.set_defaults(func=lambda a: __import__("ocean_current_core.bench",
@@ -388,7 +407,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="deployment latitude, degrees (required)")
     s.add_argument("--origin-lon", type=float, required=True,
                    help="deployment longitude, degrees (required)")
-    s.add_argument("--cycles", type=int, default=3, help="dive cycles per float (default: 3)")
+    s.add_argument("--cycles", type=_count, default=3, help="dive cycles per float (default: 3)")
     s.add_argument("--methods", default=",".join(METHOD_NAMES),
                    help="comma-separated methods, one float each (default: all five)")
     s.add_argument("--config", help="YAML file overriding the float's parameters "
@@ -410,9 +429,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--point", help="LAT,LON of the profile and the float (default: a deep "
                    "data column with a strong surface current)")
     s.add_argument("--out", default="report", help="output directory (default: report)")
-    s.add_argument("--bench-points", type=int, default=200_000,
+    s.add_argument("--bench-points", type=_count, default=200_000,
                    help="batch size of the timing step (default: 200000)")
-    s.add_argument("--float-cycles", type=int, default=2,
+    s.add_argument("--float-cycles", type=_count, default=2,
                    help="dive cycles of the report's floats (default: 2)")
     s.set_defaults(func=cmd_report)
 

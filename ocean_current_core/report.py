@@ -11,7 +11,8 @@ import time as _time
 from . import figures
 from .bench import run as run_bench
 from .float_model import FloatParameters, run_float
-from .interpolation import METHODS
+from .errors import InvalidQueryError
+from .interpolation import EDGE_TOL_DEG, METHODS
 from .validation import public, validate_snapshot
 
 
@@ -29,11 +30,17 @@ def _f(x, p=4):
 def write_report(db, time: str | None, out: str, point=None, bench_points: int = 200_000,
                  float_cycles: int = 2, progress=None) -> dict:
     say = progress or (lambda m: None)
-    os.makedirs(out, exist_ok=True)
     t_start = _time.perf_counter()
     snap = db.snapshot(time)
     attribution = figures.attribution_for(db)
     lat, lon = point or figures.default_point(snap)
+    inside_lon = (snap.lon[0] - EDGE_TOL_DEG <= snap.lon[0] + (lon - snap.lon[0]) % 360.0
+                  <= snap.lon[-1] + EDGE_TOL_DEG)
+    if not (snap.lat[0] - EDGE_TOL_DEG <= lat <= snap.lat[-1] + EDGE_TOL_DEG and inside_lon):
+        raise InvalidQueryError(f"--point {lat:.6g},{lon:.6g} is outside the data of snapshot "
+                                f"{snap.time} (latitude {snap.lat[0]:g} .. {snap.lat[-1]:g}, "
+                                f"longitude {snap.lon[0]:g} .. {snap.lon[-1]:g})")
+    os.makedirs(out, exist_ok=True)
     made = []
 
     left_out: list[str] = []

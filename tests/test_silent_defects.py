@@ -331,3 +331,29 @@ def test_replace_leaves_no_orphan_source_in_info(tmp_path):
     info = json.loads(cli("info", "--db", db, "--json").stdout)
     assert [(s["name"], s["snapshots"]) for s in info["sources"]] == [("b.nc", 1)]
     assert "0 snapshot(s)" not in cli("info", "--db", db).stdout
+
+
+def test_counts_of_zero_and_repeated_methods_are_refused(default_db_path, tmp_path):
+    for args in (("bench", "--db", default_db_path, "--points", 0),
+                 ("bench-ingest", "--snapshots", 0, "--workdir", tmp_path / "b"),
+                 ("report", "--db", default_db_path, "--bench-points", 0, "--out", tmp_path),
+                 ("report", "--db", default_db_path, "--float-cycles", 0, "--out", tmp_path),
+                 ("float", "--db", default_db_path, "--origin-lat", 29, "--origin-lon", 118,
+                  "--cycles", 0, "--out", tmp_path / "f")):
+        proc = cli(*args)
+        assert proc.returncode == 2 and "must be at least 1" in proc.stderr, (args, proc.stderr)
+        assert "Traceback" not in proc.stderr
+    for args in (("float", "--db", default_db_path, "--origin-lat", 29, "--origin-lon", 118,
+                  "--methods", "spline,spline", "--out", tmp_path / "f"),
+                 ("validate", "--db", default_db_path, "--methods", "spline,spline")):
+        proc = cli(*args)
+        assert proc.returncode == 2
+        assert "--methods names spline more than once" in error_line(proc)
+    assert not (tmp_path / "f").exists() and not (tmp_path / "b").exists()
+
+
+def test_report_refuses_a_point_outside_the_data(default_db_path, tmp_path):
+    proc = cli("report", "--db", default_db_path, "--point", "0,0", "--out", tmp_path / "r")
+    assert proc.returncode == 2
+    assert "--point 0,0 is outside the data" in error_line(proc)
+    assert not (tmp_path / "r").exists()
