@@ -7,7 +7,7 @@ under lib/ocean_current there).
 
 from glob import glob
 
-from setuptools import setup
+from setuptools import find_packages, setup
 
 PACKAGE = "ocean_current"
 
@@ -17,7 +17,7 @@ setup(
     description="Real-time 3-D ocean current field service for underwater-vehicle simulation",
     license="Apache-2.0",
     python_requires=">=3.10",
-    packages=["ocean_current_core", "ocean_current_ros"],
+    packages=find_packages(include=["ocean_current_core", "ocean_current_core.*", "ocean_current_ros"]),
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
@@ -30,7 +30,7 @@ setup(
     maintainer_email="maintainers@ocean-current.dev",
     entry_points={
         "console_scripts": [
-            "ocean-current = ocean_current_core.cli:main",
+            "ocean-current = ocean_current_core.apps.cli:main",
             "current_node = ocean_current_ros.current_node:main",
             "current_recorder = ocean_current_ros.recorder:main",
             "current_demo_vehicle = ocean_current_ros.demo_vehicle:main",

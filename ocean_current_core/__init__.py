@@ -1,17 +1,25 @@
-"""ocean_current_core: the pure-Python core of the ocean current field service.
+"""ocean_current_core: the ocean current library (no ROS, no applications).
 
-Data flows readers (NetCDF in) -> store (SQLite) -> snapshot (arrays) -> field (geodesy +
-interpolation) -> users (CLI, ROS node, float, report). Nothing here imports ROS.
+Data flows in layers, each knowing only those below it: readers (NetCDF in) -> store (SQLite)
+-> snapshot (arrays) -> grid, geodesy, interpolation -> field (read through the source
+protocol, tables in one memory budget, blended in time). The applications (the command line,
+validation, benchmarks, figures, the report, the float runs) are ``ocean_current_core.apps``;
+the float's dynamics are ``ocean_current_core.floatsim``; the ROS node is ``ocean_current_ros``.
 """
 
-from .errors import (ConfigError, DatabaseError, GeodesyError, InputFileError,
+from .errors import (ConfigError, DatabaseError, GeodesyError, GridError, InputFileError,
                      InvalidQueryError, OceanCurrentError, OutOfDomainError,
                      SnapshotExistsError, TimeSelectionError)
-from .snapshot import Snapshot
+from .field import CurrentField, TimeVaryingCurrent, current_field
+from .memory import MemoryBudget, default_budget
+from .snapshot import Region, Snapshot
+from .source import CurrentSource, GridAxes
 from .store import CurrentDatabase
 
 __version__ = "0.1.0"
 
-__all__ = ["ConfigError", "CurrentDatabase", "DatabaseError", "GeodesyError", "InputFileError",
-           "InvalidQueryError", "OceanCurrentError", "OutOfDomainError", "Snapshot",
-           "SnapshotExistsError", "TimeSelectionError", "__version__"]
+__all__ = ["ConfigError", "CurrentDatabase", "CurrentField", "CurrentSource", "DatabaseError",
+           "GeodesyError", "GridAxes", "GridError", "InputFileError", "InvalidQueryError",
+           "MemoryBudget", "OceanCurrentError", "OutOfDomainError", "Region", "Snapshot",
+           "SnapshotExistsError", "TimeSelectionError", "TimeVaryingCurrent", "__version__",
+           "current_field", "default_budget"]

@@ -45,3 +45,8 @@ class InvalidQueryError(OceanCurrentError):
 
 class ConfigError(OceanCurrentError):
     """A configuration file or option value that is wrong."""
+
+
+class GridError(OceanCurrentError):
+    """A grid that cannot be interpolated on: axes not strictly ascending, not finite, shapes
+    that do not match the data. Raised when a grid is built, never at query time."""

@@ -1,76 +1,119 @@
 """The current field: the paper's ``[u, v] = f_c(Lng0, Lat0, e, s, h, Date)``.
 
-A :class:`CurrentField` is one instant: either one snapshot, or (``time_interpolation="linear"``,
-the paper's stated future work) a linear blend in time of the two snapshots around the instant,
-so that a month-long run does not jump at month ends. It answers with any method; a method's
-precompute (:class:`~ocean_current_core.interpolation.Interpolator`) is built once per snapshot
-and shared by every field of the same database.
+The field reads through the source protocol (``ocean_current_core.source``): it never knows
+which store it reads from. It owns the methods' precomputed tables, kept per (source, snapshot,
+change token, method, region) in the one memory budget, so that a replaced snapshot is never
+served from its old tables and a long run does not keep every snapshot it passed.
+
+Time is blended one way (:func:`ocean_current_core.times.blend`): a :class:`CurrentField` is
+the field at one instant (one snapshot, or the two around the instant weighted linearly in
+time, the paper's stated future work); a :class:`TimeVaryingCurrent` is the same blend with the
+instant moving (a float over weeks, a node following its poses' stamps). A source with one
+snapshot is a steady field, held at every instant (said once).
 """
 
 from __future__ import annotations
 
-import threading
+import os
+from collections.abc import Hashable
 
 import numpy as np
 
 from .errors import InvalidQueryError, TimeSelectionError
 from .geodesy import offset_to_geographic
 from .interpolation import METHODS, Interpolator, check_method
+from .memory import MemoryBudget, default_budget
 from .notes import say_once
-from .snapshot import Snapshot
-from .timeutil import classify, epoch_seconds, iso, parse_iso
+from .snapshot import Region
+from .source import CurrentSource
+from .times import (TIME_INTERPOLATIONS, blend, check_time_interpolation, classify,
+                    epoch_seconds, iso_from_epoch, resolve_instant)
 
-TIME_INTERPOLATIONS = ("none", "linear")
 _SCALARS = (float, int, np.float64, np.float32, np.int64)
 
 
-class InterpolatorCache:
-    """Interpolators by (snapshot id, method); a replaced snapshot gets a new id."""
+def say_steady(name: str, time: str) -> None:
+    """The one note of a one-snapshot source used over time."""
+    say_once(f"steady:{name}", f"{name} has one snapshot ({time}): it is held as a steady "
+             "field at every time")
 
-    def __init__(self, max_snapshots: int = 4) -> None:
-        self._lock = threading.Lock()
-        self._items: dict[tuple[int, str], Interpolator] = {}
-        self.max_snapshots = max_snapshots
 
-    def get(self, snapshot: Snapshot, method: str) -> Interpolator:
-        key = (snapshot.snapshot_id, method)
-        with self._lock:
-            found = self._items.get(key)
-        if found is not None and found.snapshot is snapshot:
-            return found
-        interp = Interpolator(snapshot, method)
-        with self._lock:
-            self._items[key] = interp
-            ids = list(dict.fromkeys(k[0] for k in self._items))
-            for old in ids[:-self.max_snapshots]:
-                for k in [k for k in self._items if k[0] == old]:
-                    del self._items[k]
-        return interp
+class Tables:
+    """The methods' precomputed interpolators of one source, in a memory budget."""
+
+    def __init__(self, source: CurrentSource, budget: MemoryBudget | None = None,
+                 region: Region | None = None) -> None:
+        self.source = source
+        self.budget = budget or getattr(source, "budget", None) or default_budget()
+        self.region = region
+        self._name = os.path.abspath(source.name) if "://" not in source.name else source.name
+
+    def get(self, time: str, token: Hashable, method: str) -> Interpolator:
+        """The interpolator of snapshot ``time`` (as of ``token``) with ``method``."""
+        key = ("table", self._name, time, token, method, self.region)
+
+        def make():
+            snap = self.snapshot(time)
+            interp = Interpolator(snap, method)
+            return interp, interp.nbytes
+        return self.budget.get_or_make(key, make)
+
+    def snapshot(self, time: str):
+        """The data the tables are made from: the snapshot, or its region."""
+        if self.region is None:
+            return self.source.snapshot(time)
+        return self.source.read_region(time, self.region)
+
+
+def _blend_scalar(parts, lat: float, lon: float, depth: float) -> tuple[float, float]:
+    if len(parts) == 1:
+        return parts[0][1].velocity_scalar(lat, lon, depth)
+    u = v = 0.0
+    for w, interp in parts:
+        a, b = interp.velocity_scalar(lat, lon, depth)
+        u += w * a
+        v += w * b
+    return u, v
+
+
+def _blend_arrays(parts, lat, lon, depth):
+    u = v = None
+    for w, interp in parts:
+        a, b = interp.velocity(lat, lon, depth)
+        u = w * a if u is None else u + w * a
+        v = w * b if v is None else v + w * b
+    return u, v
 
 
 class CurrentField:
-    """The current at one instant: ``parts`` are ``(weight, snapshot)`` pairs summing to 1."""
+    """The current at one instant: ``parts`` are ``(weight, snapshot time)`` pairs summing to
+    1, each read (as of its change token when the field was made) through ``tables``."""
 
-    def __init__(self, parts: list[tuple[float, Snapshot]], time: str,
-                 cache: InterpolatorCache | None = None, methods=()) -> None:
-        self.parts = parts
+    def __init__(self, tables: Tables, parts: list[tuple[float, str]], time: str,
+                 methods=()) -> None:
+        self.tables = tables
         self.time = time
-        self._cache = cache or InterpolatorCache()
-        self._fast: dict[str, Interpolator] = {}
+        self.parts = [(w, t, tables.source.change_token(t)) for w, t in parts]
+        self._held: dict[str, list[tuple[float, Interpolator]]] = {}
         for m in methods:
             self.prepare(m)
 
     @property
-    def snapshots(self) -> list[Snapshot]:
-        return [s for _, s in self.parts]
+    def snapshots(self):
+        """The snapshots blended (their regions, where the field reads a region)."""
+        return [self.tables.snapshot(t) for _, t, _ in self.parts]
 
     def prepare(self, method: str) -> None:
         """Precompute ``method`` now (otherwise it happens at its first query)."""
-        for _, snap in self.parts:
-            self._cache.get(snap, check_method(method))
+        self.interpolators(check_method(method))
 
     def interpolators(self, method: str) -> list[tuple[float, Interpolator]]:
-        return [(w, self._cache.get(s, method)) for w, s in self.parts]
+        """``(weight, interpolator)`` of each part; held by the field while it is in use."""
+        found = self._held.get(method)
+        if found is None:
+            found = [(w, self.tables.get(t, tok, method)) for w, t, tok in self.parts]
+            self._held[method] = found
+        return found
 
     def velocity(self, lat, lon, depth, method: str = "spline"):
         """The current (u east, v north) in m/s at ``lat``/``lon`` (degrees) and ``depth``
@@ -80,8 +123,9 @@ class CurrentField:
         crossed) where the point is invalid; arrays give two arrays with NaN in both where a
         point is invalid. Longitudes may be given in -180..180 or 0..360.
         """
-        if method not in METHODS:
-            check_method(method)
+        parts = self._held.get(method)
+        if parts is None:
+            parts = self.interpolators(check_method(method))
         if (type(lat) in _SCALARS and type(lon) in _SCALARS and type(depth) in _SCALARS) or (
                 np.ndim(lat) == 0 and np.ndim(lon) == 0 and np.ndim(depth) == 0):
             try:
@@ -89,23 +133,8 @@ class CurrentField:
             except (TypeError, ValueError):
                 raise InvalidQueryError(f"query ({lat!r}, {lon!r}, {depth!r}) is not a number"
                                         ) from None
-            if len(self.parts) == 1:
-                fast = self._fast.get(method)
-                if fast is None:
-                    fast = self._fast[method] = self._cache.get(self.parts[0][1], method)
-                return fast.velocity_scalar(lat, lon, depth)
-            u = v = 0.0
-            for w, interp in self.interpolators(method):
-                a, b = interp.velocity_scalar(lat, lon, depth)
-                u += w * a
-                v += w * b
-            return u, v
-        u = v = None
-        for w, interp in self.interpolators(method):
-            a, b = interp.velocity(lat, lon, depth)
-            u = w * a if u is None else u + w * a
-            v = w * b if v is None else v + w * b
-        return u, v
+            return _blend_scalar(parts, lat, lon, depth)
+        return _blend_arrays(parts, lat, lon, depth)
 
     def velocity_at_offset(self, lat0: float, lon0: float, east, north, depth,
                            method: str = "spline", geodesy: str = "spherical"):
@@ -115,126 +144,96 @@ class CurrentField:
         return self.velocity(lat, lon, depth, method)
 
 
-def shared_cache(db) -> InterpolatorCache:
-    """The one interpolator cache of a database, shared by all its fields and runs."""
-    cache = getattr(db, "_interpolators", None)
-    if cache is None:
-        cache = db._interpolators = InterpolatorCache(max_snapshots=6)
-    return cache
+def current_field(source: CurrentSource, time: str | None = None, *,
+                  time_interpolation: str = "none", budget: MemoryBudget | None = None,
+                  region: Region | None = None) -> CurrentField:
+    """The :class:`CurrentField` of ``source`` at ``time``.
 
-
-def _check_time_interpolation(time_interpolation: str) -> None:
-    if time_interpolation not in TIME_INTERPOLATIONS:
-        raise TimeSelectionError(f"unknown time_interpolation {time_interpolation!r} "
-                                 f"(choose {' or '.join(TIME_INTERPOLATIONS)})")
-
-
-def field_at(db, time: str | None, time_interpolation: str) -> CurrentField:
-    """Build the field of ``db`` at ``time`` (see :meth:`CurrentDatabase.field`)."""
-    _check_time_interpolation(time_interpolation)
-    cache = shared_cache(db)
+    ``time_interpolation="none"``: ``time`` names one snapshot (a full timestamp, a day or a
+    month; None: the first). ``"linear"``: ``time`` is any instant between the first and the
+    last snapshot (a month or day with one snapshot names it; one without, its first instant)
+    and the field blends the two snapshots around it. ``region`` reads a block of the grid only.
+    """
+    check_time_interpolation(time_interpolation)
+    tables = Tables(source, budget, region)
+    times = source.times()
     if time_interpolation == "none" or time is None:
-        snap = db.snapshot(time)
-        return CurrentField([(1.0, snap)], snap.time, cache)
-    kind, key = classify(time)
-    if kind == "instant":
-        instant = key
-    else:  # a month or day: its one snapshot if it has one, else the period's first instant
-        try:
-            instant = db.resolve_time(key)
-        except TimeSelectionError:
-            instant = iso(parse_iso(key + ("-01" if kind == "month" else "")))
-    times = db.times()
-    if len(times) == 1:  # a steady field: held at every instant (said once)
-        say_steady(db.path, times[0])
-        return CurrentField([(1.0, db.snapshot(times[0]))], instant, cache)
-    (t0, e0), (t1, e1) = db.bracket(instant)
-    if t0 == t1:
-        return CurrentField([(1.0, db.snapshot(t0))], instant, cache)
-    w1 = (epoch_seconds(instant) - e0) / (e1 - e0)
-    return CurrentField([(1.0 - w1, db.snapshot(t0)), (w1, db.snapshot(t1))], instant, cache)
+        key = source.resolve_time(time)
+        return CurrentField(tables, [(1.0, key)], key)
+    if not times:
+        raise TimeSelectionError(f"{source.name}: the database has no snapshot")
+    instant = resolve_instant(times, time)
+    if len(times) == 1:
+        say_steady(source.name, times[0])
+    parts = blend(times, [epoch_seconds(t) for t in times], epoch_seconds(instant),
+                  source.name)
+    return CurrentField(tables, parts, instant)
 
 
-__all__ = ["METHODS", "TIME_INTERPOLATIONS", "CurrentField", "InterpolatorCache", "field_at"]
+def field_at(source: CurrentSource, time: str | None, time_interpolation: str) -> CurrentField:
+    """``current_field(source, time, time_interpolation=...)`` (the older name)."""
+    return current_field(source, time, time_interpolation=time_interpolation)
 
 
 class TimeVaryingCurrent:
-    """The current at any instant of a database, blending the two snapshots around it
-    linearly (or holding the one snapshot of ``time`` when ``time_interpolation="none"``).
+    """The current at any instant of a source: the blend of :class:`CurrentField` with the
+    instant moving, or the one snapshot of ``time`` held when ``time_interpolation="none"``.
 
-    A database with exactly one snapshot is a steady field: it is held for the whole run (as
-    OpenDrift and Parcels treat a field with one time step), and a note says so once. This is
-    the one exception to "nothing is extrapolated in time".
-
-    For long runs (a float over weeks): the bracket is found by bisection on the snapshot times,
-    and the interpolators come from the database's shared cache, so nothing is refitted.
+    Only the bracket in use is held; the rest lives in the memory budget, evicted least
+    recently used, so a run over a year of daily snapshots stays within it. Each snapshot's
+    change token is taken at the start: a snapshot replaced during the run is said once, and
+    the run goes on with the replacement.
     """
 
-    def __init__(self, db, time_interpolation: str = "linear", time: str | None = None) -> None:
-        _check_time_interpolation(time_interpolation)
-        self.db = db
+    def __init__(self, source: CurrentSource, time_interpolation: str = "linear",
+                 time: str | None = None, budget: MemoryBudget | None = None) -> None:
+        check_time_interpolation(time_interpolation)
+        self.source = source
         self.mode = time_interpolation
-        self._cache = shared_cache(db)
-        self.times = db.times()
+        self.tables = Tables(source, budget)
+        self.times = source.times()
         if not self.times:
-            raise TimeSelectionError(f"{db.path}: the database has no snapshot")
+            raise TimeSelectionError(f"{source.name}: the database has no snapshot")
         self.epochs = [epoch_seconds(t) for t in self.times]
         self.steady = len(self.times) == 1
-        if self.steady:
-            self._fixed = self.times[0]
-            if time_interpolation != "none":
-                say_steady(db.path, self.times[0])
-        else:
-            self._fixed = db.resolve_time(time) if time_interpolation == "none" else None
-        self._held: dict[tuple[str, str], Interpolator] = {}
+        if self.steady and time_interpolation != "none":
+            say_steady(source.name, self.times[0])
+        self._fixed = source.resolve_time(time) if time_interpolation == "none" else None
+        self._tokens = {t: source.change_token(t) for t in self.times}
+        self._key: tuple | None = None
+        self._interps: list[Interpolator] = []
 
-    def _parts(self, epoch: float) -> list[tuple[float, str]]:
-        """(weight, snapshot time) pairs at ``epoch``."""
-        import bisect as _bisect
-        if self._fixed is not None:
-            return [(1.0, self._fixed)]
-        e = self.epochs
-        if epoch < e[0] or epoch > e[-1]:
-            raise TimeSelectionError(
-                f"time {iso_from_epoch(epoch)} is outside the snapshots ({self.times[0]} .. "
-                f"{self.times[-1]}); nothing is extrapolated in time")
-        k = min(max(_bisect.bisect_right(e, epoch) - 1, 0), len(e) - 1)
-        if k + 1 >= len(e) or epoch == e[k]:
-            return [(1.0, self.times[k])]
-        w = (epoch - e[k]) / (e[k + 1] - e[k])
-        return [(1.0 - w, self.times[k]), (w, self.times[k + 1])]
+    def _interpolator(self, time: str, method: str) -> Interpolator:
+        token = self._tokens[time]
+        interp = self.tables.budget.get(("table", self.tables._name, time, token, method, None))
+        if interp is None:
+            now = self.source.change_token(time)
+            if now != token:
+                say_once(f"replaced:{self.source.name}:{time}",
+                         f"{self.source.name}: snapshot {time} was replaced during the run; "
+                         "the run goes on with the replacement")
+                self._tokens[time] = token = now
+            interp = self.tables.get(time, token, method)
+        return interp
+
+    def _blend(self, epoch: float, method: str) -> list[tuple[float, Interpolator]]:
+        pairs = [(1.0, self._fixed)] if self._fixed is not None else \
+            blend(self.times, self.epochs, epoch, self.source.name)
+        key = (method, *(t for _, t in pairs))
+        if key != self._key:  # a new bracket: only then is the budget asked
+            self._interps = [self._interpolator(t, method) for _, t in pairs]
+            self._key = key
+        return [(w, i) for (w, _), i in zip(pairs, self._interps)]
 
     def velocity(self, lat: float, lon: float, depth: float, epoch: float, method: str):
         """(u, v) m/s at ``epoch`` (seconds since 1970); raises where the point is invalid."""
-        parts = self._parts(epoch)
-        if len(parts) == 1:
-            return self._interpolator(parts[0][1], method).velocity_scalar(lat, lon, depth)
-        (wa, ta), (wb, tb) = parts
-        a = self._interpolator(ta, method).velocity_scalar(lat, lon, depth)
-        b = self._interpolator(tb, method).velocity_scalar(lat, lon, depth)
-        return wa * a[0] + wb * b[0], wa * a[1] + wb * b[1]
+        return _blend_scalar(self._blend(epoch, method), lat, lon, depth)
 
     def bottom(self, lat: float, lon: float, epoch: float, method: str) -> float:
         """The deepest depth (m) with a value at (lat, lon) and ``epoch``: where two snapshots
         are blended, the shallower of their bottoms (the blend needs both)."""
-        return min(self._interpolator(t, method).column_bottom(lat, lon)
-                   for _, t in self._parts(epoch))
-
-    def _interpolator(self, time: str, method: str) -> Interpolator:
-        # Held for the whole run: a run sees the database as it was when it started.
-        key = (time, method)
-        found = self._held.get(key)
-        if found is None:
-            found = self._held[key] = self._cache.get(self.db.snapshot(time), method)
-        return found
+        return min(i.column_bottom(lat, lon) for _, i in self._blend(epoch, method))
 
 
-def say_steady(path: str, time: str) -> None:
-    """The one note of a one-snapshot database used over time."""
-    say_once(f"steady:{path}", f"{path} has one snapshot ({time}): it is held as a steady "
-              "field at every time")
-
-
-def iso_from_epoch(epoch: float) -> str:
-    import datetime as _dt
-    return iso(_dt.datetime.fromtimestamp(epoch, _dt.timezone.utc))
+__all__ = ["METHODS", "TIME_INTERPOLATIONS", "CurrentField", "Tables", "TimeVaryingCurrent",
+           "classify", "current_field", "field_at", "iso_from_epoch"]

@@ -1,10 +1,35 @@
-"""A snapshot: one time step of the current field as arrays in memory."""
+"""A snapshot: one time step of the current field as arrays in memory, and regions of it."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
+
+
+@dataclass(frozen=True)
+class Region:
+    """A block of whole columns: latitude rows ``j0:j1`` and longitude columns ``i0:i1``
+    (half-open, grid indices), every depth level. A tile of the grid."""
+
+    j0: int
+    j1: int
+    i0: int
+    i1: int
+
+    @classmethod
+    def whole(cls, n_lat: int, n_lon: int) -> Region:
+        return cls(0, n_lat, 0, n_lon)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.j1 - self.j0, self.i1 - self.i0
+
+    def check(self, n_lat: int, n_lon: int) -> Region:
+        """This region, if it lies inside a grid of ``n_lat`` x ``n_lon`` columns."""
+        if not (0 <= self.j0 < self.j1 <= n_lat and 0 <= self.i0 < self.i1 <= n_lon):
+            raise ValueError(f"region {self} is not inside a grid of {n_lat} x {n_lon} columns")
+        return self
 
 
 @dataclass(frozen=True)
@@ -14,6 +39,7 @@ class Snapshot:
     ``lon`` (degrees east, ascending, may exceed 180), ``lat`` (degrees north, ascending),
     ``depth`` (metres, positive down, ascending); ``u`` (east) and ``v`` (north) in m/s with
     shape ``(depth, lat, lon)`` and NaN where the cell is invalid. ``time`` is ISO 8601 UTC.
+    ``region`` says which block of its source's grid it holds (None: the whole grid).
     """
 
     time: str
@@ -24,17 +50,23 @@ class Snapshot:
     v: np.ndarray
     source: str = ""
     snapshot_id: int = 0
+    region: Region | None = None
 
     @property
     def shape(self) -> tuple[int, int, int]:
+        """(depth, lat, lon) sizes."""
         return self.u.shape  # type: ignore[return-value]
 
     @property
-    def valid(self) -> np.ndarray:
-        """Boolean mask of valid cells, shape (depth, lat, lon)."""
-        return np.isfinite(self.u)
-
-    @property
     def nbytes(self) -> int:
+        """Bytes of the arrays."""
         return int(self.u.nbytes + self.v.nbytes + self.lon.nbytes + self.lat.nbytes
                    + self.depth.nbytes)
+
+    def cut(self, region: Region) -> Snapshot:
+        """The block ``region`` of this (whole) snapshot, as a snapshot of its own."""
+        region.check(self.lat.size, self.lon.size)
+        rows, cols = slice(region.j0, region.j1), slice(region.i0, region.i1)
+        return replace(self, lon=self.lon[cols], lat=self.lat[rows],
+                       u=np.ascontiguousarray(self.u[:, rows, cols]),
+                       v=np.ascontiguousarray(self.v[:, rows, cols]), region=region)

@@ -20,13 +20,14 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from ocean_current_core.default_data import ensure_default_database
+from ocean_current_core.apps.default_data import ensure_default_database
 from ocean_current_core.errors import OceanCurrentError
 from ocean_current_core.field import TIME_INTERPOLATIONS, TimeVaryingCurrent
 from ocean_current_core.geodesy import GEODESY_MODELS, offset_to_geographic
 from ocean_current_core.interpolation import METHODS
 from ocean_current_core.store import CurrentDatabase
-from ocean_current_core.timeutil import epoch_seconds
+from ocean_current_core.times import epoch_seconds
+from ocean_current_core.field import current_field
 from ocean_current_msgs.srv import QueryCurrent, QueryCurrentBatch
 
 from .conversions import (FRAME_CONVENTIONS, batch_arrays, check_point, current_to_twist, fail,
@@ -77,7 +78,7 @@ class Serving:
         else:
             self.db = CurrentDatabase(path)
         self.settings = replace(s, database=path)
-        self.field = self.db.field(s.time or None, time_interpolation=s.time_interpolation)
+        self.field = current_field(self.db, s.time or None, time_interpolation=s.time_interpolation)
         self.field.prepare(s.method)
         # follow_stamp: a pose's current is taken at `time` + (its stamp - the first stamp).
         self.varying = TimeVaryingCurrent(self.db, "linear") if s.follow_stamp else None
@@ -92,7 +93,8 @@ class Serving:
             return self.field
         found = self._fields.get(time)
         if found is None:
-            found = self.db.field(time, time_interpolation=self.settings.time_interpolation)
+            found = current_field(self.db, time,
+                                  time_interpolation=self.settings.time_interpolation)
             if len(self._fields) >= 16:
                 self._fields.pop(next(iter(self._fields)))
             self._fields[time] = found

@@ -17,7 +17,7 @@ import rclpy
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from rclpy.executors import ExternalShutdownException
 
-from ocean_current_core.float_model import FloatDynamics, load_parameters
+from ocean_current_core.floatsim import FloatDynamics, load_parameters
 
 
 def lawnmower(t: float, speed: float = 1.5, leg: float = 40e3, spacing: float = 5e3,

@@ -14,9 +14,10 @@ from nc_factory import write_grid
 from ocean_current_core import CurrentDatabase
 from ocean_current_core.errors import InvalidQueryError, OutOfDomainError, TimeSelectionError
 from ocean_current_core.geodesy import offset_to_geographic
+from ocean_current_core.field import current_field
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-CLI = [sys.executable, "-m", "ocean_current_core.cli"]
+CLI = [sys.executable, "-m", "ocean_current_core.apps.cli"]
 
 
 @pytest.fixture
@@ -31,29 +32,29 @@ def two_months(tmp_path):
 
 def test_time_interpolation_is_linear_between_snapshots(two_months):
     db = two_months
-    assert db.field("2000-01").velocity(41.0, 11.5, 5.0) == pytest.approx((0.2, -0.2))
-    mid = db.field("2000-01-31T00:00:00Z", time_interpolation="linear")
+    assert current_field(db, "2000-01").velocity(41.0, 11.5, 5.0) == pytest.approx((0.2, -0.2))
+    mid = current_field(db, "2000-01-31T00:00:00Z", time_interpolation="linear")
     # 2000-01-15 .. 2000-02-15 is 31 days; the 31st is 16 days in.
     w = 16.0 / 31.0
     assert mid.velocity(41.0, 11.5, 5.0) == pytest.approx((0.2 + w * 0.4, -(0.2 + w * 0.4)))
     u, v = mid.velocity(np.array([41.0, 45.0]), np.array([11.5, 11.5]), np.array([5.0, 5.0]))
     assert u[0] == pytest.approx(0.2 + w * 0.4) and np.isnan(u[1])
-    at = db.field("2000-02-15T00:00:00Z", time_interpolation="linear")
+    at = current_field(db, "2000-02-15T00:00:00Z", time_interpolation="linear")
     assert at.velocity(41.0, 11.5, 5.0)[0] == pytest.approx(0.6)
     # A month names its snapshot; a day without one is its first instant.
-    assert db.field("2000-02", time_interpolation="linear").time == "2000-02-15T00:00:00Z"
-    day = db.field("2000-01-31", time_interpolation="linear")
+    assert current_field(db, "2000-02", time_interpolation="linear").time == "2000-02-15T00:00:00Z"
+    day = current_field(db, "2000-01-31", time_interpolation="linear")
     assert day.time == "2000-01-31T00:00:00Z" and day.velocity(41.0, 11.5, 5.0)[0] == \
         pytest.approx(0.2 + w * 0.4)
     with pytest.raises(TimeSelectionError, match="outside the snapshots"):
-        db.field("2000-03-01", time_interpolation="linear")
+        current_field(db, "2000-03-01", time_interpolation="linear")
     with pytest.raises(TimeSelectionError, match="unknown time_interpolation 'cubic'"):
-        db.field("2000-01", time_interpolation="cubic")
+        current_field(db, "2000-01", time_interpolation="cubic")
 
 
 def test_velocity_at_offset_is_the_papers_fc(default_db_path):
     db = CurrentDatabase(default_db_path)
-    field = db.field("2020-01")
+    field = current_field(db, "2020-01")
     lat, lon = offset_to_geographic(30.0, 131.0, 12000.0, -8000.0)
     for method in ("nearest", "trilinear", "newton", "spline", "pchip"):
         assert field.velocity_at_offset(30.0, 131.0, 12000.0, -8000.0, 80.0, method) == \
@@ -101,7 +102,7 @@ def test_cli_query(default_db_path, tmp_path):
     assert p.returncode == 0, p.stderr
     r = json.loads(p.stdout)
     db = CurrentDatabase(default_db_path)
-    u, v = db.field("2020-02").velocity(30.2, 131.3, 55.0, "spline")
+    u, v = current_field(db, "2020-02").velocity(30.2, 131.3, 55.0, "spline")
     assert r["u"] == u and r["v"] == v and r["valid"] and r["method"] == "spline"
     assert r["time"] == "2020-02-15T00:00:00Z"
     assert r["speed"] == pytest.approx(np.hypot(u, v))
@@ -110,7 +111,7 @@ def test_cli_query(default_db_path, tmp_path):
             "--east", "1000", "--north", "-500", "--depth", "20", "--method", "pchip",
             "--json")
     lat, lon = offset_to_geographic(30, 131, 1000, -500)
-    assert json.loads(p.stdout)["u"] == db.field(None).velocity(lat, lon, 20.0, "pchip")[0]
+    assert json.loads(p.stdout)["u"] == current_field(db, None).velocity(lat, lon, 20.0, "pchip")[0]
     p = run("query", "--db", default_db_path, "--lat", "30.2", "--lon", "100.0", "--depth",
             "55")
     assert p.returncode == 3 and "no valid data around" in p.stderr

@@ -12,10 +12,10 @@ from nc_factory import write_grid
 from ocean_current_core import CurrentDatabase
 from ocean_current_core.errors import ConfigError
 from ocean_current_core.field import TimeVaryingCurrent
-from ocean_current_core.float_model import (FloatParameters, Phase, load_parameters,
+from ocean_current_core.floatsim import (FloatParameters, Phase, load_parameters,
                                             neutral_depth, rk4_vertical, simulate,
                                             terminal_velocity)
-from ocean_current_core.timeutil import epoch_seconds
+from ocean_current_core.times import epoch_seconds
 
 FAST = replace(FloatParameters(), drift_s=600.0, surface_s=120.0)
 

@@ -10,8 +10,8 @@ import subprocess
 import sys
 
 from ocean_current_core import CurrentDatabase
-from ocean_current_core.figures import DPI, FIGSIZE
-from ocean_current_core.report import write_report
+from ocean_current_core.apps.figures import DPI, FIGSIZE
+from ocean_current_core.apps.report import write_report
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -43,7 +43,7 @@ def test_report_writes_every_figure_and_links_them(tmp_path, default_db_path):
 
 def test_float_command(tmp_path, default_db_path):
     out = tmp_path / "float"
-    p = subprocess.run([sys.executable, "-m", "ocean_current_core.cli", "float", "--db",
+    p = subprocess.run([sys.executable, "-m", "ocean_current_core.apps.cli", "float", "--db",
                         default_db_path, "--time", "2020-01", "--origin-lat", "29.0",
                         "--origin-lon", "118.0", "--cycles", "1", "--methods",
                         "trilinear,spline", "--out", str(out)], capture_output=True, text=True,

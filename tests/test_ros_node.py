@@ -17,6 +17,7 @@ from ros_helpers import Client, Process, new_domain, script
 from std_msgs.msg import String
 
 from ocean_current_core import CurrentDatabase
+from ocean_current_core.field import current_field
 from ocean_current_msgs.srv import QueryCurrent, QueryCurrentBatch
 
 ORIGIN = (29.0, 117.5)
@@ -129,7 +130,7 @@ def test_pose_in_twist_out_equals_the_core(rig, core_field):
     for k, (e, n, z) in enumerate(poses):
         rig.publish_pose(e, n, z, sec=100 + k, nanosec=5)
     assert rig.client.wait_for(lambda: len(got) == len(poses)), f"got {len(got)}"
-    field = core_field.field("2020-01")
+    field = current_field(core_field, "2020-01")
     for k, (msg, (e, n, z)) in enumerate(zip(got, poses)):
         assert msg.header.stamp.sec == 100 + k and msg.header.stamp.nanosec == 5
         assert msg.header.frame_id == "world"
@@ -140,7 +141,7 @@ def test_pose_in_twist_out_equals_the_core(rig, core_field):
 
 
 def test_services(rig, core_field):
-    field = core_field.field("2020-01")
+    field = current_field(core_field, "2020-01")
     r = rig.client.call(rig.query, QueryCurrent.Request(latitude=29.3, longitude=118.1,
                                                         depth=75.0))
     u, v = field.velocity(29.3, 118.1, 75.0, "spline")
@@ -149,7 +150,7 @@ def test_services(rig, core_field):
     r = rig.client.call(rig.query, QueryCurrent.Request(latitude=29.3, longitude=118.1,
                                                         depth=75.0, method="nearest",
                                                         time="2020-02"))
-    u, v = core_field.field("2020-02").velocity(29.3, 118.1, 75.0, "nearest")
+    u, v = current_field(core_field, "2020-02").velocity(29.3, 118.1, 75.0, "nearest")
     assert r.success and abs(r.velocity.x - u) < 1e-9
     for req, pattern in (
             (QueryCurrent.Request(latitude=29.3, longitude=118.1, depth=5.0, method="magic"),
@@ -197,15 +198,15 @@ def test_parameters_change_at_run_time_and_bad_ones_are_rejected(rig, core_field
     assert all(r.successful for r in res)
     rig.publish_pose(1000.0, 1000.0, -20.0, sec=7)
     assert rig.client.wait_for(lambda: len(got) == 1)
-    u, v = core_field.field("2020-03").velocity_at_offset(29.5, ORIGIN[1], 1000.0, 1000.0, 20.0,
-                                                          "trilinear")
+    u, v = current_field(core_field, "2020-03").velocity_at_offset(
+        29.5, ORIGIN[1], 1000.0, 1000.0, 20.0, "trilinear")
     assert abs(got[0].twist.linear.x - u) < 1e-9 and abs(got[0].twist.linear.y - v) < 1e-9
     # Time interpolation: an instant between two months.
     res = rig.set(time_interpolation="linear", time="2020-02-01T00:00:00Z")
     assert all(r.successful for r in res)
     r = rig.client.call(rig.query, QueryCurrent.Request(latitude=29.3, longitude=118.1,
                                                         depth=75.0))
-    f = core_field.field("2020-02-01T00:00:00Z", time_interpolation="linear")
+    f = current_field(core_field, "2020-02-01T00:00:00Z", time_interpolation="linear")
     assert abs(r.velocity.x - f.velocity(29.3, 118.1, 75.0, "trilinear")[0]) < 1e-9
     # A database of its own, at run time.
     from nc_factory import write_grid
@@ -253,7 +254,8 @@ def test_ned_convention(tmp_path, default_db_path, core_field):
         rig.ready(got)
         rig.publish_pose(3000.0, -2000.0, 40.0, sec=11)  # NED: 3 km north, 2 km west, 40 m down
         assert rig.client.wait_for(lambda: len(got) == 1)
-        u, v = core_field.field("2020-01").velocity_at_offset(*ORIGIN, -2000.0, 3000.0, 40.0)
+        u, v = current_field(core_field, "2020-01").velocity_at_offset(*ORIGIN, -2000.0, 3000.0,
+                                                                       40.0)
         msg = got[0]
         assert msg.header.frame_id == "world_ned"
         assert abs(msg.twist.linear.x - v) < 1e-9 and abs(msg.twist.linear.y - u) < 1e-9
@@ -277,7 +279,7 @@ def test_remapping_to_the_uuv_simulator_topic(tmp_path, default_db_path):
 
 
 def test_recorder_bag_matches_what_was_published(tmp_path, default_db_path):
-    from ocean_current_core.bag import read_bag, summarise
+    from ocean_current_core.apps.bag import read_bag, summarise
     rig = Rig(tmp_path, default_db_path)
     bag = tmp_path / "bag"
     recorder = Process([script("current_recorder"), "--output", str(bag), "--duration", "60"],
@@ -351,7 +353,7 @@ def test_the_float_runs_against_the_node(tmp_path, default_db_path):
 def test_follow_stamp_moves_through_the_months(rig, core_field):
     from ocean_current_core.field import TimeVaryingCurrent
     from ocean_current_core.geodesy import offset_to_geographic
-    from ocean_current_core.timeutil import epoch_seconds
+    from ocean_current_core.times import epoch_seconds
     got, _ = rig.client.collect(TwistStamped, "/current_velocity")
     rig.ready(got)
     [res] = rig.set(follow_stamp=True)
@@ -369,5 +371,5 @@ def test_follow_stamp_moves_through_the_months(rig, core_field):
     for msg, dt in zip(got, (0, half_month, 2 * half_month + 3 * 86400)):
         u, v = varying.velocity(lat, lon, 40.0, start + dt, "spline")
         assert abs(msg.twist.linear.x - u) < 1e-9 and abs(msg.twist.linear.y - v) < 1e-9
-    jan = core_field.field("2020-01").velocity(lat, lon, 40.0)
+    jan = current_field(core_field, "2020-01").velocity(lat, lon, 40.0)
     assert abs(got[0].twist.linear.y - jan[1]) < 1e-9 and abs(got[1].twist.linear.y - jan[1]) > 0

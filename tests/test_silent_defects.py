@@ -17,11 +17,12 @@ from nc_factory import month_file, write_grid
 from ocean_current_core import CurrentDatabase
 from ocean_current_core.errors import ConfigError, OutOfDomainError
 from ocean_current_core.field import TimeVaryingCurrent
-from ocean_current_core.float_model import FloatParameters, check_dt, simulate
+from ocean_current_core.floatsim import FloatParameters, check_dt, simulate
 from ocean_current_core.interpolation import METHODS, Interpolator
+from ocean_current_core.field import current_field
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-CLI = [sys.executable, "-m", "ocean_current_core.cli"]
+CLI = [sys.executable, "-m", "ocean_current_core.apps.cli"]
 
 
 def cli(*args):
@@ -61,7 +62,7 @@ def test_a_single_snapshot_is_a_steady_field_for_the_float(one_snapshot_db, tmp_
         assert current.steady
         u, v = current.velocity(20.3, 120.9, 30.0, 1e9, "spline")  # any time: held
         assert (u, v) == pytest.approx((0.1, 0.0))
-        field = db.field("2031-05-01T00:00:00Z", time_interpolation="linear")
+        field = current_field(db, "2031-05-01T00:00:00Z", time_interpolation="linear")
         assert field.velocity(20.3, 120.9, 30.0, "spline") == pytest.approx((0.1, 0.0))
     assert sum("held as a steady field" in r.message for r in caplog.records) == 1
     proc = cli("float", "--db", one_snapshot_db, "--origin-lat", 20.35, "--origin-lon", 120.8,
@@ -149,7 +150,7 @@ def test_points_within_a_micro_degree_of_an_edge_are_on_it(method, tmp_path):
                     u=np.full((1, 3, 2, 3), 0.3), v=np.full((1, 3, 2, 3), -0.1))
     with CurrentDatabase(tmp_path / "e.db", create=True) as db:
         db.ingest([str(nc)])
-        field = db.field()
+        field = current_field(db)
         west, east = field.snapshots[0].lon[[0, -1]]
         assert west != -5.4583333  # float32 on disk: the typed bound is just outside
         for lo_, la_, z in ((-5.4583333, 41.2, 5.0), (-5.2916667, 41.2, 5.0),
@@ -236,7 +237,7 @@ def test_bag_summary_on_a_file_says_what_a_bag_is(tmp_path):
 
 def test_version_and_every_option_has_help_with_its_default():
     from ocean_current_core import __version__
-    from ocean_current_core.cli import build_parser
+    from ocean_current_core.apps.cli import build_parser
     proc = cli("--version")
     assert proc.returncode == 0 and proc.stdout.strip() == f"ocean-current {__version__}"
     parser = build_parser()
@@ -276,7 +277,7 @@ def test_profile_figure_labels_the_columns_it_shows(default_db_path, tmp_path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ocean_current_core import figures
+    from ocean_current_core.apps import figures
     with CurrentDatabase(default_db_path) as db:
         snap = db.snapshot()
     lat, lon = figures.default_point(snap)
@@ -305,7 +306,7 @@ def test_profile_figure_labels_the_columns_it_shows(default_db_path, tmp_path):
 
 
 def test_quiver_figure_tells_outside_from_water(default_db_path, tmp_path):
-    from ocean_current_core import figures
+    from ocean_current_core.apps import figures
     with CurrentDatabase(default_db_path) as db:
         snap = db.snapshot()
     path = figures.quiver_figure(snap, 0, 30.0, 130.0, str(tmp_path / "q.png"), "")

@@ -7,7 +7,7 @@ import os
 
 import numpy as np
 
-from .interpolation import METHODS, Interpolator
+from ..interpolation import METHODS, Interpolator
 from .validation import direction_deg
 
 OUTSIDE_COLOR = "#c9d6e3"  # map background: outside the data grid
@@ -280,7 +280,7 @@ def float_plots(trajectories: dict, out: str, attribution: str) -> list[str]:
             ax.plot(r[:, 3] / 1e3, r[:, 4] / 1e3, color=COLORS.get(m, None), lw=1.2, label=m)
             ends = np.array([[c[2], c[3]] for c in t.cycle_ends])
             if ends.size:
-                from .geodesy import geographic_to_offset
+                from ..geodesy import geographic_to_offset
                 lat0, lon0 = r[0, 1], r[0, 2]
                 e, n = geographic_to_offset(lat0, lon0, ends[:, 0], ends[:, 1])
                 ax.plot(np.atleast_1d(e) / 1e3, np.atleast_1d(n) / 1e3, "o",

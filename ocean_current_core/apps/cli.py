@@ -10,7 +10,8 @@ import os
 import sys
 from collections.abc import Sequence
 
-from .errors import InvalidQueryError, OceanCurrentError
+from ..errors import InvalidQueryError, OceanCurrentError
+from ..field import current_field
 
 PROG = "ocean-current"
 
@@ -35,7 +36,7 @@ def _count(text: str) -> int:
 
 def _methods(text: str, option: str) -> list[str]:
     """A comma-separated list of methods, each known and none twice."""
-    from .interpolation import check_method
+    from ..interpolation import check_method
 
     methods = [m.strip() for m in text.split(",")]
     for m in methods:
@@ -75,7 +76,7 @@ def _add_reader_options(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_ingest(a: argparse.Namespace) -> int:
-    from .store import CurrentDatabase, check_database_path
+    from ..store import CurrentDatabase, check_database_path
 
     opts = {k: getattr(a, k) for k in ("u_var", "v_var", "lon_var", "lat_var", "depth_var",
                                        "time_var", "time", "units")}
@@ -98,7 +99,7 @@ def cmd_ingest(a: argparse.Namespace) -> int:
 
 
 def cmd_months(a: argparse.Namespace) -> int:
-    from .store import CurrentDatabase
+    from ..store import CurrentDatabase
 
     with CurrentDatabase(a.db) as db:
         months = db.months()
@@ -116,7 +117,7 @@ def cmd_months(a: argparse.Namespace) -> int:
 
 
 def cmd_info(a: argparse.Namespace) -> int:
-    from .store import CurrentDatabase
+    from ..store import CurrentDatabase
 
     with CurrentDatabase(a.db) as db:
         info = db.info()
@@ -145,15 +146,17 @@ def cmd_info(a: argparse.Namespace) -> int:
 
 
 def _field(a):
-    from .store import CurrentDatabase
+    from ..store import CurrentDatabase
 
     db = CurrentDatabase(a.db)
-    return db, db.field(a.time, time_interpolation=a.time_interpolation)
+    field = current_field(db, a.time, time_interpolation=a.time_interpolation)
+    field.prepare(a.method)  # a damaged snapshot is an error of the command, not of a point
+    return db, field
 
 
 def cmd_query(a: argparse.Namespace) -> int:
-    from .geodesy import offset_to_geographic
-    from .interpolation import check_method
+    from ..geodesy import offset_to_geographic
+    from ..interpolation import check_method
     from .query import query_point, read_points
 
     check_method(a.method)
@@ -230,10 +233,10 @@ def _query_origin(a: argparse.Namespace) -> tuple[float, float] | None:
 
 
 def cmd_validate(a: argparse.Namespace) -> int:
-    from .store import CurrentDatabase
+    from ..store import CurrentDatabase
     from .validation import format_table, public, validate_snapshot, write_outputs
 
-    from .interpolation import METHODS
+    from ..interpolation import METHODS
     methods = _methods(a.methods, "--methods") if a.methods else METHODS
     with CurrentDatabase(a.db) as db:
         snap = db.snapshot(a.time)
@@ -249,8 +252,9 @@ def cmd_validate(a: argparse.Namespace) -> int:
 
 
 def cmd_float(a: argparse.Namespace) -> int:
-    from .float_model import check_dt, load_parameters, run_float
-    from .store import CurrentDatabase
+    from ..floatsim import check_dt, load_parameters
+    from .float_run import run_float
+    from ..store import CurrentDatabase
 
     methods = _methods(a.methods, "--methods")
     check_dt(a.dt)
@@ -286,7 +290,7 @@ def cmd_float(a: argparse.Namespace) -> int:
 
 def cmd_report(a: argparse.Namespace) -> int:
     from .report import write_report
-    from .store import CurrentDatabase
+    from ..store import CurrentDatabase
 
     point = None
     if a.point:
@@ -322,8 +326,8 @@ def _add_time_options(s: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import __version__
-    from .interpolation import METHODS as METHOD_NAMES
+    from .. import __version__
+    from ..interpolation import METHODS as METHOD_NAMES
 
     p = argparse.ArgumentParser(prog=PROG, description="3-D ocean current field service: "
                                 "database, interpolation, validation, benchmarks.")
@@ -356,7 +360,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="CORA-shaped snapshots to ingest (default: 24)")
     _add_json(s)
     s.add_argument("--workdir", help="where to write the benchmark files (default: a temp dir)")
-    s.set_defaults(func=lambda a: __import__("ocean_current_core.bench_ingest",
+    s.set_defaults(func=lambda a: __import__("ocean_current_core.apps.bench_ingest",
                                              fromlist=["main"]).main(a))
 
     s = sub.add_parser("query", help="the current at a point, an offset, or a CSV of points")
@@ -397,7 +401,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--points", type=_count, default=1_000_000,
                    help="batch size (default: 1000000)")
     _add_json(s)
-    s.set_defaults(func=lambda a: __import__("ocean_current_core.bench",
+    s.set_defaults(func=lambda a: __import__("ocean_current_core.apps.bench",
                                              fromlist=["main"]).main(a))
     s = sub.add_parser("float", help="profiling-float trajectories, one per method")
     _add_db(s)
@@ -440,7 +444,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--plot", help="write a PNG of the track and the current along it "
                    "(default: no plot)")
     _add_json(s)
-    s.set_defaults(func=lambda a: __import__("ocean_current_core.bag", fromlist=["main"]).main(a))
+    s.set_defaults(func=lambda a: __import__("ocean_current_core.apps.bag",
+                                             fromlist=["main"]).main(a))
     return p
 
 

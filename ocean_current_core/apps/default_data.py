@@ -193,7 +193,7 @@ def default_database_path() -> str:
 
 def ensure_default_database(directory: str | None = None, progress=None) -> str:
     """Generate the default NetCDF files and ingest them, unless the database exists already."""
-    from .store import CurrentDatabase
+    from ..store import CurrentDatabase
 
     directory = directory or data_dir()
     db_path = os.path.join(directory, "default_cora_synthetic.db")

@@ -24,7 +24,8 @@ import time
 
 import numpy as np
 
-from .interpolation import METHODS, Interpolator
+from ..interpolation import METHODS, Interpolator
+from ..field import current_field
 
 PAPER_MS = 22.0  # the paper's spline query time
 
@@ -102,7 +103,7 @@ def run(db, time_arg=None, n_points: int = 1_000_000, progress=None) -> dict:
     import scipy
     from scipy.interpolate import RegularGridInterpolator
 
-    from .store import CurrentDatabase
+    from ..store import CurrentDatabase
 
     say = progress or (lambda m: None)
     key = db.resolve_time(time_arg)
@@ -111,7 +112,7 @@ def run(db, time_arg=None, n_points: int = 1_000_000, progress=None) -> dict:
     snap = cold.snapshot(key)
     load_ms = 1e3 * (time.perf_counter() - t0)
     cold.close()
-    field = db.field(key)
+    field = current_field(db, key)
     result = {"machine": _machine(), "scipy": scipy.__version__, "time": key,
               "grid": list(snap.u.shape), "snapshot_load_ms": load_ms,
               "snapshot_bytes": snap.nbytes, "methods": {}}
@@ -230,7 +231,7 @@ def main(a) -> int:
     import sys
 
     from .default_data import ensure_default_database
-    from .store import CurrentDatabase
+    from ..store import CurrentDatabase
 
     path = a.db or ensure_default_database()
     with CurrentDatabase(path) as db:

@@ -7,8 +7,8 @@ import math
 
 import numpy as np
 
-from .errors import InvalidQueryError, OceanCurrentError
-from .geodesy import offset_to_geographic
+from ..errors import GeodesyError, InvalidQueryError, OutOfDomainError
+from ..geodesy import offset_to_geographic
 from .validation import direction_deg
 
 
@@ -25,10 +25,11 @@ def record(u: float, v: float, method: str, time: str, **where) -> dict:
 
 
 def query_point(field, lat: float, lon: float, depth: float, method: str) -> dict:
-    """One point; an invalid one gets ``valid: false`` and its reason in ``reason``."""
+    """One point; an invalid one gets ``valid: false`` and its reason in ``reason``. Only a
+    fault of the point is an invalid point: a damaged database or a bad method is an error."""
     try:
         u, v = field.velocity(lat, lon, depth, method)
-    except OceanCurrentError as exc:
+    except (OutOfDomainError, InvalidQueryError, GeodesyError) as exc:
         rec = record(float("nan"), float("nan"), method, field.time, lat=lat, lon=lon,
                      depth=depth)
         rec["reason"] = str(exc)

@@ -14,7 +14,7 @@ import tempfile
 import time
 
 from . import default_data
-from .store import CurrentDatabase
+from ..store import CurrentDatabase
 
 PAPER_MONTHS = 780  # 1958..2022
 

@@ -8,7 +8,7 @@ import os
 
 import numpy as np
 
-from .errors import InputFileError
+from ..errors import InputFileError
 
 CURRENT_TYPE = "geometry_msgs/msg/TwistStamped"
 POSE_TYPE = "geometry_msgs/msg/PoseStamped"

@@ -27,14 +27,12 @@ in and rises from the dive depth with the oil out: 54.223 .. 54.243 kg -> 54.233
 
 from __future__ import annotations
 
-import csv
 import enum
 import math
-import os
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields, replace
 
-from .errors import ConfigError, OceanCurrentError
-from .geodesy import great_circle_distance, offset_to_geographic
+from ..errors import ConfigError, OceanCurrentError
+from ..geodesy import great_circle_distance, offset_to_geographic
 
 G = 9.81  # m s-2
 MAX_DT_S = 600.0    # the longest integration step accepted
@@ -213,17 +211,6 @@ class Trajectory:
     stopped: str = ""
     deepest_target: float = 0.0  # m: the deepest dive target used (bottom rule applied)
 
-    def write_csv(self, path: str, start_epoch: float) -> None:
-        from .field import iso_from_epoch
-        with open(path, "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(["time", "t_s", "lat", "lon", "east_m", "north_m", "depth_m", "u_m_s",
-                        "v_m_s", "phase"])
-            for r in self.rows:
-                w.writerow([iso_from_epoch(start_epoch + r[0]), f"{r[0]:.1f}",
-                            f"{r[1]:.7f}", f"{r[2]:.7f}", f"{r[3]:.3f}", f"{r[4]:.3f}",
-                            f"{r[5]:.3f}", f"{r[6]:.6f}", f"{r[7]:.6f}", r[8]])
-
 
 class FloatDynamics:
     """The float's vertical phase machine, one step at a time (the horizontal motion is the
@@ -377,50 +364,6 @@ def pairwise_separation(trajectories: dict[str, Trajectory]) -> list[dict]:
     return out
 
 
-def run_float(db, time: str | None, origin, cycles: int, methods, out: str,
-              params: FloatParameters, dt: float = 2.0, time_interpolation: str = "linear",
-              geodesy: str = "spherical", progress=None) -> dict:
-    """The ``ocean-current float`` job: one trajectory per method, CSVs, plots, separations."""
-    import json
-
-    from .field import TimeVaryingCurrent
-    from .timeutil import classify, epoch_seconds, iso, parse_iso
-
-    check_dt(dt)
-    os.makedirs(out, exist_ok=True)
-    if time_interpolation != "none" and time and classify(time)[0] == "instant":
-        start = iso(parse_iso(time))  # any instant between the snapshots
-    else:
-        start = db.resolve_time(time)
-    current = TimeVaryingCurrent(db, time_interpolation, start)
-    start_epoch = epoch_seconds(start)
-    trajectories = {}
-    for m in methods:
-        traj = simulate(current, params, origin, start_epoch, cycles, m, dt=dt, geodesy=geodesy,
-                        progress=progress)
-        traj.write_csv(os.path.join(out, f"float_{m}.csv"), start_epoch)
-        trajectories[m] = traj
-    seps = pairwise_separation(trajectories)
-    summary = {
-        "start": start, "origin": list(origin), "cycles": cycles, "dt_s": dt,
-        "time_interpolation": time_interpolation,
-        "parameters": asdict(params), "effective_mass_kg": params.effective_mass(),
-        "mass_window_kg": list(params.mass_window()), "parameter_notes": params.check(),
-        "dive_depth_rule": f"the lesser of {params.dive_depth_m:g} m and "
-                           f"{BOTTOM_FRACTION:.0%} of the deepest level with data under the "
-                           "float, re-evaluated as it drifts",
-        "steady_field": current.steady,
-        "methods": {m: {"cycle_ends": t.cycle_ends, "stopped": t.stopped,
-                        "points": len(t.rows), "deepest_target_m": t.deepest_target}
-                    for m, t in trajectories.items()},
-        "separations": seps,
-    }
-    with open(os.path.join(out, "float_summary.json"), "w") as fh:
-        json.dump(summary, fh, indent=2)
-    from .figures import attribution_for, float_plots
-    summary["figures"] = float_plots(trajectories, out, attribution=attribution_for(db))
-    return summary
-
-
-__all__ = ["FloatDynamics", "FloatParameters", "Phase", "Trajectory", "load_parameters",
-           "neutral_depth", "pairwise_separation", "run_float", "simulate", "terminal_velocity"]
+__all__ = ["BOTTOM_FRACTION", "FloatDynamics", "FloatParameters", "Phase", "Trajectory",
+           "check_dt", "load_parameters", "neutral_depth", "pairwise_separation", "simulate",
+           "terminal_velocity"]

@@ -10,9 +10,10 @@ import time as _time
 
 from . import figures
 from .bench import run as run_bench
-from .float_model import FloatParameters, run_float
-from .errors import InvalidQueryError
-from .interpolation import EDGE_TOL_DEG, METHODS
+from ..floatsim import FloatParameters
+from .float_run import run_float
+from ..errors import InvalidQueryError
+from ..interpolation import EDGE_TOL_DEG, METHODS
 from .validation import public, validate_snapshot
 
 

@@ -18,8 +18,8 @@ import os
 
 import numpy as np
 
-from .interpolation import METHODS, Interpolator
-from .snapshot import Snapshot
+from ..interpolation import METHODS, Interpolator
+from ..snapshot import Snapshot
 
 DIRECTION_MIN_SPEED = 0.01  # m/s
 

@@ -18,8 +18,8 @@ import cftime
 import netCDF4
 import numpy as np
 
-from .errors import InputFileError, TimeSelectionError
-from .timeutil import iso, parse_iso
+from ..errors import InputFileError, TimeSelectionError
+from ..times import iso, parse_iso
 
 EAST_STANDARD_NAMES = ("eastward_sea_water_velocity",)
 NORTH_STANDARD_NAMES = ("northward_sea_water_velocity",)

@@ -1,0 +1,147 @@
+"""The interpolator: one snapshot, one method; what every method shares.
+
+Construction validates the grid once (strictly ascending axes, shapes matching the data) and
+precomputes the method's table; a query then locates its cell through the grid, its segment
+through the depth axis, and evaluates. The two query paths (arrays, and one point in plain
+Python for latency) differ only in how they evaluate; locating is the grid's and the depth
+axis's, shared by both.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..errors import GridError, InvalidQueryError, OutOfDomainError
+from ..grid import Grid, RegularGrid, short
+from ..snapshot import Snapshot
+from .columns import ColumnCoefficients
+from .depth import SharedDepthAxis
+from .methods import check_method
+
+_CHUNK = 16384  # points per vectorised block (keeps gathers in cache)
+
+
+def refuse_point(lat: float, lon: float, depth: float):
+    """Why a scalar query is not a point (numbers in short form: 1e+300, not 300 digits)."""
+    for name, x in (("latitude", lat), ("longitude", lon), ("depth", depth)):
+        if not math.isfinite(x):
+            raise InvalidQueryError(f"{name} {x} is not finite")
+        if abs(x) >= 1e300:
+            raise InvalidQueryError(f"{name} {x:.6g} is not a position on the Earth")
+    raise InvalidQueryError(f"query ({lat:.6g}, {lon:.6g}, {depth:.6g}) is not a point")
+
+
+class Interpolator:
+    """Queries of one snapshot with one method. ``Interpolator(snapshot, method)`` gives the
+    method's own class (:class:`~.nearest.NearestInterpolator` or
+    :class:`~.table.TableInterpolator`); ``grid`` defaults to the snapshot's regular grid."""
+
+    method: str
+
+    def __new__(cls, snapshot: Snapshot, method: str, grid: Grid | None = None):
+        if cls is Interpolator:
+            from .nearest import NearestInterpolator
+            from .table import TableInterpolator
+            cls = NearestInterpolator if check_method(method) == "nearest" else \
+                TableInterpolator
+        return super().__new__(cls)
+
+    def __init__(self, snapshot: Snapshot, method: str, grid: Grid | None = None) -> None:
+        self.snapshot = snapshot
+        self.method = check_method(method)
+        self.grid = grid if grid is not None else RegularGrid(snapshot.lon, snapshot.lat)
+        nz = snapshot.depth.size
+        expected = (nz, self.grid.ny, self.grid.nx)
+        for name in ("u", "v"):
+            if getattr(snapshot, name).shape != expected:
+                raise GridError(f"snapshot {snapshot.time}: {name} has shape "
+                                f"{getattr(snapshot, name).shape}, the grid needs {expected} "
+                                "(depth, lat, lon)")
+        if nz > 1 and not np.all(np.diff(snapshot.depth) > 0):
+            raise GridError(f"snapshot {snapshot.time}: the depth axis must be strictly "
+                            "ascending")
+        if nz and snapshot.depth[0] < 0:
+            raise GridError(f"snapshot {snapshot.time}: depths must be >= 0 (positive down)")
+        self.columns = ColumnCoefficients(snapshot, self.method)
+        self.depth = SharedDepthAxis(self.columns.axis)
+        self.depth_max = self.depth.max
+        self.nx, self.ny = self.grid.nx, self.grid.ny
+        self.periodic = self.grid.periodic
+        # Deepest valid level of every column (NaN: no valid level), for column_bottom().
+        valid = np.isfinite(snapshot.u) & np.isfinite(snapshot.v)
+        last = nz - 1 - np.argmax(valid[::-1], axis=0)
+        self._bottom = np.where(valid.any(axis=0), snapshot.depth[last], np.nan).tolist()
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the precomputed tables."""
+        raise NotImplementedError
+
+    # -- arrays -------------------------------------------------------------------------------
+    def velocity(self, lat, lon, depth) -> tuple[np.ndarray, np.ndarray]:
+        """u, v (m/s) at arrays of points; NaN in both where a point is invalid."""
+        lat = np.asarray(lat, dtype=np.float64)
+        lon = np.asarray(lon, dtype=np.float64)
+        depth = np.asarray(depth, dtype=np.float64)
+        lat, lon, depth = np.broadcast_arrays(lat, lon, depth)
+        shape = lat.shape
+        lat, lon, depth = lat.ravel(), lon.ravel(), depth.ravel()
+        u = np.empty(lat.size)
+        v = np.empty(lat.size)
+        for s in range(0, lat.size, _CHUNK):
+            sl = slice(s, s + _CHUNK)
+            u[sl], v[sl] = self._block(lat[sl], lon[sl], depth[sl])
+        return u.reshape(shape), v.reshape(shape)
+
+    def _block(self, lat, lon, h):
+        with np.errstate(invalid="ignore"):
+            finite = np.isfinite(lat) & np.isfinite(lon) & np.isfinite(h)
+            if not finite.all():  # NaN/inf in, NaN out: park them on a safe point first
+                lat = np.where(finite, lat, self.snapshot.lat[0])
+                lon = np.where(finite, lon, self.snapshot.lon[0])
+                h = np.where(finite, h, 0.0)
+            i, j, fx, fy, ok = self.grid.locate(lat, lon)
+            ok &= finite & self.depth.inside(h)
+            k, dz, h = self.depth.index(h, ok)
+        base = (k * self.ny + j) * self.nx + i
+        base[~ok] = 0
+        return self._evaluate(lat, lon, h, i, j, fx, fy, base, dz, ok)
+
+    def _evaluate(self, lat, lon, h, i, j, fx, fy, base, dz, ok):
+        raise NotImplementedError
+
+    # -- one point ----------------------------------------------------------------------------
+    def velocity_scalar(self, lat: float, lon: float, depth: float) -> tuple[float, float]:
+        """u, v (m/s) at one point, in plain Python (no numpy per call). Raises
+        :class:`OutOfDomainError`, naming the bound crossed, where the point is invalid."""
+        if not (-1e300 < lat < 1e300 and -1e300 < lon < 1e300 and -1e300 < depth < 1e300):
+            refuse_point(lat, lon, depth)
+        i, j, fx, fy = self.grid.locate_scalar(lat, lon)
+        k, dz, depth = self.depth.index_scalar(depth)
+        nx, ny = self.nx, self.ny
+        di = (1 if i < nx - 1 else 1 - nx) if nx > 1 else 0  # wraps east on a global grid
+        dj = nx if ny > 1 else 0
+        base = (k * ny + j) * nx + i
+        return self._evaluate_scalar(lat, lon, depth, i, j, fx, fy, base, di, dj, dz)
+
+    def _evaluate_scalar(self, lat, lon, depth, i, j, fx, fy, base, di, dj, dz):
+        raise NotImplementedError
+
+    def column_bottom(self, lat: float, lon: float) -> float:
+        """The deepest depth (m) at which this method has a value at (lat, lon): the deepest
+        valid level of the surrounding columns that the point's value can come from (those of
+        non-zero bilinear weight; all four for ``nearest``). Raises where the point is outside
+        the grid or no column around it has data."""
+        i, j, fx, fy = self.grid.locate_scalar(lat, lon)
+        i1 = (i + 1) % self.nx if self.nx > 1 else i
+        j1 = j + 1 if self.ny > 1 else j
+        corners = ((j, i, (1 - fx) * (1 - fy)), (j, i1, fx * (1 - fy)), (j1, i, (1 - fx) * fy),
+                   (j1, i1, fx * fy))
+        near = self.method == "nearest"
+        found = [self._bottom[a][b] for a, b, w in corners if (w > 0.0 or near)]
+        found = [z for z in found if z == z]
+        if not found:
+            raise OutOfDomainError(f"no valid column around ({short(lat)}, {short(lon)})")
+        return max(found)

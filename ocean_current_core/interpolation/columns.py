@@ -1,0 +1,166 @@
+"""Column fits: for every column of a snapshot and every depth segment, the Taylor coefficients
+of the column's profile about the segment's top, for each method (the precompute)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.interpolate import CubicSpline, PchipInterpolator, PPoly
+
+from ..snapshot import Snapshot
+from .methods import check_method
+
+NEWTON_LINEAR_ABOVE_M = 10.0    # the paper: linear in depth for h < 10 m ...
+NEWTON_LINEAR_BELOW_M = 3500.0  # ... and for h > 3500 m
+
+
+def _newton_ppoly(z: np.ndarray, y: np.ndarray) -> PPoly:
+    """Piecewise Newton cubics through 4 levels m..m+3 around each segment (fewer levels: the
+    polynomial through all of them), in PPoly's local form about each segment's top."""
+    n = z.size
+    c = np.zeros((4, n - 1, y.shape[1]))
+    for s in range(n - 1):
+        if n >= 4:
+            m = min(max(s - 1, 0), n - 4)
+            idx = list(range(m, m + 4))
+        else:
+            idx = list(range(n))
+        x = z[idx]
+        # Divided differences f[x0], f[x0,x1], ... (the Newton form).
+        dd = [y[i].astype(np.float64) for i in idx]
+        coefs = [dd[0]]
+        for order in range(1, len(idx)):
+            dd = [(dd[i + 1] - dd[i]) / (x[i + order] - x[i]) for i in range(len(dd) - 1)]
+            coefs.append(dd[0])
+        while len(coefs) < 4:
+            coefs.append(np.zeros_like(coefs[0]))
+        f0, f1, f2, f3 = coefs
+        d0, d1, d2 = (z[s] - x[0]), (z[s] - x[1]) if len(x) > 1 else 0.0, \
+            (z[s] - x[2]) if len(x) > 2 else 0.0
+        t0 = f0 + f1 * d0 + f2 * d0 * d1 + f3 * d0 * d1 * d2
+        t1 = f1 + f2 * (d0 + d1) + f3 * (d0 * d1 + d0 * d2 + d1 * d2)
+        t2 = f2 + f3 * (d0 + d1 + d2)
+        c[:, s] = (f3, t2, t1, t0)  # PPoly: highest power first
+    return PPoly(c, z, extrapolate=False)
+
+
+def _linear_ppoly(z: np.ndarray, y: np.ndarray) -> PPoly:
+    slope = np.diff(y, axis=0) / np.diff(z)[:, None]
+    return PPoly(np.stack([slope, y[:-1]]), z, extrapolate=False)
+
+
+def _column_ppoly(method: str, z: np.ndarray, y: np.ndarray) -> PPoly:
+    if method == "trilinear" or z.size == 2:
+        return _linear_ppoly(z, y)
+    if method == "spline":
+        return CubicSpline(z, y, axis=0, bc_type="not-a-knot", extrapolate=False)
+    if method == "pchip":
+        return PchipInterpolator(z, y, axis=0, extrapolate=False)
+    if method == "newton":
+        return _newton_ppoly(z, y)
+    raise AssertionError(method)
+
+
+def evaluation_axis(depth: np.ndarray, method: str) -> np.ndarray:
+    """Breakpoints of the depth segments a method evaluates on: the levels, plus 0 m on top
+    (the held segment) and, for ``newton``, 10 m and 3500 m where they fall between levels."""
+    extra = [0.0] if depth[0] > 0 else []
+    if method == "newton":
+        extra += [b for b in (NEWTON_LINEAR_ABOVE_M, NEWTON_LINEAR_BELOW_M)
+                  if depth[0] < b < depth[-1]]
+    return np.unique(np.concatenate([depth, extra]))
+
+
+class ColumnCoefficients:
+    """Per-segment Taylor coefficients of every column of one snapshot, for one method.
+
+    ``rows``: float64 array ``(nseg * nlat * nlon, 8)``: for segment ``k``, column ``(j, i)``
+    the row ``(k * nlat + j) * nlon + i`` holds ``u c0..c3, v c0..c3`` about ``axis[k]``; NaN
+    where the column is invalid. ``nearest`` instead holds ``(zA, uA, vA, zB, uB, vB)``, the
+    nearest valid levels above/at and below/at the segment.
+    """
+
+    def __init__(self, snapshot: Snapshot, method: str) -> None:
+        check_method(method)
+        self.method = method
+        depth = snapshot.depth
+        nz, ny, nx = snapshot.u.shape
+        self.axis = evaluation_axis(depth, "newton" if method == "newton" else method)
+        a, b = self.axis[:-1], self.axis[1:]
+        nseg = max(a.size, 1)
+        width = 6 if method == "nearest" else 8
+        out = np.full((nseg, ny, nx, width), np.nan)
+        if self.axis.size == 1:  # a single level at 0 m: one degenerate segment
+            a = b = self.axis
+        valid = np.isfinite(snapshot.u) & np.isfinite(snapshot.v)
+        cols_u = snapshot.u.reshape(nz, -1)
+        cols_v = snapshot.v.reshape(nz, -1)
+        vflat = valid.reshape(nz, -1)
+        # Group columns by their pattern of valid levels: one fit per group, vectorised.
+        # The key of a column is its mask packed into bytes: exact for any number of levels.
+        packed = np.ascontiguousarray(np.packbits(vflat.T, axis=1))
+        keys = packed.view(np.dtype((np.void, packed.shape[1]))).ravel()
+        _, group = np.unique(keys, return_inverse=True)
+        group = group.ravel()
+        order = np.argsort(group, kind="stable")
+        starts = np.searchsorted(group[order], np.arange(group.max() + 2))
+        flat_out = out.reshape(nseg, ny * nx, width)
+        for g in range(starts.size - 1):
+            cols = order[starts[g]:starts[g + 1]]
+            levels = np.nonzero(vflat[:, cols[0]])[0]
+            if levels.size == 0:
+                continue
+            z = depth[levels]
+            yu = cols_u[np.ix_(levels, cols)]
+            yv = cols_v[np.ix_(levels, cols)]
+            flat_out[:, cols, :] = self._fit(method, z, yu, yv, a, b)
+        self.rows = np.ascontiguousarray(out.reshape(nseg * ny * nx, width))
+        self.nseg = nseg
+
+    def _fit(self, method, z, yu, yv, a, b) -> np.ndarray:
+        m = yu.shape[1]
+        res = np.full((a.size, m, 6 if method == "nearest" else 8), np.nan)
+        top, bottom = z[0], z[-1]
+        hold = b <= top          # segments above the shallowest valid level: held value
+        inside = (a >= top) & (b <= bottom) & (a < b)
+        if method == "nearest":
+            for k in np.nonzero(hold)[0]:
+                res[k] = np.column_stack([np.full(m, top), yu[0], yv[0]] * 2)
+            for k in np.nonzero(inside)[0]:
+                ia = np.searchsorted(z, a[k], side="right") - 1   # deepest valid level <= a
+                ib = np.searchsorted(z, b[k], side="left")        # shallowest valid level >= b
+                res[k] = np.column_stack([np.full(m, z[ia]), yu[ia], yv[ia],
+                                          np.full(m, z[ib]), yu[ib], yv[ib]])
+            return res
+        res[hold, :, 0] = yu[0]
+        res[hold, :, 4] = yv[0]
+        res[hold, :, 1:4] = 0.0
+        res[hold, :, 5:8] = 0.0
+        if z.size >= 2 and inside.any():
+            y = np.concatenate([yu, yv], axis=1)
+            ks = np.nonzero(inside)[0]
+            starts = a[ks]
+            if method == "newton":
+                lin = (b[ks] <= NEWTON_LINEAR_ABOVE_M) | (starts >= NEWTON_LINEAR_BELOW_M)
+                polys = [(_column_ppoly("newton", z, y), ~lin), (_linear_ppoly(z, y), lin)]
+            else:
+                polys = [(_column_ppoly(method, z, y), np.ones(ks.size, bool))]
+            for poly, use in polys:
+                if not use.any():
+                    continue
+                for order in range(4):
+                    d = poly(starts[use], nu=order) / math.factorial(order)
+                    res[ks[use], :, order] = d[:, :m]
+                    res[ks[use], :, 4 + order] = d[:, m:]
+        return res
+
+
+def aligned_zeros(shape: tuple[int, int], align: int = 64) -> np.ndarray:
+    """Zeros whose rows start on cache-line boundaries (a 64-byte row is then one line)."""
+    n = shape[0] * shape[1]
+    raw = np.zeros(n + align // 8)
+    offset = (-raw.ctypes.data % align) // 8
+    return raw[offset:offset + n].reshape(shape)
+
+

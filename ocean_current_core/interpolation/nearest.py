@@ -1,0 +1,71 @@
+"""``nearest``, the paper's "without interpolation": of the 4 surrounding columns valid at
+depth ``h``, the nearest one (great-circle distance), at its nearest valid level."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..errors import OutOfDomainError
+from ..grid import short
+from .base import Interpolator
+
+
+class NearestInterpolator(Interpolator):
+    """Per column and depth segment, the nearest valid levels above/at and below/at it
+    (``zA, uA, vA, zB, uB, vB``); a query picks the level, then the nearest valid column."""
+
+    def __init__(self, snapshot, method: str = "nearest", grid=None) -> None:
+        super().__init__(snapshot, method, grid)
+        self.rows = self.columns.rows
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.rows.nbytes)
+
+    def _evaluate(self, lat, lon, h, i, j, fx, fy, base, dz, ok):
+        di = self.grid.east(i) - i
+        dj = self.nx if self.ny > 1 else 0
+        corners = (base, base + di, base + dj, base + dj + di)
+        best_d = np.full(h.size, np.inf)
+        u = np.full(h.size, np.nan)
+        v = np.full(h.size, np.nan)
+        plat = np.radians(lat)
+        cos_p = np.cos(plat)
+        for c, (clat, clon) in zip(corners, self.grid.corner_positions(i, j)):
+            r = np.take(self.rows, c, axis=0)
+            take_a = (h - r[:, 0]) <= (r[:, 3] - h)
+            cu = np.where(take_a, r[:, 1], r[:, 4])
+            cv = np.where(take_a, r[:, 2], r[:, 5])
+            q = np.radians(clat)
+            # Haversine, the longitude difference wrapped into [-180, 180): equal distances are
+            # then equal to the bit, and a tie goes to the first (western, southern) corner.
+            hav = np.sin((q - plat) / 2) ** 2 + cos_p * np.cos(q) * \
+                np.sin(np.radians((clon - lon + 180.0) % 360.0 - 180.0) / 2) ** 2
+            better = np.isfinite(cu) & (hav < best_d)
+            best_d = np.where(better, hav, best_d)
+            u = np.where(better, cu, u)
+            v = np.where(better, cv, v)
+        u[~ok] = np.nan
+        v[~ok] = np.nan
+        return u, v
+
+    def _evaluate_scalar(self, lat, lon, depth, i, j, fx, fy, base, di, dj, dz):
+        best = None
+        p = math.radians(lat)
+        cells = (base, base + di, base + dj, base + dj + di)
+        for c, (clat, clon) in zip(cells, self.grid.corner_positions_scalar(i, j)):
+            za, ua, va, zb, ub, vb = self.rows[c].tolist()
+            cu, cv = (ua, va) if (depth - za) <= (zb - depth) else (ub, vb)
+            if cu != cu:
+                continue
+            q = math.radians(clat)
+            hav = math.sin((q - p) / 2) ** 2 + math.cos(p) * math.cos(q) * \
+                math.sin(math.radians((clon - lon + 180.0) % 360.0 - 180.0) / 2) ** 2
+            if best is None or hav < best[0]:
+                best = (hav, cu, cv)
+        if best is None:
+            raise OutOfDomainError(f"no valid column around ({short(lat)}, {short(lon)}) at "
+                                   f"{short(depth)} m")
+        return best[1], best[2]

@@ -1,0 +1,90 @@
+"""The source protocol: what the field reads the current through.
+
+A source is anything that holds snapshots in time: the SQLite store
+(:class:`~ocean_current_core.store.CurrentDatabase`) today, a chunked archive next. The field
+never asks for more than it needs: the times, the bracket around an instant, a change token,
+the grid's axes, and a **region** (a block of whole columns, a tile) of one snapshot; a whole
+snapshot is the region that covers the grid.
+
+What a source guarantees (the field and the methods rely on it, and check none of it on the
+query path):
+
+* axes ascending: longitude (degrees east, may exceed 180 but spans less than 360), latitude
+  (degrees north), depth (metres, positive down, from the shallowest level);
+* velocities in m/s, ``u`` eastward and ``v`` northward, shape ``(depth, lat, lon)``;
+* NaN where a cell is invalid (land, below the seabed, fill), in ``u`` and ``v`` alike;
+* whole columns: a region holds every depth level of its columns, so that per-column fits are
+  the same as on the whole grid;
+* times: ISO 8601 UTC keys (``YYYY-MM-DDTHH:MM:SSZ``), ascending; a token that changes when a
+  snapshot is replaced, so that what was precomputed from the old one is not used for the new.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+from collections.abc import Hashable
+
+import numpy as np
+
+from .snapshot import Region, Snapshot
+
+
+@dataclass(frozen=True)
+class GridAxes:
+    """The axes of a snapshot's grid, without its data: what a region is cut from."""
+
+    lon: np.ndarray
+    lat: np.ndarray
+    depth: np.ndarray
+
+    @property
+    def whole(self) -> Region:
+        return Region.whole(self.lat.size, self.lon.size)
+
+    def region_of_box(self, lat0: float, lat1: float, lon0: float, lon1: float) -> Region:
+        """The smallest region whose columns enclose the box (one column more on each side
+        where there is one, so that every point of the box has its four corners)."""
+        j0 = max(int(np.searchsorted(self.lat, lat0, side="right")) - 1, 0)
+        j1 = min(int(np.searchsorted(self.lat, lat1, side="left")) + 1, self.lat.size)
+        i0 = max(int(np.searchsorted(self.lon, lon0, side="right")) - 1, 0)
+        i1 = min(int(np.searchsorted(self.lon, lon1, side="left")) + 1, self.lon.size)
+        return Region(j0, max(j1, j0 + 1), i0, max(i1, i0 + 1))
+
+
+@runtime_checkable
+class CurrentSource(Protocol):
+    """Snapshots in time, read a region at a time (see the module docstring)."""
+
+    @property
+    def name(self) -> str:
+        """What to call the source in messages (a path or a URL)."""
+        ...
+
+    def times(self) -> list[str]:
+        """Every snapshot time, ascending."""
+        ...
+
+    def resolve_time(self, time: str | None) -> str:
+        """The one snapshot that a user's ``time`` names (None: the first)."""
+        ...
+
+    def bracket(self, instant: str) -> tuple[tuple[str, float], tuple[str, float]]:
+        """The snapshots just before/at and just after ``instant``, with their epochs."""
+        ...
+
+    def change_token(self, time: str) -> Hashable:
+        """A value that changes when snapshot ``time`` is replaced."""
+        ...
+
+    def grid(self, time: str) -> GridAxes:
+        """The axes of snapshot ``time`` (no data read)."""
+        ...
+
+    def read_region(self, time: str, region: Region) -> Snapshot:
+        """The columns of ``region`` of snapshot ``time``."""
+        ...
+
+    def snapshot(self, time: str | None = None) -> Snapshot:
+        """A whole snapshot (the region that covers the grid)."""
+        ...

@@ -1,0 +1,137 @@
+"""Ingest: every file validated first, then each written in one transaction of its own (the
+catalog row, the snapshot blobs with their checksum, and the paper's row table)."""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputFileError, SnapshotExistsError
+from ..readers import CurrentFile, open_current_file
+from ..times import epoch_seconds
+from .blobs import checksum, encode
+from .schema import now
+
+
+@dataclass(frozen=True)
+class IngestResult:
+    """What one ingested file added."""
+
+    file: str
+    times: list[str]
+    rows: int
+    replaced: list[str]
+
+
+def open_all(conn: sqlite3.Connection, db_path: str, paths: Sequence[str], replace: bool,
+             reader_options: dict) -> list[CurrentFile]:
+    """Open and validate every file (variables, units, axes, times, duplicates, snapshots
+    already there) before anything is written; on any error every file is closed again."""
+    files: list[CurrentFile] = []
+    try:
+        seen: dict[str, str] = {}
+        for p in paths:
+            f = open_current_file(p, **reader_options)
+            files.append(f)
+            for t in f.times:
+                if t in seen:
+                    raise InputFileError(f"{p}: snapshot {t} is also in {seen[t]}")
+                seen[t] = p
+        if not replace:
+            for f in files:
+                found = existing(conn, f.times)
+                if found:
+                    raise SnapshotExistsError(
+                        f"{f.path}: snapshot {found[0]} is already in {db_path} "
+                        f"(from {source_of(conn, found[0])}); use --replace to replace it")
+    except BaseException:
+        for f in files:
+            f.close()
+        raise
+    return files
+
+
+def existing(conn: sqlite3.Connection, times: Iterable[str]) -> list[str]:
+    """Which of ``times`` the database holds."""
+    times = list(times)
+    out = []
+    for i in range(0, len(times), 500):
+        chunk = times[i:i + 500]
+        q = f"SELECT time FROM snapshot WHERE time IN ({','.join('?' * len(chunk))})"
+        out += [r[0] for r in conn.execute(q, chunk)]
+    return sorted(out)
+
+
+def source_of(conn: sqlite3.Connection, time: str) -> str:
+    """The name of the file snapshot ``time`` came from."""
+    row = conn.execute("SELECT f.name FROM snapshot s JOIN source_file f "
+                       "ON f.id = s.source_id WHERE s.time = ?", (time,)).fetchone()
+    return row[0] if row else "?"
+
+
+def write_file(conn: sqlite3.Connection, db_path: str, f: CurrentFile, replace: bool,
+               progress: Callable[[str], None] | None) -> IngestResult:
+    """One validated file in one transaction: whole or not at all."""
+    digest = f.sha256()
+    rows_total = 0
+    replaced: list[str] = []
+    c = conn
+    c.execute("BEGIN IMMEDIATE")
+    try:
+        cur = c.execute(
+            "INSERT INTO source_file (name, path, sha256, size_bytes, ingested_at, "
+            "u_variable, v_variable, u_units, v_units, grid, attributes, synthetic) "
+            "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            (f.name, f.path, digest, f.size_bytes, now(), f.u_name, f.v_name,
+             f.u_units, f.v_units, json.dumps(f.grid_description()),
+             json.dumps(f.attributes), int(f.synthetic)))
+        source_id = cur.lastrowid
+        for step, time in enumerate(f.times):
+            u, v = f.read_step(step)
+            valid = np.isfinite(u)
+            n_valid = int(valid.sum())
+            if n_valid == 0:
+                raise InputFileError(f"{f.path}: every velocity of snapshot {time} is "
+                                     f"invalid (fill value, NaN or land) in "
+                                     f"{f.u_name!r}/{f.v_name!r}")
+            old = c.execute("SELECT id FROM snapshot WHERE time = ?", (time,)).fetchone()
+            if old is not None:
+                if not replace:
+                    raise SnapshotExistsError(f"{f.path}: snapshot {time} is already in "
+                                              f"{db_path}; use --replace to replace it")
+                c.execute("DELETE FROM current WHERE snapshot_id = ?", (old[0],))
+                c.execute("DELETE FROM snapshot WHERE id = ?", (old[0],))
+                replaced.append(time)
+            blobs, dtype = encode(f.lon, f.lat, f.depth, u, v)
+            cur = c.execute(
+                "INSERT INTO snapshot (time, epoch, source_id, step_index, n_depth, "
+                "n_lat, n_lon, valid_cells, value_dtype, codec, lon, lat, depth, u, v, "
+                "checksum) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (time, epoch_seconds(time), source_id, step, *u.shape, n_valid, dtype,
+                 "zlib", *blobs, checksum(blobs)))
+            sid = cur.lastrowid
+            # Rows in primary-key order (lon, lat, depth): the B-tree is appended to.
+            ut, vt = u.transpose(2, 1, 0), v.transpose(2, 1, 0)
+            mask = valid.transpose(2, 1, 0)
+            i, j, k = np.nonzero(mask)
+            c.executemany(
+                "INSERT INTO current (snapshot_id, lon, lat, depth, u, v) "
+                "VALUES (?, ?, ?, ?, ?, ?)",
+                zip([sid] * n_valid, f.lon[i].tolist(), f.lat[j].tolist(),
+                    f.depth[k].tolist(), ut[mask].tolist(), vt[mask].tolist()))
+            rows_total += n_valid
+            if progress:
+                progress(f"{f.name}: {time} ({n_valid} cells)")
+        # The catalog says exactly what the database holds: a source whose snapshots have
+        # all been replaced goes.
+        c.execute("DELETE FROM source_file WHERE id NOT IN "
+                  "(SELECT DISTINCT source_id FROM snapshot)")
+        c.execute("COMMIT")
+    except BaseException:
+        c.execute("ROLLBACK")
+        raise
+    return IngestResult(f.path, list(f.times), rows_total, replaced)
