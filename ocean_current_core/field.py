@@ -15,16 +15,18 @@ snapshot is a steady field, held at every instant (said once).
 from __future__ import annotations
 
 import os
-from collections.abc import Hashable
+from collections.abc import Hashable, Sequence
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import InvalidQueryError, TimeSelectionError
 from .geodesy import offset_to_geographic
 from .interpolation import METHODS, Interpolator, check_method
 from .memory import MemoryBudget, default_budget
 from .notes import say_once
-from .snapshot import Region
+from .snapshot import Region, Snapshot
 from .source import CurrentSource
 from .times import (TIME_INTERPOLATIONS, blend, check_time_interpolation, classify,
                     epoch_seconds, iso_from_epoch, resolve_instant)
@@ -52,20 +54,21 @@ class Tables:
         """The interpolator of snapshot ``time`` (as of ``token``) with ``method``."""
         key = ("table", self._name, time, token, method, self.region)
 
-        def make():
+        def make() -> tuple[Interpolator, int]:
             snap = self.snapshot(time)
             interp = Interpolator(snap, method)
             return interp, interp.nbytes
         return self.budget.get_or_make(key, make)
 
-    def snapshot(self, time: str):
+    def snapshot(self, time: str) -> Snapshot:
         """The data the tables are made from: the snapshot, or its region."""
         if self.region is None:
             return self.source.snapshot(time)
         return self.source.read_region(time, self.region)
 
 
-def _blend_scalar(parts, lat: float, lon: float, depth: float) -> tuple[float, float]:
+def _blend_scalar(parts: Sequence[tuple[float, Interpolator]], lat: float, lon: float,
+                  depth: float) -> tuple[float, float]:
     if len(parts) == 1:
         return parts[0][1].velocity_scalar(lat, lon, depth)
     u = v = 0.0
@@ -76,12 +79,14 @@ def _blend_scalar(parts, lat: float, lon: float, depth: float) -> tuple[float, f
     return u, v
 
 
-def _blend_arrays(parts, lat, lon, depth):
-    u = v = None
-    for w, interp in parts:
+def _blend_arrays(parts: Sequence[tuple[float, Interpolator]], lat: ArrayLike, lon: ArrayLike,
+                  depth: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    (w, first), *rest = parts
+    a, b = first.velocity(lat, lon, depth)
+    u, v = w * a, w * b
+    for w, interp in rest:
         a, b = interp.velocity(lat, lon, depth)
-        u = w * a if u is None else u + w * a
-        v = w * b if v is None else v + w * b
+        u, v = u + w * a, v + w * b
     return u, v
 
 
@@ -90,7 +95,7 @@ class CurrentField:
     1, each read (as of its change token when the field was made) through ``tables``."""
 
     def __init__(self, tables: Tables, parts: list[tuple[float, str]], time: str,
-                 methods=()) -> None:
+                 methods: Sequence[str] = ()) -> None:
         self.tables = tables
         self.time = time
         self.parts = [(w, t, tables.source.change_token(t)) for w, t in parts]
@@ -99,7 +104,7 @@ class CurrentField:
             self.prepare(m)
 
     @property
-    def snapshots(self):
+    def snapshots(self) -> list[Snapshot]:
         """The snapshots blended (their regions, where the field reads a region)."""
         return [self.tables.snapshot(t) for _, t, _ in self.parts]
 
@@ -115,7 +120,8 @@ class CurrentField:
             self._held[method] = found
         return found
 
-    def velocity(self, lat, lon, depth, method: str = "spline"):
+    def velocity(self, lat: ArrayLike, lon: ArrayLike, depth: ArrayLike,
+                 method: str = "spline") -> tuple[Any, Any]:
         """The current (u east, v north) in m/s at ``lat``/``lon`` (degrees) and ``depth``
         (metres, positive down).
 
@@ -129,15 +135,16 @@ class CurrentField:
         if (type(lat) in _SCALARS and type(lon) in _SCALARS and type(depth) in _SCALARS) or (
                 np.ndim(lat) == 0 and np.ndim(lon) == 0 and np.ndim(depth) == 0):
             try:
-                lat, lon, depth = float(lat), float(lon), float(depth)
+                lat, lon, depth = float(lat), float(lon), float(depth)  # type: ignore[arg-type]
             except (TypeError, ValueError):
                 raise InvalidQueryError(f"query ({lat!r}, {lon!r}, {depth!r}) is not a number"
                                         ) from None
             return _blend_scalar(parts, lat, lon, depth)
         return _blend_arrays(parts, lat, lon, depth)
 
-    def velocity_at_offset(self, lat0: float, lon0: float, east, north, depth,
-                           method: str = "spline", geodesy: str = "spherical"):
+    def velocity_at_offset(self, lat0: float, lon0: float, east: ArrayLike, north: ArrayLike,
+                           depth: ArrayLike, method: str = "spline",
+                           geodesy: str = "spherical") -> tuple[Any, Any]:
         """The paper's ``f_c``: the current at ``east``/``north`` metres from the deployment
         point (``lat0``, ``lon0``) and ``depth`` metres down."""
         lat, lon = offset_to_geographic(lat0, lon0, east, north, geodesy)
@@ -225,7 +232,8 @@ class TimeVaryingCurrent:
             self._key = key
         return [(w, i) for (w, _), i in zip(pairs, self._interps)]
 
-    def velocity(self, lat: float, lon: float, depth: float, epoch: float, method: str):
+    def velocity(self, lat: float, lon: float, depth: float, epoch: float,
+                 method: str) -> tuple[float, float]:
         """(u, v) m/s at ``epoch`` (seconds since 1970); raises where the point is invalid."""
         return _blend_scalar(self._blend(epoch, method), lat, lon, depth)
 

@@ -17,8 +17,10 @@ from __future__ import annotations
 
 import functools
 import math
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import GeodesyError
 
@@ -27,7 +29,7 @@ GEODESY_MODELS = ("spherical", "wgs84")
 MAX_ABS_LAT = 89.999  # beyond this the east offset has no meaning: a pole
 
 
-def wrap_lon(lon):
+def wrap_lon(lon: ArrayLike) -> np.ndarray:
     """Longitude wrapped into [-180, 180)."""
     return (np.asarray(lon, dtype=np.float64) + 180.0) % 360.0 - 180.0
 
@@ -46,7 +48,7 @@ def _check_model(geodesy: str) -> None:
 
 
 @functools.lru_cache(maxsize=64)
-def _topocentric(lat0: float, lon0: float):
+def _topocentric(lat0: float, lon0: float) -> Any:
     from pyproj import Transformer
     return Transformer.from_pipeline(
         "+proj=pipeline +step +proj=unitconvert +xy_in=deg +xy_out=rad "
@@ -54,8 +56,8 @@ def _topocentric(lat0: float, lon0: float):
         f"+step +proj=topocentric +ellps=WGS84 +lat_0={lat0!r} +lon_0={lon0!r} +h_0=0")
 
 
-def offset_to_geographic(lat0: float, lon0: float, east, north, geodesy: str = "spherical",
-                         up=0.0):
+def offset_to_geographic(lat0: float, lon0: float, east: ArrayLike, north: ArrayLike,
+                         geodesy: str = "spherical", up: ArrayLike = 0.0) -> tuple[Any, Any]:
     """(lat, lon) in degrees of a point ``east``/``north`` metres from the origin.
 
     Scalars or arrays. Longitudes are wrapped into [-180, 180). A result at or beyond a pole is
@@ -89,7 +91,8 @@ def offset_to_geographic(lat0: float, lon0: float, east, north, geodesy: str = "
     return lat, lon
 
 
-def _spherical_scalar(lat0: float, lon0: float, east: float, north: float):
+def _spherical_scalar(lat0: float, lon0: float, east: float, north: float
+                      ) -> tuple[float, float]:
     """Equation 3 for one point in plain Python (the hot path of poses and floats)."""
     if not (math.isfinite(lat0) and math.isfinite(lon0) and math.isfinite(east)
             and math.isfinite(north)):
@@ -106,7 +109,8 @@ def _spherical_scalar(lat0: float, lon0: float, east: float, north: float):
     return lat, (lon + 180.0) % 360.0 - 180.0
 
 
-def geographic_to_offset(lat0: float, lon0: float, lat, lon, geodesy: str = "spherical"):
+def geographic_to_offset(lat0: float, lon0: float, lat: ArrayLike, lon: ArrayLike,
+                         geodesy: str = "spherical") -> tuple[Any, Any]:
     """(east, north) in metres of a geographic point from the origin: the inverse conversion."""
     _check_model(geodesy)
     _check_origin(lat0, lon0)
@@ -138,19 +142,20 @@ def geographic_to_offset(lat0: float, lon0: float, lat, lon, geodesy: str = "sph
     return east, north
 
 
-def great_circle_distance(lat1, lon1, lat2, lon2, radius: float = R_PAPER):
+def great_circle_distance(lat1: ArrayLike, lon1: ArrayLike, lat2: ArrayLike, lon2: ArrayLike,
+                          radius: float = R_PAPER) -> Any:
     """Great-circle distance in metres (the paper's Equation 4), by the haversine formula,
     which is the same distance as the spherical law of cosines but exact for short ones."""
     p1, p2 = np.radians(lat1), np.radians(lat2)
     dphi = p2 - p1
-    dlmb = np.radians(np.asarray(lon2, dtype=np.float64) - lon1)
+    dlmb = np.radians(np.asarray(lon2, dtype=np.float64) - np.asarray(lon1, dtype=np.float64))
     h = np.sin(dphi / 2) ** 2 + np.cos(p1) * np.cos(p2) * np.sin(dlmb / 2) ** 2
     d = 2.0 * radius * np.arcsin(np.sqrt(np.clip(h, 0.0, 1.0)))
     return float(d) if np.ndim(d) == 0 else d
 
 
 def geodesy_table(lat0: float = 30.0, lon0: float = 130.0,
-                  distances_m=(1e3, 1e4, 1e5)) -> list[dict]:
+                  distances_m: tuple[float, ...] = (1e3, 1e4, 1e5)) -> list[dict]:
     """How far the spherical and WGS84 conversions put the same offset apart (metres),
     for an offset along north, east and north-east at each distance."""
     rows = []

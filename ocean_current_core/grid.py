@@ -24,6 +24,8 @@ from .errors import GridError, OutOfDomainError
 # A point this close to a bound is on it (a user types -0.4583333 for a bound stored as float32
 # -0.458333313); also how close to a single-node axis a query must be.
 EDGE_TOL_DEG = 1e-6
+# (i, j, fx, fy, ok) of arrays of points
+Location = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
 def short(x: float) -> str:
@@ -38,8 +40,7 @@ class Grid(Protocol):
     ny: int          # rows along j
     periodic: bool   # the last column's east neighbour is the first
 
-    def locate(self, lat: np.ndarray, lon: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def locate(self, lat: np.ndarray, lon: np.ndarray) -> Location:
         """``(i, j, fx, fy, ok)`` of arrays of points; ``ok`` False outside the grid."""
         ...
 
@@ -111,7 +112,8 @@ class RegularGrid:
                          x - 360.0, x)
         return x
 
-    def _axis(self, ax: np.ndarray, x: np.ndarray, name: str):
+    def _axis(self, ax: np.ndarray, x: np.ndarray, name: str
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         n = ax.size
         if n == 1:
             ok = np.abs(x - ax[0]) <= EDGE_TOL_DEG
@@ -134,25 +136,26 @@ class RegularGrid:
         np.clip(i, 0, n - 2, out=i)
         return i, (x - ax[i]) / (ax[i + 1] - ax[i]), ok
 
-    def locate(self, lat, lon):
+    def locate(self, lat: np.ndarray, lon: np.ndarray) -> Location:
         x = self.shift_lon(lon)
         i, fx, okx = self._axis(self.lon, x, "lon")
         j, fy, oky = self._axis(self.lat, lat, "lat")
         return i, j, fx, fy, okx & oky
 
-    def east(self, i):
+    def east(self, i: np.ndarray) -> np.ndarray:
         if self.nx == 1:
             return i
         e = i + 1
         return np.where(e >= self.nx, 0 if self.periodic else self.nx - 1, e)
 
-    def corner_positions(self, i, j):
+    def corner_positions(self, i: np.ndarray, j: np.ndarray
+                         ) -> list[tuple[np.ndarray, np.ndarray]]:
         i1 = self.east(i)
         j1 = np.minimum(j + 1, self.ny - 1)
         return [(self.lat[j], self.lon[i]), (self.lat[j], self.lon[i1]),
                 (self.lat[j1], self.lon[i]), (self.lat[j1], self.lon[i1])]
 
-    def corner_positions_scalar(self, i, j):
+    def corner_positions_scalar(self, i: int, j: int) -> list[tuple[float, float]]:
         i1 = (i + 1) % self.nx if self.nx > 1 else i
         j1 = min(j + 1, self.ny - 1)
         la, lo = self._lat_list, self._lon_list
@@ -169,7 +172,8 @@ class RegularGrid:
         j, fy = self._axis_scalar(self._lat_list, lat, "latitude", lat)
         return i, j, fx, fy
 
-    def _axis_scalar(self, ax: list, x: float, name: str, given: float):
+    def _axis_scalar(self, ax: list[float], x: float, name: str, given: float
+                     ) -> tuple[int, float]:
         n = len(ax)
         if n == 1:
             if abs(x - ax[0]) > EDGE_TOL_DEG:

@@ -55,7 +55,7 @@ class Snapshot:
     @property
     def shape(self) -> tuple[int, int, int]:
         """(depth, lat, lon) sizes."""
-        return self.u.shape  # type: ignore[return-value]
+        return self.u.shape
 
     @property
     def nbytes(self) -> int:

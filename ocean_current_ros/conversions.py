@@ -12,6 +12,8 @@ import math
 import numpy as np
 from geometry_msgs.msg import TwistStamped
 
+from ocean_current_core.errors import InvalidQueryError
+
 FRAME_CONVENTIONS = ("enu", "ned")
 
 
@@ -51,12 +53,12 @@ def fail(response, message: str):
 
 
 def batch_arrays(request) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The batch request's arrays; unequal lengths raise ValueError naming them."""
+    """The batch request's arrays; unequal lengths raise InvalidQueryError naming them."""
     lat = np.asarray(request.latitude, dtype=np.float64)
     lon = np.asarray(request.longitude, dtype=np.float64)
     depth = np.asarray(request.depth, dtype=np.float64)
     if not (lat.size == lon.size == depth.size):
-        raise ValueError(f"latitude, longitude and depth must have equal lengths "
+        raise InvalidQueryError(f"latitude, longitude and depth must have equal lengths "
                          f"(got {lat.size}, {lon.size}, {depth.size})")
     return lat, lon, depth
 

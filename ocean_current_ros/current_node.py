@@ -4,166 +4,147 @@ query services, the interpolation method (and the rest) as run-time parameters.
 A thin adapter: every number comes from ``ocean_current_core``. Run it with
 ``ros2 run ocean_current current_node --ros-args --params-file config/ocean_current.yaml``
 (or the ``current_node`` console script of a venv).
+
+Threads: two single-threaded executors, each in a thread of its own. The node ``ocean_current``
+holds the parameters (and their services), the query services and the status timer; the poses
+in and the currents out are on a small node of its own, ``ocean_current_stream``, in the same
+process and namespace (a global remap such as ``-r pose:=/vehicle/pose`` applies to both). So a
+parameter change, which builds the new serving state (the method's precompute: 0.1-0.5 s) and
+returns only when it is built and validated, never stops the poses being answered with the old
+state meanwhile; the swap is one reference assignment. Poses are answered one at a time, in
+order. (rclpy's MultiThreadedExecutor with callback groups would do the same in one node, but
+it dispatched only about 180 callbacks a second here: a 1 kHz stream lost four poses in five.)
+The pose queue keeps the last 1000 (KEEP_LAST, not KEEP_ALL: bounded memory if a subscriber
+stalls; 1000 is 1 s at 1 kHz, twice the longest build measured).
 """
 
 from __future__ import annotations
 
 import json
+import signal
 import sys
-from dataclasses import dataclass, replace
 
 import rclpy
 from geometry_msgs.msg import PoseStamped, TwistStamped
-from rcl_interfaces.msg import (FloatingPointRange, ParameterDescriptor, ParameterType,
-                                SetParametersResult)
-from rclpy.executors import ExternalShutdownException
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType, SetParametersResult)
+import threading
+
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
-from ocean_current_core.apps.default_data import ensure_default_database
-from ocean_current_core.errors import OceanCurrentError
-from ocean_current_core.field import TIME_INTERPOLATIONS, TimeVaryingCurrent
-from ocean_current_core.geodesy import GEODESY_MODELS, offset_to_geographic
+from ocean_current_core.errors import (GeodesyError, InvalidQueryError, OceanCurrentError,
+                                       OutOfDomainError, TimeSelectionError)
+from ocean_current_core.geodesy import offset_to_geographic
 from ocean_current_core.interpolation import METHODS
-from ocean_current_core.store import CurrentDatabase
-from ocean_current_core.times import epoch_seconds
-from ocean_current_core.field import current_field
 from ocean_current_msgs.srv import QueryCurrent, QueryCurrentBatch
 
-from .conversions import (FRAME_CONVENTIONS, batch_arrays, check_point, current_to_twist, fail,
-                          fill_batch_response, fill_point_response, pose_to_offset)
+from .conversions import (batch_arrays, check_point, current_to_twist, fail, fill_batch_response,
+                          fill_point_response, pose_to_offset)
+from .serving import RUNTIME, Serving, Settings
 
 NODE_NAME = "ocean_current"
-RUNTIME = ("database", "time", "method", "time_interpolation", "follow_stamp",
-           "origin_latitude", "origin_longitude", "geodesy", "frame_convention", "frame_id")
-
-
-@dataclass(frozen=True)
-class Settings:
-    """The node's run-time parameters, validated together."""
-
-    database: str
-    time: str
-    method: str
-    time_interpolation: str
-    follow_stamp: bool
-    origin_latitude: float
-    origin_longitude: float
-    geodesy: str
-    frame_convention: str
-    frame_id: str
-
-
-class Serving:
-    """What the callbacks use: a database, the field at the chosen time, and the settings.
-    Built whole from validated settings, then swapped in at once."""
-
-    def __init__(self, settings: Settings, previous: Serving | None = None) -> None:
-        s = settings
-        for name, value, allowed in (("method", s.method, METHODS),
-                                     ("time_interpolation", s.time_interpolation,
-                                      TIME_INTERPOLATIONS),
-                                     ("geodesy", s.geodesy, GEODESY_MODELS),
-                                     ("frame_convention", s.frame_convention, FRAME_CONVENTIONS)):
-            if value not in allowed:
-                raise ValueError(f"{name} {value!r} is not one of {', '.join(allowed)}")
-        if not s.frame_id:
-            raise ValueError("frame_id must not be empty")
-        if s.follow_stamp and s.time_interpolation != "linear":
-            raise ValueError("follow_stamp needs time_interpolation 'linear' (the field's time "
-                             "then advances with the poses' stamps)")
-        path = s.database or ensure_default_database()
-        if previous is not None and previous.db.path == path:
-            self.db = previous.db
-        else:
-            self.db = CurrentDatabase(path)
-        self.settings = replace(s, database=path)
-        self.field = current_field(self.db, s.time or None, time_interpolation=s.time_interpolation)
-        self.field.prepare(s.method)
-        # follow_stamp: a pose's current is taken at `time` + (its stamp - the first stamp).
-        self.varying = TimeVaryingCurrent(self.db, "linear") if s.follow_stamp else None
-        self.start_epoch = epoch_seconds(self.field.time)
-        self.first_stamp: float | None = None
-        offset_to_geographic(s.origin_latitude, s.origin_longitude, 0.0, 0.0, s.geodesy)
-        self._fields: dict[str, object] = {}
-
-    def field_for(self, time: str):
-        """The field of a service request's ``time`` ('' is the node's)."""
-        if not time:
-            return self.field
-        found = self._fields.get(time)
-        if found is None:
-            found = current_field(self.db, time,
-                                  time_interpolation=self.settings.time_interpolation)
-            if len(self._fields) >= 16:
-                self._fields.pop(next(iter(self._fields)))
-            self._fields[time] = found
-        return found
+STREAM_NODE_NAME = "ocean_current_stream"
+POSE_QUEUE = 1000
+# A pose for which no current is known: outside the data (in space or time), or not a point.
+OUTSIDE = (OutOfDomainError, InvalidQueryError, GeodesyError, TimeSelectionError)
 
 
 def _descriptor(text: str, *, read_only: bool = False, low=None, high=None,
                 kind=ParameterType.PARAMETER_STRING) -> ParameterDescriptor:
     d = ParameterDescriptor(description=text, read_only=read_only, type=kind)
-    if low is not None:
+    if low is not None and kind == ParameterType.PARAMETER_INTEGER:
+        d.integer_range = [IntegerRange(from_value=low, to_value=high, step=1)]
+    elif low is not None:
         d.floating_point_range = [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
     return d
 
 
+def pose_qos() -> QoSProfile:
+    """The pose subscription's QoS (see the module docstring)."""
+    return QoSProfile(depth=POSE_QUEUE, history=HistoryPolicy.KEEP_LAST,
+                      reliability=ReliabilityPolicy.RELIABLE)
+
+
+class PoseStream(Node):
+    """The poses in and the currents out, answered with the owner's serving state."""
+
+    def __init__(self, owner: OceanCurrentNode, pose_topic: str, current_topic: str,
+                 **kwargs) -> None:
+        super().__init__(STREAM_NODE_NAME, start_parameter_services=False, **kwargs)
+        self.owner = owner
+        self.pub = self.create_publisher(TwistStamped, current_topic, pose_qos())
+        self.create_subscription(PoseStamped, pose_topic, owner._on_pose, pose_qos())
+
+
 class OceanCurrentNode(Node):
-    """Subscribes ``PoseStamped`` offsets, publishes ``TwistStamped`` currents, serves queries."""
+    """Subscribes ``PoseStamped`` offsets, publishes ``TwistStamped`` currents, serves queries.
+    Keyword arguments go to ``rclpy.node.Node`` (``context=`` for a private context); the
+    pose stream is ``self.stream``, a node of its own (see the module docstring): spin both,
+    e.g. with :func:`spin` or :class:`Runner`."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        dbl = ParameterType.PARAMETER_DOUBLE
-        self.declare_parameter("database", "", _descriptor(
-            "SQLite current database; empty: the embedded default (synthetic CORA grid)"))
-        self.declare_parameter("time", "", _descriptor(
-            "snapshot time (ISO 8601, YYYY-MM-DD or YYYY-MM); empty: the first snapshot; with "
-            "time_interpolation linear any instant between the first and last"))
-        self.declare_parameter("method", "spline", _descriptor(
-            "interpolation method: " + "|".join(METHODS)))
-        self.declare_parameter("time_interpolation", "none", _descriptor(
-            "none: one snapshot; linear: blend the two snapshots around `time`"))
-        self.declare_parameter("follow_stamp", False, _descriptor(
-            "with time_interpolation linear: take each pose's current at `time` plus the time "
-            "since the first pose's stamp, so a long run moves through the months",
-            kind=ParameterType.PARAMETER_BOOL))
-        self.declare_parameter("origin_latitude", 30.0, _descriptor(
-            "deployment point latitude, degrees north", low=-89.999, high=89.999, kind=dbl))
-        self.declare_parameter("origin_longitude", 130.0, _descriptor(
-            "deployment point longitude, degrees east", low=-180.0, high=360.0, kind=dbl))
-        self.declare_parameter("geodesy", "spherical", _descriptor(
-            "offset -> lat/lon: spherical (the paper's Eq. 3) or wgs84 (tangent plane)"))
-        self.declare_parameter("frame_convention", "enu", _descriptor(
-            "enu (x east, y north, z up) or ned (x north, y east, z down), for poses and currents"))
-        self.declare_parameter("frame_id", "world", _descriptor(
-            "header.frame_id of the published currents"))
-        self.declare_parameter("pose_topic", "pose", _descriptor(
-            "geometry_msgs/PoseStamped input (offset from the deployment point, m)",
-            read_only=True))
-        self.declare_parameter("current_topic", "current_velocity", _descriptor(
-            "geometry_msgs/TwistStamped output (UUV Simulator / DAVE: remap to "
-            "/hydrodynamics/current_velocity)", read_only=True))
+        self._declare()
         self._serving = Serving(self._settings_from({}))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.poses_received = 0
         self.currents_published = 0
         self.poses_outside = 0
+        self.errors = 0
         self.last_outside_reason = ""
+        self.last_error = ""
         pose_topic = self.get_parameter("pose_topic").value
         current_topic = self.get_parameter("current_topic").value
-        # Depth 100: a 1 kHz pose stream survives a scheduling hiccup without losing samples.
-        self._pub = self.create_publisher(TwistStamped, current_topic, 100)
         self._status = self.create_publisher(String, "~/status", 10)
-        self.create_subscription(PoseStamped, pose_topic, self._on_pose, 100)
         self.create_service(QueryCurrent, "query_current", self._on_query)
         self.create_service(QueryCurrentBatch, "query_current_batch", self._on_query_batch)
         self.create_timer(1.0, self._publish_status)
+        extra = {k: v for k, v in kwargs.items() if k in ("context", "namespace")}
+        self.stream = PoseStream(self, pose_topic, current_topic, **extra)
+        self._pub = self.stream.pub
         s = self._serving.settings
+        self._say_steady(self._serving)
         self.get_logger().info(
             f"serving {s.database} at {self._serving.field.time} with {s.method}; poses on "
             f"{self.resolve_topic_name(pose_topic)}, currents on "
             f"{self.resolve_topic_name(current_topic)}")
+
+    def _declare(self) -> None:
+        dbl, integer = ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_INTEGER
+        for name, default, text, extra in (
+            ("database", "", "SQLite current database; empty: the embedded default (synthetic "
+             "CORA grid)", {}),
+            ("time", "", "snapshot time (ISO 8601, YYYY-MM-DD or YYYY-MM); empty: the first "
+             "snapshot; with time_interpolation linear any instant between the first and last",
+             {}),
+            ("method", "spline", "interpolation method: " + "|".join(METHODS), {}),
+            ("time_interpolation", "none", "none: one snapshot; linear: blend the two "
+             "snapshots around `time`", {}),
+            ("follow_stamp", False, "with time_interpolation linear: take each pose's current at "
+             "`time` plus the time since the first pose's stamp, so a long run moves through "
+             "the months", {"kind": ParameterType.PARAMETER_BOOL}),
+            ("origin_latitude", 30.0, "deployment point latitude, degrees north",
+             {"low": -89.999, "high": 89.999, "kind": dbl}),
+            ("origin_longitude", 130.0, "deployment point longitude, degrees east",
+             {"low": -180.0, "high": 360.0, "kind": dbl}),
+            ("geodesy", "spherical", "offset -> lat/lon: spherical (the paper's Eq. 3) or wgs84 "
+             "(tangent plane)", {}),
+            ("frame_convention", "enu", "enu (x east, y north, z up) or ned (x north, y east, "
+             "z down), for poses and currents", {}),
+            ("frame_id", "world", "header.frame_id of the published currents", {}),
+            ("cache_mb", 512, "memory budget (MB) for decoded snapshots and the methods' "
+             "tables together, least recently used evicted", {"low": 16, "high": 1 << 20,
+                                                               "kind": integer}),
+            ("pose_topic", "pose", "geometry_msgs/PoseStamped input (offset from the "
+             "deployment point, m)", {"read_only": True}),
+            ("current_topic", "current_velocity", "geometry_msgs/TwistStamped output (UUV "
+             "Simulator / DAVE: remap to /hydrodynamics/current_velocity)", {"read_only": True}),
+        ):
+            self.declare_parameter(name, default, _descriptor(text, **extra))
 
     # -- parameters ---------------------------------------------------------------------------
     def _settings_from(self, changes: dict) -> Settings:
@@ -175,19 +156,33 @@ class OceanCurrentNode(Node):
         changes = {p.name: p.value for p in params if p.name in RUNTIME}
         if not changes:
             return SetParametersResult(successful=True)
+        old = self._serving
         try:
-            serving = Serving(self._settings_from(changes), self._serving)
-        except (OceanCurrentError, ValueError, TypeError) as exc:
+            serving = Serving(self._settings_from(changes), old)
+        except (OceanCurrentError, TypeError) as exc:
             self.get_logger().warning(f"parameter change {changes} rejected: {exc}")
             return SetParametersResult(successful=False, reason=str(exc))
         self._serving = serving  # one reference swap: the next message uses it whole
+        old.retire(serving)
+        self._say_steady(serving)
         self.get_logger().info(f"parameters changed: {changes}")
         return SetParametersResult(successful=True)
+
+    def _say_steady(self, serving: Serving) -> None:
+        if serving.varying is not None and serving.varying.steady:
+            self.get_logger().info(f"{serving.db.path} has one snapshot: follow_stamp holds it "
+                                   "as a steady field at every stamp")
 
     # -- topics -------------------------------------------------------------------------------
     def _on_pose(self, msg: PoseStamped) -> None:
         self.poses_received += 1
-        serving = self._serving
+        serving = self._serving.acquire()
+        try:
+            self._answer_pose(serving, msg)
+        finally:
+            serving.release()
+
+    def _answer_pose(self, serving: Serving, msg: PoseStamped) -> None:
         s = serving.settings
         east, north, depth = pose_to_offset(msg.pose.position, s.frame_convention)
         try:
@@ -201,12 +196,17 @@ class OceanCurrentNode(Node):
                     serving.first_stamp = stamp
                 u, v = serving.varying.velocity(
                     lat, lon, depth, serving.start_epoch + stamp - serving.first_stamp, s.method)
-        except OceanCurrentError as exc:
+        except OUTSIDE as exc:
             self.poses_outside += 1
             self.last_outside_reason = str(exc)
             self.get_logger().warning(f"no current for the pose at east {east:.1f} m, north "
                                       f"{north:.1f} m, depth {depth:.1f} m: {exc}",
                                       throttle_duration_sec=5.0)
+            return
+        except OceanCurrentError as exc:  # the data cannot be read: never an invented value
+            self.errors += 1
+            self.last_error = str(exc)
+            self.get_logger().error(f"no current for a pose: {exc}", throttle_duration_sec=5.0)
             return
         self._pub.publish(current_to_twist(u, v, s.frame_convention, msg.header.stamp,
                                            s.frame_id))
@@ -216,48 +216,116 @@ class OceanCurrentNode(Node):
         self._status.publish(String(data=json.dumps(self.status())))
 
     def status(self) -> dict:
+        """Counts, the serving time and method, and the memory budget's figures."""
+        serving = self._serving
         return {"poses_received": self.poses_received,
                 "currents_published": self.currents_published,
-                "poses_outside": self.poses_outside,
-                "last_outside_reason": self.last_outside_reason,
-                "time": self._serving.field.time, "method": self._serving.settings.method}
+                "poses_outside": self.poses_outside, "errors": self.errors,
+                "last_outside_reason": self.last_outside_reason, "last_error": self.last_error,
+                "time": serving.field.time, "method": serving.settings.method,
+                "cache": serving.budget.stats()}
 
     # -- services -----------------------------------------------------------------------------
     def _on_query(self, request, response):
         bad = check_point(request.latitude, request.longitude, request.depth)
         if bad:
             return fail(response, bad)
-        serving = self._serving
-        method = request.method or serving.settings.method
+        serving = self._serving.acquire()
         try:
+            method = request.method or serving.settings.method
             field = serving.field_for(request.time)
             u, v = field.velocity(request.latitude, request.longitude, request.depth, method)
         except OceanCurrentError as exc:
             return fail(response, str(exc))
+        finally:
+            serving.release()
         return fill_point_response(response, u, v)
 
     def _on_query_batch(self, request, response):
-        serving = self._serving
-        method = request.method or serving.settings.method
+        serving = self._serving.acquire()
         try:
+            method = request.method or serving.settings.method
             lat, lon, depth = batch_arrays(request)
             field = serving.field_for(request.time)
             u, v = field.velocity(lat, lon, depth, method)
-        except (OceanCurrentError, ValueError) as exc:
+        except OceanCurrentError as exc:
             return fail(response, str(exc))
+        finally:
+            serving.release()
         return fill_batch_response(response, u, v)
+
+    def destroy_node(self) -> None:
+        """Destroy the stream node too, and close the database."""
+        self.stream.destroy_node()
+        self._serving.retire(None)
+        super().destroy_node()
+
+
+class Runner:
+    """The node's two executors, each spinning in a thread of its own; ``close`` stops and
+    joins both (bounded). Waiting is on an event, never on ``Thread.join``: a join that Ctrl-C
+    interrupts can leave CPython believing a live thread has ended, and destroying the nodes
+    under a spinning executor aborts the process at exit."""
+
+    def __init__(self, node: OceanCurrentNode) -> None:
+        self.executors = []
+        self.threads = []
+        self.stopped = threading.Event()
+        for n in (node, node.stream):
+            ex = SingleThreadedExecutor(context=n.context)
+            ex.add_node(n)
+            th = threading.Thread(target=self._spin, args=(ex,), name=f"spin {n.get_name()}")
+            th.start()
+            self.executors.append(ex)
+            self.threads.append(th)
+
+    def _spin(self, executor: SingleThreadedExecutor) -> None:
+        try:
+            executor.spin()
+        except ExternalShutdownException:
+            pass
+        finally:
+            self.stopped.set()
+
+    def wait(self) -> None:
+        """Until either executor stops (shutdown, or a callback raised); Ctrl-C interrupts."""
+        while not self.stopped.wait(0.5):
+            pass
+
+    def close(self, timeout: float = 10.0) -> None:
+        for ex in self.executors:
+            ex.shutdown(timeout_sec=timeout)
+        for th in self.threads:
+            th.join(timeout=timeout)
+
+
+def spin(node: OceanCurrentNode) -> None:
+    """Spin the node and its stream until shutdown (Ctrl-C lands in the main thread)."""
+    runner = Runner(node)
+    try:
+        runner.wait()
+    finally:
+        runner.close()
+
+
+def _terminate(signum, frame):
+    raise KeyboardInterrupt
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
+    # Shut down in order: SIGINT/SIGTERM interrupt the main thread, which stops and joins both
+    # executors, destroys the nodes, and only then shuts the context down (rclpy's own signal
+    # handler would shut the context down under the spinning executors).
+    signal.signal(signal.SIGTERM, _terminate)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     code = 0
     try:
         node = OceanCurrentNode()
-        rclpy.spin(node)
+        spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (OceanCurrentError, ValueError) as exc:
+    except OceanCurrentError as exc:
         print(f"current_node: error: {exc}", file=sys.stderr)
         code = 2
     finally:

@@ -12,26 +12,42 @@ Usage: current_recorder --output BAG [--current-topic T] [--pose-topic T] [--dur
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import struct
 import sys
-import time
 
 import rclpy
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rclpy.task import Future
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
+from std_msgs.msg import String
+
+from ocean_current_core.errors import ConfigError, OceanCurrentError
 
 
 class CurrentRecorder(Node):
     """Writes every message of the two topics with its receive time."""
 
-    def __init__(self, output: str, current_topic: str, pose_topic: str, **kwargs) -> None:
+    def __init__(self, output: str, current_topic: str, pose_topic: str,
+                 duration: float = 0.0, max_messages: int = 0, **kwargs) -> None:
         super().__init__("current_recorder", **kwargs)
         if os.path.exists(output):
-            raise FileExistsError(f"{output} exists already; the recorder never overwrites")
+            raise ConfigError(f"{output} exists already; the recorder never overwrites")
         self.counts = {current_topic: 0, pose_topic: 0}
+        self.last_stamp: dict[str, float | None] = {current_topic: None, pose_topic: None}
+        self.max_messages = max_messages
+        # ~/status (JSON, 2 Hz): what has been recorded, for whoever waits on it.
+        self._status = self.create_publisher(String, "~/status", 10)
+        self.create_timer(0.5, self._publish_status)
+        # Done after ``duration`` seconds (a timer) or ``max_messages`` messages.
+        self.done = Future()
+        if duration > 0:
+            self._stop_timer = self.create_timer(duration, self._stop)
         store = get_typestore(Stores.ROS2_JAZZY)
         self._writer = Writer(output, version=9, storage_plugin=StoragePlugin.MCAP)
         self._writer.open()
@@ -44,7 +60,12 @@ class CurrentRecorder(Node):
                 typestore=store),
         }
         for topic, msg_type in ((current_topic, TwistStamped), (pose_topic, PoseStamped)):
-            self.create_subscription(msg_type, topic, self._writer_for(topic), 100, raw=True)
+            self.create_subscription(msg_type, topic, self._writer_for(topic),
+                                     QoSProfile(depth=1000), raw=True)
+
+    def _stop(self) -> None:
+        if not self.done.done():
+            self.done.set_result(True)
 
     def _writer_for(self, topic: str):
         connection = self._connections[topic]
@@ -52,7 +73,16 @@ class CurrentRecorder(Node):
         def write(data: bytes) -> None:
             self._writer.write(connection, self.get_clock().now().nanoseconds, data)
             self.counts[topic] += 1
+            # header.stamp: the first field after the 4-byte CDR encapsulation header.
+            sec, nanosec = struct.unpack_from("<iI", data, 4)
+            self.last_stamp[topic] = sec + 1e-9 * nanosec
+            if self.max_messages and self.total >= self.max_messages:
+                self._stop()
         return write
+
+    def _publish_status(self) -> None:
+        self._status.publish(String(data=json.dumps({"counts": self.counts,
+                                                     "last_stamp": self.last_stamp})))
 
     @property
     def total(self) -> int:
@@ -66,25 +96,23 @@ def main(args=None) -> int:
     argv = rclpy.utilities.remove_ros_args(args if args is not None else sys.argv)[1:]
     p = argparse.ArgumentParser(prog="current_recorder", description=__doc__.split("\n\n")[1])
     p.add_argument("--output", "-o", required=True, help="bag directory to create")
-    p.add_argument("--current-topic", default="current_velocity")
-    p.add_argument("--pose-topic", default="pose")
-    p.add_argument("--duration", type=float, default=0.0, help="stop after S seconds (0: never)")
-    p.add_argument("--max-messages", type=int, default=0, help="stop after N messages")
+    p.add_argument("--current-topic", default="current_velocity",
+                   help="TwistStamped topic (default: current_velocity)")
+    p.add_argument("--pose-topic", default="pose", help="PoseStamped topic (default: pose)")
+    p.add_argument("--duration", type=float, default=0.0,
+                   help="stop after S seconds (default 0: at Ctrl-C)")
+    p.add_argument("--max-messages", type=int, default=0,
+                   help="stop after N messages (default 0: no limit)")
     a = p.parse_args(argv)
     rclpy.init(args=args)
     node = None
     try:
-        node = CurrentRecorder(a.output, a.current_topic, a.pose_topic)
-        end = time.monotonic() + a.duration if a.duration > 0 else None
-        while rclpy.ok():
-            rclpy.spin_once(node, timeout_sec=0.1)
-            if end is not None and time.monotonic() >= end:
-                break
-            if a.max_messages and node.total >= a.max_messages:
-                break
+        node = CurrentRecorder(a.output, a.current_topic, a.pose_topic, a.duration,
+                               a.max_messages)
+        rclpy.spin_until_future_complete(node, node.done)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except FileExistsError as exc:
+    except OceanCurrentError as exc:
         print(f"current_recorder: error: {exc}", file=sys.stderr)
         return 2
     finally:

@@ -28,6 +28,7 @@ def ros_env(domain: int) -> dict:
     env = dict(os.environ)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # never beyond this machine
     env["ROS_DOMAIN_ID"] = str(domain)
+    env["PYTHONFAULTHANDLER"] = "1"  # a crash of a node process shows every thread's stack
     return env
 
 
@@ -59,11 +60,14 @@ class Process:
 class Client:
     """A test-side node in a private context, its executor spinning in a thread."""
 
-    def __init__(self, domain: int, name: str = "test_client") -> None:
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=domain)
+    def __init__(self, domain: int, name: str = "test_client", context: Context | None = None,
+                 executor=None) -> None:
+        self.own_context = context is None
+        self.context = context or Context()
+        if self.own_context:
+            rclpy.init(context=self.context, domain_id=domain)
         self.node = rclpy.create_node(name, context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor = executor or SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self.executor.spin, daemon=True)
         self.thread.start()
@@ -76,7 +80,7 @@ class Client:
         assert done.wait(timeout), f"{client.srv_name}: no answer in {timeout} s"
         return future.result()
 
-    def collect(self, msg_type, topic: str):
+    def collect(self, msg_type, topic: str, depth: int = 100):
         """Subscribe and collect messages into a list; returns (list, event set on each)."""
         got: list = []
         event = threading.Event()
@@ -84,7 +88,7 @@ class Client:
         def on_msg(msg):
             got.append(msg)
             event.set()
-        self.node.create_subscription(msg_type, topic, on_msg, 100)
+        self.node.create_subscription(msg_type, topic, on_msg, depth)
         return got, event
 
     def wait_for(self, predicate, timeout: float = TIMEOUT, step: float = 0.02) -> bool:
@@ -100,4 +104,19 @@ class Client:
         self.thread.join(timeout=10.0)
         assert not self.thread.is_alive(), "the executor thread did not stop"
         self.node.destroy_node()
-        rclpy.shutdown(context=self.context)
+        if self.own_context:
+            rclpy.shutdown(context=self.context)
+
+
+def parameter(name: str, value):
+    """An rcl_interfaces Parameter of a Python value."""
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    if isinstance(value, bool):
+        pv = ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=value)
+    elif isinstance(value, int):
+        pv = ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=value)
+    elif isinstance(value, float):
+        pv = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value)
+    else:
+        pv = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value)
+    return Parameter(name=name, value=pv)

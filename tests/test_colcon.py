@@ -8,6 +8,7 @@ import shutil
 import subprocess
 import sys
 
+import pytest
 from ros_helpers import Client, Process, new_domain
 
 from ocean_current_msgs.srv import QueryCurrent
@@ -79,7 +80,10 @@ def test_colcon_workspace_build_and_run(tmp_path, default_db_path):
         q = client.node.create_client(QueryCurrent, "/query_current")
         assert q.wait_for_service(timeout_sec=30), "the colcon-installed node did not come up"
         r = client.call(q, QueryCurrent.Request(latitude=29.0, longitude=118.0, depth=50.0))
-        assert r.success and r.velocity.y > 0.3
+        from ocean_current_core import CurrentDatabase, current_field
+        with CurrentDatabase(default_db_path) as db:
+            u, v = current_field(db, "2020-01").velocity(29.0, 118.0, 50.0, "spline")
+        assert r.success and (r.velocity.x, r.velocity.y) == pytest.approx((u, v), abs=1e-12)
     finally:
         client.close()
         assert node.close() == 0, node.output

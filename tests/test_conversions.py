@@ -10,6 +10,7 @@ import pytest
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point
 
+from ocean_current_core.errors import InvalidQueryError
 from ocean_current_msgs.srv import QueryCurrent, QueryCurrentBatch
 from ocean_current_ros.conversions import (batch_arrays, check_point, current_to_twist,
                                            fill_batch_response, pose_to_offset)
@@ -32,7 +33,7 @@ def test_twists():
 
 def test_batch_helpers():
     req = QueryCurrentBatch.Request(latitude=[1.0, 2.0], longitude=[3.0], depth=[4.0, 5.0])
-    with pytest.raises(ValueError, match=r"equal lengths \(got 2, 1, 2\)"):
+    with pytest.raises(InvalidQueryError, match=r"equal lengths \(got 2, 1, 2\)"):
         batch_arrays(req)
     resp = fill_batch_response(QueryCurrentBatch.Response(), np.array([0.1, np.nan]),
                                np.array([0.2, np.nan]))

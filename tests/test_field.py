@@ -157,6 +157,20 @@ def test_validate_real_files(tmp_path, real, name, opts):
         assert e["vertical"]["n_points"] > 0
     if name.startswith("cmems_glo12_profile"):
         assert "skipped" in r["methods"]["spline"]["horizontal"]
-        # The shared README's measured example: every other level dropped, RMSE ~0.06 m/s.
-        rm = r["methods"]["trilinear"]["vertical"]
-        assert 0.01 < rm["rmse_u"] < 0.2
+        # Every other level dropped, the rest interpolated linearly: the same numbers from
+        # netCDF4 and numpy alone (first snapshot; valid levels only; nothing below the
+        # deepest kept valid level).
+        import netCDF4
+        with netCDF4.Dataset(real(name)) as ds:
+            col = {c: np.ma.filled(ds[c][0, :, 0, 0].astype(float), np.nan) for c in ("uo", "vo")}
+            z = np.asarray(ds["depth"][:], dtype=float)
+        ok = np.isfinite(col["uo"])
+        kept = np.zeros(z.size, bool)
+        kept[::2] = True
+        kz = z[kept & ok]
+        drop = ~kept & ok & (z <= kz.max())
+        for comp, key in (("uo", "rmse_u"), ("vo", "rmse_v")):
+            pred = np.interp(z[drop], kz, col[comp][kept & ok])
+            rmse = np.sqrt(np.mean((pred - col[comp][drop]) ** 2))
+            assert r["methods"]["trilinear"]["vertical"][key] == pytest.approx(rmse, rel=1e-9)
+        assert r["methods"]["trilinear"]["vertical"]["n_points"] == int(drop.sum())

@@ -113,7 +113,13 @@ def test_parameters_from_yaml(tmp_path):
     f.write_text("mass_kg: 54.23\ndive_depth_m: 80\ndrift_s: 100\n")
     p = load_parameters(str(f))
     assert p.mass_kg == 54.23 and p.dive_depth_m == 80 and p.drift_s == 100
-    assert p.effective_mass() == 54.23 or not p.check() == []
+    lo, hi = p.mass_window()
+    assert lo < 54.23 < hi  # inside the working window: taken as it is, nothing to report
+    assert p.effective_mass() == 54.23 and p.check() == []
+    f.write_text("mass_kg: 60.0\n")  # too heavy to rise: re-ballasted to the window's middle
+    heavy = load_parameters(str(f))
+    assert heavy.effective_mass() == pytest.approx(0.5 * sum(heavy.mass_window()), rel=1e-15)
+    assert "outside the window" in heavy.check()[0]
     f.write_text("mass: 3\n")
     with pytest.raises(ConfigError, match="unknown float parameter"):
         load_parameters(str(f))
@@ -121,3 +127,41 @@ def test_parameters_from_yaml(tmp_path):
     with pytest.raises(ConfigError, match="area_m2 must be positive"):
         load_parameters(str(f))
     assert Phase("drift") is Phase.DRIFT
+
+
+class SolidBodyRotation:
+    """An analytic current: solid-body rotation at ``omega`` (rad/s) about a centre given in
+    metres east/north of the origin, in the origin's local plane (positions converted with the
+    project's exact spherical inverse). Any point's trajectory is a circle, known exactly."""
+
+    def __init__(self, origin, omega, centre):
+        self.origin, self.omega, self.centre = origin, omega, centre
+
+    def velocity(self, lat, lon, depth, epoch, method):
+        from ocean_current_core.geodesy import geographic_to_offset
+        e, n = geographic_to_offset(*self.origin, lat, lon, "spherical")
+        ce, cn = self.centre
+        return -self.omega * (n - cn), self.omega * (e - ce)
+
+    def exact(self, t):
+        ce, cn = self.centre
+        r, a = math.hypot(-ce, -cn), math.atan2(-cn, -ce)  # the float starts at the origin
+        return ce + r * math.cos(a + self.omega * t), cn + r * math.sin(a + self.omega * t)
+
+
+def test_the_drift_is_fourth_order_in_the_step_in_a_smooth_analytic_current():
+    origin = (20.0, 130.0)
+    flow = SolidBodyRotation(origin, omega=2 * math.pi / (3 * 3600.0), centre=(1500.0, -800.0))
+    params = replace(FloatParameters(), drift_s=3600.0, surface_s=600.0)
+    errors = {}
+    for dt in (240.0, 120.0, 60.0):
+        t = simulate(flow, params, origin, 0.0, 1, "spline", dt=dt, record_every=1e9)
+        assert not t.stopped
+        end = t.rows[-1]
+        e, n = flow.exact(end[0])
+        errors[dt] = math.hypot(end[3] - e, end[4] - n)
+    # Halving the step divides the error by about 2**4 = 16 (Euler would give 2, midpoint 4).
+    for big, small in ((240.0, 120.0), (120.0, 60.0)):
+        ratio = errors[big] / errors[small]
+        assert 11.0 < ratio < 22.0, errors
+    assert errors[60.0] < 1e-2  # metres, after a cycle of several kilometres

@@ -43,19 +43,25 @@ def test_product_names(tmp_path, uv, coords):
 
 
 def test_axes_from_units_and_explicit_velocity_names(tmp_path):
+    # A GFDL-like file: non-CF names, axes known by their units, velocities in cm/sec.
     attrs = {"lon": {"units": "degrees_east"}, "lat": {"units": "degrees_north"},
              "depth": {"units": "METERS", "positive": "down"},
              "time": {"units": "hour since 1980-01-14 14:00:00"}}
-    p = write_grid(tmp_path / "g.nc", uv_names=("U", "V"),
+    u = np.random.default_rng(3).normal(0, 30.0, (1, 3, 3, 4))  # cm/sec
+    p = write_grid(tmp_path / "g.nc", uv_names=("U", "V"), u=u, v=-2 * u, dtype="f8",
                    names=("PSXU91_108", "PSYU35_55", "PSZT1_10", "TIME1"), coord_attrs=attrs,
                    units="cm/sec")
-    with pytest.raises(InputFileError, match="no eastward velocity component"):
-        # 'U' is a known product name only with explicit mapping in this mix of dims: check
-        # that an unknown name fails first, then map it.
-        open_current_file(str(write_grid(tmp_path / "h.nc", uv_names=("UU", "VV"))))
     f, steps = read(p, u_var="U", v_var="V")
     assert f.times == ["1980-01-14T14:00:00Z"]
     assert f.depth.tolist() == [0.0, 10.0, 50.0]
+    np.testing.assert_allclose(steps[0][0], u[0] * 0.01, rtol=0, atol=1e-15)  # cm/sec -> m/s
+    np.testing.assert_allclose(steps[0][1], -2 * u[0] * 0.01, rtol=0, atol=1e-15)
+    # Names that are neither CF standard names nor product names: refused until mapped.
+    q = write_grid(tmp_path / "h.nc", uv_names=("UU", "VV"))
+    with pytest.raises(InputFileError, match=r"h\.nc: no eastward velocity component"):
+        open_current_file(str(q))
+    f, _ = read(q, u_var="UU", v_var="VV")
+    assert (f.u_name, f.v_name) == ("UU", "VV")
 
 
 def test_unknown_axis_dimension_can_be_named(tmp_path):

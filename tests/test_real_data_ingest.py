@@ -51,7 +51,7 @@ def test_real_file_round_trip(tmp_path, real, name, uname, vname, factor, option
     db = CurrentDatabase(tmp_path / "real.db", create=True)
     [result] = db.ingest([path], **options)
     expected, total = _independent_cells(path, uname, vname, factor)
-    assert result.rows == len(expected) and 0 < len(expected) < total + 1
+    assert result.rows == len(expected) > 0
     got = {}
     for i, t in enumerate(result.times):
         for lon, lat, depth, u, v in db.connection.execute(

@@ -9,7 +9,11 @@ import struct
 import subprocess
 import sys
 
+import pytest
+
 from ocean_current_core import CurrentDatabase
+from ocean_current_core.floatsim import FloatParameters
+from ocean_current_core.geodesy import R_PAPER
 from ocean_current_core.apps.figures import DPI, FIGSIZE
 from ocean_current_core.apps.report import write_report
 
@@ -50,11 +54,19 @@ def test_float_command(tmp_path, default_db_path):
                        cwd=ROOT, timeout=300)
     assert p.returncode == 0, p.stderr
     assert "trilinear - spline    cycle 1" in p.stdout
-    assert "using 54.233 kg" in p.stdout
+    lo, hi = FloatParameters().mass_window()
+    assert f"using {0.5 * (lo + hi):.3f} kg" in p.stdout
     header = (out / "float_spline.csv").read_text().splitlines()[0]
     assert header == "time,t_s,lat,lon,east_m,north_m,depth_m,u_m_s,v_m_s,phase"
     summary = json.loads((out / "float_summary.json").read_text())
-    assert summary["separations"][0]["separation_m"] >= 0
+    # The separation is the great-circle distance of the two floats' surfacing positions,
+    # computed here independently with pyproj's geodesic on the project's sphere.
+    from pyproj import Geod
+    (_, _, la, lo_a), = summary["methods"]["trilinear"]["cycle_ends"]
+    (_, _, lb, lo_b), = summary["methods"]["spline"]["cycle_ends"]
+    expected = Geod(a=R_PAPER, b=R_PAPER).inv(lo_a, la, lo_b, lb)[2]
+    assert summary["separations"][0]["separation_m"] == pytest.approx(expected, abs=1e-6)
+    assert expected > 1e-3  # the two methods' floats really ended apart (5.6 cm here)
     for name in ("float_3d.png", "float_plan.png"):
         assert png_size(out / name) == (1200, 700)
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import threading
 
 import numpy as np
 import pytest
@@ -54,6 +55,7 @@ class Rig:
         self.set_atomic = n.create_client(SetParametersAtomically,
                                           "/ocean_current/set_parameters_atomically")
         self.pose_pub = n.create_publisher(PoseStamped, "/pose", 100)
+        self.status, _ = self.client.collect(String, "/ocean_current/status")
         assert self.query.wait_for_service(timeout_sec=30), "the node did not come up"
 
     def set(self, atomically=False, **values):
@@ -89,17 +91,22 @@ class Rig:
 
     def ready(self, got) -> int:
         """Warm up until a current comes back on ``got`` (the graph shows a subscription
-        before the publisher has matched it), then empty ``got``. Returns the poses sent."""
-        import time
+        before the publisher has matched it), then, once the node's own count says every
+        warm-up answer has arrived, empty ``got``. Returns the poses sent."""
         self.wait_publisher_matched()
-        end = time.monotonic() + 20.0
+        arrived = threading.Event()
         sent = 0
-        while not got and time.monotonic() < end:
+        for _ in range(200):
             self.publish_pose(0.0, 0.0, self.warm_z, sec=0)
             sent += 1
-            time.sleep(0.1)
-        assert got, "no current came back during the warm-up"
-        time.sleep(0.5)  # the last warm-up answers
+            if self.client.wait_for(lambda: bool(got), timeout=0.1):
+                arrived.set()
+                break
+        assert arrived.is_set(), "no current came back during the warm-up"
+        assert self.client.wait_for(
+            lambda: self.status and json.loads(self.status[-1].data)["poses_received"] == sent
+            and json.loads(self.status[-1].data)["currents_published"] == len(got)), \
+            "the warm-up's answers did not all arrive"
         got.clear()
         return sent
 
@@ -291,24 +298,29 @@ def test_recorder_bag_matches_what_was_published(tmp_path, default_db_path):
         n = rig.client.node
         assert rig.client.wait_for(lambda: n.count_subscribers("/current_velocity") >= 2), \
             f"current subscribers: {n.count_subscribers('/current_velocity')}"
-        import time
-        # Warm up for 2 s after the first current comes back: the graph shows the recorder's
-        # subscription before the node's publisher has matched it.
-        first = None
-        for k in range(100):
+        rec, _ = rig.client.collect(String, "/current_recorder/status")
+
+        def recorded() -> dict:
+            """The recorder's last recorded stamp per topic."""
+            return json.loads(rec[-1].data)["last_stamp"] if rec else {}
+        # Warm up until the recorder has recorded a current (the graph shows its
+        # subscription before the node's publisher has matched it).
+        for k in range(150):  # stamps 1..150: below the measured ones (200..219)
             rig.publish_pose(0.0, 0.0, -30.0, sec=1 + k)
-            time.sleep(0.1)
-            if got and first is None:
-                first = time.monotonic()
-            if first is not None and time.monotonic() - first > 2.0:
+            if rig.client.wait_for(lambda: (recorded().get("current_velocity") or 0) >= 1,
+                                   timeout=0.1):
                 break
-        assert got, "no current came back during the warm-up"
+        assert recorded().get("current_velocity"), "the recorder never recorded a current"
+        warm_stamp = recorded()["current_velocity"]
+        assert rig.client.wait_for(lambda: any(m.header.stamp.sec >= warm_stamp for m in got))
         warm = len(got)
         for k in range(20):
             rig.publish_pose(500.0 * k, 100.0 * k, -30.0, sec=200 + k)
-            time.sleep(0.02)
+            rig.client.wait_for(lambda k=k: len(got) == warm + k + 1, timeout=2.0)  # paced
         assert rig.client.wait_for(lambda: len(got) == warm + 20), f"{len(got)} currents"
-        time.sleep(1.0)
+        # Until the recorder says it has the last current and the last pose.
+        assert rig.client.wait_for(lambda: recorded().get("current_velocity") == 219.0
+                                   and recorded().get("pose") == 219.0), rec[-1:]
     finally:
         assert recorder.close() == 0, recorder.output
         rig.close()

@@ -260,12 +260,12 @@ def test_a_killed_ingest_leaves_the_database_as_it_was(tmp_path):
 READER = r"""
 import sqlite3, sys, time, zlib
 import numpy as np
-path, seconds = sys.argv[1], float(sys.argv[2])
+path, want, seconds = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
 c = sqlite3.connect(path, timeout=30, isolation_level=None)
-end = time.monotonic() + seconds
+end = time.monotonic() + seconds  # a bound, not the measure: it stops at `want` values
 reads = 0
 values = set()
-while time.monotonic() < end:
+while len(values) < want and time.monotonic() < end:
     c.execute("BEGIN")
     sid, n, blob = c.execute("SELECT id, valid_cells, u FROM snapshot "
                              "WHERE time = '2000-01-01T00:00:00Z'").fetchone()
@@ -289,11 +289,14 @@ def test_a_reader_never_sees_a_partial_snapshot(tmp_path):
              for i in range(4)]
     with CurrentDatabase(db_path, create=True) as db:
         db.ingest([files[0]])
-    reader = subprocess.Popen([sys.executable, "-c", READER, str(db_path), "8"],
+    reader = subprocess.Popen([sys.executable, "-c", READER, str(db_path), "4", "120"],
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         with CurrentDatabase(db_path) as db:
-            for k in range(12):
+            # Replace until the reader has seen all four versions (at most 200 times).
+            for k in range(200):
+                if reader.poll() is not None:
+                    break
                 db.ingest([files[(k + 1) % 4]], replace=True)
         out, err = reader.communicate(timeout=60)
     finally:
@@ -301,7 +304,7 @@ def test_a_reader_never_sees_a_partial_snapshot(tmp_path):
             reader.kill()
     assert reader.returncode == 0, err
     reads, distinct = map(int, out.split())
-    assert reads > 10 and distinct >= 2  # it read while the replacements went on
+    assert distinct == 4  # it read whole snapshots while every replacement went on
 
 
 def test_cli_months_and_info(tmp_path):

@@ -29,12 +29,25 @@ from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields, replace
+from typing import Protocol
 
 from ..errors import ConfigError, OceanCurrentError
 from ..geodesy import great_circle_distance, offset_to_geographic
 
 G = 9.81  # m s-2
+
+
+class Current(Protocol):
+    """What the float drifts in: any current as a function of position, depth and time (the
+    modelled field is one; an analytic one is another). ``bottom`` (optional) is the deepest
+    depth with data at a position."""
+
+    def velocity(self, lat: float, lon: float, depth: float, epoch: float,
+                 method: str) -> tuple[float, float]:
+        """(u east, v north) in m/s; raises OceanCurrentError where it has none."""
+        ...
 MAX_DT_S = 600.0    # the longest integration step accepted
 BOTTOM_FRACTION = 0.9  # the float dives at most to this fraction of the data's deepest level
 
@@ -124,7 +137,7 @@ def load_parameters(path: str | None) -> FloatParameters:
         values = {k: (str(v) if k == "ballast" else float(v)) for k, v in data.items()}
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"{path}: a float parameter is not a number ({exc})") from None
-    p = replace(p, **values)
+    p = replace(p, **values)  # type: ignore[arg-type]  # checked field by field below
     if p.ballast not in ("auto", "as_given"):
         raise ConfigError(f"{path}: ballast {p.ballast!r} must be 'auto' or 'as_given'")
     for name in ("volume_surface_m3", "volume_100m_m3", "density_surface_kg_m3",
@@ -179,9 +192,10 @@ def neutral_depth(p: FloatParameters, mass: float, oil_out: float) -> float | No
     return pos[0] if pos else None
 
 
-def rk4_vertical(p, mass, z, w, oil_out, drag, dt):
+def rk4_vertical(p: FloatParameters, mass: float, z: float, w: float, oil_out: float,
+                 drag: float, dt: float) -> tuple[float, float]:
     """One RK4 step of (z, w)."""
-    def f(zz, ww):
+    def f(zz: float, ww: float) -> tuple[float, float]:
         return ww, vertical_acceleration(p, mass, zz, ww, oil_out, drag)
     k1 = f(z, w)
     k2 = f(z + 0.5 * dt * k1[0], w + 0.5 * dt * k1[1])
@@ -270,9 +284,10 @@ class FloatDynamics:
         return ended
 
 
-def simulate(current, params: FloatParameters, origin: tuple[float, float], start_epoch: float,
-             cycles: int, method: str, dt: float = 2.0, geodesy: str = "spherical",
-             record_every: float = 60.0, progress=None) -> Trajectory:
+def simulate(current: Current | None, params: FloatParameters, origin: tuple[float, float],
+             start_epoch: float, cycles: int, method: str, dt: float = 2.0,
+             geodesy: str = "spherical", record_every: float = 60.0,
+             progress: Callable[[str], None] | None = None) -> Trajectory:
     """Run ``cycles`` dive cycles from the surface at ``origin``. ``current.velocity(lat, lon,
     depth, epoch, method)`` gives (u, v); ``current=None`` is still water.
 
@@ -288,13 +303,13 @@ def simulate(current, params: FloatParameters, origin: tuple[float, float], star
     next_record = 0.0
     lat0, lon0 = origin
 
-    def uv(east, north, z, t):
+    def uv(east: float, north: float, z: float, t: float) -> tuple[float, float]:
         if current is None:
             return 0.0, 0.0
         lat, lon = offset_to_geographic(lat0, lon0, east, north, geodesy)
         return current.velocity(lat, lon, max(z, 0.0), start_epoch + t, method)
 
-    def here():
+    def here() -> tuple[float, float]:
         return offset_to_geographic(lat0, lon0, s.east, s.north, geodesy)
 
     try:

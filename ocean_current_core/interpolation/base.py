@@ -10,8 +10,10 @@ axis's, shared by both.
 from __future__ import annotations
 
 import math
+from typing import NoReturn
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import GridError, InvalidQueryError, OutOfDomainError
 from ..grid import Grid, RegularGrid, short
@@ -23,7 +25,7 @@ from .methods import check_method
 _CHUNK = 16384  # points per vectorised block (keeps gathers in cache)
 
 
-def refuse_point(lat: float, lon: float, depth: float):
+def refuse_point(lat: float, lon: float, depth: float) -> NoReturn:
     """Why a scalar query is not a point (numbers in short form: 1e+300, not 300 digits)."""
     for name, x in (("latitude", lat), ("longitude", lon), ("depth", depth)):
         if not math.isfinite(x):
@@ -40,7 +42,8 @@ class Interpolator:
 
     method: str
 
-    def __new__(cls, snapshot: Snapshot, method: str, grid: Grid | None = None):
+    def __new__(cls, snapshot: Snapshot, method: str, grid: Grid | None = None
+                ) -> Interpolator:
         if cls is Interpolator:
             from .nearest import NearestInterpolator
             from .table import TableInterpolator
@@ -80,7 +83,8 @@ class Interpolator:
         raise NotImplementedError
 
     # -- arrays -------------------------------------------------------------------------------
-    def velocity(self, lat, lon, depth) -> tuple[np.ndarray, np.ndarray]:
+    def velocity(self, lat: ArrayLike, lon: ArrayLike, depth: ArrayLike
+                 ) -> tuple[np.ndarray, np.ndarray]:
         """u, v (m/s) at arrays of points; NaN in both where a point is invalid."""
         lat = np.asarray(lat, dtype=np.float64)
         lon = np.asarray(lon, dtype=np.float64)
@@ -95,7 +99,8 @@ class Interpolator:
             u[sl], v[sl] = self._block(lat[sl], lon[sl], depth[sl])
         return u.reshape(shape), v.reshape(shape)
 
-    def _block(self, lat, lon, h):
+    def _block(self, lat: np.ndarray, lon: np.ndarray, h: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
         with np.errstate(invalid="ignore"):
             finite = np.isfinite(lat) & np.isfinite(lon) & np.isfinite(h)
             if not finite.all():  # NaN/inf in, NaN out: park them on a safe point first
@@ -109,7 +114,9 @@ class Interpolator:
         base[~ok] = 0
         return self._evaluate(lat, lon, h, i, j, fx, fy, base, dz, ok)
 
-    def _evaluate(self, lat, lon, h, i, j, fx, fy, base, dz, ok):
+    def _evaluate(self, lat: np.ndarray, lon: np.ndarray, h: np.ndarray, i: np.ndarray,
+                  j: np.ndarray, fx: np.ndarray, fy: np.ndarray, base: np.ndarray,
+                  dz: np.ndarray, ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         raise NotImplementedError
 
     # -- one point ----------------------------------------------------------------------------
@@ -126,7 +133,9 @@ class Interpolator:
         base = (k * ny + j) * nx + i
         return self._evaluate_scalar(lat, lon, depth, i, j, fx, fy, base, di, dj, dz)
 
-    def _evaluate_scalar(self, lat, lon, depth, i, j, fx, fy, base, di, dj, dz):
+    def _evaluate_scalar(self, lat: float, lon: float, depth: float, i: int, j: int, fx: float,
+                         fy: float, base: int, di: int, dj: int, dz: float
+                         ) -> tuple[float, float]:
         raise NotImplementedError
 
     def column_bottom(self, lat: float, lon: float) -> float:

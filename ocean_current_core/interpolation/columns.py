@@ -118,7 +118,8 @@ class ColumnCoefficients:
         self.rows = np.ascontiguousarray(out.reshape(nseg * ny * nx, width))
         self.nseg = nseg
 
-    def _fit(self, method, z, yu, yv, a, b) -> np.ndarray:
+    def _fit(self, method: str, z: np.ndarray, yu: np.ndarray, yv: np.ndarray, a: np.ndarray,
+             b: np.ndarray) -> np.ndarray:
         m = yu.shape[1]
         res = np.full((a.size, m, 6 if method == "nearest" else 8), np.nan)
         top, bottom = z[0], z[-1]

@@ -8,7 +8,8 @@ import math
 import numpy as np
 
 from ..errors import OutOfDomainError
-from ..grid import short
+from ..grid import Grid, short
+from ..snapshot import Snapshot
 from .base import Interpolator
 
 
@@ -16,7 +17,8 @@ class NearestInterpolator(Interpolator):
     """Per column and depth segment, the nearest valid levels above/at and below/at it
     (``zA, uA, vA, zB, uB, vB``); a query picks the level, then the nearest valid column."""
 
-    def __init__(self, snapshot, method: str = "nearest", grid=None) -> None:
+    def __init__(self, snapshot: Snapshot, method: str = "nearest",
+                 grid: Grid | None = None) -> None:
         super().__init__(snapshot, method, grid)
         self.rows = self.columns.rows
 
@@ -24,7 +26,9 @@ class NearestInterpolator(Interpolator):
     def nbytes(self) -> int:
         return int(self.rows.nbytes)
 
-    def _evaluate(self, lat, lon, h, i, j, fx, fy, base, dz, ok):
+    def _evaluate(self, lat: np.ndarray, lon: np.ndarray, h: np.ndarray, i: np.ndarray,
+                  j: np.ndarray, fx: np.ndarray, fy: np.ndarray, base: np.ndarray,
+                  dz: np.ndarray, ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         di = self.grid.east(i) - i
         dj = self.nx if self.ny > 1 else 0
         corners = (base, base + di, base + dj, base + dj + di)
@@ -51,7 +55,9 @@ class NearestInterpolator(Interpolator):
         v[~ok] = np.nan
         return u, v
 
-    def _evaluate_scalar(self, lat, lon, depth, i, j, fx, fy, base, di, dj, dz):
+    def _evaluate_scalar(self, lat: float, lon: float, depth: float, i: int, j: int, fx: float,
+                         fy: float, base: int, di: int, dj: int, dz: float
+                         ) -> tuple[float, float]:
         best = None
         p = math.radians(lat)
         cells = (base, base + di, base + dj, base + dj + di)

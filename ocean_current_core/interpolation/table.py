@@ -7,7 +7,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import OutOfDomainError
-from ..grid import short
+from ..grid import Grid, short
+from ..snapshot import Snapshot
 from .base import Interpolator
 from .columns import aligned_zeros
 
@@ -17,7 +18,7 @@ class TableInterpolator(Interpolator):
     trilinear) about the segment's top; invalid rows are zeros with a validity weight of 0,
     so the hot path needs no isfinite/where: an invalid corner just weighs nothing."""
 
-    def __init__(self, snapshot, method: str, grid=None) -> None:
+    def __init__(self, snapshot: Snapshot, method: str, grid: Grid | None = None) -> None:
         super().__init__(snapshot, method, grid)
         rows = self.columns.rows
         self.valid = np.isfinite(rows[:, 0])
@@ -45,7 +46,9 @@ class TableInterpolator(Interpolator):
     def nbytes(self) -> int:
         return int(self._pairs.nbytes + self._wpairs.nbytes)
 
-    def _evaluate(self, lat, lon, h, i, j, fx, fy, base, dz, ok):
+    def _evaluate(self, lat: np.ndarray, lon: np.ndarray, h: np.ndarray, i: np.ndarray,
+                  j: np.ndarray, fx: np.ndarray, fy: np.ndarray, base: np.ndarray,
+                  dz: np.ndarray, ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         dj = self.nx if self.ny > 1 else 0
         gx, gy = 1.0 - fx, 1.0 - fy
         n = h.size
@@ -60,9 +63,9 @@ class TableInterpolator(Interpolator):
             w[:, 0] *= gx * wy
             w[:, 1] *= fx * wy
             if order == 2:  # linear: c0 + dz c1, per corner and component
-                r = np.take(self._pairs, b, axis=0).reshape(n, 2, 4)
-                cu = r[:, :, 0] + dz[:, None] * r[:, :, 1]
-                cv = r[:, :, 2] + dz[:, None] * r[:, :, 3]
+                r2 = np.take(self._pairs, b, axis=0).reshape(n, 2, 4)
+                cu = r2[:, :, 0] + dz[:, None] * r2[:, :, 1]
+                cv = r2[:, :, 2] + dz[:, None] * r2[:, :, 3]
                 num[:, 0] += w[:, 0] * cu[:, 0] + w[:, 1] * cu[:, 1]
                 num[:, 1] += w[:, 0] * cv[:, 0] + w[:, 1] * cv[:, 1]
             else:
@@ -78,7 +81,9 @@ class TableInterpolator(Interpolator):
             v = np.where(valid, num[:, 1] / den, np.nan)
         return u, v
 
-    def _evaluate_scalar(self, lat, lon, depth, i, j, fx, fy, base, di, dj, dz):
+    def _evaluate_scalar(self, lat: float, lon: float, depth: float, i: int, j: int, fx: float,
+                         fy: float, base: int, di: int, dj: int, dz: float
+                         ) -> tuple[float, float]:
         rows = self.rows
         gx, gy = 1.0 - fx, 1.0 - fy
         num_u = num_v = den = 0.0

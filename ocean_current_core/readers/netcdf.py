@@ -336,9 +336,9 @@ def _monotonic(values: np.ndarray, path: str, name: str) -> bool:
                          f"(value {values[bad]!r} at index {bad} after {values[bad - 1]!r})")
 
 
-def _decode_times(var: netCDF4.Variable | None, values: np.ndarray, path: str) -> list[str]:
-    units = _attr(var, "units") if var is not None else ""
-    calendar = _attr(var, "calendar", "standard") if var is not None else "standard"
+def _decode_times(var: netCDF4.Variable, values: np.ndarray, path: str) -> list[str]:
+    units = _attr(var, "units")
+    calendar = _attr(var, "calendar", "standard")
     if " since " not in units.lower():
         raise InputFileError(f"{path}: time variable {var.name!r} has units {units!r}, "
                              "expected '<unit> since <date>' (a file with one time step "
@@ -517,8 +517,9 @@ def _check_auxiliary(ds: netCDF4.Dataset, path: str, u_name: str,
                                  f"a cell, {0.5 * cell:.4g}); which one is right is not known")
 
 
-def _describe(ds, path, size, u_var, v_var, lon_var, lat_var, depth_var, time_var, time,
-              units_override) -> CurrentFile:
+def _describe(ds: netCDF4.Dataset, path: str, size: int, u_var: str | None, v_var: str | None,
+              lon_var: str | None, lat_var: str | None, depth_var: str | None,
+              time_var: str | None, time: str | None, units_override: str | None) -> CurrentFile:
     u_name = _find_velocity(ds, path, u_var, EAST_STANDARD_NAMES, EAST_NAMES, "eastward",
                             "--u-var")
     v_name = _find_velocity(ds, path, v_var, NORTH_STANDARD_NAMES, NORTH_NAMES, "northward",
@@ -618,8 +619,8 @@ def _option_time(path: str, time: str) -> str:
         raise InputFileError(f"{path}: --time: {exc}") from None
 
 
-def _snapshot_times(ds, path: str, roles: dict[str, tuple[str, str]], time_var: str | None,
-                    time: str | None) -> list[str]:
+def _snapshot_times(ds: netCDF4.Dataset, path: str, roles: dict[str, tuple[str, str]],
+                    time_var: str | None, time: str | None) -> list[str]:
     """The snapshot times: the file's own time coordinate, or ``--time`` where it has none
     that can be used (none at all, or one that does not decode to a real date). ``--time`` on
     a file with a usable time coordinate is refused: it would silently override it."""
@@ -629,13 +630,14 @@ def _snapshot_times(ds, path: str, roles: dict[str, tuple[str, str]], time_var: 
         steps = len(ds.dimensions[dim])
         values = tvar[:]
     else:
-        name = time_var or next((n for n in TIME_NAMES if n in ds.variables
-                                 and ds.variables[n].ndim == 0), None)
-        if name is None:
+        scalar = time_var or next((n for n in TIME_NAMES if n in ds.variables
+                                   and ds.variables[n].ndim == 0), None)
+        if scalar is None:
             if time is None:
                 raise InputFileError(f"{path}: no time coordinate; give the snapshot time with "
                                      "--time YYYY-MM-DD")
             return [_option_time(path, time)]
+        name = scalar
         tvar = ds.variables[name]
         steps = 1
         values = np.atleast_1d(tvar[...])

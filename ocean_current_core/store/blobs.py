@@ -28,7 +28,8 @@ def lossless_dtype(u: np.ndarray, v: np.ndarray) -> str:
     return "<f4"
 
 
-def encode(lon, lat, depth, u, v) -> tuple[tuple[bytes, ...], str]:
+def encode(lon: np.ndarray, lat: np.ndarray, depth: np.ndarray, u: np.ndarray,
+           v: np.ndarray) -> tuple[tuple[bytes, ...], str]:
     """The five blobs of a snapshot (axes '<f8'; u, v zlib level 1) and their value dtype."""
     dtype = lossless_dtype(u, v)
     blobs = (pack(lon, "<f8"), pack(lat, "<f8"), pack(depth, "<f8"),

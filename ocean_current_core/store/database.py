@@ -23,6 +23,7 @@ import os
 import sqlite3
 import threading
 from collections.abc import Callable, Sequence
+from typing import Any, TypeVar
 
 from ..errors import DatabaseError, TimeSelectionError
 from ..memory import MemoryBudget, default_budget
@@ -35,13 +36,15 @@ from .blobs import decode
 from .ingest import IngestResult
 from .schema import APPLICATION_ID, SCHEMA_VERSION
 
+T = TypeVar("T")
 
-def _sql_errors(what: str):
+
+def _sql_errors(what: str) -> Callable[[Callable[..., T]], Callable[..., T]]:
     """Turn SQLite's own errors into a DatabaseError naming the file (a damaged file, a lock
     held too long, a read-only file...), so that no ``sqlite3`` traceback reaches a user."""
-    def wrap(method):
+    def wrap(method: Callable[..., T]) -> Callable[..., T]:
         @functools.wraps(method)
-        def inner(self, *args, **kwargs):
+        def inner(self: CurrentDatabase, *args: Any, **kwargs: Any) -> T:
             try:
                 with self._lock:
                     return method(self, *args, **kwargs)
@@ -152,7 +155,7 @@ class CurrentDatabase:
     @_sql_errors("ingest into the database")
     def ingest(self, paths: Sequence[str], *, replace: bool = False,
                progress: Callable[[str], None] | None = None,
-               **reader_options) -> list[IngestResult]:
+               **reader_options: Any) -> list[IngestResult]:
         """Ingest NetCDF files, one transaction per file.
 
         Every file is opened and validated (variables, units, axes, times, duplicates) before

@@ -1,0 +1,144 @@
+"""What the node serves: a database, the field at the chosen time, and the settings, built
+whole from validated settings and then swapped in at once. No rclpy here: it is tested with
+the core alone."""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, replace
+
+from ocean_current_core.apps.default_data import ensure_default_database
+from ocean_current_core.errors import ConfigError
+from ocean_current_core.field import CurrentField, TimeVaryingCurrent, current_field
+from ocean_current_core.geodesy import GEODESY_MODELS, offset_to_geographic
+from ocean_current_core.interpolation import METHODS
+from ocean_current_core.memory import MemoryBudget
+from ocean_current_core.store import CurrentDatabase
+from ocean_current_core.times import TIME_INTERPOLATIONS, epoch_seconds
+
+from .conversions import FRAME_CONVENTIONS
+
+RUNTIME = ("database", "time", "method", "time_interpolation", "follow_stamp",
+           "origin_latitude", "origin_longitude", "geodesy", "frame_convention", "frame_id",
+           "cache_mb")
+
+
+@dataclass(frozen=True)
+class Settings:
+    """The node's run-time parameters, validated together."""
+
+    database: str
+    time: str
+    method: str
+    time_interpolation: str
+    follow_stamp: bool
+    origin_latitude: float
+    origin_longitude: float
+    geodesy: str
+    frame_convention: str
+    frame_id: str
+    cache_mb: int = 512
+
+    def check(self) -> None:
+        """Raise ConfigError naming the first value that is wrong."""
+        for name, value, allowed in (("method", self.method, METHODS),
+                                     ("time_interpolation", self.time_interpolation,
+                                      TIME_INTERPOLATIONS),
+                                     ("geodesy", self.geodesy, GEODESY_MODELS),
+                                     ("frame_convention", self.frame_convention,
+                                      FRAME_CONVENTIONS)):
+            if value not in allowed:
+                raise ConfigError(f"{name} {value!r} is not one of {', '.join(allowed)}")
+        if not self.frame_id:
+            raise ConfigError("frame_id must not be empty")
+        if self.follow_stamp and self.time_interpolation != "linear":
+            raise ConfigError("follow_stamp needs time_interpolation 'linear' (the field's "
+                              "time then advances with the poses' stamps)")
+        if self.cache_mb < 16:
+            raise ConfigError(f"cache_mb {self.cache_mb} is below 16 MB")
+
+
+class Serving:
+    """A database, the field at the chosen time and the settings. Callbacks ``acquire`` it
+    while they use it; a replaced one is ``retire``d and its database closed once no callback
+    holds it any more (a database the next serving shares stays open)."""
+
+    def __init__(self, settings: Settings, previous: Serving | None = None) -> None:
+        settings.check()
+        path = settings.database or ensure_default_database()
+        same_budget = previous is not None and previous.settings.cache_mb == settings.cache_mb
+        self.budget = previous.budget if same_budget else \
+            MemoryBudget(settings.cache_mb * 2 ** 20)
+        if previous is not None and previous.db.path == path and same_budget:
+            self.db = previous.db
+        else:
+            self.db = CurrentDatabase(path, budget=self.budget)
+        try:
+            self.settings = replace(settings, database=path)
+            s = self.settings
+            self.field: CurrentField = current_field(
+                self.db, s.time or None, time_interpolation=s.time_interpolation,
+                budget=self.budget)
+            self.field.prepare(s.method)
+            # follow_stamp: a pose's current is taken at `time` + (its stamp - the first stamp).
+            self.varying = TimeVaryingCurrent(self.db, "linear", budget=self.budget) \
+                if s.follow_stamp else None
+            self.start_epoch = epoch_seconds(self.field.time)
+            offset_to_geographic(s.origin_latitude, s.origin_longitude, 0.0, 0.0, s.geodesy)
+        except BaseException:
+            if previous is None or self.db is not previous.db:
+                self.db.close()
+            raise
+        self.first_stamp: float | None = None
+        self._fields: dict[str, CurrentField] = {}
+        self._users = 0
+        self._retired = False
+        self._closed = False
+        self._lock = threading.Lock()
+
+    def field_for(self, time: str) -> CurrentField:
+        """The field of a service request's ``time`` ('' is the node's)."""
+        if not time:
+            return self.field
+        found = self._fields.get(time)
+        if found is None:
+            found = current_field(self.db, time,
+                                  time_interpolation=self.settings.time_interpolation,
+                                  budget=self.budget)
+            if len(self._fields) >= 16:
+                self._fields.pop(next(iter(self._fields)))
+            self._fields[time] = found
+        return found
+
+    def acquire(self) -> Serving:
+        with self._lock:
+            self._users += 1
+        return self
+
+    def release(self) -> None:
+        with self._lock:
+            self._users -= 1
+            close = self._retired and self._users == 0
+        if close:
+            self._close()
+
+    def retire(self, successor: Serving | None) -> None:
+        """This serving is replaced by ``successor``: close its database when unused."""
+        with self._lock:
+            self._retired = True
+            self._keep_db = successor is not None and successor.db is self.db
+            close = self._users == 0
+        if close:
+            self._close()
+
+    def _close(self) -> None:
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+        if not getattr(self, "_keep_db", False):
+            self.db.close()
+
+    @property
+    def db_closed(self) -> bool:
+        return self._closed and not getattr(self, "_keep_db", False)

@@ -1,0 +1,171 @@
+"""The node in this process (issue 10): a private Context, the node's two executors spinning in
+threads, a client node in the same context; every wait bounded by an event or a count."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+import rclpy
+from geometry_msgs.msg import PoseStamped, TwistStamped
+from nc_factory import write_grid
+from rcl_interfaces.srv import SetParameters
+from rclpy.context import Context
+from rclpy.parameter import Parameter as RclpyParameter
+from ros_helpers import TIMEOUT, Client, new_domain, parameter
+
+from ocean_current_core import CurrentDatabase
+from ocean_current_core.errors import ConfigError
+from ocean_current_msgs.srv import QueryCurrent, QueryCurrentBatch
+from ocean_current_ros.current_node import OceanCurrentNode, Runner
+
+
+class InProcess:
+    def __init__(self, db_path: str, **params) -> None:
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=new_domain())
+        values = {"database": str(db_path), "origin_latitude": 29.0,
+                  "origin_longitude": 117.5, **params}
+        overrides = [RclpyParameter(k, value=v) for k, v in values.items()]
+        self.node = OceanCurrentNode(context=self.context, parameter_overrides=overrides)
+        self.runner = Runner(self.node)
+        self.client = Client(0, context=self.context)
+        n = self.client.node
+        self.query = n.create_client(QueryCurrent, "/query_current")
+        self.batch = n.create_client(QueryCurrentBatch, "/query_current_batch")
+        self.setp = n.create_client(SetParameters, "/ocean_current/set_parameters")
+        self.pub = n.create_publisher(PoseStamped, "/pose", 1000)
+
+    def set(self, **values):
+        req = SetParameters.Request(parameters=[parameter(k, v) for k, v in values.items()])
+        return self.client.call(self.setp, req).results
+
+    def pose(self, east, north, z, sec):
+        msg = PoseStamped()
+        msg.header.stamp.sec = sec
+        msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = east, north, z
+        msg.pose.orientation.w = 1.0
+        self.pub.publish(msg)
+
+    def close(self):
+        self.client.close()
+        self.runner.close()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+@pytest.fixture
+def small_dbs(tmp_path):
+    """Two small databases: one with one snapshot (steady), one with two."""
+    lon, lat, depth = [117.0, 118.0, 119.0], [28.0, 29.0, 30.0], [0.0, 100.0]
+    one = write_grid(tmp_path / "one.nc", lon=lon, lat=lat, depth=depth,
+                     u=np.full((1, 2, 3, 3), 0.5), v=np.full((1, 2, 3, 3), -0.25))
+    two = write_grid(tmp_path / "two.nc", lon=lon, lat=lat, depth=depth, times=(0.0, 10.0),
+                     u=np.stack([np.full((2, 3, 3), 0.1), np.full((2, 3, 3), 0.3)]),
+                     v=np.zeros((2, 2, 3, 3)))
+    paths = {}
+    for name, nc in (("one", one), ("two", two)):
+        paths[name] = tmp_path / f"{name}.db"
+        with CurrentDatabase(paths[name], create=True) as db:
+            db.ingest([str(nc)])
+    return paths
+
+
+def test_services_answer_and_bad_parameters_are_refused_with_the_old_kept(small_dbs):
+    rig = InProcess(small_dbs["two"], method="trilinear")
+    try:
+        r = rig.client.call(rig.query, QueryCurrent.Request(latitude=29.3, longitude=118.1,
+                                                            depth=50.0))
+        assert r.success and r.velocity.x == pytest.approx(0.1)
+        res = rig.set(method="cubic")
+        assert not res[0].successful and "method 'cubic' is not one of" in res[0].reason
+        res = rig.set(follow_stamp=True)
+        assert not res[0].successful and "follow_stamp needs time_interpolation" in \
+            res[0].reason
+        res = rig.set(cache_mb=8)
+        assert not res[0].successful
+        assert rig.node.get_parameter("method").value == "trilinear"
+        b = rig.client.call(rig.batch, QueryCurrentBatch.Request(
+            latitude=[29.3, 10.0], longitude=[118.1, 118.1], depth=[50.0, 50.0]))
+        assert b.success and list(b.valid) == [True, False]
+        b = rig.client.call(rig.batch, QueryCurrentBatch.Request(
+            latitude=[29.3], longitude=[118.1, 1.0], depth=[50.0]))
+        assert not b.success and "equal lengths" in b.message
+    finally:
+        rig.close()
+
+
+def test_follow_stamp_on_a_one_snapshot_database_holds_it_steady(small_dbs):
+    rig = InProcess(small_dbs["one"], time_interpolation="linear", follow_stamp=True)
+    try:
+        got, event = rig.client.collect(TwistStamped, "/current_velocity")
+        assert rig.client.wait_for(lambda: rig.pub.get_subscription_count() > 0)
+        assert rig.node._serving.varying.steady
+        for _ in range(200):  # warm up: until the first current comes back
+            rig.pose(1000.0, 500.0, -20.0, sec=1)
+            if event.wait(0.1):
+                break
+        assert got, "no current came back"
+        assert rig.client.wait_for(lambda: rig.node.currents_published == len(got))
+        first = len(got)
+        # Stamps a year and two years later: a one-snapshot database is held at every stamp.
+        for k in (1, 2):
+            rig.pose(1000.0, 500.0, -20.0, sec=1 + 31_536_000 * k)
+        assert rig.client.wait_for(lambda: len(got) == first + 2)
+        assert [m.header.stamp.sec for m in got[-2:]] == [31_536_001, 63_072_001]
+        assert {round(m.twist.linear.x, 12) for m in got} == {0.5}
+        assert rig.node.poses_outside == 0
+    finally:
+        rig.close()
+
+
+def test_a_replaced_database_is_closed_and_the_new_one_served(small_dbs):
+    rig = InProcess(small_dbs["two"])
+    try:
+        old = rig.node._serving
+        res = rig.set(database=str(small_dbs["one"]))
+        assert res[0].successful, res[0].reason
+        assert old.db_closed  # the replaced database is closed
+        r = rig.client.call(rig.query, QueryCurrent.Request(latitude=29.3, longitude=118.1,
+                                                            depth=50.0))
+        assert r.success and r.velocity.x == pytest.approx(0.5)
+        # The same database with another method: shared, not closed.
+        keep = rig.node._serving
+        assert rig.set(method="pchip")[0].successful
+        assert not keep.db_closed and rig.node._serving.db is keep.db
+    finally:
+        rig.close()
+
+
+def test_a_serving_in_use_is_closed_only_when_released(small_dbs):
+    from ocean_current_ros.serving import Serving, Settings
+    s = Settings(database=str(small_dbs["two"]), time="", method="spline",
+                 time_interpolation="none", follow_stamp=False, origin_latitude=29.0,
+                 origin_longitude=117.5, geodesy="spherical", frame_convention="enu",
+                 frame_id="world")
+    a = Serving(s)
+    a.acquire()
+    b = Serving(Settings(**{**s.__dict__, "database": str(small_dbs["one"])}), a)
+    a.retire(b)
+    assert not a.db_closed  # still in use by a callback
+    a.release()
+    assert a.db_closed
+    with pytest.raises(ConfigError, match="frame_id must not be empty"):
+        Serving(Settings(**{**s.__dict__, "frame_id": ""}))
+    b.retire(None)
+
+
+def test_the_status_reports_the_memory_budget(small_dbs):
+    rig = InProcess(small_dbs["two"], cache_mb=64)
+    try:
+        st = rig.node.status()
+        assert st["cache"]["max_bytes"] == 64 * 2 ** 20 and st["cache"]["bytes"] > 0
+        assert st["errors"] == 0
+        done = threading.Event()
+        assert rig.set(cache_mb=128)[0].successful
+        done.set()
+        assert rig.node.status()["cache"]["max_bytes"] == 128 * 2 ** 20
+        assert done.wait(TIMEOUT)
+    finally:
+        rig.close()

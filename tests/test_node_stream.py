@@ -1,0 +1,88 @@
+"""A 1 kHz pose stream across parameter changes loses no pose (issue 10): the node builds the
+new serving state beside the old one, answers poses with the old meanwhile, and swaps. Counts,
+not timings; every wait is bounded."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+from geometry_msgs.msg import PoseStamped, TwistStamped
+from rcl_interfaces.srv import SetParameters
+from ros_helpers import Client, Process, new_domain, parameter, script
+from std_msgs.msg import String
+from test_ros_node import params_file
+
+RATE_HZ = 1000
+SECONDS = 6.0
+
+
+def test_a_1khz_stream_across_method_and_time_changes_loses_no_pose(tmp_path, default_db_path):
+    domain = new_domain()
+    node = Process([script("current_node"), "--ros-args", "--params-file",
+                    params_file(tmp_path, default_db_path, method="trilinear")], domain)
+    client = Client(domain)
+    try:
+        n = client.node
+        setp = n.create_client(SetParameters, "/ocean_current/set_parameters")
+        assert setp.wait_for_service(timeout_sec=30), "the node did not come up"
+        got, _ = client.collect(TwistStamped, "/current_velocity", depth=100000)
+        status, _ = client.collect(String, "/ocean_current/status")
+        pub = n.create_publisher(PoseStamped, "/pose", 1000)
+        assert client.wait_for(lambda: pub.get_subscription_count() > 0)
+        # Warm up until a current comes back (the graph shows a subscription before the
+        # publisher has matched it), then count from a clean slate.
+        msg = PoseStamped()
+        msg.pose.position.z = -20.0
+        msg.pose.orientation.w = 1.0
+        end = time.monotonic() + 20.0
+        while not got and time.monotonic() < end:
+            pub.publish(msg)
+            time.sleep(0.05)
+        assert got, "no current came back during the warm-up"
+        time.sleep(0.3)  # the last warm-up answers
+        warm = len(got)
+        got.clear()
+        results = []
+
+        def change(**values):
+            req = SetParameters.Request(parameters=[parameter(k, v) for k, v in values.items()])
+            results.append(client.call(setp, req, timeout=30).results[0])
+
+        changes = [(1.5, dict(method="spline")), (3.0, dict(time="2020-02")),
+                   (4.5, dict(method="pchip"))]
+        threads = []
+        start = time.monotonic()
+        sent = 0
+        while sent < int(RATE_HZ * SECONDS):
+            t = time.monotonic() - start
+            while changes and t >= changes[0][0]:
+                th = threading.Thread(target=change, kwargs=changes.pop(0)[1])
+                th.start()
+                threads.append(th)
+            msg.header.stamp.sec, msg.header.stamp.nanosec = 1000 + sent // 1000, \
+                (sent % 1000) * 1_000_000
+            msg.pose.position.x = 10.0 * (sent % 500)  # inside the data: 0..5 km east
+            pub.publish(msg)
+            sent += 1
+            ahead = start + sent / RATE_HZ - time.monotonic()
+            if ahead > 0:
+                time.sleep(ahead)
+        for th in threads:
+            th.join(timeout=60)
+        assert len(results) == 3 and all(r.successful for r in results), results
+        done = client.wait_for(lambda: len(got) >= sent, timeout=30)
+        assert done, f"{len(got)} currents for {sent} poses; node: {status[-1].data}"
+        assert client.wait_for(lambda: status and json.loads(status[-1].data)[
+            "currents_published"] >= warm + sent)
+        st = json.loads(status[-1].data)
+        assert st["poses_received"] == st["currents_published"] == warm + sent
+        assert st["poses_outside"] == 0 and st["errors"] == 0
+        assert len(got) == sent
+        stamps = [(m.header.stamp.sec, m.header.stamp.nanosec) for m in got]
+        assert stamps == sorted(stamps) and len(set(stamps)) == sent  # each once, in order
+        assert st["method"] == "pchip" and st["time"].startswith("2020-02")
+    finally:
+        client.close()
+        assert node.close() == 0, node.output
