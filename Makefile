@@ -14,7 +14,7 @@ export RMW_IMPLEMENTATION := rmw_fastrtps_cpp
 export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: all venv msgs data demo test bench bench-ingest bench-ros report lint clean
+.PHONY: all venv msgs data demo test typecheck bench bench-ingest bench-ros report lint clean
 
 all: demo
 
@@ -42,8 +42,11 @@ data: $(DATA_DB)
 demo: venv data
 	scripts/isolated.sh $(PY) -m ocean_current_ros.demo --db $(DATA_DB) --out out/demo
 
-test: venv data
+test: venv data typecheck
 	scripts/isolated.sh $(PY) -m pytest -q tests
+
+typecheck: venv
+	$(VENV)/bin/mypy
 
 bench: venv data
 	$(VENV)/bin/ocean-current bench-ingest

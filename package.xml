@@ -10,6 +10,7 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
   <exec_depend>ocean_current_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
@@ -17,6 +18,10 @@
   <exec_depend>python3-pyproj</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- cftime (NetCDF calendars) and rosbags (the recorder, bag-summary) have no rosdep key in
+       rosdistro's rosdep/python.yaml (checked: neither python3-cftime nor a rosbags key is
+       there), so rosdep cannot install them: `pip install cftime rosbags` (see the README's
+       workspace section). Debian/Ubuntu ship python3-cftime as an apt package. -->
 
   <test_depend>python3-pytest</test_depend>
 

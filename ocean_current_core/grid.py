@@ -137,12 +137,14 @@ class RegularGrid:
         return i, (x - ax[i]) / (ax[i + 1] - ax[i]), ok
 
     def locate(self, lat: np.ndarray, lon: np.ndarray) -> Location:
+        """(i, j, fx, fy, ok) of arrays of points; ok False outside the grid."""
         x = self.shift_lon(lon)
         i, fx, okx = self._axis(self.lon, x, "lon")
         j, fy, oky = self._axis(self.lat, lat, "lat")
         return i, j, fx, fy, okx & oky
 
     def east(self, i: np.ndarray) -> np.ndarray:
+        """The column east of each ``i`` (the first, east of the last, on a global grid)."""
         if self.nx == 1:
             return i
         e = i + 1
@@ -150,12 +152,14 @@ class RegularGrid:
 
     def corner_positions(self, i: np.ndarray, j: np.ndarray
                          ) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(lat, lon) of the corners (i,j), (i+1,j), (i,j+1), (i+1,j+1), in degrees."""
         i1 = self.east(i)
         j1 = np.minimum(j + 1, self.ny - 1)
         return [(self.lat[j], self.lon[i]), (self.lat[j], self.lon[i1]),
                 (self.lat[j1], self.lon[i]), (self.lat[j1], self.lon[i1])]
 
     def corner_positions_scalar(self, i: int, j: int) -> list[tuple[float, float]]:
+        """The same for one cell, as plain floats."""
         i1 = (i + 1) % self.nx if self.nx > 1 else i
         j1 = min(j + 1, self.ny - 1)
         la, lo = self._lat_list, self._lon_list
@@ -163,6 +167,7 @@ class RegularGrid:
 
     # -- one point ----------------------------------------------------------------------------
     def locate_scalar(self, lat: float, lon: float) -> tuple[int, int, float, float]:
+        """(i, j, fx, fy) of one point; OutOfDomainError names the bound crossed."""
         lo = self._lon_list
         x = lo[0] + (lon - lo[0]) % 360.0
         if x > lo[-1] + EDGE_TOL_DEG and x - 360.0 >= lo[0] - EDGE_TOL_DEG \

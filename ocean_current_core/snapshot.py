@@ -19,10 +19,12 @@ class Region:
 
     @classmethod
     def whole(cls, n_lat: int, n_lon: int) -> Region:
+        """The region of every column of an ``n_lat`` x ``n_lon`` grid."""
         return cls(0, n_lat, 0, n_lon)
 
     @property
     def shape(self) -> tuple[int, int]:
+        """(rows, columns) of the region."""
         return self.j1 - self.j0, self.i1 - self.i0
 
     def check(self, n_lat: int, n_lon: int) -> Region:

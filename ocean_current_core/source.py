@@ -40,6 +40,7 @@ class GridAxes:
 
     @property
     def whole(self) -> Region:
+        """The region that covers the whole grid."""
         return Region.whole(self.lat.size, self.lon.size)
 
     def region_of_box(self, lat0: float, lat1: float, lon0: float, lon1: float) -> Region:

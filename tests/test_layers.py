@@ -125,3 +125,26 @@ def test_no_class_is_over_about_200_lines_without_a_reason():
                     if n > 220 and "longer than" not in doc:
                         long.append(f"{f}:{node.name} {n} lines")
     assert long == []
+
+
+def test_every_public_function_and_class_of_the_library_has_a_docstring():
+    missing = []
+    for dirpath, _, files in os.walk(PKG):
+        if os.sep + "apps" in dirpath:
+            continue
+        for f in files:
+            if not f.endswith(".py"):
+                continue
+            path = os.path.join(dirpath, f)
+            tree = ast.parse(open(path).read())
+
+            def visit(node, prefix=""):
+                for n in ast.iter_child_nodes(node):
+                    if isinstance(n, (ast.FunctionDef, ast.ClassDef)) and \
+                            not n.name.startswith("_"):
+                        if not ast.get_docstring(n):
+                            missing.append(f"{f}:{n.lineno} {prefix}{n.name}")
+                        if isinstance(n, ast.ClassDef):
+                            visit(n, n.name + ".")
+            visit(tree)
+    assert missing == []

@@ -84,6 +84,7 @@ class FloatParameters:
             + oil_out * self.oil_volume_m3
 
     def density(self, z: float) -> float:
+        """Water density (kg/m3) at depth z (m), linear between the table's 0 m and 100 m."""
         return self.density_surface_kg_m3 + (self.density_100m_kg_m3 -
                                              self.density_surface_kg_m3) * z / 100.0
 
@@ -94,6 +95,7 @@ class FloatParameters:
                 self.density(self.dive_depth_m) * self.volume(self.dive_depth_m, 1.0))
 
     def effective_mass(self) -> float:
+        """The mass used: as given, or re-ballasted into the working window (module docstring)."""
         if self.ballast == "as_given":
             return self.mass_kg
         lo, hi = self.mass_window()
@@ -149,6 +151,7 @@ def load_parameters(path: str | None) -> FloatParameters:
 
 
 class Phase(enum.Enum):
+    """The float's phases, in the order of a dive cycle."""
     DESCENT = "descent"
     DRIFT = "drift"
     ASCENT = "ascent"
@@ -207,6 +210,7 @@ def rk4_vertical(p: FloatParameters, mass: float, z: float, w: float, oil_out: f
 
 @dataclass
 class FloatState:
+    """Where the float is and what it is doing."""
     t: float            # s since the start
     east: float         # m from the deployment point
     north: float
@@ -219,6 +223,7 @@ class FloatState:
 
 @dataclass
 class Trajectory:
+    """One float's run: rows every ``record_every`` s, the cycle ends, why it stopped (if)."""
     method: str
     rows: list = field(default_factory=list)  # (t, lat, lon, east, north, depth, u, v, phase)
     cycle_ends: list = field(default_factory=list)  # (cycle, t, lat, lon)

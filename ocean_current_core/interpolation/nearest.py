@@ -24,6 +24,7 @@ class NearestInterpolator(Interpolator):
 
     @property
     def nbytes(self) -> int:
+        """Bytes of the precomputed tables."""
         return int(self.rows.nbytes)
 
     def _evaluate(self, lat: np.ndarray, lon: np.ndarray, h: np.ndarray, i: np.ndarray,

@@ -44,6 +44,7 @@ class TableInterpolator(Interpolator):
 
     @property
     def nbytes(self) -> int:
+        """Bytes of the precomputed tables."""
         return int(self._pairs.nbytes + self._wpairs.nbytes)
 
     def _evaluate(self, lat: np.ndarray, lon: np.ndarray, h: np.ndarray, i: np.ndarray,

@@ -114,13 +114,16 @@ class CurrentFile:
 
     @property
     def name(self) -> str:
+        """The file's base name."""
         return os.path.basename(self.path)
 
     @property
     def synthetic(self) -> bool:
+        """Whether the file says (global attribute ``synthetic``) that its data are synthetic."""
         return str(self.attributes.get("synthetic", "")).lower() in ("true", "1", "yes")
 
     def sha256(self) -> str:
+        """Hex SHA-256 of the file's bytes."""
         return sha256_of(self.path)
 
     def grid_description(self) -> dict:
@@ -166,6 +169,7 @@ class CurrentFile:
         return np.ascontiguousarray(data)
 
     def close(self) -> None:
+        """Close the NetCDF file (errors on close are ignored: it was only read)."""
         try:
             self._ds.close()
         except (RuntimeError, OSError):
