@@ -185,14 +185,12 @@ def test_scalar_and_vector_paths_agree(method):
 
 @pytest.mark.parametrize("method", METHODS)
 def test_nodes_are_reproduced(method):
-    rng = np.random.default_rng(4)
     snap = make_snapshot(lambda x, y, z: np.sin(3 * x) * np.cos(2 * y) * np.exp(-z / 500))
     it = Interpolator(snap, method)
     z, y, x = np.meshgrid(DEPTH, LAT, LON, indexing="ij")
     u, v = it.velocity(y.ravel(), x.ravel(), z.ravel())
     assert np.max(np.abs(u - snap.u.ravel())) < 1e-9
     assert np.max(np.abs(v - snap.v.ravel())) < 1e-9
-    del rng
 
 
 # ------------------------------------------------------------------ independent cross-checks

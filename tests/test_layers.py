@@ -138,7 +138,7 @@ def test_every_public_function_and_class_of_the_library_has_a_docstring():
             path = os.path.join(dirpath, f)
             tree = ast.parse(open(path).read())
 
-            def visit(node, prefix=""):
+            def visit(node, prefix="", f=f):
                 for n in ast.iter_child_nodes(node):
                     if isinstance(n, (ast.FunctionDef, ast.ClassDef)) and \
                             not n.name.startswith("_"):

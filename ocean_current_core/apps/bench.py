@@ -1,15 +1,21 @@
 """``ocean-current bench``: query latency and throughput, side by side with scipy and the paper.
 
-On a CORA-shaped snapshot (the embedded default data: 101 x 123 x 35), in one run:
+On a CORA-shaped snapshot (the embedded default data: 101 x 123 x 35), in one run, every side
+measured with one protocol (:func:`measure`): one warm-up call, then the same number of timed
+calls, the median (and p99) reported, u and v both computed:
 
-* single-point latency per method (median, p99) through ``CurrentField.velocity``, hot snapshot;
+* single-point latency per method through ``CurrentField.velocity``, hot snapshot;
 * batch throughput per method on random *ocean* points (valid for every method);
-* ``scipy.interpolate.RegularGridInterpolator`` linear and cubic on the same points (land and
-  seabed cells set to 0, as scipy cannot skip them; cubic on a subset, it is slow);
+* ``scipy.interpolate.RegularGridInterpolator`` on the same points, u and v in one call
+  (values stacked on a last axis; land and seabed cells set to 0, as scipy cannot skip them).
+  ``linear`` is the same method as ``trilinear`` (like for like, but for the renormalisation
+  over valid corners); ``cubic`` is a tensor-product cubic in all three axes, a different method
+  from ``spline`` (cubic in depth, bilinear across), shown for scale only;
 * the paper's way, reimplemented as the baseline: an SQL range retrieval of the rows within
   delta l = 0.5 deg of the point from the row table, then a cubic spline fit per corner column
-  and bilinear weights, per query;
-* cold snapshot load and per-method precompute time, and memory per loaded snapshot.
+  and bilinear weights, per query: the same answer as ``spline`` (tested);
+* snapshot load (a new connection, the file in the page cache: warm), per-method precompute
+  time, and memory per loaded snapshot.
 
 One core: numpy here runs these kernels single-threaded.
 """
@@ -26,6 +32,7 @@ import numpy as np
 
 from ..interpolation import METHODS, Interpolator
 from ..field import current_field
+from ..memory import MemoryBudget
 
 PAPER_MS = 22.0  # the paper's spline query time
 
@@ -85,6 +92,33 @@ def paper_query(conn, snapshot_id: int, lat: float, lon: float, depth: float,
     return (num_u / den, num_v / den) if den else (float("nan"), float("nan"))
 
 
+def measure(call, repeats: int) -> dict:
+    """One protocol for every side: one warm-up call, then ``repeats`` timed calls; the
+    median, p99 and minimum in seconds."""
+    call()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        call()
+        times.append(time.perf_counter() - t0)
+    return {"median_s": statistics.median(times), "p99_s": float(np.percentile(times, 99)),
+            "min_s": min(times), "repeats": repeats}
+
+
+def _singles(call, points) -> dict:
+    """Single-point latency: one warm-up call, then one timed call per point (the same points
+    for every side); median and p99 in microseconds."""
+    call(*points[0])
+    times = []
+    pc = time.perf_counter_ns
+    for p in points:
+        t0 = pc()
+        call(*p)
+        times.append(pc() - t0)
+    return {"median_us": statistics.median(times) / 1e3,
+            "p99_us": float(np.percentile(times, 99)) / 1e3, "calls": len(points)}
+
+
 def _machine() -> dict:
     cpu = platform.processor() or platform.machine()
     try:
@@ -99,7 +133,9 @@ def _machine() -> dict:
             "numpy": np.__version__}
 
 
-def run(db, time_arg=None, n_points: int = 1_000_000, progress=None) -> dict:
+def run(db, time_arg=None, n_points: int = 1_000_000, progress=None, single_points: int = 1000,
+        batch_repeats: int = 5) -> dict:
+    """The benchmark on one snapshot of ``db`` (see the module docstring)."""
     import scipy
     from scipy.interpolate import RegularGridInterpolator
 
@@ -108,48 +144,41 @@ def run(db, time_arg=None, n_points: int = 1_000_000, progress=None) -> dict:
     say = progress or (lambda m: None)
     key = db.resolve_time(time_arg)
     t0 = time.perf_counter()
-    cold = CurrentDatabase(db.path)
+    cold = CurrentDatabase(db.path, budget=MemoryBudget(2 ** 30))  # its own: a real decode
     snap = cold.snapshot(key)
     load_ms = 1e3 * (time.perf_counter() - t0)
     cold.close()
     field = current_field(db, key)
     result = {"machine": _machine(), "scipy": scipy.__version__, "time": key,
               "grid": list(snap.u.shape), "snapshot_load_ms": load_ms,
-              "snapshot_bytes": snap.nbytes, "methods": {}}
+              "snapshot_load_cache": "page cache warm (the file was read before)",
+              "snapshot_bytes": snap.nbytes, "methods": {},
+              "protocol": {"single_points": single_points, "batch_points": n_points,
+                           "batch_repeats": batch_repeats, "warm_up": 1,
+                           "statistic": "median", "components": "u and v"}}
     say(f"sampling {n_points} ocean points")
     lat, lon, z = ocean_points(field, n_points)
+    singles = list(zip(lat[:single_points].tolist(), lon[:single_points].tolist(),
+                       z[:single_points].tolist()))
     for m in METHODS:
         t0 = time.perf_counter()
         field.prepare(m)
         prep = time.perf_counter() - t0
         interp = field.interpolators(m)[0][1]
-        say(f"{m}: single-point latency")
-        lat_s, lon_s, z_s = lat[:20000].tolist(), lon[:20000].tolist(), z[:20000].tolist()
-        field.velocity(lat_s[0], lon_s[0], z_s[0], m)
-        times = []
-        pc = time.perf_counter_ns
-        for a, b, c in zip(lat_s, lon_s, z_s):
-            s = pc()
-            field.velocity(a, b, c, m)
-            times.append(pc() - s)
-        say(f"{m}: batch of {n_points}")
-        best = float("inf")
-        for _ in range(3):
-            s = time.perf_counter()
-            field.velocity(lat, lon, z, m)
-            best = min(best, time.perf_counter() - s)
+        say(f"{m}: {single_points} single points, then {batch_repeats} x {n_points}")
+        one = _singles(lambda a, b, c, m=m: field.velocity(a, b, c, m), singles)
+        batch = measure(lambda m=m: field.velocity(lat, lon, z, m), batch_repeats)
         result["methods"][m] = {
             "precompute_ms": 1e3 * prep, "table_bytes": interp.nbytes,
-            "single_median_us": statistics.median(times) / 1e3,
-            "single_p99_us": float(np.percentile(times, 99)) / 1e3,
-            "batch_points_per_s": n_points / best, "batch_s": best,
+            "single_median_us": one["median_us"], "single_p99_us": one["p99_us"],
+            "batch_points_per_s": n_points / batch["median_s"], "batch_s": batch["median_s"],
         }
-    # scipy's RegularGridInterpolator on the same points (NaN cells set to 0).
+    # scipy's RegularGridInterpolator on the same points, u and v in one call.
     grid = (snap.depth, snap.lat, snap.lon)
-    u0 = np.nan_to_num(snap.u)
+    uv0 = np.nan_to_num(np.stack([snap.u, snap.v], axis=-1))
     pts = np.column_stack([z, lat, lon])
     sc = {}
-    for method, n in (("linear", n_points), ("cubic", min(n_points, 20000))):
+    for method, like in (("linear", "trilinear"), ("cubic", "spline")):
         need = 2 if method == "linear" else 4
         short = [f"{name} {a.size}" for name, a in zip(("depth", "lat", "lon"), grid)
                  if a.size < need]
@@ -157,40 +186,37 @@ def run(db, time_arg=None, n_points: int = 1_000_000, progress=None) -> dict:
             sc[method] = {"skipped": f"scipy's {method} needs {need} points per axis; the grid "
                                      f"has {', '.join(short)}"}
             continue
-        say(f"scipy RegularGridInterpolator {method} on {n} points")
-        rgi = RegularGridInterpolator(grid, u0, method=method, bounds_error=False)
-        s = time.perf_counter()
-        rgi(pts[:n])
-        dt = time.perf_counter() - s
-        sc[method] = {"points": n, "points_per_s": n / dt, "batch_s": dt}
-        s = time.perf_counter()
-        for k in range(200):
-            rgi(pts[k:k + 1])
-        sc[method]["single_us"] = (time.perf_counter() - s) / 200 * 1e6
+        say(f"scipy RegularGridInterpolator {method}: {single_points} single points, then "
+            f"{batch_repeats} x {n_points}")
+        rgi = RegularGridInterpolator(grid, uv0, method=method, bounds_error=False)
+        one = _singles(lambda a, b, c, rgi=rgi: rgi((c, a, b)), singles)
+        batch = measure(lambda rgi=rgi: rgi(pts), batch_repeats)
+        sc[method] = {"points": n_points, "points_per_s": n_points / batch["median_s"],
+                      "batch_s": batch["median_s"], "single_us": one["median_us"],
+                      "single_p99_us": one["p99_us"], "compared_with": like,
+                      "like_for_like": method == "linear"}
     result["scipy_rgi"] = sc
     say("the paper's way: SQL range retrieval + spline fit per query")
     conn = db.connection
     sid = db.snapshot_id(key)
-    ts = []
-    for k in range(200):
-        s = time.perf_counter()
-        paper_query(conn, sid, lat[k], lon[k], z[k])
-        ts.append(time.perf_counter() - s)
-    result["paper_baseline"] = {"queries": 200, "median_ms": 1e3 * statistics.median(ts),
-                                "paper_reported_ms": PAPER_MS}
+    paper_n = min(single_points, 300)
+    one = _singles(lambda a, b, c: paper_query(conn, sid, a, b, c), singles[:paper_n])
+    result["paper_baseline"] = {"queries": paper_n, "median_ms": one["median_us"] / 1e3,
+                                "p99_ms": one["p99_us"] / 1e3, "paper_reported_ms": PAPER_MS}
     ours = result["methods"]
     ratios = {
-        "spline_single_vs_paper_baseline":
+        "spline single point vs the paper's way (same answer), here":
             result["paper_baseline"]["median_ms"] * 1e3 / ours["spline"]["single_median_us"],
-        "spline_single_vs_paper_reported_22ms": PAPER_MS * 1e3 / ours["spline"]["single_median_us"],
+        "spline single point vs the paper's reported 22 ms (another machine)":
+            PAPER_MS * 1e3 / ours["spline"]["single_median_us"],
     }
     if "skipped" not in sc["linear"]:
-        ratios["trilinear_batch_vs_scipy_linear"] = \
+        ratios["trilinear vs scipy linear, batch (same method)"] = \
             ours["trilinear"]["batch_points_per_s"] / sc["linear"]["points_per_s"]
-        ratios["trilinear_single_vs_scipy_linear_single"] = \
+        ratios["trilinear vs scipy linear, single point (same method)"] = \
             sc["linear"]["single_us"] / ours["trilinear"]["single_median_us"]
     if "skipped" not in sc["cubic"]:
-        ratios["spline_batch_vs_scipy_cubic"] = \
+        ratios["spline vs scipy tensor cubic, batch (different methods: for scale)"] = \
             ours["spline"]["batch_points_per_s"] / sc["cubic"]["points_per_s"]
     result["ratios"] = ratios
     result["memory_per_snapshot_bytes"] = snap.nbytes + sum(
@@ -203,7 +229,7 @@ def format_result(r: dict) -> str:
     lines = [f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy "
              f"{m['numpy']}, scipy {r['scipy']}",
              f"snapshot {r['time']} grid {r['grid'][2]} x {r['grid'][1]} x {r['grid'][0]} "
-             f"(lon x lat x depth); cold load {r['snapshot_load_ms']:.1f} ms, "
+             f"(lon x lat x depth); load {r['snapshot_load_ms']:.1f} ms (page cache warm), "
              f"{r['snapshot_bytes'] / 1e6:.1f} MB",
              f"{'method':10s} {'single med':>11s} {'p99':>9s} {'batch pts/s':>12s} "
              f"{'precompute':>11s} {'tables':>8s}"]
@@ -215,13 +241,19 @@ def format_result(r: dict) -> str:
         if "skipped" in e:
             lines.append(f"scipy RGI {name:7s} skipped: {e['skipped']}")
             continue
-        lines.append(f"scipy RGI {name:7s} batch {e['points_per_s']:.3g} pts/s "
-                     f"({e['points']} points), single {e['single_us']:.0f} us")
+        kind = "same method as" if e["like_for_like"] else "a different method from"
+        lines.append(f"scipy RGI {name:7s} single {e['single_us']:.1f} us (p99 "
+                     f"{e['single_p99_us']:.1f}), batch {e['points_per_s']:.3g} pts/s, u and v; "
+                     f"{kind} {e['compared_with']}")
     p = r["paper_baseline"]
-    lines.append(f"paper's way (SQL range + spline fit): median {p['median_ms']:.2f} ms/query "
-                 f"(the paper reports {p['paper_reported_ms']} ms)")
+    lines.append(f"paper's way (SQL range + spline fit, {p['queries']} queries): median "
+                 f"{p['median_ms']:.2f} ms/query (the paper reports {p['paper_reported_ms']} ms)")
+    pr = r["protocol"]
+    lines.insert(2, f"protocol: 1 warm-up call, then {pr['single_points']} single points and "
+                    f"{pr['batch_repeats']} x {pr['batch_points']} batch points on every side; "
+                    "median; u and v")
     for k, v in r["ratios"].items():
-        lines.append(f"ratio {k}: {v:.1f}x" if v < 10 else f"ratio {k}: {v:.0f}x")
+        lines.append(f"ratio, {k}: {v:.1f}x" if v < 10 else f"ratio, {k}: {v:.0f}x")
     lines.append(f"memory per loaded snapshot with all 5 methods: "
                  f"{r['memory_per_snapshot_bytes'] / 1e6:.0f} MB")
     return "\n".join(lines)

@@ -26,30 +26,27 @@ def main(a) -> int:
     files = []
     for i in range(n):
         path = os.path.join(work, f"bench_{i:03d}.nc")
-        default_data.write_month(path, i % len(default_data.MONTHS))
+        # One of the default months' fields, dated a month of its own (2000-01, 2000-02, ...).
+        default_data.write_month(path, i % len(default_data.MONTHS),
+                                 f"{2000 + i // 12:04d}-{i % 12 + 1:02d}")
         files.append(path)
     db_path = os.path.join(work, "bench.db")
     for suffix in ("", "-wal", "-shm"):
         if os.path.exists(db_path + suffix):
             os.remove(db_path + suffix)
-    # Each file holds one of the default months; give every one its own time.
     ingest_s, load_s, rows = [], [], []
     with CurrentDatabase(db_path, create=True) as db:
-        for i, path in enumerate(files):
-            year, month = 2000 + i // 12, i % 12 + 1
+        for path in files:
             t0 = time.perf_counter()
-            r = db.ingest([path], time=f"{year:04d}-{month:02d}-15")
+            r = db.ingest([path])
             ingest_s.append(time.perf_counter() - t0)
             rows.append(r[0].rows)
-    first_size = None
     for i in range(n):
         year, month = 2000 + i // 12, i % 12 + 1
         with CurrentDatabase(db_path) as db:
             t0 = time.perf_counter()
             db.snapshot(f"{year:04d}-{month:02d}")
             load_s.append(time.perf_counter() - t0)
-        if first_size is None:
-            first_size = os.path.getsize(db_path)
     size = os.path.getsize(db_path)
     per_snapshot_bytes = size / n
     per_snapshot_rows = statistics.mean(rows)

@@ -126,12 +126,13 @@ def velocity(month_index: int, lon: np.ndarray = LON, lat: np.ndarray = LAT,
     return u3, v3
 
 
-def write_month(path: str, month_index: int) -> str:
-    """Write month ``month_index`` of the default dataset as a CORA-style NetCDF file."""
+def write_month(path: str, month_index: int, month: str | None = None) -> str:
+    """Write month ``month_index`` of the default dataset as a CORA-style NetCDF file, dated
+    the 15th of its own month, or of ``month`` (``YYYY-MM``) where one is given."""
     import netCDF4
 
     u, v = velocity(month_index)
-    month = MONTHS[month_index]
+    month = month or MONTHS[month_index]
     with netCDF4.Dataset(path, "w", format="NETCDF4") as ds:
         ds.title = "SYNTHETIC CORA-like monthly currents (default dataset of ocean_current)"
         ds.synthetic = "true"

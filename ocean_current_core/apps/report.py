@@ -77,7 +77,7 @@ def write_report(db, time: str | None, out: str, point=None, bench_points: int =
                  "23-24).",
                  figures.holdout_maps(val, os.path.join(out, "holdout.png"), attribution)))
     say(f"[4/6] benchmark ({bench_points} points)")
-    bench = run_bench(db, snap.time, bench_points)
+    bench = run_bench(db, snap.time, bench_points, single_points=300, batch_repeats=3)
     with open(os.path.join(out, "bench.json"), "w") as fh:
         json.dump(bench, fh, indent=2)
     made.append(("timing.png", "Query cost of each method on this snapshot (the paper's Figures "
