@@ -113,7 +113,8 @@ def test_the_store_does_not_know_the_field():
 
 def test_no_class_is_over_about_200_lines_without_a_reason():
     long = []
-    for dirpath, _, files in os.walk(PKG):
+    for dirpath, _, files in [w for top_dir in (PKG, os.path.join(ROOT, "ocean_current_ros"))
+                              for w in os.walk(top_dir)]:
         for f in files:
             if not f.endswith(".py"):
                 continue

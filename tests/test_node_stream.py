@@ -41,7 +41,10 @@ def test_a_1khz_stream_across_method_and_time_changes_loses_no_pose(tmp_path, de
             pub.publish(msg)
             time.sleep(0.05)
         assert got, "no current came back during the warm-up"
-        time.sleep(0.3)  # the last warm-up answers
+        # Until the node's own count says every warm-up answer has arrived.
+        assert client.wait_for(lambda: status and json.loads(status[-1].data)[
+            "currents_published"] == len(got) and json.loads(status[-1].data)[
+            "poses_received"] == len(got))
         warm = len(got)
         got.clear()
         results = []

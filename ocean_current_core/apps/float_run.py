@@ -11,7 +11,7 @@ from dataclasses import asdict
 from ..field import TimeVaryingCurrent, iso_from_epoch
 from ..floatsim import (BOTTOM_FRACTION, FloatParameters, Trajectory, check_dt,
                         pairwise_separation, simulate)
-from ..times import classify, epoch_seconds, iso, parse_iso
+from ..times import epoch_seconds, resolve_instant
 from .figures import attribution_for, float_plots
 
 
@@ -35,8 +35,8 @@ def run_float(db, time: str | None, origin, cycles: int, methods, out: str,
 
     check_dt(dt)
     os.makedirs(out, exist_ok=True)
-    if time_interpolation != "none" and time and classify(time)[0] == "instant":
-        start = iso(parse_iso(time))  # any instant between the snapshots
+    if time_interpolation != "none":
+        start = resolve_instant(db.times(), time)  # any instant between the snapshots
     else:
         start = db.resolve_time(time)
     current = TimeVaryingCurrent(db, time_interpolation, start)
