@@ -19,7 +19,7 @@ LAYERS = [
     {"errors", "notes", "times", "memory"},                 # vocabulary and services
     {"snapshot", "source", "grid", "geodesy"},               # data types, the grid, geodesy
     {"readers"},                                             # NetCDF in
-    {"store"},                                               # SQLite
+    {"store", "archive"},                                    # SQLite, Zarr
     {"interpolation"},                                       # the methods
     {"field"},                                               # the field, time blending
     {"floatsim"},                                            # the float's dynamics

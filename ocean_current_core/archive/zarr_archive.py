@@ -1,0 +1,301 @@
+"""A chunked Zarr archive of currents: a second storage backend behind the source protocol.
+
+The project's layout (Zarr v3, one group):
+
+* ``lon``, ``lat``, ``depth``: the axes, float64, ascending (degrees east, north; metres down);
+* ``u``, ``v``: float32 (float64 where float32 would not hold the data exactly), shape
+  ``(slot, depth, lat, lon)``, NaN where invalid, chunked by whole columns: ``(1, all levels,
+  64, 64)`` by default, so that a tile's per-column fits are those of the whole grid;
+* the group's attributes: the format version, the catalog (sources, sha256, units,
+  attribution, synthetic flag) and the **snapshot map** ``time -> slot``.
+
+The time dimension is append-only: a new or replaced snapshot is written into a new slot, and
+only then does the snapshot map point at it. The commit point is the consolidated metadata in
+the root ``zarr.json`` (replaced with one atomic rename by zarr's local store): readers open
+through it, so they see the archive as it was before a write or as it is after, never half a
+snapshot; a killed ingest leaves the archive as it was (its extra chunks are unreferenced). A
+replaced snapshot's old slot stays on disk until the archive is compacted (not done here).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Hashable, Sequence
+from typing import Any, cast
+
+import numpy as np
+
+from ..errors import DatabaseError, InputFileError, SnapshotExistsError, TimeSelectionError
+from ..memory import MemoryBudget, default_budget
+from ..readers import CurrentFile, open_current_file
+from ..snapshot import Region, Snapshot
+from ..source import GridAxes
+from .. import times as _times
+
+FORMAT = "ocean_current_archive"
+FORMAT_VERSION = 1
+DEFAULT_TILE = 64
+
+
+def is_archive(path: str) -> bool:
+    """Whether ``path`` holds a Zarr store (by content: ``zarr.json`` or ``.zmetadata``)."""
+    return os.path.isdir(path) and any(os.path.exists(os.path.join(path, name))
+                                       for name in ("zarr.json", ".zmetadata", ".zgroup"))
+
+
+def _open(path: str, mode: str) -> Any:
+    """The group, through its consolidated metadata (the commit point). zarr warns that
+    consolidated metadata is not yet part of the Zarr v3 specification: it is this format's
+    choice, made knowingly (the module docstring), so the warning is not repeated here."""
+    import warnings
+
+    import zarr
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Consolidated metadata is currently not part")
+        return zarr.open_group(path, mode=mode, use_consolidated=True)  # type: ignore[arg-type]
+
+
+def _lossless_f4(a: np.ndarray) -> bool:
+    f = np.isfinite(a)
+    return bool(np.array_equal(a[f].astype(np.float32).astype(np.float64), a[f]))
+
+
+class ZarrArchive:
+    """A Zarr archive as a current source (see the module docstring). ``ZarrArchive(path)``
+    opens one for reading; :meth:`create` makes a new one; :meth:`ingest` writes files."""
+
+    def __init__(self, path: str, *, budget: MemoryBudget | None = None) -> None:
+
+        self.path = os.fspath(path)
+        self.budget = budget or default_budget()
+        if not is_archive(self.path):
+            raise DatabaseError(f"{self.path}: not a Zarr archive (no zarr.json)")
+        try:
+            # zarr's own types are exact JSON unions; what this module reads is checked here.
+            self._group: Any = cast(Any, _open(self.path, "r"))
+            attrs: dict[str, Any] = dict(self._group.attrs)
+        except (OSError, ValueError, KeyError) as exc:
+            raise DatabaseError(f"{self.path}: not a readable Zarr archive ({exc})") from None
+        if attrs.get("format") != FORMAT:
+            raise DatabaseError(f"{self.path}: a Zarr store, but not an ocean current archive "
+                                f"(format {attrs.get('format')!r})")
+        if int(attrs.get("format_version", 0)) > FORMAT_VERSION:
+            raise DatabaseError(f"{self.path}: archive format version "
+                                f"{attrs['format_version']} is newer than this software's "
+                                f"{FORMAT_VERSION}; upgrade ocean_current to read it")
+        self._map: dict[str, int] = {t: int(s) for t, s in attrs.get("snapshots", {}).items()}
+        self._catalog = attrs.get("catalog", {"sources": []})
+        self._axes = GridAxes(*(np.asarray(self._group[n][:], dtype=np.float64)
+                                for n in ("lon", "lat", "depth")))
+
+    # ------------------------------------------------------------------ the source protocol
+    @property
+    def name(self) -> str:
+        """The archive's path."""
+        return self.path
+
+    def times(self) -> list[str]:
+        """Every snapshot time, ascending."""
+        return sorted(self._map)
+
+    def resolve_time(self, time: str | None) -> str:
+        """The one snapshot that ``time`` names (None: the first)."""
+        return _times.resolve_snapshot(self.times(), time, self.path)
+
+    def bracket(self, instant: str) -> tuple[tuple[str, float], tuple[str, float]]:
+        """The snapshots just before/at and just after ``instant``, with their epochs."""
+        t = self.times()
+        return _times.bracket(t, [_times.epoch_seconds(x) for x in t], instant, self.path)
+
+    def change_token(self, time: str) -> Hashable:
+        """The slot of snapshot ``time`` (a replacement gets a new one)."""
+        return self._map.get(time)
+
+    def grid(self, time: str) -> GridAxes:
+        """The archive's axes (one grid for every snapshot)."""
+        if time not in self._map:
+            raise TimeSelectionError(f"no snapshot {time} in {self.path}")
+        return self._axes
+
+    def read_region(self, time: str, region: Region) -> Snapshot:
+        """The columns of ``region`` of snapshot ``time``: only the chunks they lie in are
+        read."""
+        slot = self._map.get(time)
+        if slot is None:
+            raise TimeSelectionError(f"no snapshot {time} in {self.path}")
+        ax = self._axes
+        region.check(ax.lat.size, ax.lon.size)
+        key = ("archive", os.path.abspath(self.path), time, slot, region)
+
+        def read() -> tuple[Snapshot, int]:
+            rows, cols = slice(region.j0, region.j1), slice(region.i0, region.i1)
+            try:
+                u = np.asarray(self._group["u"][slot, :, rows, cols], dtype=np.float64)
+                v = np.asarray(self._group["v"][slot, :, rows, cols], dtype=np.float64)
+            except (OSError, ValueError, RuntimeError) as exc:  # codecs raise RuntimeError
+                raise DatabaseError(f"{self.path}: cannot read snapshot {time}: a chunk is "
+                                    f"damaged or missing ({exc})") from None
+            bad = ~(np.isfinite(u) & np.isfinite(v))
+            u[bad] = np.nan
+            v[bad] = np.nan
+            whole = region == ax.whole
+            snap = Snapshot(time=time, lon=ax.lon[cols], lat=ax.lat[rows], depth=ax.depth,
+                            u=u, v=v, source=self._source_of(time), snapshot_id=slot,
+                            region=None if whole else region)
+            return snap, snap.nbytes
+        return self.budget.get_or_make(key, read)
+
+    def snapshot(self, time: str | None = None) -> Snapshot:
+        """A whole snapshot."""
+        key = self.resolve_time(time)
+        return self.read_region(key, self._axes.whole)
+
+    def _source_of(self, time: str) -> str:
+        for s in self._catalog.get("sources", []):
+            if time in s.get("times", []):
+                return str(s.get("name", "?"))
+        return "?"
+
+    def info(self) -> dict:
+        """The catalog and the grid."""
+        return {"archive": self.path, "snapshots": len(self._map),
+                "first": min(self._map, default=None), "last": max(self._map, default=None),
+                "lon_range": [float(self._axes.lon[0]), float(self._axes.lon[-1])],
+                "lat_range": [float(self._axes.lat[0]), float(self._axes.lat[-1])],
+                "depth_range_m": [float(self._axes.depth[0]), float(self._axes.depth[-1])],
+                "sources": self._catalog.get("sources", [])}
+
+    def close(self) -> None:
+        """Nothing to close (kept for the source's context-manager use)."""
+
+    def __enter__(self) -> ZarrArchive:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ writing
+    @staticmethod
+    def ingest(path: str, paths: Sequence[str], *, replace: bool = False,
+               tile: int = DEFAULT_TILE, progress: Callable[[str], None] | None = None,
+               **reader_options: Any) -> list[str]:
+        """Write NetCDF files into the archive at ``path`` (created if missing). Every file is
+        validated first (the same readers and rules as the SQLite store); a time already there
+        is refused without ``replace``. Returns the times written."""
+        files: list[CurrentFile] = []
+        try:
+            seen: dict[str, str] = {}
+            for p in paths:
+                f = open_current_file(p, **reader_options)
+                files.append(f)
+                for t in f.times:
+                    if t in seen:
+                        raise InputFileError(f"{p}: snapshot {t} is also in {seen[t]}")
+                    seen[t] = p
+            return _write(path, files, replace, tile, progress)
+        finally:
+            for f in files:
+                f.close()
+
+
+def _write(path: str, files: list[CurrentFile], replace: bool, tile: int,
+           progress: Callable[[str], None] | None) -> list[str]:
+    import zarr
+
+    new = not is_archive(path)
+    first = files[0]
+    if new:
+        if os.path.exists(path) and os.listdir(path):
+            raise DatabaseError(f"{path}: exists and is not a Zarr archive; refusing to write")
+        group: Any = zarr.open_group(path, mode="w", zarr_format=3)
+        dtype = "f4"
+        for f in files:
+            for k in range(len(f.times)):
+                uu, vv = f.read_step(k)
+                if not (_lossless_f4(uu) and _lossless_f4(vv)):
+                    dtype = "f8"
+        for name, values in (("lon", first.lon), ("lat", first.lat), ("depth", first.depth)):
+            a = group.create_array(name, shape=values.shape, dtype="f8")
+            a[:] = values
+        nz, ny, nx = first.depth.size, first.lat.size, first.lon.size
+        for name in ("u", "v"):
+            group.create_array(name, shape=(0, nz, ny, nx), dtype=dtype,
+                               chunks=(1, nz, min(tile, ny), min(tile, nx)),
+                               fill_value=np.nan, attributes={"units": "m s-1"})
+        attrs: dict[str, Any] = {"format": FORMAT, "format_version": FORMAT_VERSION,
+                                 "snapshots": {}, "catalog": {"sources": []}}
+        _commit(path, attrs)  # an empty archive, readable, before any data is written
+        group = _open(path, "r+")
+    else:
+        group = _open(path, "r+")
+        attrs = dict(group.attrs)
+        if attrs.get("format") != FORMAT:
+            raise DatabaseError(f"{path}: a Zarr store, but not an ocean current archive")
+    axes = [np.asarray(group[n][:]) for n in ("lon", "lat", "depth")]
+    snapshots = dict(attrs["snapshots"])
+    for f in files:
+        for got, want, name in zip((f.lon, f.lat, f.depth), axes, ("lon", "lat", "depth")):
+            if got.shape != want.shape or not np.array_equal(got, want):
+                raise InputFileError(f"{f.path}: its {name} axis is not the archive's "
+                                     f"({got.size} values, the archive has {want.size})")
+        if not replace:
+            there = [t for t in f.times if t in snapshots]
+            if there:
+                raise SnapshotExistsError(f"{f.path}: snapshot {there[0]} is already in "
+                                          f"{path}; use --replace to replace it")
+    u_arr, v_arr = group["u"], group["v"]
+    # Recover from a killed write: the committed slots are those the map names; anything
+    # beyond the highest is an unreferenced leftover and is overwritten.
+    slot = max(snapshots.values(), default=-1) + 1
+    written = []
+    sources = list(attrs["catalog"]["sources"])
+    for f in files:
+        for k, t in enumerate(f.times):
+            uu, vv = f.read_step(k)
+            if not np.isfinite(uu).any():
+                raise InputFileError(f"{f.path}: every velocity of snapshot {t} is invalid")
+            shape = (slot + 1, *uu.shape)
+            u_arr.resize(shape)
+            v_arr.resize(shape)
+            u_arr[slot] = uu
+            v_arr[slot] = vv
+            snapshots[t] = slot
+            written.append(t)
+            slot += 1
+            if progress:
+                progress(f"{f.name}: {t}")
+        sources = [s for s in sources if not set(s["times"]) <= set(f.times)] + [{
+            "name": f.name, "path": f.path, "sha256": f.sha256(), "times": list(f.times),
+            "variables": [f.u_name, f.v_name], "units": [f.u_units, f.v_units],
+            "synthetic": f.synthetic, "attributes": f.attributes}]
+    attrs["snapshots"] = snapshots
+    attrs["catalog"] = {"sources": sources}
+    _commit(path, attrs)
+    return written
+
+
+def _commit(path: str, attrs: dict[str, Any]) -> None:
+    """The one commit point: a new root ``zarr.json`` holding the group's attributes (the
+    snapshot map) and every array's metadata as it is now (consolidated), written to a
+    temporary file and renamed over the old one. Until the rename, readers see the archive
+    as it was; after it, as it is."""
+    import json
+
+    root = os.path.join(path, "zarr.json")
+    with open(root) as fh:
+        doc = json.load(fh)
+    arrays = {}
+    for name in sorted(os.listdir(path)):
+        meta = os.path.join(path, name, "zarr.json")
+        if os.path.isfile(meta):
+            with open(meta) as fh:
+                arrays[name] = json.load(fh)
+    doc["attributes"] = attrs
+    doc["consolidated_metadata"] = {"kind": "inline", "must_understand": False,
+                                    "metadata": arrays}
+    tmp = f"{root}.{os.getpid()}.partial"
+    with open(tmp, "w") as fh:
+        json.dump(doc, fh)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, root)

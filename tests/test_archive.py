@@ -1,0 +1,164 @@
+"""The Zarr archive, a second backend of the source protocol (first slice of issue 11): the
+same answers as the SQLite store, region reads that touch only their chunks, refusals, and a
+commit point that a killed ingest cannot break."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from nc_factory import month_file, write_grid
+
+from ocean_current_core import CurrentDatabase, current_field
+from ocean_current_core.archive import ZarrArchive, is_archive
+from ocean_current_core.errors import DatabaseError, InputFileError, SnapshotExistsError
+from ocean_current_core.interpolation import METHODS
+from ocean_current_core.snapshot import Region
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.fixture(scope="module")
+def both(tmp_path_factory):
+    """The default dataset's three months in the SQLite store and in an archive with small
+    tiles (16 x 16 columns), so that many points fall near tile edges."""
+    import glob
+    d = tmp_path_factory.mktemp("arc")
+    files = sorted(glob.glob(os.path.join(ROOT, "data", "cora_synthetic_*.nc")))
+    assert len(files) == 3
+    ZarrArchive.ingest(str(d / "a.zarr"), files, tile=16)
+    return ZarrArchive(str(d / "a.zarr")), CurrentDatabase(os.path.join(
+        ROOT, "data", "default_cora_synthetic.db"))
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_the_archive_answers_as_the_sqlite_store(both, method):
+    arc, db = both
+    assert arc.times() == db.times() and is_archive(arc.path)
+    snap = db.snapshot()
+    rng = np.random.default_rng(7)
+    n = 5000
+    lat = rng.uniform(snap.lat[0], snap.lat[-1], n)
+    lon = rng.uniform(snap.lon[0], snap.lon[-1], n)
+    # Points on and next to the tile edges (every 16th column) and corners.
+    edge_i = np.arange(0, snap.lon.size, 16)
+    edge_j = np.arange(0, snap.lat.size, 16)
+    lon[:400] = np.repeat(snap.lon[edge_i], 400 // edge_i.size + 1)[:400] + \
+        rng.choice([-1e-7, 0.0, 1e-7], 400)
+    lat[400:800] = np.repeat(snap.lat[edge_j], 400 // edge_j.size + 1)[:400]
+    z = rng.uniform(0, 3000, n)
+    for time_arg, mode in (("2020-02", "none"), ("2020-02-01T00:00:00Z", "linear")):
+        fa = current_field(arc, time_arg, time_interpolation=mode)
+        fb = current_field(db, time_arg, time_interpolation=mode)
+        ua, va = fa.velocity(lat, lon, z, method)
+        ub, vb = fb.velocity(lat, lon, z, method)
+        np.testing.assert_allclose(ua, ub, rtol=0, atol=1e-12, equal_nan=True)
+        np.testing.assert_allclose(va, vb, rtol=0, atol=1e-12, equal_nan=True)
+        for k in range(0, n, 97):
+            try:
+                b = fb.velocity(float(lat[k]), float(lon[k]), float(z[k]), method)
+            except Exception as exc:  # the same refusal from both
+                with pytest.raises(type(exc)):
+                    fa.velocity(float(lat[k]), float(lon[k]), float(z[k]), method)
+                continue
+            assert fa.velocity(float(lat[k]), float(lon[k]), float(z[k]), method) == \
+                pytest.approx(b, abs=1e-12)
+
+
+def test_a_region_reads_only_its_chunks(both, tmp_path):
+    import shutil
+    arc, _ = both
+    copy = tmp_path / "c.zarr"
+    shutil.copytree(arc.path, copy)
+    # Damage a chunk far from the region: the region still reads, the whole grid says which.
+    chunks = sorted((copy / "u" / "c").rglob("*"))
+    far = [c for c in chunks if c.is_file() and c.parts[-2:] == ("6", "6")]
+    assert far, "no chunk (…, 6, 6)"
+    for c in far:
+        c.write_bytes(b"\x00garbage" * 10)
+    a = ZarrArchive(str(copy))
+    t = a.times()[0]
+    region = Region(0, 16, 0, 16)
+    part = a.read_region(t, region)
+    np.testing.assert_array_equal(part.u, arc.read_region(t, region).u)
+    with pytest.raises(DatabaseError, match=r"c\.zarr: cannot read snapshot"):
+        a.snapshot(t)
+
+
+def test_repeated_times_are_refused_and_replacement_gets_a_new_slot(tmp_path):
+    path = str(tmp_path / "r.zarr")
+    a = month_file(tmp_path, "a.nc", (0.0,), value=0.25)
+    b = month_file(tmp_path, "b.nc", (0.0,), value=0.5)
+    ZarrArchive.ingest(path, [a])
+    token = ZarrArchive(path).change_token("2000-01-01T00:00:00Z")
+    with pytest.raises(SnapshotExistsError, match=r"b\.nc: snapshot 2000-01-01T00:00:00Z is "
+                                                  r"already in .*r\.zarr; use --replace"):
+        ZarrArchive.ingest(path, [b])
+    ZarrArchive.ingest(path, [b], replace=True)
+    arc = ZarrArchive(path)
+    assert arc.change_token("2000-01-01T00:00:00Z") != token
+    assert np.all(arc.snapshot().u[np.isfinite(arc.snapshot().u)] == 0.5)
+    assert [s["name"] for s in arc.info()["sources"]] == ["b.nc"]
+    other = write_grid(tmp_path / "o.nc", lon=[1.0, 2.0], times=(40.0,))
+    with pytest.raises(InputFileError, match="its lon axis is not the archive's"):
+        ZarrArchive.ingest(path, [str(other)])
+    (tmp_path / "plain").mkdir()
+    (tmp_path / "plain" / "x.txt").write_text("x")
+    with pytest.raises(DatabaseError, match="not a Zarr archive"):
+        ZarrArchive(str(tmp_path / "plain"))
+    with pytest.raises(DatabaseError, match="exists and is not a Zarr archive"):
+        ZarrArchive.ingest(str(tmp_path / "plain"), [a])
+
+
+KILLED = r"""
+import sys
+from ocean_current_core.archive import ZarrArchive
+ZarrArchive.ingest(sys.argv[1], sys.argv[2:], progress=lambda m: print(m, flush=True))
+"""
+
+
+def tree_digest(path) -> str:
+    h = hashlib.sha256()
+    for dirpath, _, files in sorted(os.walk(path)):
+        for f in sorted(files):
+            p = os.path.join(dirpath, f)
+            h.update(p.encode() + open(p, "rb").read())
+    return h.hexdigest()
+
+
+def test_a_killed_ingest_leaves_the_archive_as_it_was(tmp_path):
+    path = str(tmp_path / "k.zarr")
+    first = month_file(tmp_path, "first.nc", (0.0,), shape=(6, 40, 50))
+    ZarrArchive.ingest(path, [first], tile=8)
+    before = ZarrArchive(path)
+    u_before = before.snapshot().u.copy()
+    # Many snapshots: the writer is killed after it has written some of their chunks.
+    big = month_file(tmp_path, "big.nc", tuple(float(d) for d in range(1, 61)),
+                     shape=(6, 40, 50))
+    proc = subprocess.Popen([sys.executable, "-c", KILLED, path, big], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        lines = 0
+        end = time.monotonic() + 60
+        while lines < 3 and time.monotonic() < end:  # three snapshots written, not committed
+            if proc.stdout.readline():
+                lines += 1
+        assert lines == 3, proc.stderr.read()
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == -signal.SIGKILL
+    after = ZarrArchive(path)
+    assert after.times() == before.times() == ["2000-01-01T00:00:00Z"]
+    np.testing.assert_array_equal(after.snapshot().u, u_before)
+    # And the next ingest goes in cleanly over the leftovers.
+    ZarrArchive.ingest(path, [big], tile=8)
+    assert len(ZarrArchive(path).times()) == 61
