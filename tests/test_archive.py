@@ -162,3 +162,81 @@ def test_a_killed_ingest_leaves_the_archive_as_it_was(tmp_path):
     # And the next ingest goes in cleanly over the leftovers.
     ZarrArchive.ingest(path, [big], tile=8)
     assert len(ZarrArchive(path).times()) == 61
+
+
+# ---------------------------------------------------------------------------- tiles
+from ocean_current_core.tiles import TiledField, tiled_field  # noqa: E402
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("tile", [(16, 16), (7, 11)])
+def test_tiles_give_the_whole_grids_answers(both, method, tile):
+    arc, db = both
+    snap = db.snapshot()
+    rng = np.random.default_rng(11)
+    n = 4000
+    lat = rng.uniform(snap.lat[0], snap.lat[-1], n)
+    lon = rng.uniform(snap.lon[0], snap.lon[-1], n)
+    # On tile edges and corners: the columns and rows where tiles meet.
+    lon[:500] = snap.lon[np.arange(0, snap.lon.size, tile[1])][rng.integers(0, 5, 500)]
+    lat[:500] = snap.lat[np.arange(0, snap.lat.size, tile[0])][rng.integers(0, 5, 500)]
+    lon[500:800] = snap.lon[np.arange(tile[1], snap.lon.size, tile[1]) - 1][
+        rng.integers(0, 3, 300)] + 0.25
+    z = rng.uniform(0, 3000, n)
+    for src in (arc, db):
+        for time_arg, mode in (("2020-03", "none"), ("2020-02-20T00:00:00Z", "linear")):
+            whole = current_field(src, time_arg, time_interpolation=mode)
+            tiled = tiled_field(src, time_arg, time_interpolation=mode, tile=tile)
+            assert isinstance(tiled, TiledField)
+            ut, vt = tiled.velocity(lat, lon, z, method)
+            uw, vw = whole.velocity(lat, lon, z, method)
+            np.testing.assert_allclose(ut, uw, rtol=0, atol=1e-12, equal_nan=True)
+            np.testing.assert_allclose(vt, vw, rtol=0, atol=1e-12, equal_nan=True)
+            for k in range(0, 800, 41):
+                try:
+                    w = whole.velocity(float(lat[k]), float(lon[k]), float(z[k]), method)
+                except Exception as exc:
+                    with pytest.raises(type(exc)):
+                        tiled.velocity(float(lat[k]), float(lon[k]), float(z[k]), method)
+                    continue
+                assert tiled.velocity(float(lat[k]), float(lon[k]), float(z[k]), method) == \
+                    pytest.approx(w, abs=1e-12)
+
+
+def test_only_the_tiles_a_query_needs_are_read(both):
+    arc, _ = both
+    from ocean_current_core import MemoryBudget
+    field = tiled_field(arc, "2020-01", tile=(16, 16), budget=MemoryBudget(2 ** 28))
+    snap = arc.snapshot("2020-01")
+    # Points in one tile only: one tile read, whatever the number of points.
+    lat = np.full(50, float(snap.lat[3])) + np.linspace(0, 0.5, 50)
+    lon = np.full(50, float(snap.lon[3])) + np.linspace(0, 0.5, 50)
+    field.velocity(lat, lon, np.full(50, 10.0), "spline")
+    assert field.tiles.reads == 1
+    field.velocity(lat, lon, np.full(50, 20.0), "spline")
+    assert field.tiles.reads == 1  # kept in the budget
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_a_global_grid_is_tiled_across_its_seam(tmp_path, method):
+    lon = np.arange(0.0, 360.0, 20.0)  # 18 columns; the seam cell is 340 -> 360
+    lat = np.array([-10.0, 0.0, 10.0, 20.0])
+    depth = np.array([0.0, 50.0, 200.0])
+    x = lon[None, None, None, :] + 0 * lat[None, None, :, None] + 0 * depth[None, :, None, None]
+    u = np.cos(np.radians(x)) * (1 + 0.1 * lat[None, None, :, None])
+    nc = write_grid(tmp_path / "g.nc", lon=lon, lat=lat, depth=depth, u=u, v=0.5 * u,
+                    dtype="f8")
+    with CurrentDatabase(tmp_path / "g.db", create=True) as db:
+        db.ingest([str(nc)])
+        whole = current_field(db)
+        tiled = tiled_field(db, tile=(2, 5))
+        q_lon = np.array([345.0, -5.0, 359.999, 0.0, 725.0, 100.0, 339.0])
+        q_lat = np.array([5.0, -3.0, 15.0, 0.0, 12.0, -9.0, 19.0])
+        q_z = np.array([10.0, 60.0, 150.0, 0.0, 199.0, 30.0, 100.0])
+        ut, vt = tiled.velocity(q_lat, q_lon, q_z, method)
+        uw, vw = whole.velocity(q_lat, q_lon, q_z, method)
+        np.testing.assert_allclose(ut, uw, rtol=0, atol=1e-12)
+        assert np.isfinite(ut).all()
+        for k in range(q_lon.size):
+            assert tiled.velocity(float(q_lat[k]), float(q_lon[k]), float(q_z[k]), method) == \
+                pytest.approx((uw[k], vw[k]), abs=1e-12)

@@ -21,7 +21,7 @@ LAYERS = [
     {"readers"},                                             # NetCDF in
     {"store", "archive"},                                    # SQLite, Zarr
     {"interpolation"},                                       # the methods
-    {"field"},                                               # the field, time blending
+    {"field", "tiles"},                                      # the field, time blending, tiles
     {"floatsim"},                                            # the float's dynamics
     {"apps"},                                                # the applications
 ]

@@ -1,0 +1,166 @@
+"""Tiles, not snapshots: a field that reads and precomputes only the tiles its queries need.
+
+The grid is cut into tiles of ``(rows, columns)`` whole columns (every depth level, so that the
+per-column fits are the whole grid's). A tile's interpolator is built on the tile plus a halo of
+one column to the east and one row to the north: every cell whose south-west corner lies in the
+tile is then whole inside it, and its answers equal those on the whole grid (tested to 1e-12).
+On a global grid the seam cell, between the last longitude and the first, is a two-column tile
+of its own. Tiles and their tables live in the one memory budget, least recently used evicted.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Hashable, Sequence
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .errors import InvalidQueryError
+from .field import say_steady
+from .grid import RegularGrid
+from .interpolation import Interpolator, check_method
+from .memory import MemoryBudget, default_budget
+from .snapshot import Region, Snapshot
+from .source import CurrentSource
+from .times import (blend, check_time_interpolation, epoch_seconds, resolve_instant)
+
+_SCALARS = (float, int, np.float64, np.float32, np.int64)
+SEAM = -1  # the tile column of a global grid's seam cell
+
+
+class TileSet:
+    """The tiles of one source's grid and their interpolators (in a memory budget)."""
+
+    def __init__(self, source: CurrentSource, time: str, tile: tuple[int, int],
+                 budget: MemoryBudget | None = None) -> None:
+        if tile[0] < 1 or tile[1] < 1:
+            raise InvalidQueryError(f"a tile must be at least 1 x 1 columns (got {tile})")
+        self.source = source
+        self.budget = budget or getattr(source, "budget", None) or default_budget()
+        self.axes = source.grid(time)
+        self.grid = RegularGrid(self.axes.lon, self.axes.lat)
+        self.ty, self.tx = tile
+        self.ny, self.nx = self.axes.lat.size, self.axes.lon.size
+        self._name = os.path.abspath(source.name) if "://" not in source.name else source.name
+        self.reads = 0
+
+    def region(self, tj: int, ti: int) -> Region:
+        """Tile (tj, ti) with its halo (one row north, one column east, where there are)."""
+        return Region(tj * self.ty, min((tj + 1) * self.ty + 1, self.ny),
+                      ti * self.tx, min((ti + 1) * self.tx + 1, self.nx))
+
+    def tile_of(self, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(tj, ti) of cells (i, j); the seam cell of a global grid is tile column SEAM."""
+        ti = i // self.tx
+        if self.grid.periodic:
+            ti = np.where(i == self.nx - 1, SEAM, ti)
+        return j // self.ty, ti
+
+    def interpolator(self, time: str, token: Hashable, method: str, tj: int,
+                     ti: int) -> Interpolator:
+        """The interpolator of tile (tj, ti) of snapshot ``time`` with ``method``."""
+        key = ("tile", self._name, time, token, method, self.ty, self.tx, tj, ti)
+
+        def make() -> tuple[Interpolator, int]:
+            snap = self._seam(time, tj) if ti == SEAM else \
+                self.source.read_region(time, self.region(tj, ti))
+            self.reads += 1
+            interp = Interpolator(snap, method)
+            return interp, interp.nbytes + snap.nbytes
+        return self.budget.get_or_make(key, make)
+
+    def _seam(self, time: str, tj: int) -> Snapshot:
+        """The cell between the last longitude and the first (+360) of a global grid."""
+        rows = self.region(tj, 0)
+        west = self.source.read_region(time, Region(rows.j0, rows.j1, self.nx - 1, self.nx))
+        east = self.source.read_region(time, Region(rows.j0, rows.j1, 0, 1))
+        return replace(west, lon=np.array([west.lon[0], east.lon[0] + 360.0]),
+                       u=np.concatenate([west.u, east.u], axis=2),
+                       v=np.concatenate([west.v, east.v], axis=2), region=None)
+
+
+class TiledField:
+    """The current at one instant, read and precomputed tile by tile (see the module
+    docstring); the same answers as :class:`~ocean_current_core.field.CurrentField`."""
+
+    def __init__(self, tiles: TileSet, parts: list[tuple[float, str]], time: str) -> None:
+        self.tiles = tiles
+        self.time = time
+        self.parts = [(w, t, tiles.source.change_token(t)) for w, t in parts]
+
+    def _interps(self, method: str, tj: int, ti: int) -> list[tuple[float, Interpolator]]:
+        return [(w, self.tiles.interpolator(t, tok, method, tj, ti))
+                for w, t, tok in self.parts]
+
+    def prepare(self, method: str) -> None:
+        """Check the method now (tiles are built at their first query)."""
+        check_method(method)
+
+    def velocity(self, lat: ArrayLike, lon: ArrayLike, depth: ArrayLike,
+                 method: str = "spline") -> tuple[Any, Any]:
+        """As :meth:`CurrentField.velocity`: floats (raising where invalid) for scalars,
+        arrays (NaN where invalid) for arrays."""
+        check_method(method)
+        if np.ndim(lat) == 0 and np.ndim(lon) == 0 and np.ndim(depth) == 0:
+            return self._velocity_scalar(float(lat), float(lon), float(depth),  # type: ignore
+                                         method)
+        return self._velocity_arrays(lat, lon, depth, method)
+
+    def _velocity_scalar(self, la: float, lo: float, z: float,
+                         method: str) -> tuple[float, float]:
+        i, j, _, _ = self.tiles.grid.locate_scalar(la, lo)
+        tj, ti = (int(x[0]) for x in self.tiles.tile_of(np.array([i]), np.array([j])))
+        u = v = 0.0
+        for w, interp in self._interps(method, tj, ti):
+            a, b = interp.velocity_scalar(la, lo, z)
+            u, v = u + w * a, v + w * b
+        return u, v
+
+    def _velocity_arrays(self, lat: ArrayLike, lon: ArrayLike, depth: ArrayLike,
+                         method: str) -> tuple[np.ndarray, np.ndarray]:
+        la, lo, z = np.broadcast_arrays(np.asarray(lat, dtype=np.float64),
+                                        np.asarray(lon, dtype=np.float64),
+                                        np.asarray(depth, dtype=np.float64))
+        shape = la.shape
+        la, lo, z = la.ravel(), lo.ravel(), z.ravel()
+        u = np.full(la.size, np.nan)
+        v = np.full(la.size, np.nan)
+        finite = np.isfinite(la) & np.isfinite(lo) & np.isfinite(z)
+        i, j, _, _, ok = self.tiles.grid.locate(np.where(finite, la, self.tiles.axes.lat[0]),
+                                                np.where(finite, lo, self.tiles.axes.lon[0]))
+        ok &= finite
+        tj, ti = self.tiles.tile_of(i, j)
+        key = (tj.astype(np.int64) << 32) + (ti.astype(np.int64) + 1)
+        for k in np.unique(key[ok]):
+            sel = np.nonzero(ok & (key == k))[0]
+            a_tj, a_ti = int(k >> 32), int(k & 0xFFFFFFFF) - 1
+            uu = vv = None
+            for w, interp in self._interps(method, a_tj, a_ti):
+                a, b = interp.velocity(la[sel], lo[sel], z[sel])
+                uu = w * a if uu is None else uu + w * a
+                vv = w * b if vv is None else vv + w * b
+            u[sel], v[sel] = uu, vv
+        return u.reshape(shape), v.reshape(shape)
+
+
+def tiled_field(source: CurrentSource, time: str | None = None, *,
+                time_interpolation: str = "none", tile: tuple[int, int] = (64, 64),
+                budget: MemoryBudget | None = None) -> TiledField:
+    """The :class:`TiledField` of ``source`` at ``time`` (as ``current_field``)."""
+    check_time_interpolation(time_interpolation)
+    times = source.times()
+    if time_interpolation == "none" or time is None:
+        key = source.resolve_time(time)
+        return TiledField(TileSet(source, key, tile, budget), [(1.0, key)], key)
+    instant = resolve_instant(times, time)
+    if len(times) == 1:
+        say_steady(source.name, times[0])
+    parts = blend(times, [epoch_seconds(t) for t in times], epoch_seconds(instant),
+                  source.name)
+    return TiledField(TileSet(source, parts[0][1], tile, budget), parts, instant)
+
+
+__all__: Sequence[str] = ["SEAM", "TileSet", "TiledField", "tiled_field"]
