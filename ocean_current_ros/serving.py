@@ -10,10 +10,12 @@ from dataclasses import dataclass, replace
 from ocean_current_core.apps.default_data import ensure_default_database
 from ocean_current_core.errors import ConfigError
 from ocean_current_core.field import CurrentField, TimeVaryingCurrent, current_field
+from ocean_current_core.tiles import TiledField
 from ocean_current_core.geodesy import GEODESY_MODELS, offset_to_geographic
 from ocean_current_core.interpolation import METHODS
 from ocean_current_core.memory import MemoryBudget
-from ocean_current_core.store import CurrentDatabase
+from ocean_current_core.sources import is_tiled, open_source
+from ocean_current_core.tiles import tiled_field
 from ocean_current_core.times import TIME_INTERPOLATIONS, epoch_seconds
 
 from .conversions import FRAME_CONVENTIONS
@@ -72,13 +74,11 @@ class Serving:
         if previous is not None and previous.db.path == path and same_budget:
             self.db = previous.db
         else:
-            self.db = CurrentDatabase(path, budget=self.budget)
+            self.db = open_source(path, budget=self.budget)
         try:
             self.settings = replace(settings, database=path)
             s = self.settings
-            self.field: CurrentField = current_field(
-                self.db, s.time or None, time_interpolation=s.time_interpolation,
-                budget=self.budget)
+            self.field = self._field(s.time or None)
             self.field.prepare(s.method)
             # follow_stamp: a pose's current is taken at `time` + (its stamp - the first stamp).
             self.varying = TimeVaryingCurrent(self.db, "linear", budget=self.budget) \
@@ -90,21 +90,28 @@ class Serving:
                 self.db.close()
             raise
         self.first_stamp: float | None = None
-        self._fields: dict[str, CurrentField] = {}
+        self._fields: dict[str, CurrentField | TiledField] = {}
         self._users = 0
         self._retired = False
         self._closed = False
         self._lock = threading.Lock()
 
-    def field_for(self, time: str) -> CurrentField:
+    def _field(self, time: str | None) -> CurrentField | TiledField:
+        """The field at ``time``: whole on the SQLite store, tile by tile on an archive (its
+        chunks' tiles), so that a global archive is served in the memory budget."""
+        mode = self.settings.time_interpolation
+        if is_tiled(self.db):
+            return tiled_field(self.db, time, time_interpolation=mode,
+                               tile=self.db.tile, budget=self.budget)  # type: ignore[union-attr]
+        return current_field(self.db, time, time_interpolation=mode, budget=self.budget)
+
+    def field_for(self, time: str) -> CurrentField | TiledField:
         """The field of a service request's ``time`` ('' is the node's)."""
         if not time:
             return self.field
         found = self._fields.get(time)
         if found is None:
-            found = current_field(self.db, time,
-                                  time_interpolation=self.settings.time_interpolation,
-                                  budget=self.budget)
+            found = self._field(time)
             if len(self._fields) >= 16:
                 self._fields.pop(next(iter(self._fields)))
             self._fields[time] = found

@@ -240,3 +240,51 @@ def test_a_global_grid_is_tiled_across_its_seam(tmp_path, method):
         for k in range(q_lon.size):
             assert tiled.velocity(float(q_lat[k]), float(q_lon[k]), float(q_z[k]), method) == \
                 pytest.approx((uw[k], vw[k]), abs=1e-12)
+
+
+# ---------------------------------------------------------------------------- the commands
+CLI = [sys.executable, "-m", "ocean_current_core.apps.cli"]
+
+
+def cli(*args):
+    return subprocess.run([*CLI, *map(str, args)], capture_output=True, text=True, cwd=ROOT,
+                          timeout=300)
+
+
+def test_the_commands_work_on_an_archive_as_on_the_database(tmp_path, default_db_path):
+    import glob
+    files = sorted(glob.glob(os.path.join(ROOT, "data", "cora_synthetic_*.nc")))
+    arc = tmp_path / "c.zarr"
+    r = cli("ingest", "--quiet", "--db", arc, "--tile", 32, *files)
+    assert r.returncode == 0, r.stderr
+    assert "3 snapshot(s)" in r.stdout and is_archive(str(arc))
+    q = ("query", "--time", "2020-02", "--lat", 30.2, "--lon", 131.3, "--depth", 55, "--json")
+    a = cli(q[0], "--db", arc, *q[1:])
+    b = cli(q[0], "--db", default_db_path, *q[1:])
+    assert a.returncode == b.returncode == 0 and a.stdout == b.stdout
+    m = cli("months", "--db", arc)
+    assert m.returncode == 0 and m.stdout.count("241774 cells") == 3
+    i = cli("info", "--db", arc)
+    assert i.returncode == 0 and "zarr archive" in i.stdout and "SYNTHETIC" in i.stdout
+    bench = cli("bench", "--db", arc, "--points", 100)
+    assert bench.returncode == 2 and "bench runs on an SQLite database" in bench.stderr
+
+
+def test_archive_ingest_refusals_leave_nothing_behind(tmp_path):
+    good = month_file(tmp_path, "a.nc", (0.0,))
+    r = cli("ingest", "--db", tmp_path / "new.zarr", good, str(tmp_path / "missing.nc"))
+    assert r.returncode == 2 and "missing.nc: no such file" in r.stderr
+    assert not (tmp_path / "new.zarr").exists()  # a failed first ingest leaves no archive
+    db = tmp_path / "x.db"
+    assert cli("ingest", "--quiet", "--db", db, good).returncode == 0
+    r = cli("ingest", "--db", db, "--format", "zarr", good)
+    assert r.returncode == 2 and "--format zarr, but" in r.stderr
+    arc = tmp_path / "y.zarr"
+    assert cli("ingest", "--quiet", "--db", arc, good).returncode == 0
+    r = cli("ingest", "--db", arc, "--format", "sqlite", good)
+    assert r.returncode == 2 and "--format sqlite, but" in r.stderr
+    # Content decides, not the name: an archive named like a database file is an archive.
+    renamed = tmp_path / "looks_like.db"
+    os.rename(arc, renamed)
+    r = cli("months", "--db", renamed)
+    assert r.returncode == 0 and "2000-01-01T00:00:00Z" in r.stdout

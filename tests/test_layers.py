@@ -19,7 +19,7 @@ LAYERS = [
     {"errors", "notes", "times", "memory"},                 # vocabulary and services
     {"snapshot", "source", "grid", "geodesy"},               # data types, the grid, geodesy
     {"readers"},                                             # NetCDF in
-    {"store", "archive"},                                    # SQLite, Zarr
+    {"store", "archive", "sources"},                         # SQLite, Zarr, opening
     {"interpolation"},                                       # the methods
     {"field", "tiles"},                                      # the field, time blending, tiles
     {"floatsim"},                                            # the float's dynamics

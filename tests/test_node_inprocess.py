@@ -169,3 +169,28 @@ def test_the_status_reports_the_memory_budget(small_dbs):
         assert done.wait(TIMEOUT)
     finally:
         rig.close()
+
+
+def test_the_node_serves_an_archive_tile_by_tile(small_dbs, tmp_path):
+    from ocean_current_core.archive import ZarrArchive
+    from ocean_current_core.tiles import TiledField
+    import glob
+    import os
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    arc = str(tmp_path / "c.zarr")
+    ZarrArchive.ingest(arc, sorted(glob.glob(os.path.join(root, "data", "cora_synthetic_*.nc"))),
+                       tile=16)
+    rig = InProcess(arc, method="pchip")
+    try:
+        assert isinstance(rig.node._serving.field, TiledField)
+        r = rig.client.call(rig.query, QueryCurrent.Request(latitude=30.2, longitude=131.3,
+                                                            depth=55.0))
+        from ocean_current_core import current_field
+        with CurrentDatabase(os.path.join(root, "data", "default_cora_synthetic.db")) as db:
+            u, v = current_field(db, None).velocity(30.2, 131.3, 55.0, "pchip")
+        assert r.success and (r.velocity.x, r.velocity.y) == pytest.approx((u, v), abs=1e-12)
+        b = rig.client.call(rig.batch, QueryCurrentBatch.Request(
+            latitude=[30.2, 10.0, 45.0], longitude=[131.3, 120.0, 140.0], depth=[55.0] * 3))
+        assert b.success and b.valid[0] and b.east[0] == pytest.approx(u, abs=1e-12)
+    finally:
+        rig.close()

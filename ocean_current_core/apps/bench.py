@@ -266,6 +266,11 @@ def main(a) -> int:
     from ..store import CurrentDatabase
 
     path = a.db or ensure_default_database()
+    from ..archive import is_archive
+    if is_archive(path):
+        from ..errors import ConfigError
+        raise ConfigError(f"{path}: bench runs on an SQLite database (the paper's way it "
+                          "compares with queries the row table); ingest the files into one")
     with CurrentDatabase(path) as db:
         r = run(db, a.time, a.points,
                 progress=None if a.json else (lambda s: print(s, file=sys.stderr, flush=True)))

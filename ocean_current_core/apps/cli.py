@@ -76,12 +76,22 @@ def _add_reader_options(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_ingest(a: argparse.Namespace) -> int:
+    from ..archive import is_archive
     from ..store import CurrentDatabase, check_database_path
 
     opts = {k: getattr(a, k) for k in ("u_var", "v_var", "lon_var", "lat_var", "depth_var",
                                        "time_var", "time", "units")}
-    check_database_path(a.db)
+    if not os.path.isdir(a.db):
+        check_database_path(a.db)
     new = not os.path.exists(a.db)
+    archive = is_archive(a.db) or (new and (a.format == "zarr" or
+                                           (a.format is None and a.db.endswith(".zarr"))))
+    if a.format == "sqlite" and is_archive(a.db):
+        raise_usage(f"--format sqlite, but {a.db} is a Zarr archive")
+    if archive:
+        return _ingest_archive(a, opts, new)
+    if a.format == "zarr" and not new:
+        raise_usage(f"--format zarr, but {a.db} is not a Zarr archive")
     try:
         with CurrentDatabase(a.db, create=True) as db:
             results = db.ingest(a.files, replace=a.replace,
@@ -98,10 +108,32 @@ def cmd_ingest(a: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_months(a: argparse.Namespace) -> int:
-    from ..store import CurrentDatabase
+def _ingest_archive(a: argparse.Namespace, opts: dict, new: bool) -> int:
+    import shutil
 
-    with CurrentDatabase(a.db) as db:
+    from ..archive import ZarrArchive
+
+    if a.tile < 1:
+        raise_usage(f"--tile must be at least 1 (got {a.tile})")
+    try:
+        written = ZarrArchive.ingest(a.db, a.files, replace=a.replace, tile=a.tile,
+                                     progress=None if a.quiet else _progress, **opts)
+    except BaseException:
+        if new and os.path.isdir(a.db):  # a failed first ingest leaves no archive behind
+            shutil.rmtree(a.db)
+        raise
+    print(f"ingested {len(a.files)} file(s) into the archive {a.db}: {len(written)} "
+          "snapshot(s)")
+    return 0
+
+
+def _source(path: str):
+    from ..sources import open_source
+    return open_source(path)
+
+
+def cmd_months(a: argparse.Namespace) -> int:
+    with _source(a.db) as db:
         months = db.months()
     if a.json:
         print(json.dumps(months, indent=2))
@@ -117,9 +149,7 @@ def cmd_months(a: argparse.Namespace) -> int:
 
 
 def cmd_info(a: argparse.Namespace) -> int:
-    from ..store import CurrentDatabase
-
-    with CurrentDatabase(a.db) as db:
+    with _source(a.db) as db:
         info = db.info()
     if a.json:
         print(json.dumps(info, indent=2))
@@ -146,10 +176,15 @@ def cmd_info(a: argparse.Namespace) -> int:
 
 
 def _field(a):
-    from ..store import CurrentDatabase
+    from ..sources import is_tiled
+    from ..tiles import tiled_field
 
-    db = CurrentDatabase(a.db)
-    field = current_field(db, a.time, time_interpolation=a.time_interpolation)
+    db = _source(a.db)
+    if is_tiled(db):  # an archive: read and precompute only the tiles the points need
+        field = tiled_field(db, a.time, time_interpolation=a.time_interpolation,
+                            tile=db.tile)
+    else:
+        field = current_field(db, a.time, time_interpolation=a.time_interpolation)
     field.prepare(a.method)  # a damaged snapshot is an error of the command, not of a point
     return db, field
 
@@ -233,12 +268,11 @@ def _query_origin(a: argparse.Namespace) -> tuple[float, float] | None:
 
 
 def cmd_validate(a: argparse.Namespace) -> int:
-    from ..store import CurrentDatabase
     from .validation import format_table, public, validate_snapshot, write_outputs
 
     from ..interpolation import METHODS
     methods = _methods(a.methods, "--methods") if a.methods else METHODS
-    with CurrentDatabase(a.db) as db:
+    with _source(a.db) as db:
         snap = db.snapshot(a.time)
     result = validate_snapshot(snap, methods,
                                progress=None if a.json else _progress)
@@ -254,12 +288,11 @@ def cmd_validate(a: argparse.Namespace) -> int:
 def cmd_float(a: argparse.Namespace) -> int:
     from ..floatsim import check_dt, load_parameters
     from .float_run import run_float
-    from ..store import CurrentDatabase
 
     methods = _methods(a.methods, "--methods")
     check_dt(a.dt)
     params = load_parameters(a.config)
-    with CurrentDatabase(a.db) as db:
+    with _source(a.db) as db:
         s = run_float(db, a.time, (a.origin_lat, a.origin_lon), a.cycles, methods, a.out,
                       params, dt=a.dt, time_interpolation=a.time_interpolation,
                       geodesy=a.geodesy, progress=_progress)
@@ -290,7 +323,6 @@ def cmd_float(a: argparse.Namespace) -> int:
 
 def cmd_report(a: argparse.Namespace) -> int:
     from .report import write_report
-    from ..store import CurrentDatabase
 
     point = None
     if a.point:
@@ -299,7 +331,7 @@ def cmd_report(a: argparse.Namespace) -> int:
         except ValueError:
             raise_usage(f"--point {a.point!r}: expected LAT,LON in degrees")
         point = (lat, lon)
-    with CurrentDatabase(a.db) as db:
+    with _source(a.db) as db:
         r = write_report(db, a.time, a.out, point, bench_points=a.bench_points,
                          float_cycles=a.float_cycles, progress=_progress)
     print(f"report written to {r['index']} ({len(r['figures'])} figures, {r['seconds']:.0f} s)")
@@ -335,11 +367,17 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("ingest", help="ingest gridded u/v NetCDF files into the database")
-    _add_db(s, "the database to write (created if missing)")
+    _add_db(s, "the database or Zarr archive to write (created if missing)")
     s.add_argument("--replace", action="store_true",
                    help="replace snapshots already there (default: refuse them)")
     s.add_argument("--quiet", action="store_true",
                    help="no progress on stderr (default: progress)")
+    s.add_argument("--format", choices=("sqlite", "zarr"),
+                   help="for a new --db: an SQLite file or a Zarr archive (default: zarr for a "
+                   "name ending in .zarr, else sqlite); an existing one is known by its content")
+    s.add_argument("--tile", type=int, default=64,
+                   help="archive tiles: columns per tile along lat and lon, every level "
+                   "(default: 64)")
     s.add_argument("files", nargs="+", metavar="FILE", help="NetCDF files (all are validated "
                    "before any is written)")
     _add_reader_options(s)

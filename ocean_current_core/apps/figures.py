@@ -33,7 +33,7 @@ def _plt():
 
 def attribution_for(db) -> str:
     """The attribution line the shown data require (from the catalog)."""
-    rows = db.connection.execute("SELECT name, attributes, synthetic FROM source_file").fetchall()
+    rows = [(s["name"], s["attributes"], s["synthetic"]) for s in db.catalog_sources()]
     lines = []
     for name, attrs, synthetic in rows:
         if synthetic:

@@ -77,14 +77,20 @@ def write_report(db, time: str | None, out: str, point=None, bench_points: int =
                  "23-24).",
                  figures.holdout_maps(val, os.path.join(out, "holdout.png"), attribution)))
     say(f"[4/6] benchmark ({bench_points} points)")
-    bench = run_bench(db, snap.time, bench_points, single_points=300, batch_repeats=3)
-    with open(os.path.join(out, "bench.json"), "w") as fh:
-        json.dump(bench, fh, indent=2)
-    made.append(("timing.png", "Query cost of each method on this snapshot (the paper's Figures "
-                 "25-26): one point (median, log scale) with scipy's RegularGridInterpolator, the "
-                 "paper's way re-implemented (SQL range retrieval + a spline fit per query) and "
-                 "the 22 ms the paper reports; and batch throughput.",
-                 figures.timing_figure(bench, os.path.join(out, "timing.png"))))
+    bench = None
+    if not hasattr(db, "connection"):
+        left_out.append("timing: the benchmark compares with the paper's way, which queries "
+                        "the SQLite row table; this is an archive")
+    else:
+        bench = run_bench(db, snap.time, bench_points, single_points=300, batch_repeats=3)
+        with open(os.path.join(out, "bench.json"), "w") as fh:
+            json.dump(bench, fh, indent=2)
+        made.append(("timing.png", "Query cost of each method on this snapshot (the paper's "
+                     "Figures 25-26): one point (median, log scale) with scipy's "
+                     "RegularGridInterpolator, the paper's way re-implemented (SQL range "
+                     "retrieval + a spline fit per query) and the 22 ms the paper reports; and "
+                     "batch throughput.",
+                     figures.timing_figure(bench, os.path.join(out, "timing.png"))))
     # The float's dive rule is the float command's own: the lesser of Table 6's 100 m and 90 % of
     # the deepest level with data under the float, re-evaluated as it drifts.
     params = FloatParameters()
@@ -121,7 +127,13 @@ def write_report(db, time: str | None, out: str, point=None, bench_points: int =
                           _f(h["rmse_direction_deg"], 1)])
     trows = [[m, f"{e['single_median_us']:.1f}", f"{e['single_p99_us']:.1f}",
               f"{e['batch_points_per_s']:.3g}", f"{e['precompute_ms']:.0f}"]
-             for m, e in bench["methods"].items()]
+             for m, e in bench["methods"].items()] if bench else []
+    timing = "<p>Left out (see above).</p>" if bench is None else (
+        f"<p>{html.escape(bench['machine']['cpu'])}, {bench['machine']['cores']} cores; the "
+        f"paper's way: {bench['paper_baseline']['median_ms']:.2f} ms a query (the paper "
+        f"reports {bench['paper_baseline']['paper_reported_ms']} ms).</p>" + _table(
+            ["method", "single median (us)", "single p99 (us)", "batch (points/s)",
+             "precompute (ms)"], trows))
     srows = [[s["a"], s["b"], s["cycle"], f"{s['separation_m']:.1f}"] for s in fl["separations"]]
     figs = "".join(
         f"<figure><a href='{name}'><img src='{name}' alt='{html.escape(name)}'></a>"
@@ -143,11 +155,7 @@ text-align:right}}figcaption{{color:#333;margin-bottom:2em}}</style></head><body
 than {val['direction_min_speed_m_s']} m/s).</p>
 {_table(["method", "node max", "hold-out", "points", "RMSE u", "RMSE v", "RMSE speed",
          "RMSE direction"], vrows)}
-<h2>Timing</h2><p>{html.escape(bench['machine']['cpu'])}, {bench['machine']['cores']} cores;
-the paper's way: {bench['paper_baseline']['median_ms']:.2f} ms a query (the paper reports
-{bench['paper_baseline']['paper_reported_ms']} ms).</p>
-{_table(["method", "single median (us)", "single p99 (us)", "batch (points/s)",
-         "precompute (ms)"], trows)}
+<h2>Timing</h2>{timing}
 <h2>Float: separation between methods at the end of each cycle</h2>
 {_table(["method", "method", "cycle", "separation (m)"], srows)}
 <p>Float mass used: {fl['effective_mass_kg']:.3f} kg ({html.escape('; '.join(fl['parameter_notes'])

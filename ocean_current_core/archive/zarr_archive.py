@@ -85,6 +85,8 @@ class ZarrArchive:
                                 f"{FORMAT_VERSION}; upgrade ocean_current to read it")
         self._map: dict[str, int] = {t: int(s) for t, s in attrs.get("snapshots", {}).items()}
         self._catalog = attrs.get("catalog", {"sources": []})
+        self._cells: dict[str, int] = dict(attrs.get("valid_cells", {}))
+        self.tile = tuple(self._group["u"].chunks[2:4])
         self._axes = GridAxes(*(np.asarray(self._group[n][:], dtype=np.float64)
                                 for n in ("lon", "lat", "depth")))
 
@@ -156,14 +158,44 @@ class ZarrArchive:
                 return str(s.get("name", "?"))
         return "?"
 
+    def catalog_sources(self) -> list[dict]:
+        """The source files: name, global attributes (JSON text), synthetic flag."""
+        import json
+        return [{"name": s["name"], "attributes": json.dumps(s.get("attributes", {})),
+                 "synthetic": bool(s.get("synthetic"))} for s in self._catalog["sources"]]
+
+    def months(self) -> list[dict]:
+        """One entry per snapshot: time, source file, grid shape (depth, lat, lon), cells."""
+        ax = self._axes
+        return [{"time": t, "source": self._source_of(t),
+                 "shape": [ax.depth.size, ax.lat.size, ax.lon.size],
+                 "valid_cells": int(self._cells.get(t, 0)),
+                 "synthetic": any(t in s["times"] and s.get("synthetic")
+                                  for s in self._catalog["sources"])} for t in self.times()]
+
     def info(self) -> dict:
-        """The catalog and the grid."""
-        return {"archive": self.path, "snapshots": len(self._map),
-                "first": min(self._map, default=None), "last": max(self._map, default=None),
-                "lon_range": [float(self._axes.lon[0]), float(self._axes.lon[-1])],
-                "lat_range": [float(self._axes.lat[0]), float(self._axes.lat[-1])],
-                "depth_range_m": [float(self._axes.depth[0]), float(self._axes.depth[-1])],
-                "sources": self._catalog.get("sources", [])}
+        """The catalog and the grid, in the SQLite store's keys."""
+        ax = self._axes
+        sources = []
+        for s in self._catalog.get("sources", []):
+            grid = {k: {"n": int(a.size), "min": float(a[0]), "max": float(a[-1])}
+                    for k, a in (("lon", ax.lon), ("lat", ax.lat), ("depth", ax.depth))}
+            sources.append({"name": s["name"], "sha256": s["sha256"], "size_bytes": 0,
+                            "ingested_at": "", "variables": s["variables"],
+                            "units": s["units"], "synthetic": bool(s.get("synthetic")),
+                            "snapshots": sum(t in self._map for t in s["times"]),
+                            "grid": grid})
+        cells = int(sum(self._cells.get(t, 0) for t in self._map))
+        times = self.times()
+        return {"database": self.path, "schema_version": f"zarr archive {FORMAT_VERSION}",
+                "size_bytes": sum(os.path.getsize(os.path.join(d, f))
+                                  for d, _, fs in os.walk(self.path) for f in fs),
+                "snapshots": len(times), "first": times[0] if times else None,
+                "last": times[-1] if times else None, "rows": cells, "valid_cells": cells,
+                "lon_range": [float(ax.lon[0]), float(ax.lon[-1])],
+                "lat_range": [float(ax.lat[0]), float(ax.lat[-1])],
+                "depth_range_m": [float(ax.depth[0]), float(ax.depth[-1])],
+                "sources": sources}
 
     def close(self) -> None:
         """Nothing to close (kept for the source's context-manager use)."""
@@ -233,6 +265,7 @@ def _write(path: str, files: list[CurrentFile], replace: bool, tile: int,
             raise DatabaseError(f"{path}: a Zarr store, but not an ocean current archive")
     axes = [np.asarray(group[n][:]) for n in ("lon", "lat", "depth")]
     snapshots = dict(attrs["snapshots"])
+    cells = dict(attrs.get("valid_cells", {}))
     for f in files:
         for got, want, name in zip((f.lon, f.lat, f.depth), axes, ("lon", "lat", "depth")):
             if got.shape != want.shape or not np.array_equal(got, want):
@@ -260,6 +293,7 @@ def _write(path: str, files: list[CurrentFile], replace: bool, tile: int,
             u_arr[slot] = uu
             v_arr[slot] = vv
             snapshots[t] = slot
+            cells[t] = int(np.isfinite(uu).sum())
             written.append(t)
             slot += 1
             if progress:
@@ -269,6 +303,7 @@ def _write(path: str, files: list[CurrentFile], replace: bool, tile: int,
             "variables": [f.u_name, f.v_name], "units": [f.u_units, f.v_units],
             "synthetic": f.synthetic, "attributes": f.attributes}]
     attrs["snapshots"] = snapshots
+    attrs["valid_cells"] = cells
     attrs["catalog"] = {"sources": sources}
     _commit(path, attrs)
     return written

@@ -182,6 +182,12 @@ class CurrentDatabase:
         return catalog.months(self._conn)
 
     @_sql_errors("read the catalog")
+    def catalog_sources(self) -> list[dict]:
+        """The source files: name, global attributes (JSON text), synthetic flag."""
+        rows = self._conn.execute("SELECT name, attributes, synthetic FROM source_file")
+        return [{"name": n, "attributes": a, "synthetic": bool(s)} for n, a, s in rows]
+
+    @_sql_errors("read the catalog")
     def info(self) -> dict:
         """Sources, grid, depth range and row counts."""
         return catalog.info(self._conn, self.path)
