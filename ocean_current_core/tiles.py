@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .errors import InvalidQueryError
-from .field import say_steady
+from .field import TimeVaryingCurrent, say_steady
 from .grid import RegularGrid
 from .interpolation import Interpolator, check_method
 from .memory import MemoryBudget, default_budget
@@ -163,4 +163,54 @@ def tiled_field(source: CurrentSource, time: str | None = None, *,
     return TiledField(TileSet(source, parts[0][1], tile, budget), parts, instant)
 
 
-__all__: Sequence[str] = ["SEAM", "TileSet", "TiledField", "tiled_field"]
+class TiledTimeVaryingCurrent(TimeVaryingCurrent):
+    """:class:`TimeVaryingCurrent` read tile by tile: only the tile under the point (and its
+    bracket in time) is held, the rest lives in the memory budget. A run sees each snapshot
+    as it was when the run started (its slot or row id then)."""
+
+    def __init__(self, source: CurrentSource, time_interpolation: str = "linear",
+                 time: str | None = None, budget: MemoryBudget | None = None,
+                 tile: tuple[int, int] = (64, 64)) -> None:
+        super().__init__(source, time_interpolation, time, budget)
+        self.tiles = TileSet(source, self.times[0], tile, self.tables.budget)
+
+    def _parts_at(self, lat: float, lon: float, epoch: float,
+                  method: str) -> list[tuple[float, Interpolator]]:
+        pairs = [(1.0, self._fixed)] if self._fixed is not None else \
+            blend(self.times, self.epochs, epoch, self.source.name)
+        i, j, _, _ = self.tiles.grid.locate_scalar(lat, lon)
+        tj, ti = (int(x[0]) for x in self.tiles.tile_of(np.array([i]), np.array([j])))
+        key = (method, tj, ti, *(t for _, t in pairs))
+        if key != self._key:
+            self._interps = [self.tiles.interpolator(t, self._tokens[t], method, tj, ti)
+                             for _, t in pairs]
+            self._key = key
+        return [(w, interp) for (w, _), interp in zip(pairs, self._interps)]
+
+    def velocity(self, lat: float, lon: float, depth: float, epoch: float,
+                 method: str) -> tuple[float, float]:
+        """(u, v) m/s at ``epoch`` (seconds since 1970); raises where the point is invalid."""
+        u = v = 0.0
+        for w, interp in self._parts_at(lat, lon, epoch, method):
+            a, b = interp.velocity_scalar(lat, lon, depth)
+            u, v = u + w * a, v + w * b
+        return u, v
+
+    def bottom(self, lat: float, lon: float, epoch: float, method: str) -> float:
+        """The deepest depth (m) with a value at (lat, lon) and ``epoch``."""
+        return min(i.column_bottom(lat, lon) for _, i in self._parts_at(lat, lon, epoch, method))
+
+
+def time_varying(source: CurrentSource, time_interpolation: str = "linear",
+                 time: str | None = None, budget: MemoryBudget | None = None
+                 ) -> TimeVaryingCurrent:
+    """A :class:`TimeVaryingCurrent`, tile by tile where the source is an archive."""
+    from .sources import is_tiled
+    if is_tiled(source):
+        return TiledTimeVaryingCurrent(source, time_interpolation, time, budget,
+                                       tile=source.tile)  # type: ignore[attr-defined]
+    return TimeVaryingCurrent(source, time_interpolation, time, budget)
+
+
+__all__: Sequence[str] = ["SEAM", "TileSet", "TiledField", "TiledTimeVaryingCurrent",
+                          "tiled_field", "time_varying"]

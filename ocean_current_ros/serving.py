@@ -9,13 +9,13 @@ from dataclasses import dataclass, replace
 
 from ocean_current_core.apps.default_data import ensure_default_database
 from ocean_current_core.errors import ConfigError
-from ocean_current_core.field import CurrentField, TimeVaryingCurrent, current_field
+from ocean_current_core.field import CurrentField, current_field
 from ocean_current_core.tiles import TiledField
 from ocean_current_core.geodesy import GEODESY_MODELS, offset_to_geographic
 from ocean_current_core.interpolation import METHODS
 from ocean_current_core.memory import MemoryBudget
 from ocean_current_core.sources import is_tiled, open_source
-from ocean_current_core.tiles import tiled_field
+from ocean_current_core.tiles import tiled_field, time_varying
 from ocean_current_core.times import TIME_INTERPOLATIONS, epoch_seconds
 
 from .conversions import FRAME_CONVENTIONS
@@ -81,7 +81,7 @@ class Serving:
             self.field = self._field(s.time or None)
             self.field.prepare(s.method)
             # follow_stamp: a pose's current is taken at `time` + (its stamp - the first stamp).
-            self.varying = TimeVaryingCurrent(self.db, "linear", budget=self.budget) \
+            self.varying = time_varying(self.db, "linear", budget=self.budget) \
                 if s.follow_stamp else None
             self.start_epoch = epoch_seconds(self.field.time)
             offset_to_geographic(s.origin_latitude, s.origin_longitude, 0.0, 0.0, s.geodesy)

@@ -288,3 +288,33 @@ def test_archive_ingest_refusals_leave_nothing_behind(tmp_path):
     os.rename(arc, renamed)
     r = cli("months", "--db", renamed)
     assert r.returncode == 0 and "2000-01-01T00:00:00Z" in r.stdout
+
+
+def test_a_float_on_an_archive_drifts_as_on_the_database(both):
+    from ocean_current_core.field import TimeVaryingCurrent
+    from ocean_current_core.floatsim import FloatParameters, simulate
+    from ocean_current_core.tiles import TiledTimeVaryingCurrent, time_varying
+    from ocean_current_core.times import epoch_seconds
+    arc, db = both
+    tiled = time_varying(arc, "linear")
+    assert isinstance(tiled, TiledTimeVaryingCurrent)
+    whole = TimeVaryingCurrent(db, "linear")
+    rng = np.random.default_rng(5)
+    e0, e1 = epoch_seconds(db.times()[0]), epoch_seconds(db.times()[-1])
+    for _ in range(200):
+        lat, lon = rng.uniform(10, 40), rng.uniform(110, 145)
+        z, e = rng.uniform(0, 500), rng.uniform(e0, e1)
+        try:
+            expected = whole.velocity(lat, lon, z, e, "spline")
+        except Exception as exc:
+            with pytest.raises(type(exc)):
+                tiled.velocity(lat, lon, z, e, "spline")
+            continue
+        assert tiled.velocity(lat, lon, z, e, "spline") == pytest.approx(expected, abs=1e-12)
+    params = FloatParameters(drift_s=3600.0, surface_s=300.0)
+    ta = simulate(tiled, params, (29.0, 118.0), e0, 1, "pchip", dt=10.0)
+    tb = simulate(whole, params, (29.0, 118.0), e0, 1, "pchip", dt=10.0)
+    assert not ta.stopped and len(ta.rows) == len(tb.rows)
+    np.testing.assert_allclose(np.array([r[:8] for r in ta.rows], dtype=float),
+                               np.array([r[:8] for r in tb.rows], dtype=float),
+                               rtol=0, atol=1e-9)

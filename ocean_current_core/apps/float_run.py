@@ -8,7 +8,8 @@ import json
 import os
 from dataclasses import asdict
 
-from ..field import TimeVaryingCurrent, iso_from_epoch
+from ..field import iso_from_epoch
+from ..tiles import time_varying
 from ..floatsim import (BOTTOM_FRACTION, FloatParameters, Trajectory, check_dt,
                         pairwise_separation, simulate)
 from ..times import epoch_seconds, resolve_instant
@@ -39,7 +40,7 @@ def run_float(db, time: str | None, origin, cycles: int, methods, out: str,
         start = resolve_instant(db.times(), time)  # any instant between the snapshots
     else:
         start = db.resolve_time(time)
-    current = TimeVaryingCurrent(db, time_interpolation, start)
+    current = time_varying(db, time_interpolation, start)
     start_epoch = epoch_seconds(start)
     trajectories = {}
     for m in methods:
