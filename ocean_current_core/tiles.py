@@ -11,6 +11,7 @@ of its own. Tiles and their tables live in the one memory budget, least recently
 from __future__ import annotations
 
 import os
+import time as time_module
 from collections.abc import Hashable, Sequence
 from dataclasses import replace
 from typing import Any
@@ -18,7 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .errors import InvalidQueryError
+from .errors import DatabaseError, InvalidQueryError
 from .field import TimeVaryingCurrent, say_steady
 from .grid import RegularGrid
 from .interpolation import Interpolator, check_method
@@ -46,6 +47,9 @@ class TileSet:
         self.ny, self.nx = self.axes.lat.size, self.axes.lon.size
         self._name = os.path.abspath(source.name) if "://" not in source.name else source.name
         self.reads = 0
+        self.read_failures = 0
+        # A tile whose read failed is retried with backoff: 0.5 s, doubling, at most 30 s.
+        self._failed: dict[tuple, tuple[float, float]] = {}
 
     def region(self, tj: int, ti: int) -> Region:
         """Tile (tj, ti) with its halo (one row north, one column east, where there are)."""
@@ -63,14 +67,31 @@ class TileSet:
                      ti: int) -> Interpolator:
         """The interpolator of tile (tj, ti) of snapshot ``time`` with ``method``."""
         key = ("tile", self._name, time, token, method, self.ty, self.tx, tj, ti)
-
-        def make() -> tuple[Interpolator, int]:
+        found = self.budget.get(key)
+        if found is not None:
+            return found
+        now = time_module.monotonic()
+        failed = self._failed.get((time, tj, ti))
+        if failed is not None and now < failed[0]:
+            raise DatabaseError(f"{self.source.name}: tile ({tj}, {ti}) of {time} could not be "
+                                f"read; retrying in {failed[0] - now:.1f} s")
+        try:
             snap = self._seam(time, tj) if ti == SEAM else \
                 self.source.read_region(time, self.region(tj, ti))
-            self.reads += 1
-            interp = Interpolator(snap, method)
-            return interp, interp.nbytes + snap.nbytes
-        return self.budget.get_or_make(key, make)
+        except DatabaseError:
+            self.read_failures += 1
+            delay = min(2 * failed[1], 30.0) if failed else 0.5
+            self._failed[(time, tj, ti)] = (now + delay, delay)
+            raise
+        self._failed.pop((time, tj, ti), None)
+        self.reads += 1
+        interp = Interpolator(snap, method)
+        return self.budget.put(key, interp, interp.nbytes + snap.nbytes)
+
+    def stats(self) -> dict[str, int]:
+        """Tiles read, reads that failed, tiles waiting for a retry."""
+        return {"tiles_read": self.reads, "read_failures": self.read_failures,
+                "tiles_retrying": len(self._failed)}
 
     def _seam(self, time: str, tj: int) -> Snapshot:
         """The cell between the last longitude and the first (+360) of a global grid."""

@@ -223,7 +223,7 @@ class OceanCurrentNode(Node):
                 "poses_outside": self.poses_outside, "errors": self.errors,
                 "last_outside_reason": self.last_outside_reason, "last_error": self.last_error,
                 "time": serving.field.time, "method": serving.settings.method,
-                "cache": serving.budget.stats()}
+                "cache": serving.budget.stats(), "tiles": serving.tile_stats()}
 
     # -- services -----------------------------------------------------------------------------
     def _on_query(self, request, response):

@@ -117,6 +117,16 @@ class Serving:
             self._fields[time] = found
         return found
 
+    def tile_stats(self) -> dict | None:
+        """Tiles read, failed reads and tiles waiting for a retry (None: not tiled)."""
+        sets = [f.tiles for f in (self.field, *self._fields.values())
+                if isinstance(f, TiledField)]
+        if self.varying is not None and hasattr(self.varying, "tiles"):
+            sets.append(self.varying.tiles)
+        if not sets:
+            return None
+        return {k: sum(t.stats()[k] for t in sets) for k in sets[0].stats()}
+
     def acquire(self) -> Serving:
         with self._lock:
             self._users += 1

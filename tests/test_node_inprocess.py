@@ -194,3 +194,57 @@ def test_the_node_serves_an_archive_tile_by_tile(small_dbs, tmp_path):
         assert b.success and b.valid[0] and b.east[0] == pytest.approx(u, abs=1e-12)
     finally:
         rig.close()
+
+
+def test_the_node_rides_out_an_archive_server_going_away(tmp_path):
+    """The archive's HTTP server stops mid-run and comes back: the node never crashes, never
+    answers a point it cannot read, keeps serving the tiles it has, and recovers."""
+    import functools
+    import http.server
+    import time
+
+    from test_arco import write_arco
+    write_arco(tmp_path / "g.zarr", "geoChunked")
+    handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=str(tmp_path))
+    handler.log_message = lambda *a, **k: None
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    port = server.server_address[1]
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    rig = InProcess(f"http://127.0.0.1:{port}/g.zarr", method="trilinear",
+                    origin_latitude=41.0, origin_longitude=-4.0)
+
+    def ask(lat, lon):
+        return rig.client.call(rig.query, QueryCurrent.Request(latitude=lat, longitude=lon,
+                                                               depth=5.0))
+    try:
+        near = ask(40.3, -4.7)          # tile (0, 0)
+        assert near.success, near.message
+        server.shutdown()
+        server.server_close()
+        thread.join(timeout=10)
+        again = ask(40.3, -4.7)         # the same tile: served from memory
+        assert again.success and again.velocity.x == near.velocity.x
+        far = ask(44.0, -2.0)           # another tile: cannot be read, and says so
+        assert not far.success and "cannot" in far.message
+        retry = ask(44.0, -2.0)         # within the backoff: refused at once, says when
+        assert not retry.success and "retrying in" in retry.message
+        st = rig.node.status()
+        assert st["tiles"]["read_failures"] >= 1 and st["tiles"]["tiles_retrying"] >= 1
+        # The server comes back on the same port: the node recovers by itself.
+        server = http.server.ThreadingHTTPServer(("127.0.0.1", port), handler)
+        thread = threading.Thread(target=server.serve_forever, daemon=True)
+        thread.start()
+        end = time.monotonic() + 20.0
+        while time.monotonic() < end:
+            got = ask(44.0, -2.0)
+            if got.success:
+                break
+            assert "retrying in" in got.message or "cannot" in got.message
+            time.sleep(0.2)
+        assert got.success, got.message
+        assert rig.node.status()["tiles"]["tiles_retrying"] == 0
+    finally:
+        rig.close()
+        server.shutdown()
+        server.server_close()
