@@ -318,3 +318,43 @@ def test_a_float_on_an_archive_drifts_as_on_the_database(both):
     np.testing.assert_allclose(np.array([r[:8] for r in ta.rows], dtype=float),
                                np.array([r[:8] for r in tb.rows], dtype=float),
                                rtol=0, atol=1e-9)
+
+
+IN_NAMESPACE = r"""
+set -e
+mount -t tmpfs -o size=$SIZE tmpfs "$MNT"
+cp -r "$SRC" "$MNT/a.zarr"
+cd "$ROOT"
+before=$(cd "$MNT" && find a.zarr -type f | sort | xargs sha256sum | sha256sum)
+if [ "$READONLY" = 1 ]; then mount -o remount,ro "$MNT"; fi
+set +e
+"$PY" -m ocean_current_core.apps.cli ingest --quiet --db "$MNT/a.zarr" "$NEW" 2>"$MNT.err"
+code=$?
+set -e
+after=$(cd "$MNT" && find a.zarr -type f | sort | xargs sha256sum | sha256sum)
+echo "code=$code"
+[ "$before" = "$after" ] && echo same || echo changed
+cat "$MNT.err"
+"""
+
+
+@pytest.mark.parametrize("case", ["read-only", "disk-full"])
+def test_a_write_that_cannot_happen_leaves_the_archive_as_it_was(tmp_path, case):
+    path = str(tmp_path / "a.zarr")
+    ZarrArchive.ingest(path, [month_file(tmp_path, "a.nc", (0.0,), shape=(6, 40, 50))], tile=8)
+    new = month_file(tmp_path, "b.nc", tuple(float(d) for d in range(1, 40)),
+                     shape=(6, 40, 50))
+    size = sum(os.path.getsize(os.path.join(d, f)) for d, _, fs in os.walk(path) for f in fs)
+    mnt = tmp_path / "mnt"
+    mnt.mkdir()
+    env = dict(os.environ, SRC=path, MNT=str(mnt), NEW=new, ROOT=ROOT, PY=sys.executable,
+               READONLY="1" if case == "read-only" else "0",
+               SIZE=str(size + 600_000 if case == "disk-full" else 10_000_000))
+    r = subprocess.run(["unshare", "-m", "sh", "-c", IN_NAMESPACE], env=env,
+                       capture_output=True, text=True, timeout=300)
+    out = r.stdout
+    assert "code=2" in out, (out, r.stderr)
+    assert "same" in out.splitlines(), out  # byte for byte what it was
+    errors = [x for x in out.splitlines() if "error:" in x]
+    assert len(errors) == 1 and "a.zarr: cannot write the archive" in errors[0], out
+    assert "Traceback" not in out

@@ -232,6 +232,66 @@ class ZarrArchive:
 
 def _write(path: str, files: list[CurrentFile], replace: bool, tile: int,
            progress: Callable[[str], None] | None) -> list[str]:
+    """Write, or leave the archive as it was: on any failure (a read-only filesystem, a full
+    disk, a bad file found late) the chunks of the new slots are removed and the arrays'
+    own metadata restored, so the archive is byte for byte what it was; a new one is removed."""
+    import json
+    import shutil
+
+    existed = os.path.exists(path)
+    saved: dict[str, bytes] = {}
+    first_slot = 0
+    if is_archive(path):
+        for name in ("u", "v"):
+            meta = os.path.join(path, name, "zarr.json")
+            if os.path.isfile(meta):
+                with open(meta, "rb") as fh:
+                    saved[meta] = fh.read()
+        try:
+            with open(os.path.join(path, "zarr.json")) as fh:
+                committed = json.load(fh).get("attributes", {}).get("snapshots", {})
+            first_slot = max(committed.values(), default=-1) + 1
+        except (OSError, ValueError):
+            pass
+    try:
+        return _write_unsafe(path, files, replace, tile, progress)
+    except BaseException as exc:
+        if not existed:
+            shutil.rmtree(path, ignore_errors=True)
+        else:
+            _roll_back(path, saved, first_slot)
+        if isinstance(exc, OSError):
+            raise DatabaseError(f"{path}: cannot write the archive "
+                                f"({exc.strerror or exc}); it is as it was") from None
+        raise
+
+
+def _roll_back(path: str, saved: dict[str, bytes], first_slot: int) -> None:
+    import shutil
+
+    for name in ("u", "v"):
+        chunks = os.path.join(path, name, "c")
+        if os.path.isdir(chunks):
+            for entry in os.listdir(chunks):
+                if entry.isdigit() and int(entry) >= first_slot:
+                    shutil.rmtree(os.path.join(chunks, entry), ignore_errors=True)
+    for meta, data in saved.items():
+        try:
+            with open(meta, "rb") as fh:
+                if fh.read() == data:
+                    continue
+            with open(meta, "wb") as fh:
+                fh.write(data)
+        except OSError:
+            pass
+    for folder in (path, os.path.join(path, "u"), os.path.join(path, "v")):
+        for entry in os.listdir(folder) if os.path.isdir(folder) else ():
+            if entry.endswith(".partial"):
+                os.remove(os.path.join(folder, entry))
+
+
+def _write_unsafe(path: str, files: list[CurrentFile], replace: bool, tile: int,
+                  progress: Callable[[str], None] | None) -> list[str]:
     import zarr
 
     new = not is_archive(path)
@@ -290,8 +350,14 @@ def _write(path: str, files: list[CurrentFile], replace: bool, tile: int,
             shape = (slot + 1, *uu.shape)
             u_arr.resize(shape)
             v_arr.resize(shape)
-            u_arr[slot] = uu
-            v_arr[slot] = vv
+            # One chunk per call: a failed write (a full disk) leaves nothing pending that
+            # could land after the roll-back.
+            ty, tx = u_arr.chunks[2:4]
+            for j0 in range(0, uu.shape[1], ty):
+                for i0 in range(0, uu.shape[2], tx):
+                    block = (slot, slice(None), slice(j0, j0 + ty), slice(i0, i0 + tx))
+                    u_arr[block] = uu[:, j0:j0 + ty, i0:i0 + tx]
+                    v_arr[block] = vv[:, j0:j0 + ty, i0:i0 + tx]
             snapshots[t] = slot
             cells[t] = int(np.isfinite(uu).sum())
             written.append(t)
