@@ -44,8 +44,9 @@ class GridAxes:
         return Region.whole(self.lat.size, self.lon.size)
 
     def region_of_box(self, lat0: float, lat1: float, lon0: float, lon1: float) -> Region:
-        """The smallest region whose columns enclose the box (one column more on each side
-        where there is one, so that every point of the box has its four corners)."""
+        """The smallest region whose columns enclose the box: from the last node at or below
+        each lower bound to the first node at or above each upper bound, so that every point
+        of the box has its four corners in it."""
         j0 = max(int(np.searchsorted(self.lat, lat0, side="right")) - 1, 0)
         j1 = min(int(np.searchsorted(self.lat, lat1, side="left")) + 1, self.lat.size)
         i0 = max(int(np.searchsorted(self.lon, lon0, side="right")) - 1, 0)

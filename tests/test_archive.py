@@ -358,3 +358,27 @@ def test_a_write_that_cannot_happen_leaves_the_archive_as_it_was(tmp_path, case)
     errors = [x for x in out.splitlines() if "error:" in x]
     assert len(errors) == 1 and "a.zarr: cannot write the archive" in errors[0], out
     assert "Traceback" not in out
+
+
+def test_whole_grid_tools_take_a_box_and_refuse_beyond_the_budget(both, tmp_path):
+    arc, db = both
+    for src in (arc.path, db.path):
+        r = cli("validate", "--db", src, "--methods", "trilinear", "--cache-mb", 16)
+        assert r.returncode == 2, r.stderr
+        line = [x for x in r.stderr.splitlines() if "error:" in x]
+        assert len(line) == 1 and "101 x 123 columns x 35 levels" in line[0] and \
+            "over the memory budget of 16 MB; give a smaller --box" in line[0]
+        r = cli("validate", "--db", src, "--methods", "trilinear", "--cache-mb", 16,
+                "--box", "20,25,120,126", "--json")
+        assert r.returncode == 0, r.stderr
+        import json
+        grid = json.loads(r.stdout)["grid"]
+        # The nodes enclosing the box: a 0.5-degree grid, 5 x 6 degrees from node to node.
+        assert (grid["n_lat"], grid["n_lon"]) == (11, 13)
+    r = cli("report", "--db", arc.path, "--box", "20,25,120,126", "--out", tmp_path / "rep",
+            "--float-cycles", 1)
+    assert r.returncode == 0, r.stderr
+    page = " ".join((tmp_path / "rep" / "index.html").read_text().split())
+    assert "grid 13 x 11 x 35 (lon x lat x depth)" in page
+    r = cli("validate", "--db", db.path, "--box", "0,1,0,1")
+    assert r.returncode == 2 and "--box 0,1,0,1: outside the data" in r.stderr

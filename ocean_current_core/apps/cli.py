@@ -271,9 +271,10 @@ def cmd_validate(a: argparse.Namespace) -> int:
     from .validation import format_table, public, validate_snapshot, write_outputs
 
     from ..interpolation import METHODS
+    from .regions import load
     methods = _methods(a.methods, "--methods") if a.methods else METHODS
     with _source(a.db) as db:
-        snap = db.snapshot(a.time)
+        snap = load(db, a.time, a.box, a.cache_mb * 2 ** 20)
     result = validate_snapshot(snap, methods,
                                progress=None if a.json else _progress)
     if a.out:
@@ -331,9 +332,11 @@ def cmd_report(a: argparse.Namespace) -> int:
         except ValueError:
             raise_usage(f"--point {a.point!r}: expected LAT,LON in degrees")
         point = (lat, lon)
+    from .regions import load
     with _source(a.db) as db:
+        snap = load(db, a.time, a.box, a.cache_mb * 2 ** 20)
         r = write_report(db, a.time, a.out, point, bench_points=a.bench_points,
-                         float_cycles=a.float_cycles, progress=_progress)
+                         float_cycles=a.float_cycles, progress=_progress, snapshot=snap)
     print(f"report written to {r['index']} ({len(r['figures'])} figures, {r['seconds']:.0f} s)")
     for what in r["left_out"]:
         print(f"  left out or incomplete: {what}")
@@ -342,6 +345,16 @@ def cmd_report(a: argparse.Namespace) -> int:
 
 def _add_db(s: argparse.ArgumentParser, what: str = "the current database") -> None:
     s.add_argument("--db", required=True, metavar="DB", help=f"{what} (SQLite file; required)")
+
+
+def _add_box(s: argparse.ArgumentParser) -> None:
+    from ..memory import DEFAULT_CACHE_MB
+    s.add_argument("--box", metavar="LAT0,LAT1,LON0,LON1",
+                   help="work on this box of the grid only (default: the whole grid, if it "
+                   "fits the memory budget)")
+    s.add_argument("--cache-mb", type=_count, default=DEFAULT_CACHE_MB,
+                   help=f"memory budget in MB for the data worked on (default: "
+                   f"{DEFAULT_CACHE_MB})")
 
 
 def _add_json(s: argparse.ArgumentParser) -> None:
@@ -431,6 +444,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_json(s)
     s.add_argument("--out", help="directory for validation.json and per-point CSVs "
                    "(default: none written)")
+    _add_box(s)
     s.set_defaults(func=cmd_validate)
 
     s = sub.add_parser("bench", help="query latency and throughput against scipy and the paper")
@@ -475,6 +489,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="batch size of the timing step (default: 200000)")
     s.add_argument("--float-cycles", type=_count, default=2,
                    help="dive cycles of the report's floats (default: 2)")
+    _add_box(s)
     s.set_defaults(func=cmd_report)
 
     s = sub.add_parser("bag-summary", help="summarise a recorded bag (and plot it)")

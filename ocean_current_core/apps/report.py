@@ -29,10 +29,12 @@ def _f(x, p=4):
 
 
 def write_report(db, time: str | None, out: str, point=None, bench_points: int = 200_000,
-                 float_cycles: int = 2, progress=None) -> dict:
+                 float_cycles: int = 2, progress=None, snapshot=None) -> dict:
+    """Every figure and table of one snapshot (or of ``snapshot``, a region of it) in
+    ``out``, with an index.html."""
     say = progress or (lambda m: None)
     t_start = _time.perf_counter()
-    snap = db.snapshot(time)
+    snap = snapshot if snapshot is not None else db.snapshot(time)
     attribution = figures.attribution_for(db)
     lat, lon = point or figures.default_point(snap)
     inside_lon = (snap.lon[0] - EDGE_TOL_DEG <= snap.lon[0] + (lon - snap.lon[0]) % 360.0
