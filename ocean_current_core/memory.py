@@ -44,6 +44,11 @@ class MemoryBudget:
             self.hits += 1
             return found[0]
 
+    def contains(self, key: Hashable) -> bool:
+        """Whether ``key`` is held (not counted as a hit or a miss, not made recent)."""
+        with self._lock:
+            return key in self._items
+
     def put(self, key: Hashable, value: Any, nbytes: int) -> Any:
         """Keep ``value`` under ``key``, evicting the least recently used to stay in budget."""
         with self._lock:

@@ -63,10 +63,22 @@ class TileSet:
             ti = np.where(i == self.nx - 1, SEAM, ti)
         return j // self.ty, ti
 
+    def tile_index(self, i: int, j: int) -> tuple[int, int]:
+        """(tj, ti) of one cell."""
+        ti = SEAM if (self.grid.periodic and i == self.nx - 1) else i // self.tx
+        return j // self.ty, ti
+
+    def _key(self, time: str, token: Hashable, method: str, tj: int, ti: int) -> tuple:
+        return ("tile", self._name, time, token, method, self.ty, self.tx, tj, ti)
+
+    def is_loaded(self, time: str, token: Hashable, method: str, tj: int, ti: int) -> bool:
+        """Whether that tile's interpolator is in the memory budget."""
+        return self.budget.contains(self._key(time, token, method, tj, ti))
+
     def interpolator(self, time: str, token: Hashable, method: str, tj: int,
                      ti: int) -> Interpolator:
         """The interpolator of tile (tj, ti) of snapshot ``time`` with ``method``."""
-        key = ("tile", self._name, time, token, method, self.ty, self.tx, tj, ti)
+        key = self._key(time, token, method, tj, ti)
         found = self.budget.get(key)
         if found is not None:
             return found

@@ -21,6 +21,7 @@ stalls; 1000 is 1 s at 1 kHz, twice the longest build measured).
 from __future__ import annotations
 
 import json
+import math
 import signal
 import sys
 
@@ -95,6 +96,7 @@ class OceanCurrentNode(Node):
         self.currents_published = 0
         self.poses_outside = 0
         self.errors = 0
+        self.poses_tile_not_ready = 0
         self.last_outside_reason = ""
         self.last_error = ""
         pose_topic = self.get_parameter("pose_topic").value
@@ -139,6 +141,12 @@ class OceanCurrentNode(Node):
             ("cache_mb", 512, "memory budget (MB) for decoded snapshots and the methods' "
              "tables together, least recently used evicted", {"low": 16, "high": 1 << 20,
                                                                "kind": integer}),
+            ("tile_wait_s", 0.25, "on an archive: how long a pose waits for its tile to be "
+             "read before it is skipped (and counted)", {"low": 0.0, "high": 10.0,
+                                                         "kind": dbl}),
+            ("prefetch_lead_m", 5000.0, "on an archive: how far ahead along the vehicle's "
+             "direction of travel tiles are read before they are needed", {
+                 "low": 0.0, "high": 1e6, "kind": dbl}),
             ("pose_topic", "pose", "geometry_msgs/PoseStamped input (offset from the "
              "deployment point, m)", {"read_only": True}),
             ("current_topic", "current_velocity", "geometry_msgs/TwistStamped output (UUV "
@@ -188,6 +196,9 @@ class OceanCurrentNode(Node):
         try:
             lat, lon = offset_to_geographic(s.origin_latitude, s.origin_longitude, east, north,
                                             s.geodesy)
+            if serving.prefetch is not None and not self._tile_ready(serving, lat, lon, east,
+                                                                     north, msg):
+                return
             if serving.varying is None:
                 u, v = serving.field.velocity(lat, lon, depth, s.method)
             else:
@@ -212,6 +223,37 @@ class OceanCurrentNode(Node):
                                            s.frame_id))
         self.currents_published += 1
 
+    def _tile_ready(self, serving: Serving, lat: float, lon: float, east: float, north: float,
+                    msg: PoseStamped) -> bool:
+        """On an archive: the pose's tile loaded (waiting at most tile_wait_s), and the tiles
+        ahead along the direction of travel requested from the prefetch worker."""
+        s = serving.settings
+        tiles = serving.field.tiles
+        i, j, _, _ = tiles.grid.locate_scalar(lat, lon)
+        tile = tiles.tile_index(i, j)
+        parts = serving.field.parts
+        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        ready = all(serving.prefetch.ready((t, tok, s.method, *tile), s.tile_wait_s)
+                    for _, t, tok in parts)
+        # Look ahead when the tile changes or the vehicle has moved a quarter of the lead.
+        moved = serving.last_ahead is None or math.hypot(
+            east - serving.last_ahead[0], north - serving.last_ahead[1]) >= \
+            0.25 * s.prefetch_lead_m
+        if serving.last_pose is not None and (tile != serving.last_tile or moved):
+            pe, pn, pt = serving.last_pose
+            dt = stamp - pt
+            ve, vn = ((east - pe) / dt, (north - pn) / dt) if dt > 0 else (0.0, 0.0)
+            serving.prefetch.ahead([t for _, t, _ in parts], [tok for _, _, tok in parts],
+                                   s.method, s.origin_latitude, s.origin_longitude, east,
+                                   north, ve, vn, s.geodesy)
+            serving.last_ahead = (east, north)
+        serving.last_tile, serving.last_pose = tile, (east, north, stamp)
+        if not ready:
+            self.poses_tile_not_ready += 1
+            self.get_logger().warning(f"pose skipped: its tile {tile} was not read within "
+                                      f"{s.tile_wait_s} s", throttle_duration_sec=5.0)
+        return ready
+
     def _publish_status(self) -> None:
         self._status.publish(String(data=json.dumps(self.status())))
 
@@ -223,7 +265,9 @@ class OceanCurrentNode(Node):
                 "poses_outside": self.poses_outside, "errors": self.errors,
                 "last_outside_reason": self.last_outside_reason, "last_error": self.last_error,
                 "time": serving.field.time, "method": serving.settings.method,
-                "cache": serving.budget.stats(), "tiles": serving.tile_stats()}
+                "poses_tile_not_ready": self.poses_tile_not_ready,
+                "cache": serving.budget.stats(), "tiles": serving.tile_stats(),
+                "prefetch": serving.prefetch.stats() if serving.prefetch else None}
 
     # -- services -----------------------------------------------------------------------------
     def _on_query(self, request, response):

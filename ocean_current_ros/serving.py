@@ -10,6 +10,7 @@ from dataclasses import dataclass, replace
 from ocean_current_core.apps.default_data import ensure_default_database
 from ocean_current_core.errors import ConfigError
 from ocean_current_core.field import CurrentField, current_field
+from ocean_current_core.prefetch import Prefetcher
 from ocean_current_core.tiles import TiledField
 from ocean_current_core.geodesy import GEODESY_MODELS, offset_to_geographic
 from ocean_current_core.interpolation import METHODS
@@ -22,7 +23,7 @@ from .conversions import FRAME_CONVENTIONS
 
 RUNTIME = ("database", "time", "method", "time_interpolation", "follow_stamp",
            "origin_latitude", "origin_longitude", "geodesy", "frame_convention", "frame_id",
-           "cache_mb")
+           "cache_mb", "tile_wait_s", "prefetch_lead_m")
 
 
 @dataclass(frozen=True)
@@ -40,6 +41,8 @@ class Settings:
     frame_convention: str
     frame_id: str
     cache_mb: int = 512
+    tile_wait_s: float = 0.25
+    prefetch_lead_m: float = 5000.0
 
     def check(self) -> None:
         """Raise ConfigError naming the first value that is wrong."""
@@ -58,6 +61,10 @@ class Settings:
                               "time then advances with the poses' stamps)")
         if self.cache_mb < 16:
             raise ConfigError(f"cache_mb {self.cache_mb} is below 16 MB")
+        if not 0.0 <= self.tile_wait_s <= 10.0:
+            raise ConfigError(f"tile_wait_s {self.tile_wait_s} is not in 0..10 s")
+        if not 0.0 <= self.prefetch_lead_m <= 1e6:
+            raise ConfigError(f"prefetch_lead_m {self.prefetch_lead_m} is not in 0..1e6 m")
 
 
 class Serving:
@@ -90,6 +97,13 @@ class Serving:
                 self.db.close()
             raise
         self.first_stamp: float | None = None
+        # On an archive: a worker loads the tiles ahead of the vehicle (and the one a pose
+        # needs, which waits for it at most tile_wait_s).
+        self.prefetch = Prefetcher(self.field.tiles, self.settings.prefetch_lead_m) \
+            if isinstance(self.field, TiledField) and self.varying is None else None
+        self.last_pose: tuple[float, float, float] | None = None  # east, north, stamp
+        self.last_tile: tuple[int, int] | None = None
+        self.last_ahead: tuple[float, float] | None = None  # where the last look-ahead was
         self._fields: dict[str, CurrentField | TiledField] = {}
         self._users = 0
         self._retired = False
@@ -153,6 +167,8 @@ class Serving:
             if self._closed:
                 return
             self._closed = True
+        if self.prefetch is not None:
+            self.prefetch.close()
         if not getattr(self, "_keep_db", False):
             self.db.close()
 

@@ -382,3 +382,52 @@ def test_whole_grid_tools_take_a_box_and_refuse_beyond_the_budget(both, tmp_path
     assert "grid 13 x 11 x 35 (lon x lat x depth)" in page
     r = cli("validate", "--db", db.path, "--box", "0,1,0,1")
     assert r.returncode == 2 and "--box 0,1,0,1: outside the data" in r.stderr
+
+
+# ---------------------------------------------------------------------------- prefetch
+class SlowSource:
+    """An archive whose region reads take ``delay`` seconds (a slow server), gated by an
+    event so that the test decides when a read may finish."""
+
+    def __init__(self, inner, gate):
+        self.inner, self.gate = inner, gate
+        self.budget = inner.budget
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def read_region(self, time, region):
+        assert self.gate.wait(30), "the test never opened the gate"
+        return self.inner.read_region(time, region)
+
+
+def test_the_prefetcher_loads_ahead_and_a_query_waits_only_so_long(both):
+    import threading as th
+
+    from ocean_current_core import MemoryBudget
+    from ocean_current_core.prefetch import Prefetcher
+    from ocean_current_core.tiles import TileSet
+    arc, _ = both
+    t = arc.times()[0]
+    tok = arc.change_token(t)
+    gate = th.Event()
+    slow = SlowSource(ZarrArchive(arc.path, budget=MemoryBudget(2 ** 28)), gate)
+    tiles = TileSet(slow, t, (16, 16), slow.budget)
+    pre = Prefetcher(tiles, lead_m=1_000_000.0)
+    try:
+        key = (t, tok, "spline", 1, 1)
+        assert not pre.ready(key, wait_s=0.05)  # the read is held: not ready, no stall
+        gate.set()
+        assert pre.ready(key, wait_s=30.0) and tiles.is_loaded(*key)
+        # Ahead: 1000 km east of a point in tile (1, 1) (0.5-degree columns) reaches tile (1, 2).
+        lat, lon = float(arc.grid(t).lat[20]), float(arc.grid(t).lon[20])
+        n = pre.ahead([t], [tok], "spline", lat, lon, 0.0, 0.0, 1.0, 0.0)
+        assert n >= 1
+        end = time.monotonic() + 30
+        while pre.stats()["prefetch_queued"] and time.monotonic() < end:
+            time.sleep(0.05)
+        assert tiles.is_loaded(t, tok, "spline", 1, 2)
+        assert pre.stats()["prefetched"] >= 2 and pre.stats()["prefetch_failures"] == 0
+    finally:
+        gate.set()
+        pre.close()

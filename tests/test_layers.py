@@ -21,7 +21,7 @@ LAYERS = [
     {"readers"},                                             # NetCDF in
     {"store", "archive", "sources"},                         # SQLite, Zarr, opening
     {"interpolation"},                                       # the methods
-    {"field", "tiles"},                                      # the field, time blending, tiles
+    {"field", "tiles", "prefetch"},                          # the field, time, tiles
     {"floatsim"},                                            # the float's dynamics
     {"apps"},                                                # the applications
 ]

@@ -248,3 +248,40 @@ def test_the_node_rides_out_an_archive_server_going_away(tmp_path):
         rig.close()
         server.shutdown()
         server.server_close()
+
+
+def test_a_vehicle_crossing_tiles_on_an_archive_is_served_ahead(tmp_path):
+    """A vehicle runs east across tiles of an archive: the prefetch worker reads the tiles
+    ahead of it, every pose is answered, and none had to be skipped."""
+    import glob
+    import os
+
+    from ocean_current_core.archive import ZarrArchive
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    arc = str(tmp_path / "c.zarr")
+    ZarrArchive.ingest(arc, sorted(glob.glob(os.path.join(root, "data", "cora_synthetic_*.nc"))),
+                       tile=8)  # 4-degree tiles on the 0.5-degree grid
+    rig = InProcess(arc, method="spline", origin_latitude=20.0, origin_longitude=120.5,
+                    tile_wait_s=10.0, prefetch_lead_m=300_000.0)
+    try:
+        got, event = rig.client.collect(TwistStamped, "/current_velocity", depth=1000)
+        assert rig.client.wait_for(lambda: rig.pub.get_subscription_count() > 0)
+        for _ in range(200):  # warm up
+            rig.pose(0.0, 0.0, -20.0, sec=1)
+            if event.wait(0.1):
+                break
+        assert got
+        warm = len(got)
+        assert rig.client.wait_for(lambda: rig.node.currents_published == warm)
+        # 1500 km east in 300 poses (5 km a pose): about three tiles crossed.
+        for k in range(300):
+            rig.pose(5000.0 * k, 0.0, -20.0, sec=2 + k)
+            rig.client.wait_for(lambda k=k: rig.node.poses_received >= warm + k + 1,
+                                timeout=5.0)
+        assert rig.client.wait_for(lambda: len(got) == warm + 300, timeout=30)
+        st = rig.node.status()
+        assert st["poses_tile_not_ready"] == 0 and st["errors"] == 0
+        assert st["prefetch"]["prefetched"] >= 3  # tiles read ahead, before their poses
+        assert st["tiles"]["tiles_read"] >= 4
+    finally:
+        rig.close()
