@@ -21,7 +21,6 @@ stalls; 1000 is 1 s at 1 kHz, twice the longest build measured).
 from __future__ import annotations
 
 import json
-import math
 import signal
 import sys
 
@@ -225,34 +224,14 @@ class OceanCurrentNode(Node):
 
     def _tile_ready(self, serving: Serving, lat: float, lon: float, east: float, north: float,
                     msg: PoseStamped) -> bool:
-        """On an archive: the pose's tile loaded (waiting at most tile_wait_s), and the tiles
-        ahead along the direction of travel requested from the prefetch worker."""
-        s = serving.settings
-        tiles = serving.field.tiles
-        i, j, _, _ = tiles.grid.locate_scalar(lat, lon)
-        tile = tiles.tile_index(i, j)
-        parts = serving.field.parts
         stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
-        ready = all(serving.prefetch.ready((t, tok, s.method, *tile), s.tile_wait_s)
-                    for _, t, tok in parts)
-        # Look ahead when the tile changes or the vehicle has moved a quarter of the lead.
-        moved = serving.last_ahead is None or math.hypot(
-            east - serving.last_ahead[0], north - serving.last_ahead[1]) >= \
-            0.25 * s.prefetch_lead_m
-        if serving.last_pose is not None and (tile != serving.last_tile or moved):
-            pe, pn, pt = serving.last_pose
-            dt = stamp - pt
-            ve, vn = ((east - pe) / dt, (north - pn) / dt) if dt > 0 else (0.0, 0.0)
-            serving.prefetch.ahead([t for _, t, _ in parts], [tok for _, _, tok in parts],
-                                   s.method, s.origin_latitude, s.origin_longitude, east,
-                                   north, ve, vn, s.geodesy)
-            serving.last_ahead = (east, north)
-        serving.last_tile, serving.last_pose = tile, (east, north, stamp)
-        if not ready:
-            self.poses_tile_not_ready += 1
-            self.get_logger().warning(f"pose skipped: its tile {tile} was not read within "
-                                      f"{s.tile_wait_s} s", throttle_duration_sec=5.0)
-        return ready
+        tile = serving.tile_ready(lat, lon, east, north, stamp)
+        if tile is None:
+            return True
+        self.poses_tile_not_ready += 1
+        self.get_logger().warning(f"pose skipped: its tile {tile} was not read within "
+                                  f"{serving.settings.tile_wait_s} s", throttle_duration_sec=5.0)
+        return False
 
     def _publish_status(self) -> None:
         self._status.publish(String(data=json.dumps(self.status())))

@@ -4,6 +4,7 @@ the core alone."""
 
 from __future__ import annotations
 
+import math
 import threading
 from dataclasses import dataclass, replace
 
@@ -130,6 +131,33 @@ class Serving:
                 self._fields.pop(next(iter(self._fields)))
             self._fields[time] = found
         return found
+
+    def tile_ready(self, lat: float, lon: float, east: float, north: float,
+                   stamp: float) -> tuple[int, int] | None:
+        """On an archive: None when the pose's tile is loaded (waiting for it at most
+        tile_wait_s), else the tile that is not; and the tiles ahead along the direction of
+        travel requested from the prefetch worker, when the tile changes or the vehicle has
+        moved a quarter of the lead."""
+        assert self.prefetch is not None and isinstance(self.field, TiledField)
+        s = self.settings
+        tiles = self.field.tiles
+        i, j, _, _ = tiles.grid.locate_scalar(lat, lon)
+        tile = tiles.tile_index(i, j)
+        parts = self.field.parts
+        ready = all(self.prefetch.ready((t, tok, s.method, *tile), s.tile_wait_s)
+                    for _, t, tok in parts)
+        moved = self.last_ahead is None or math.hypot(
+            east - self.last_ahead[0], north - self.last_ahead[1]) >= 0.25 * s.prefetch_lead_m
+        if self.last_pose is not None and (tile != self.last_tile or moved):
+            pe, pn, pt = self.last_pose
+            dt = stamp - pt
+            ve, vn = ((east - pe) / dt, (north - pn) / dt) if dt > 0 else (0.0, 0.0)
+            self.prefetch.ahead([t for _, t, _ in parts], [tok for _, _, tok in parts],
+                                s.method, s.origin_latitude, s.origin_longitude, east, north,
+                                ve, vn, s.geodesy)
+            self.last_ahead = (east, north)
+        self.last_tile, self.last_pose = tile, (east, north, stamp)
+        return None if ready else tile
 
     def tile_stats(self) -> dict | None:
         """Tiles read, failed reads and tiles waiting for a retry (None: not tiled)."""
