@@ -14,7 +14,7 @@ export RMW_IMPLEMENTATION := rmw_fastrtps_cpp
 export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: all venv msgs data demo test typecheck bench bench-ingest bench-ros report lint clean
+.PHONY: all venv msgs data demo test typecheck bench bench-ingest bench-ros bench-big report lint clean
 
 all: demo
 
@@ -54,6 +54,11 @@ bench: venv data
 
 bench-ingest: venv
 	$(VENV)/bin/ocean-current bench-ingest
+
+# The global 1/12 degree archives are generated once (a few GB, never committed, under out/).
+bench-big: venv
+	$(PY) scripts/make_big_archive.py out/bench-big
+	scripts/isolated.sh $(PY) -m ocean_current_ros.bench_big out/bench-big
 
 bench-ros: venv data
 	scripts/isolated.sh $(PY) -m ocean_current_ros.bench --db $(DATA_DB)
