@@ -30,6 +30,11 @@ def open_source(path: str, *, budget: MemoryBudget | None = None) -> Source:
     archive (``zarr.json`` with its format attribute), another Zarr store (a published one:
     ``.zmetadata`` or ``zarr.json``), or the SQLite database."""
     if path.startswith(("http://", "https://")):
+        try:
+            return ZarrArchive(path, budget=budget)
+        except DatabaseError as exc:
+            if "not an ocean current archive" not in str(exc):
+                raise
         return ArcoArchive(path, budget=budget)
     if is_archive(path):
         if _ours(path):

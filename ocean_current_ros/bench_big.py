@@ -207,15 +207,21 @@ def ingest_rates(work: str) -> dict:
     return out
 
 
+class Quiet(http.server.SimpleHTTPRequestHandler):
+    """A file server that does not log every request."""
+
+    def log_message(self, *args: object) -> None:
+        pass
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("out")
     p.add_argument("--poses", type=int, default=2000)
     p.add_argument("--json", action="store_true")
     a = p.parse_args()
-    handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=a.out)
-    handler.log_message = lambda *x, **k: None  # type: ignore[method-assign]
-    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), functools.partial(
+        Quiet, directory=a.out))
     serve = threading.Thread(target=server.serve_forever, daemon=True)
     serve.start()
     url = f"http://127.0.0.1:{server.server_address[1]}"

@@ -101,8 +101,10 @@ def reference_db(tmp_path, layout):
 @pytest.fixture
 def served(tmp_path):
     """A real HTTP server on 127.0.0.1 at an ephemeral port, serving tmp_path; stopped."""
-    handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=str(tmp_path))
-    handler.log_message = lambda *a, **k: None
+    class Quiet(http.server.SimpleHTTPRequestHandler):
+        def log_message(self, *args):
+            pass
+    handler = functools.partial(Quiet, directory=str(tmp_path))
     server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
     thread = threading.Thread(target=server.serve_forever, daemon=True)
     thread.start()
@@ -166,3 +168,21 @@ def test_unusable_stores_are_named(tmp_path, served):
         ArcoArchive(f"{served}/nothing-here.zarr")
     with pytest.raises(DatabaseError, match="cannot (open|reach) the Zarr store"):
         ArcoArchive("http://127.0.0.1:9/unreachable.zarr")  # the discard port: refused
+
+
+def test_the_projects_own_archive_reads_the_same_over_http(tmp_path, served):
+    from nc_factory import month_file
+
+    from ocean_current_core.archive import ZarrArchive
+    files = [month_file(tmp_path, f"m{k}.nc", (31.0 * k,), shape=(6, 20, 30)) for k in range(2)]
+    ZarrArchive.ingest(str(tmp_path / "own.zarr"), files, tile=8)
+    local = open_source(str(tmp_path / "own.zarr"))
+    remote = open_source(f"{served}/own.zarr")
+    assert isinstance(remote, ZarrArchive) and remote.remote
+    assert remote.times() == local.times()
+    rng = np.random.default_rng(1)
+    lat, lon, z = rng.uniform(40, 49.5, 500), rng.uniform(10, 39, 500), rng.uniform(0, 25, 500)
+    for method in ("nearest", "pchip"):
+        a = tiled_field(remote, None, tile=remote.tile).velocity(lat, lon, z, method)
+        b = tiled_field(local, None, tile=local.tile).velocity(lat, lon, z, method)
+        np.testing.assert_array_equal(a[0], b[0])

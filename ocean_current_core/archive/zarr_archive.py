@@ -68,7 +68,8 @@ class ZarrArchive:
 
         self.path = os.fspath(path)
         self.budget = budget or default_budget()
-        if not is_archive(self.path):
+        self.remote = "://" in self.path
+        if not self.remote and not is_archive(self.path):
             raise DatabaseError(f"{self.path}: not a Zarr archive (no zarr.json)")
         try:
             # zarr's own types are exact JSON unions; what this module reads is checked here.
@@ -76,6 +77,9 @@ class ZarrArchive:
             attrs: dict[str, Any] = dict(self._group.attrs)
         except (OSError, ValueError, KeyError) as exc:
             raise DatabaseError(f"{self.path}: not a readable Zarr archive ({exc})") from None
+        except Exception as exc:  # aiohttp/fsspec errors for an unreachable URL
+            raise DatabaseError(f"{self.path}: cannot reach the Zarr archive "
+                                f"({type(exc).__name__}: {exc})") from None
         if attrs.get("format") != FORMAT:
             raise DatabaseError(f"{self.path}: a Zarr store, but not an ocean current archive "
                                 f"(format {attrs.get('format')!r})")
@@ -127,7 +131,8 @@ class ZarrArchive:
             raise TimeSelectionError(f"no snapshot {time} in {self.path}")
         ax = self._axes
         region.check(ax.lat.size, ax.lon.size)
-        key = ("archive", os.path.abspath(self.path), time, slot, region)
+        key = ("archive", self.path if self.remote else os.path.abspath(self.path), time, slot,
+               region)
 
         def read() -> tuple[Snapshot, int]:
             rows, cols = slice(region.j0, region.j1), slice(region.i0, region.i1)
@@ -188,8 +193,9 @@ class ZarrArchive:
         cells = int(sum(self._cells.get(t, 0) for t in self._map))
         times = self.times()
         return {"database": self.path, "schema_version": f"zarr archive {FORMAT_VERSION}",
-                "size_bytes": sum(os.path.getsize(os.path.join(d, f))
-                                  for d, _, fs in os.walk(self.path) for f in fs),
+                "size_bytes": 0 if self.remote else sum(
+                    os.path.getsize(os.path.join(d, f)) for d, _, fs in os.walk(self.path)
+                    for f in fs),
                 "snapshots": len(times), "first": times[0] if times else None,
                 "last": times[-1] if times else None, "rows": cells, "valid_cells": cells,
                 "lon_range": [float(ax.lon[0]), float(ax.lon[-1])],
@@ -313,7 +319,8 @@ def _write_unsafe(path: str, files: list[CurrentFile], replace: bool, tile: int,
         for name in ("u", "v"):
             group.create_array(name, shape=(0, nz, ny, nx), dtype=dtype,
                                chunks=(1, nz, min(tile, ny), min(tile, nx)),
-                               fill_value=np.nan, attributes={"units": "m s-1"})
+                               fill_value=np.nan, attributes={"units": "m s-1"},
+                               dimension_names=("slot", "depth", "lat", "lon"))
         attrs: dict[str, Any] = {"format": FORMAT, "format_version": FORMAT_VERSION,
                                  "snapshots": {}, "catalog": {"sources": []}}
         _commit(path, attrs)  # an empty archive, readable, before any data is written
