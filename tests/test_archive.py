@@ -431,3 +431,22 @@ def test_the_prefetcher_loads_ahead_and_a_query_waits_only_so_long(both):
     finally:
         gate.set()
         pre.close()
+
+
+def test_an_archive_from_a_newer_version_and_an_unreachable_url_are_refused(tmp_path):
+    import json
+    path = tmp_path / "n.zarr"
+    ZarrArchive.ingest(str(path), [month_file(tmp_path, "a.nc", (0.0,))])
+    root = json.loads((path / "zarr.json").read_text())
+    root["attributes"]["format_version"] = 99
+    (path / "zarr.json").write_text(json.dumps(root))
+    before = tree_digest(path)
+    with pytest.raises(DatabaseError, match=r"n\.zarr: archive format version 99 is newer than "
+                                            r"this software's 1; upgrade ocean_current"):
+        ZarrArchive(str(path))
+    r = cli("months", "--db", path)
+    assert r.returncode == 2 and "format version 99 is newer" in r.stderr
+    assert tree_digest(path) == before
+    r = cli("months", "--db", "http://127.0.0.1:9/none.zarr")  # the discard port: refused
+    lines = [x for x in r.stderr.splitlines() if "error:" in x]
+    assert r.returncode == 2 and len(lines) == 1 and "cannot reach" in lines[0], r.stderr

@@ -76,7 +76,9 @@ class ZarrArchive:
             self._group: Any = cast(Any, _open(self.path, "r"))
             attrs: dict[str, Any] = dict(self._group.attrs)
         except (OSError, ValueError, KeyError) as exc:
-            raise DatabaseError(f"{self.path}: not a readable Zarr archive ({exc})") from None
+            what = "cannot reach the Zarr archive" if self.remote and isinstance(exc, OSError) \
+                else "not a readable Zarr archive"
+            raise DatabaseError(f"{self.path}: {what} ({exc})") from None
         except Exception as exc:  # aiohttp/fsspec errors for an unreachable URL
             raise DatabaseError(f"{self.path}: cannot reach the Zarr archive "
                                 f"({type(exc).__name__}: {exc})") from None
