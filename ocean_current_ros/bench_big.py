@@ -10,8 +10,6 @@ usage: python -m ocean_current_ros.bench_big OUT_DIR [--poses 2000] [--json]
 from __future__ import annotations
 
 import argparse
-import functools
-import http.server
 import json
 import os
 import signal
@@ -207,11 +205,16 @@ def ingest_rates(work: str) -> dict:
     return out
 
 
+SERVE = r"""
+import functools, http.server, sys
 class Quiet(http.server.SimpleHTTPRequestHandler):
-    """A file server that does not log every request."""
-
-    def log_message(self, *args: object) -> None:
+    def log_message(self, *args):
         pass
+server = http.server.ThreadingHTTPServer(("127.0.0.1", 0),
+                                         functools.partial(Quiet, directory=sys.argv[1]))
+print(server.server_address[1], flush=True)
+server.serve_forever()
+"""
 
 
 def main() -> int:
@@ -220,11 +223,11 @@ def main() -> int:
     p.add_argument("--poses", type=int, default=2000)
     p.add_argument("--json", action="store_true")
     a = p.parse_args()
-    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), functools.partial(
-        Quiet, directory=a.out))
-    serve = threading.Thread(target=server.serve_forever, daemon=True)
-    serve.start()
-    url = f"http://127.0.0.1:{server.server_address[1]}"
+    # The file server in a process of its own, as a remote server would be (in this process
+    # it would share the load generator's interpreter).
+    server = subprocess.Popen([sys.executable, "-c", SERVE, a.out], stdout=subprocess.PIPE,
+                              text=True)
+    url = f"http://127.0.0.1:{int(server.stdout.readline())}"
     runs = [("own", "local", os.path.join(a.out, "own.zarr"), 600_000.0),
             ("own", "local", os.path.join(a.out, "own.zarr"), 0.0),
             ("geoChunked", "local", os.path.join(a.out, "geo.zarr"), 600_000.0),
@@ -243,8 +246,8 @@ def main() -> int:
         with tempfile.TemporaryDirectory() as work:
             rates = ingest_rates(work)
     finally:
-        server.shutdown()
-        server.server_close()
+        server.terminate()
+        server.wait(timeout=30)
     if a.json:
         print(json.dumps({"runs": results, "ingest": rates}, indent=2))
         return 0

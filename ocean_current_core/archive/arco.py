@@ -201,6 +201,9 @@ class ArcoArchive:
                             depth=ax.depth, u=u, v=v, source=os.path.basename(self.path),
                             snapshot_id=k, region=None if whole else region)
             return snap, snap.nbytes
+        if region != ax.whole:
+            # A tile: its interpolator holds it (in the budget), so it is not kept twice.
+            return read()[0]
         return self.budget.get_or_make(key, read)
 
     def snapshot(self, time: str | None = None) -> Snapshot:

@@ -152,6 +152,9 @@ class ZarrArchive:
                             u=u, v=v, source=self._source_of(time), snapshot_id=slot,
                             region=None if whole else region)
             return snap, snap.nbytes
+        if region != ax.whole:
+            # A tile: its interpolator holds it (in the budget), so it is not kept twice.
+            return read()[0]
         return self.budget.get_or_make(key, read)
 
     def snapshot(self, time: str | None = None) -> Snapshot:
