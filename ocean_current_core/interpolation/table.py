@@ -41,6 +41,10 @@ class TableInterpolator(Interpolator):
         self._wpairs[:, 0] = weight
         self._wpairs[:, 1] = weight[partner]
         self.rows = self._pairs[:, :width]
+        # The unpaired rows are in ``_pairs`` now: drop them, so that what the memory budget
+        # counts (``nbytes``) is what is held.
+        del rows, zeroed
+        self.columns.rows = None  # type: ignore[assignment]
 
     @property
     def nbytes(self) -> int:
