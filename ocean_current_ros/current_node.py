@@ -195,17 +195,19 @@ class OceanCurrentNode(Node):
         try:
             lat, lon = offset_to_geographic(s.origin_latitude, s.origin_longitude, east, north,
                                             s.geodesy)
-            if serving.prefetch is not None and not self._tile_ready(serving, lat, lon, east,
-                                                                     north, msg):
-                return
-            if serving.varying is None:
-                u, v = serving.field.velocity(lat, lon, depth, s.method)
-            else:
+            epoch = None
+            if serving.varying is not None:
                 stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
                 if serving.first_stamp is None:
                     serving.first_stamp = stamp
-                u, v = serving.varying.velocity(
-                    lat, lon, depth, serving.start_epoch + stamp - serving.first_stamp, s.method)
+                epoch = serving.start_epoch + stamp - serving.first_stamp
+            if serving.prefetch is not None and not self._tile_ready(serving, lat, lon, east,
+                                                                     north, msg, epoch):
+                return
+            if epoch is None:
+                u, v = serving.field.velocity(lat, lon, depth, s.method)
+            else:
+                u, v = serving.varying.velocity(lat, lon, depth, epoch, s.method)
         except OUTSIDE as exc:
             self.poses_outside += 1
             self.last_outside_reason = str(exc)
@@ -223,9 +225,9 @@ class OceanCurrentNode(Node):
         self.currents_published += 1
 
     def _tile_ready(self, serving: Serving, lat: float, lon: float, east: float, north: float,
-                    msg: PoseStamped) -> bool:
+                    msg: PoseStamped, epoch: float | None) -> bool:
         stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
-        tile = serving.tile_ready(lat, lon, east, north, stamp)
+        tile = serving.tile_ready(lat, lon, east, north, stamp, epoch)
         if tile is None:
             return True
         self.poses_tile_not_ready += 1

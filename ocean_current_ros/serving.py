@@ -100,8 +100,10 @@ class Serving:
         self.first_stamp: float | None = None
         # On an archive: a worker loads the tiles ahead of the vehicle (and the one a pose
         # needs, which waits for it at most tile_wait_s).
-        self.prefetch = Prefetcher(self.field.tiles, self.settings.prefetch_lead_m) \
-            if isinstance(self.field, TiledField) and self.varying is None else None
+        tiles = self.varying.tiles if hasattr(self.varying, "tiles") else \
+            self.field.tiles if isinstance(self.field, TiledField) and self.varying is None \
+            else None
+        self.prefetch = Prefetcher(tiles, self.settings.prefetch_lead_m) if tiles else None
         self.last_pose: tuple[float, float, float] | None = None  # east, north, stamp
         self.last_tile: tuple[int, int] | None = None
         self.last_ahead: tuple[float, float] | None = None  # where the last look-ahead was
@@ -132,20 +134,39 @@ class Serving:
             self._fields[time] = found
         return found
 
+    def _parts(self, epoch: float | None) -> tuple[list[tuple[str, object]],
+                                                   list[tuple[str, object]]]:
+        """(times now, times ahead) with their tokens: the field's parts, or with
+        follow_stamp the bracket at ``epoch`` and the next snapshot after it."""
+        if epoch is None:
+            assert isinstance(self.field, TiledField)
+            return [(t, tok) for _, t, tok in self.field.parts], []
+        v = self.varying
+        assert v is not None
+        from ocean_current_core.times import blend
+        now = [t for _, t in blend(v.times, v.epochs, epoch, v.source.name)]
+        k = v.times.index(now[-1])
+        nxt = v.times[k + 1:k + 2]
+        return [(t, v._tokens[t]) for t in now], [(t, v._tokens[t]) for t in nxt]
+
     def tile_ready(self, lat: float, lon: float, east: float, north: float,
-                   stamp: float) -> tuple[int, int] | None:
+                   stamp: float, epoch: float | None = None) -> tuple[int, int] | None:
         """On an archive: None when the pose's tile is loaded (waiting for it at most
         tile_wait_s), else the tile that is not; and the tiles ahead along the direction of
         travel requested from the prefetch worker, when the tile changes or the vehicle has
-        moved a quarter of the lead."""
-        assert self.prefetch is not None and isinstance(self.field, TiledField)
+        moved a quarter of the lead. With follow_stamp, the snapshot after the current
+        bracket is read ahead too (the next time step before it is needed)."""
+        assert self.prefetch is not None
         s = self.settings
-        tiles = self.field.tiles
+        tiles = self.prefetch.tiles
         i, j, _, _ = tiles.grid.locate_scalar(lat, lon)
         tile = tiles.tile_index(i, j)
-        parts = self.field.parts
+        now, later = self._parts(epoch)
+        parts = [(1.0, t, tok) for t, tok in now + later]
+        for t, tok in later:
+            self.prefetch.request((t, tok, s.method, *tile))
         ready = all(self.prefetch.ready((t, tok, s.method, *tile), s.tile_wait_s)
-                    for _, t, tok in parts)
+                    for t, tok in now)
         moved = self.last_ahead is None or math.hypot(
             east - self.last_ahead[0], north - self.last_ahead[1]) >= 0.25 * s.prefetch_lead_m
         if self.last_pose is not None and (tile != self.last_tile or moved):

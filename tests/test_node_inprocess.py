@@ -287,3 +287,48 @@ def test_a_vehicle_crossing_tiles_on_an_archive_is_served_ahead(tmp_path):
         assert st["tiles"]["tiles_read"] >= 4
     finally:
         rig.close()
+
+
+def test_follow_stamp_on_an_archive_reads_the_next_time_step_ahead(tmp_path):
+    import glob
+    import os
+
+    from ocean_current_core.archive import ZarrArchive
+    from ocean_current_core.field import TimeVaryingCurrent
+    from ocean_current_core.times import epoch_seconds
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    files = sorted(glob.glob(os.path.join(root, "data", "cora_synthetic_*.nc")))
+    arc = str(tmp_path / "c.zarr")
+    ZarrArchive.ingest(arc, files, tile=16)
+    rig = InProcess(arc, method="trilinear", time="2020-01-15T00:00:00Z",
+                    time_interpolation="linear", follow_stamp=True, tile_wait_s=10.0)
+    try:
+        got, event = rig.client.collect(TwistStamped, "/current_velocity", depth=1000)
+        assert rig.client.wait_for(lambda: rig.pub.get_subscription_count() > 0)
+        for _ in range(200):
+            rig.pose(1000.0, 0.0, -20.0, sec=100)
+            if event.wait(0.1):
+                break
+        assert got
+        assert rig.client.wait_for(lambda: rig.node.currents_published == len(got))
+        first = len(got)
+        day = 86400
+        # Same place, time moving through January into February (stamps relative to the first).
+        for k in range(1, 11):
+            rig.pose(1000.0, 0.0, -20.0, sec=100 + 5 * day * k)
+        assert rig.client.wait_for(lambda: len(got) == first + 10, timeout=30)
+        st = rig.node.status()
+        assert st["poses_tile_not_ready"] == 0 and st["errors"] == 0
+        # February's tile was read by the worker before a pose needed it, and March's after.
+        assert st["prefetch"]["prefetched"] >= 2
+        with CurrentDatabase(os.path.join(root, "data", "default_cora_synthetic.db")) as db:
+            whole = TimeVaryingCurrent(db, "linear")
+            from ocean_current_core.geodesy import offset_to_geographic
+            lat, lon = offset_to_geographic(29.0, 117.5, 1000.0, 0.0)
+            e0 = epoch_seconds("2020-01-15T00:00:00Z")
+            for k, msg in enumerate(got[first:], start=1):
+                u, v = whole.velocity(lat, lon, 20.0, e0 + 5 * day * k, "trilinear")
+                assert (msg.twist.linear.x, msg.twist.linear.y) == pytest.approx((u, v),
+                                                                                 abs=1e-12)
+    finally:
+        rig.close()
