@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 import yaml
 from geometry_msgs.msg import PoseStamped, TwistStamped
-from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import GetParameters, SetParameters, SetParametersAtomically
-from ros_helpers import Client, Process, new_domain, script
+from ros_helpers import Client, Process, new_domain, parameter, script
 from std_msgs.msg import String
 
 from ocean_current_core import CurrentDatabase
@@ -60,14 +60,7 @@ class Rig:
 
     def set(self, atomically=False, **values):
         req = (SetParametersAtomically if atomically else SetParameters).Request()
-        for name, value in values.items():
-            if isinstance(value, bool):
-                pv = ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=value)
-            elif isinstance(value, float):
-                pv = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value)
-            else:
-                pv = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value)
-            req.parameters.append(Parameter(name=name, value=pv))
+        req.parameters = [parameter(name, value) for name, value in values.items()]
         if atomically:
             return [self.client.call(self.set_atomic, req).result]
         return self.client.call(self.set_params, req).results
@@ -103,9 +96,18 @@ class Rig:
                 arrived.set()
                 break
         assert arrived.is_set(), "no current came back during the warm-up"
-        assert self.client.wait_for(
-            lambda: self.status and json.loads(self.status[-1].data)["poses_received"] == sent
-            and json.loads(self.status[-1].data)["currents_published"] == len(got)), \
+
+        def quiet() -> bool:
+            # Poses sent before discovery matched are lost, so "received == sent" need not
+            # ever hold: wait until two statuses in a row show the same counts (nothing more
+            # is arriving) and every current the node published has arrived here.
+            if len(self.status) < 2:
+                return False
+            a, b = (json.loads(m.data) for m in self.status[-2:])
+            return a["poses_received"] == b["poses_received"] and \
+                b["currents_published"] == len(got)
+        n = len(self.status)
+        assert self.client.wait_for(lambda: len(self.status) >= n + 2 and quiet()), \
             "the warm-up's answers did not all arrive"
         got.clear()
         return sent

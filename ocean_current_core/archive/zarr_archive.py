@@ -27,7 +27,7 @@ import numpy as np
 
 from ..errors import DatabaseError, InputFileError, SnapshotExistsError, TimeSelectionError
 from ..memory import MemoryBudget, default_budget
-from ..readers import CurrentFile, open_current_file
+from ..readers import CurrentFile, open_current_files
 from ..snapshot import Region, Snapshot
 from ..source import GridAxes
 from .. import times as _times
@@ -225,16 +225,8 @@ class ZarrArchive:
         """Write NetCDF files into the archive at ``path`` (created if missing). Every file is
         validated first (the same readers and rules as the SQLite store); a time already there
         is refused without ``replace``. Returns the times written."""
-        files: list[CurrentFile] = []
+        files = open_current_files(paths, **reader_options)
         try:
-            seen: dict[str, str] = {}
-            for p in paths:
-                f = open_current_file(p, **reader_options)
-                files.append(f)
-                for t in f.times:
-                    if t in seen:
-                        raise InputFileError(f"{p}: snapshot {t} is also in {seen[t]}")
-                    seen[t] = p
             return _write(path, files, replace, tile, progress)
         finally:
             for f in files:

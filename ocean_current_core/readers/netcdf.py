@@ -12,7 +12,9 @@ import datetime as _dt
 import hashlib
 import json
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import cftime
 import netCDF4
@@ -660,3 +662,23 @@ def _snapshot_times(ds: netCDF4.Dataset, path: str, roles: dict[str, tuple[str, 
                              f"{' ...' if len(own) > 3 else ''}); --time is only for files "
                              "without a usable one")
     return own
+
+
+def open_current_files(paths: Sequence[str], **options: Any) -> list[CurrentFile]:
+    """Open and validate every file (see :func:`open_current_file`), refusing a snapshot time
+    that two of them hold; on any error every file opened so far is closed again."""
+    files: list[CurrentFile] = []
+    try:
+        seen: dict[str, str] = {}
+        for p in paths:
+            f = open_current_file(p, **options)
+            files.append(f)
+            for t in f.times:
+                if t in seen:
+                    raise InputFileError(f"{p}: snapshot {t} is also in {seen[t]}")
+                seen[t] = p
+    except BaseException:
+        for f in files:
+            f.close()
+        raise
+    return files

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputFileError, SnapshotExistsError
-from ..readers import CurrentFile, open_current_file
+from ..readers import CurrentFile, open_current_files
 from ..times import epoch_seconds
 from .blobs import checksum, encode
 from .schema import now
@@ -31,16 +31,8 @@ def open_all(conn: sqlite3.Connection, db_path: str, paths: Sequence[str], repla
              reader_options: dict) -> list[CurrentFile]:
     """Open and validate every file (variables, units, axes, times, duplicates, snapshots
     already there) before anything is written; on any error every file is closed again."""
-    files: list[CurrentFile] = []
+    files = open_current_files(paths, **reader_options)
     try:
-        seen: dict[str, str] = {}
-        for p in paths:
-            f = open_current_file(p, **reader_options)
-            files.append(f)
-            for t in f.times:
-                if t in seen:
-                    raise InputFileError(f"{p}: snapshot {t} is also in {seen[t]}")
-                seen[t] = p
         if not replace:
             for f in files:
                 found = existing(conn, f.times)
