@@ -146,7 +146,7 @@ def test_published_layouts_give_the_databases_answers_locally_and_over_http(
 def test_a_missing_chunk_reads_as_invalid_not_as_an_error(tmp_path, served):
     store = write_arco(tmp_path / "g.zarr", "geoChunked")
     # Remove one chunk of uo (a 404 over HTTP): its cells are invalid, the rest is served.
-    victim = os.path.join(store, "uo", "0.0.0.0")
+    victim = os.path.join(store, "uo", ".".join(["0"] * 4))  # chunk (0, 0, 0, 0) of uo
     assert os.path.exists(victim)
     os.remove(victim)
     for location in (store, f"{served}/g.zarr"):
