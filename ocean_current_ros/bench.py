@@ -10,6 +10,7 @@ bounded in count and time.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import signal
@@ -37,6 +38,32 @@ def _pct(values, q):
     return float(np.percentile(np.asarray(values), q)) if len(values) else float("nan")
 
 
+@contextlib.contextmanager
+def client_node(name: str, domain: int, server: subprocess.Popen, stop_timeout_s: float):
+    """A client node of our own in a private context, spun on a thread, beside the node process
+    ``server``; on leaving, the client is shut down and the server stopped by SIGINT (killed if
+    it has not stopped in ``stop_timeout_s``)."""
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node(name, context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    spin = threading.Thread(target=executor.spin, daemon=True)
+    spin.start()
+    try:
+        yield node
+    finally:
+        executor.shutdown(timeout_sec=5)
+        spin.join(timeout=10)
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+        server.send_signal(signal.SIGINT)
+        try:
+            server.wait(timeout=stop_timeout_s)
+        except subprocess.TimeoutExpired:
+            server.kill()
+
+
 def run(db: str, stream_seconds: float = 30.0, rate_hz: float = 1000.0) -> dict:
     env = dict(os.environ)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -45,15 +72,8 @@ def run(db: str, stream_seconds: float = 30.0, rate_hz: float = 1000.0) -> dict:
     node_proc = subprocess.Popen([exe, "--ros-args", "-p", f"database:={db}", "-p",
                                   "origin_latitude:=29.0", "-p", "origin_longitude:=119.5"],
                                  env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    node = rclpy.create_node("bench_client", context=ctx)
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(node)
-    spin = threading.Thread(target=executor.spin, daemon=True)
-    spin.start()
     result: dict = {"rate_hz": rate_hz, "stream_seconds": stream_seconds}
-    try:
+    with client_node("bench_client", domain, node_proc, stop_timeout_s=15) as node:
         cli = node.create_client(QueryCurrent, "/query_current")
         batch = node.create_client(QueryCurrentBatch, "/query_current_batch")
         if not cli.wait_for_service(timeout_sec=60):
@@ -156,16 +176,6 @@ def run(db: str, stream_seconds: float = 30.0, rate_hz: float = 1000.0) -> dict:
             bt.append(time.perf_counter() - s)
         result["batch_10000_ms"] = {"median": 1e3 * statistics.median(bt),
                                     "p99": 1e3 * _pct(bt, 99), "valid": int(sum(r.valid))}
-    finally:
-        executor.shutdown(timeout_sec=5)
-        spin.join(timeout=10)
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
-        node_proc.send_signal(signal.SIGINT)
-        try:
-            node_proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            node_proc.kill()
     return result
 
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import statistics
 import subprocess
 import sys
@@ -21,20 +20,14 @@ import threading
 import time
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PoseStamped, TwistStamped
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import String
 
 from ocean_current_msgs.srv import QueryCurrent
+from ocean_current_ros.bench import _pct, client_node
 
 ORIGIN = (5.0, -125.0)          # the track runs east along 5 N from 125 W (open water)
 STEP_M = 6000.0                 # per pose: 2000 poses cross 108 degrees, 20 tiles of 64 columns
-
-
-def _pct(values, q) -> float:
-    return float(np.percentile(np.asarray(values), q)) if len(values) else float("nan")
 
 
 def _rss(pid: int) -> dict:
@@ -56,15 +49,8 @@ def run_node(location: str, lead_m: float, poses: int, domain: int) -> dict:
                              f"origin_longitude:={ORIGIN[1]}", "-p", "tile_wait_s:=10.0", "-p",
                              f"prefetch_lead_m:={lead_m}"], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    node = rclpy.create_node("bench_big_client", context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    spin = threading.Thread(target=ex.spin, daemon=True)
-    spin.start()
     res: dict = {"database": location, "prefetch_lead_m": lead_m}
-    try:
+    with client_node("bench_big_client", domain, proc, stop_timeout_s=30) as node:
         cli = node.create_client(QueryCurrent, "/query_current")
         if not cli.wait_for_service(timeout_sec=120):
             raise RuntimeError("the node did not come up in 120 s")
@@ -146,16 +132,6 @@ def run_node(location: str, lead_m: float, poses: int, domain: int) -> dict:
                                    "warm_median": 1e3 * statistics.median(warm),
                                    "warm_p99": 1e3 * _pct(warm, 99)}
         res["node_memory_bytes"] = _rss(proc.pid)
-    finally:
-        ex.shutdown(timeout_sec=5)
-        spin.join(timeout=10)
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
     return res
 
 
