@@ -68,6 +68,7 @@ def run(db: str, stream_seconds: float = 30.0, rate_hz: float = 1000.0) -> dict:
     env = dict(os.environ)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     domain = int(env.get("ROS_DOMAIN_ID", "57"))
+    env["ROS_DOMAIN_ID"] = str(domain)     # the node on the client's domain, set or defaulted
     exe = os.path.join(os.path.dirname(sys.executable), "current_node")
     node_proc = subprocess.Popen([exe, "--ros-args", "-p", f"database:={db}", "-p",
                                   "origin_latitude:=29.0", "-p", "origin_longitude:=119.5"],
