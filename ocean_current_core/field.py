@@ -15,6 +15,7 @@ snapshot is a steady field, held at every instant (said once).
 from __future__ import annotations
 
 import os
+import time as time_module
 from collections.abc import Hashable, Sequence
 from typing import Any
 
@@ -49,14 +50,19 @@ class Tables:
         self.budget = budget or getattr(source, "budget", None) or default_budget()
         self.region = region
         self._name = os.path.abspath(source.name) if "://" not in source.name else source.name
+        self.timings = {"read_s": 0.0, "precompute_s": 0.0}  # spent on misses, for benchmarks
 
     def get(self, time: str, token: Hashable, method: str) -> Interpolator:
         """The interpolator of snapshot ``time`` (as of ``token``) with ``method``."""
         key = ("table", self._name, time, token, method, self.region)
 
         def make() -> tuple[Interpolator, int]:
+            t0 = time_module.perf_counter()
             snap = self.snapshot(time)
+            t1 = time_module.perf_counter()
             interp = Interpolator(snap, method)
+            self.timings["read_s"] += t1 - t0
+            self.timings["precompute_s"] += time_module.perf_counter() - t1
             return interp, interp.nbytes
         return self.budget.get_or_make(key, make)
 
@@ -161,20 +167,28 @@ def current_field(source: CurrentSource, time: str | None = None, *,
     last snapshot (a month or day with one snapshot names it; one without, its first instant)
     and the field blends the two snapshots around it. ``region`` reads a block of the grid only.
     """
+    parts, instant = field_parts(source, time, time_interpolation)
+    return CurrentField(Tables(source, budget, region), parts, instant)
+
+
+def field_parts(source: CurrentSource, time: str | None, time_interpolation: str,
+                epochs: Sequence[float] | None = None) -> tuple[list[tuple[float, str]], str]:
+    """The ``(weight, snapshot time)`` parts of the field at ``time`` and the instant (or
+    snapshot) they make: the one rule of :func:`current_field`, the tiled field and the batch.
+    ``epochs`` (of ``source.times()``) saves computing them again for many times."""
     check_time_interpolation(time_interpolation)
-    tables = Tables(source, budget, region)
-    times = source.times()
     if time_interpolation == "none" or time is None:
         key = source.resolve_time(time)
-        return CurrentField(tables, [(1.0, key)], key)
+        return [(1.0, key)], key
+    times = source.times()
     if not times:
         raise TimeSelectionError(f"{source.name}: the database has no snapshot")
     instant = resolve_instant(times, time)
     if len(times) == 1:
         say_steady(source.name, times[0])
-    parts = blend(times, [epoch_seconds(t) for t in times], epoch_seconds(instant),
-                  source.name)
-    return CurrentField(tables, parts, instant)
+    if epochs is None:
+        epochs = [epoch_seconds(t) for t in times]
+    return blend(times, epochs, epoch_seconds(instant), source.name), instant
 
 
 def field_at(source: CurrentSource, time: str | None, time_interpolation: str) -> CurrentField:
@@ -244,4 +258,4 @@ class TimeVaryingCurrent:
 
 
 __all__ = ["METHODS", "TIME_INTERPOLATIONS", "CurrentField", "Tables", "TimeVaryingCurrent",
-           "classify", "current_field", "field_at", "iso_from_epoch"]
+           "classify", "current_field", "field_at", "field_parts", "iso_from_epoch"]

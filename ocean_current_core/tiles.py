@@ -20,13 +20,13 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .errors import DatabaseError, InvalidQueryError
-from .field import TimeVaryingCurrent, say_steady
+from .field import TimeVaryingCurrent, field_parts
 from .grid import RegularGrid
 from .interpolation import Interpolator, check_method
 from .memory import MemoryBudget, default_budget
 from .snapshot import Region, Snapshot
 from .source import CurrentSource
-from .times import (blend, check_time_interpolation, epoch_seconds, resolve_instant)
+from .times import blend
 
 _SCALARS = (float, int, np.float64, np.float32, np.int64)
 SEAM = -1  # the tile column of a global grid's seam cell
@@ -50,6 +50,7 @@ class TileSet:
         self.read_failures = 0
         # A tile whose read failed is retried with backoff: 0.5 s, doubling, at most 30 s.
         self._failed: dict[tuple, tuple[float, float]] = {}
+        self.timings = {"read_s": 0.0, "precompute_s": 0.0}  # spent on misses, for benchmarks
 
     def region(self, tj: int, ti: int) -> Region:
         """Tile (tj, ti) with its halo (one row north, one column east, where there are)."""
@@ -87,9 +88,9 @@ class TileSet:
         if failed is not None and now < failed[0]:
             raise DatabaseError(f"{self.source.name}: tile ({tj}, {ti}) of {time} could not be "
                                 f"read; retrying in {failed[0] - now:.1f} s")
+        t0 = time_module.perf_counter()
         try:
-            snap = self._seam(time, tj) if ti == SEAM else \
-                self.source.read_region(time, self.region(tj, ti))
+            snap = self.read(time, tj, ti)
         except DatabaseError:
             self.read_failures += 1
             delay = min(2 * failed[1], 30.0) if failed else 0.5
@@ -97,8 +98,18 @@ class TileSet:
             raise
         self._failed.pop((time, tj, ti), None)
         self.reads += 1
+        t1 = time_module.perf_counter()
         interp = Interpolator(snap, method)
+        self.timings["read_s"] += t1 - t0
+        self.timings["precompute_s"] += time_module.perf_counter() - t1
         return self.budget.put(key, interp, interp.nbytes + snap.nbytes)
+
+    def read(self, time: str, tj: int, ti: int) -> Snapshot:
+        """The data of tile (tj, ti) of snapshot ``time``, with its halo (no budget, no
+        retry: :meth:`interpolator` adds those)."""
+        if ti == SEAM:
+            return self._seam(time, tj)
+        return self.source.read_region(time, self.region(tj, ti))
 
     def stats(self) -> dict[str, int]:
         """Tiles read, reads that failed, tiles waiting for a retry."""
@@ -183,16 +194,7 @@ def tiled_field(source: CurrentSource, time: str | None = None, *,
                 time_interpolation: str = "none", tile: tuple[int, int] = (64, 64),
                 budget: MemoryBudget | None = None) -> TiledField:
     """The :class:`TiledField` of ``source`` at ``time`` (as ``current_field``)."""
-    check_time_interpolation(time_interpolation)
-    times = source.times()
-    if time_interpolation == "none" or time is None:
-        key = source.resolve_time(time)
-        return TiledField(TileSet(source, key, tile, budget), [(1.0, key)], key)
-    instant = resolve_instant(times, time)
-    if len(times) == 1:
-        say_steady(source.name, times[0])
-    parts = blend(times, [epoch_seconds(t) for t in times], epoch_seconds(instant),
-                  source.name)
+    parts, instant = field_parts(source, time, time_interpolation)
     return TiledField(TileSet(source, parts[0][1], tile, budget), parts, instant)
 
 

@@ -23,6 +23,7 @@ LAYERS = [
     {"interpolation"},                                       # the methods
     {"field", "tiles", "prefetch"},                          # the field, time, tiles
     {"floatsim"},                                            # the float's dynamics
+    {"batch"},                                               # batch and ensembles (dask)
     {"apps"},                                                # the applications
 ]
 RANK = {name: k for k, names in enumerate(LAYERS) for name in names}

@@ -288,9 +288,17 @@ def cmd_validate(a: argparse.Namespace) -> int:
 
 def cmd_float(a: argparse.Namespace) -> int:
     from ..floatsim import check_dt, load_parameters
+    from ..interpolation import METHODS
     from .float_run import run_float
 
-    methods = _methods(a.methods, "--methods")
+    if a.ensemble is not None:
+        from .batch_cmd import cmd_ensemble
+        return cmd_ensemble(a, _methods(a.methods, "--methods") if a.methods else ["spline"])
+    lone = [f"--{n.replace('_', '-')}" for n in ("spread_m", "seed", "workers", "scheduler")
+            if getattr(a, n) is not None]
+    if lone:
+        raise_usage(f"{', '.join(lone)} go(es) with --ensemble N")
+    methods = _methods(a.methods, "--methods") if a.methods else list(METHODS)
     check_dt(a.dt)
     params = load_parameters(a.config)
     with _source(a.db) as db:
@@ -355,6 +363,13 @@ def _add_box(s: argparse.ArgumentParser) -> None:
     s.add_argument("--cache-mb", type=_count, default=DEFAULT_CACHE_MB,
                    help=f"memory budget in MB for the data worked on (default: "
                    f"{DEFAULT_CACHE_MB})")
+
+
+def _add_engine(s) -> None:
+    s.add_argument("--workers", type=_count, help="run the tasks on a local dask cluster of N "
+                   "worker processes on 127.0.0.1 (default: this process, no dask)")
+    s.add_argument("--scheduler", metavar="ADDRESS", help="run the tasks on the dask cluster "
+                   "at ADDRESS, e.g. tcp://host:8786 (default: this process)")
 
 
 def _add_json(s: argparse.ArgumentParser) -> None:
@@ -437,6 +452,29 @@ def build_parser() -> argparse.ArgumentParser:
     _add_json(s)
     s.set_defaults(func=cmd_query)
 
+    s = sub.add_parser("batch", help="the current at millions of points (Parquet or CSV), in "
+                       "this process or on dask")
+    _add_time_options(s)
+    s.add_argument("--points", required=True, help="Parquet (.parquet/.pq) or CSV file: "
+                   "lat,lon,depth or east,north,depth columns, optional time (required)")
+    s.add_argument("--out", required=True, help="results, .parquet/.pq or .csv: the input's "
+                   "columns and rows, then u, v, valid, reason (required)")
+    s.add_argument("--method", default="spline",
+                   help=f"{'|'.join(METHOD_NAMES)} (default: spline)")
+    s.add_argument("--origin-lat", type=float,
+                   help="deployment point latitude for east/north columns (no default)")
+    s.add_argument("--origin-lon", type=float,
+                   help="deployment point longitude for east/north columns (no default)")
+    s.add_argument("--geodesy", choices=("spherical", "wgs84"), default="spherical",
+                   help="offset -> latitude/longitude (default: spherical)")
+    s.add_argument("--task-points", type=int, default=200_000,
+                   help="most points per task (default: 200000)")
+    s.add_argument("--quiet", action="store_true", help="no progress bar (default: a bar on "
+                   "runs longer than 2 s)")
+    _add_engine(s)
+    s.set_defaults(func=lambda a: __import__("ocean_current_core.apps.batch_cmd",
+                                             fromlist=["cmd_batch"]).cmd_batch(a))
+
     s = sub.add_parser("validate", help="node reproduction and hold-out errors per method")
     _add_db(s)
     s.add_argument("--time", help="snapshot; default: the first")
@@ -464,8 +502,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--origin-lon", type=float, required=True,
                    help="deployment longitude, degrees (required)")
     s.add_argument("--cycles", type=_count, default=3, help="dive cycles per float (default: 3)")
-    s.add_argument("--methods", default=",".join(METHOD_NAMES),
-                   help="comma-separated methods, one float each (default: all five)")
+    s.add_argument("--methods", help="comma-separated methods, one float each (default: all "
+                   "five; with --ensemble, spline)")
     s.add_argument("--config", help="YAML file overriding the float's parameters "
                    "(default: Table 6 of the paper)")
     s.add_argument("--dt", type=float, default=2.0,
@@ -477,6 +515,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="offset -> latitude/longitude (default: spherical)")
     s.add_argument("--out", required=True,
                    help="directory for the CSVs, plots and summary (required)")
+    g = s.add_argument_group("ensemble (one method, N floats from perturbed starts)")
+    g.add_argument("--ensemble", type=_count, metavar="N",
+                   help="run N floats from starts perturbed by --spread-m (default: one float "
+                   "per method, unperturbed)")
+    g.add_argument("--spread-m", type=float, metavar="M", help="1-sigma spread of the starts, "
+                   "metres per axis (required with --ensemble)")
+    g.add_argument("--seed", type=int, help="seed of the perturbations (default: 0)")
+    _add_engine(g)
     s.set_defaults(func=cmd_float)
 
     s = sub.add_parser("report", help="all figures, validation and timing tables, index.html")

@@ -1,0 +1,109 @@
+"""``ocean-current batch`` and ``ocean-current float --ensemble``: the batch layer from the
+command line."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from ..errors import InvalidQueryError
+
+PROG = "ocean-current"
+
+
+def _engine(a: argparse.Namespace):
+    from ..batch import Engine
+    return Engine(workers=a.workers, scheduler=a.scheduler)
+
+
+def _same_file(a: str, b: str) -> bool:
+    return os.path.abspath(a) == os.path.abspath(b) or (
+        os.path.exists(a) and os.path.exists(b) and os.path.samefile(a, b))
+
+
+def cmd_batch(a: argparse.Namespace) -> int:
+    """Read the points, run the batch, write the results; exit 3 when no point is valid."""
+    from ..batch import Progress, read_points, run_batch, write_results
+    from ..batch.points import table_format
+    from ..interpolation import check_method
+    from ..sources import open_source
+
+    check_method(a.method)
+    table_format(a.out, "--out")
+    if _same_file(a.points, a.out):
+        raise InvalidQueryError(f"--out {a.out} is the --points file: it would be overwritten")
+    if (a.origin_lat is None) != (a.origin_lon is None):
+        raise InvalidQueryError("give both --origin-lat and --origin-lon")
+    if a.task_points < 1:
+        raise InvalidQueryError(f"--task-points must be at least 1 (got {a.task_points})")
+    origin = (a.origin_lat, a.origin_lon) if a.origin_lat is not None else None
+    points = read_points(a.points, origin, a.geodesy)
+    engine = _engine(a)  # checks --workers/--scheduler before any work
+    bar = Progress("batch", points.size, quiet=a.quiet)
+    with open_source(a.db) as src, engine:
+        result = run_batch(src, points, a.method, a.time, a.time_interpolation, engine=engine,
+                           task_points=a.task_points, progress=bar, where=a.points)
+        bar.close()
+        meta = {"source": src.name, "method": a.method, "time": a.time or "",
+                "time_interpolation": a.time_interpolation, "tasks": result.stats["tasks"],
+                "engine": "dask.distributed" if engine.distributed else "single process"}
+    write_results(a.out, points, result.u, result.v, result.reasons, meta)
+    n, bad = points.size, result.stats["invalid"]
+    where = f"{engine.workers} local worker(s)" if engine.workers else \
+        (f"the cluster at {a.scheduler}" if a.scheduler else "this process")
+    print(f"wrote {a.out}: {n} point(s), {n - bad} valid, {bad} invalid; "
+          f"{result.stats['tasks']} task(s) on {where}")
+    if n and bad == n:
+        first = result.reasons.get(0, next(iter(result.reasons.values()), "invalid"))
+        print(f"{PROG}: every point is invalid; first: {first}", file=sys.stderr)
+        return 3
+    if n == 0:
+        print(f"{PROG}: note: {a.points} has no points; the output has none", file=sys.stderr)
+    return 0
+
+
+def cmd_ensemble(a: argparse.Namespace, methods: list[str]) -> int:
+    """``float --ensemble N``: N floats from perturbed starts; exit 3 when any did not finish.
+    """
+    from ..batch import Progress, run_ensemble
+    from ..floatsim import check_dt, load_parameters
+    from ..sources import open_source
+
+    if len(methods) != 1:
+        raise InvalidQueryError(f"--ensemble runs one method: --methods names {len(methods)} "
+                                f"({','.join(methods)})")
+    if a.spread_m is None:
+        raise InvalidQueryError("--ensemble needs --spread-m (metres, the 1-sigma spread of the "
+                                "starts per axis)")
+    check_dt(a.dt)
+    seed = 0 if a.seed is None else a.seed
+    params = load_parameters(a.config)
+    engine = _engine(a)
+    bar = Progress("ensemble", a.ensemble)
+    with open_source(a.db) as src, engine:
+        s = run_ensemble(src, a.time, (a.origin_lat, a.origin_lon), a.ensemble, a.spread_m,
+                         a.cycles, methods[0], a.out, params, dt=a.dt,
+                         time_interpolation=a.time_interpolation, geodesy=a.geodesy,
+                         seed=seed, engine=engine, progress=bar)
+    bar.close()
+    print(f"ensemble of {a.ensemble} ({methods[0]}, spread {a.spread_m:g} m, seed {seed}) on "
+          f"{s['engine']} with {s['workers']} worker(s)")
+    st = s["start_spread"]
+    print(f"  start:   {st['members']:5d} members, rms {st['rms_distance_m']:10.1f} m, "
+          f"max {st['max_distance_m']:10.1f} m from the centroid")
+    for c in s["cycles_spread"]:
+        if c["members"]:
+            print(f"  cycle {c['cycle']}: {c['members']:5d} members, rms "
+                  f"{c['rms_distance_m']:10.1f} m, max {c['max_distance_m']:10.1f} m from the "
+                  f"centroid {c['centroid_lat']:.5f} N {c['centroid_lon']:.5f} E")
+        else:
+            print(f"  cycle {c['cycle']}: no member completed it")
+    print(f"wrote {a.out}: ensemble.parquet, ensemble_summary.json")
+    if s["incomplete"]:
+        k = s["incomplete"][0]
+        why = s["stopped"].get(str(k), "fewer cycles than asked")
+        print(f"{PROG}: {len(s['incomplete'])} of {a.ensemble} member(s) did not complete "
+              f"{a.cycles} cycle(s); first: member {k}: {why}", file=sys.stderr)
+        return 3
+    return 0

@@ -1,0 +1,185 @@
+"""The batch: millions of points, grouped by snapshot and tile, evaluated as tasks.
+
+Planning (here, reading no data, only axes): each point's time is resolved once per distinct
+value to its ``(weight, snapshot)`` parts, by the same rule as the library's field
+(:func:`~ocean_current_core.field.field_parts`). For each snapshot the points are located on its
+grid and grouped by tile (an archive's tiles; the SQLite store's snapshot is one tile); a group
+of more than ``task_points`` points is cut into tasks of at most that many. A point outside the
+grid gets the grid's reason and no task. Each task returns its points' weighted u, v; the parts
+are summed in the order the library sums them, so the answers equal the library's ``velocity``
+on the same points.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..errors import OceanCurrentError, TimeSelectionError
+from ..field import field_parts
+from ..grid import RegularGrid
+from ..interpolation import check_method
+from ..source import CurrentSource
+from ..times import epoch_seconds
+from .engine import Engine, using
+from .points import Points
+from .tasks import PointResult, PointTask, evaluate_points
+
+DEFAULT_TASK_POINTS = 200_000
+
+
+@dataclass
+class BatchResult:
+    """u, v (m/s, NaN where invalid) in the input's order, each invalid point's reason, and
+    what the run did (tasks, time per phase, workers' memory)."""
+
+    u: np.ndarray
+    v: np.ndarray
+    reasons: dict[int, str]
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def valid(self) -> np.ndarray:
+        """Where the point has an answer."""
+        return np.isfinite(self.u) & np.isfinite(self.v)
+
+
+def _location(source: CurrentSource) -> str:
+    name = source.name
+    return name if "://" in name else os.path.abspath(name)
+
+
+def resolve_parts(source: CurrentSource, points: Points, time: str | None, time_interpolation: str,
+                  where: str) -> tuple[list[list[tuple[float, str]]], np.ndarray]:
+    """The distinct time parts of the points and, per point, which of them it takes."""
+    if points.times is None or points.size == 0:
+        return [field_parts(source, time, time_interpolation)[0]], \
+            np.zeros(points.size, dtype=np.int64)
+    if time is not None:
+        raise TimeSelectionError(f"{where}: the points have a time column: --time would be "
+                                 "ignored; leave it out")
+    distinct, inverse = np.unique(points.times.astype(str), return_inverse=True)
+    values = [str(x) for x in distinct]
+    epochs = [epoch_seconds(t) for t in source.times()]
+    parts = []
+    for k, value in enumerate(values):
+        try:
+            parts.append(field_parts(source, value, time_interpolation, epochs)[0])
+        except OceanCurrentError as exc:
+            row = int(np.argmax(inverse == k)) + 1
+            raise TimeSelectionError(f"{where}: row {row}: time {str(value)!r}: {exc}") from None
+    return parts, inverse.astype(np.int64)
+
+
+def plan(source: CurrentSource, points: Points, method: str, time: str | None = None,
+         time_interpolation: str = "none", task_points: int = DEFAULT_TASK_POINTS,
+         where: str = "points") -> tuple[list[PointTask], dict[int, str]]:
+    """The tasks of a batch and the reasons of the points that need none (outside the grid).
+    """
+    from ..sources import is_tiled
+
+    check_method(method)
+    if task_points < 1:
+        raise OceanCurrentError(f"task_points must be at least 1 (got {task_points})")
+    location = _location(source)
+    parts, which = resolve_parts(source, points, time, time_interpolation, where)
+    per_time: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    for k, pk in enumerate(parts):
+        sel = np.nonzero(which == k)[0]
+        for w, t in pk:
+            per_time.setdefault(t, []).append((sel, np.full(sel.size, w)))
+    tiled = is_tiled(source)
+    tasks: list[PointTask] = []
+    outside: dict[int, str] = {}
+    for t, groups in per_time.items():
+        idx = np.concatenate([g[0] for g in groups])
+        wts = np.concatenate([g[1] for g in groups])
+        if idx.size == 0:
+            continue
+        order = np.argsort(idx, kind="stable")  # the input's order within each task
+        idx, wts = idx[order], wts[order]
+        token = source.change_token(t)
+        axes = source.grid(t)
+        grid = RegularGrid(axes.lon, axes.lat)
+        lat, lon = points.lat[idx], points.lon[idx]
+        i, j, _, _, ok = grid.locate(lat, lon)
+        for m in np.nonzero(~ok)[0].tolist():
+            q = int(idx[m])
+            if q not in outside:
+                try:
+                    grid.locate_scalar(float(lat[m]), float(lon[m]))
+                    outside[q] = "outside the grid"
+                except OceanCurrentError as exc:
+                    outside[q] = str(exc)
+        if tiled:
+            from ..tiles import TileSet
+            tiles = TileSet(source, t, source.tile)  # type: ignore[attr-defined]
+            tj, ti = tiles.tile_of(i, j)
+            key = (tj.astype(np.int64) << 32) + (ti.astype(np.int64) + 1)
+        else:
+            key = np.zeros(idx.size, dtype=np.int64)
+        key = np.where(ok, key, -1)
+        order = np.argsort(key, kind="stable")
+        sk = key[order]
+        cuts = np.nonzero(np.diff(sk))[0] + 1
+        for run in np.split(order, cuts):
+            if run.size == 0 or key[run[0]] < 0:
+                continue
+            k0 = int(key[run[0]])
+            tile = (k0 >> 32, (k0 & 0xFFFFFFFF) - 1) if tiled else None
+            for s in range(0, run.size, task_points):
+                r = run[s:s + task_points]
+                p = idx[r]
+                tasks.append(PointTask(location, t, token, method, tile, p, points.lat[p],
+                                       points.lon[p], points.depth[p], wts[r]))
+    return tasks, outside
+
+
+def run_batch(source: CurrentSource, points: Points, method: str = "spline",
+              time: str | None = None, time_interpolation: str = "none", *,
+              engine: Engine | None = None, task_points: int = DEFAULT_TASK_POINTS,
+              progress: Callable[[int], None] | None = None, where: str = "points",
+              on_result: Callable[[PointResult], None] | None = None) -> BatchResult:
+    """u, v at every point (see the module docstring); ``engine`` says where tasks run (this
+    process when None); ``progress(points_done)``; ``on_result(result)`` after each task."""
+    tasks, outside = plan(source, points, method, time, time_interpolation, task_points, where)
+    n = points.size
+    u = np.zeros(n)
+    v = np.zeros(n)
+    reasons: dict[int, str] = dict(outside)
+    if outside:
+        out = np.fromiter(outside.keys(), dtype=np.int64, count=len(outside))
+        u[out] = np.nan
+        v[out] = np.nan
+    done = len(outside)  # answered already: they need no task
+    stats: dict[str, Any] = {"tasks": len(tasks), "points": n, "read_s": 0.0,
+                             "precompute_s": 0.0, "evaluate_s": 0.0}
+    pids: set[int] = set()
+    with using(engine) as eng:
+        results: Iterator[PointResult] = eng.map(evaluate_points, tasks)
+        for res in results:
+            u[res.index] += res.u
+            v[res.index] += res.v
+            for p, r in res.reasons:
+                reasons.setdefault(p, r)
+            stats["read_s"] += res.read_s
+            stats["precompute_s"] += res.precompute_s
+            stats["evaluate_s"] += res.evaluate_s
+            pids.add(res.pid)
+            done += res.index.size
+            if progress is not None:
+                progress(done)
+            if on_result is not None:
+                on_result(res)
+    bad = ~(np.isfinite(u) & np.isfinite(v))
+    u[bad] = np.nan
+    v[bad] = np.nan
+    reasons = {p: r for p, r in reasons.items() if bad[p]}
+    stats["invalid"] = int(bad.sum())
+    stats["workers"] = len(pids)
+    return BatchResult(u, v, reasons, stats)
+

@@ -1,0 +1,181 @@
+"""What a task does, wherever it runs (this process, or a dask worker): evaluate one group of
+points on one tile (or the whole grid) of one snapshot, or run one float of an ensemble.
+
+A task carries its points with it (no shared state but the files), so that dask can run it
+again on another worker when the one running it dies. Each process keeps its open sources and
+its interpolators (in its memory budget), so that tasks on the same tile or snapshot that land on
+the same worker read and precompute it once. A snapshot replaced since the batch was planned is
+refused, not mixed in.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time as time_module
+from collections.abc import Hashable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..errors import DatabaseError, OceanCurrentError
+from ..field import Tables
+from ..floatsim import FloatParameters, simulate
+from ..memory import MemoryBudget, default_budget
+from ..tiles import TileSet, time_varying
+
+_lock = threading.Lock()
+_open: dict[tuple[str, int], Any] = {}
+_tilesets: dict[tuple[str, str, int], TileSet] = {}
+_tables: dict[tuple[str, int], Tables] = {}
+_currents: dict[tuple, Any] = {}
+
+
+def _source(path: str) -> Any:
+    """This thread's open source at ``path`` (SQLite connections stay with their thread)."""
+    from ..sources import open_source
+
+    key = (path, threading.get_ident())
+    with _lock:
+        src = _open.get(key)
+    if src is None:
+        src = open_source(path, budget=_budget())
+        with _lock:
+            _open[key] = src
+    return src
+
+
+def _budget() -> MemoryBudget:
+    return default_budget()
+
+
+def close_all() -> None:
+    """Close every source this process opened for tasks (the single-process path's end)."""
+    with _lock:
+        sources = list(_open.values())
+        _open.clear()
+        _tilesets.clear()
+        _tables.clear()
+        _currents.clear()
+    for src in sources:
+        src.close()
+
+
+@dataclass(frozen=True)
+class PointTask:
+    """One group of points on one tile (``tile`` = (tj, ti)) or the whole grid (None) of one
+    snapshot, each point with its weight in the time blend."""
+
+    source: str
+    time: str
+    token: Hashable
+    method: str
+    tile: tuple[int, int] | None
+    index: np.ndarray
+    lat: np.ndarray
+    lon: np.ndarray
+    depth: np.ndarray
+    weight: np.ndarray
+
+
+@dataclass
+class PointResult:
+    """A task's answer: weighted u, v at its points, the reasons of its invalid points, and
+    where its time went (read and precompute: only what was not already in the budget)."""
+
+    index: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    reasons: list[tuple[int, str]]
+    read_s: float
+    precompute_s: float
+    evaluate_s: float
+    pid: int
+
+
+def _holder(task: PointTask, src: Any) -> Tables | TileSet:
+    """This thread's tables (whole grid) or tile set (a tiled source) for the task."""
+    if task.tile is None:
+        key: tuple = (task.source, threading.get_ident())
+        with _lock:
+            tables = _tables.get(key)
+        if tables is None:
+            tables = Tables(src, _budget())
+            with _lock:
+                _tables[key] = tables
+        return tables
+    key = (task.source, task.time, threading.get_ident())
+    with _lock:
+        tiles = _tilesets.get(key)
+    if tiles is None:
+        tiles = TileSet(src, task.time, src.tile, _budget())
+        with _lock:
+            _tilesets[key] = tiles
+    return tiles
+
+
+def evaluate_points(task: PointTask) -> PointResult:
+    """Evaluate one :class:`PointTask`; every invalid point gets the reason the library gives
+    for it (the scalar query's message)."""
+    src = _source(task.source)
+    now = src.change_token(task.time)
+    if now != task.token:
+        raise DatabaseError(f"{task.source}: snapshot {task.time} was replaced during the batch;"
+                            " nothing was written: run it again")
+    holder = _holder(task, src)
+    before = dict(holder.timings)
+    if isinstance(holder, TileSet):
+        assert task.tile is not None
+        interp = holder.interpolator(task.time, task.token, task.method, *task.tile)
+    else:
+        interp = holder.get(task.time, task.token, task.method)
+    t0 = time_module.perf_counter()
+    a, b = interp.velocity(task.lat, task.lon, task.depth)
+    evaluate_s = time_module.perf_counter() - t0
+    bad = np.nonzero(~(np.isfinite(a) & np.isfinite(b)))[0]
+    reasons = []
+    for k in bad:
+        try:
+            interp.velocity_scalar(float(task.lat[k]), float(task.lon[k]), float(task.depth[k]))
+            reasons.append((int(task.index[k]), "no value (the array query gave none)"))
+        except OceanCurrentError as exc:
+            reasons.append((int(task.index[k]), str(exc)))
+    return PointResult(task.index, task.weight * a, task.weight * b, reasons,
+                       holder.timings["read_s"] - before["read_s"],
+                       holder.timings["precompute_s"] - before["precompute_s"],
+                       evaluate_s, os.getpid())
+
+
+@dataclass(frozen=True)
+class MemberTask:
+    """One float of an ensemble: its start (perturbed) and everything its run needs."""
+
+    source: str
+    member: int
+    origin: tuple[float, float]
+    start: str
+    start_epoch: float
+    time_interpolation: str
+    params: FloatParameters
+    cycles: int
+    method: str
+    dt: float
+    geodesy: str
+
+
+def run_member(task: MemberTask) -> dict:
+    """Run one float; its rows, cycle ends and why it stopped (if it did)."""
+    src = _source(task.source)
+    key = (task.source, task.time_interpolation, task.start, threading.get_ident())
+    with _lock:
+        current = _currents.get(key)
+    if current is None:
+        current = time_varying(src, task.time_interpolation, task.start, _budget())
+        with _lock:
+            _currents[key] = current
+    traj = simulate(current, task.params, task.origin, task.start_epoch, task.cycles,
+                    task.method, dt=task.dt, geodesy=task.geodesy)
+    return {"member": task.member, "rows": traj.rows, "cycle_ends": traj.cycle_ends,
+            "stopped": traj.stopped, "deepest_target": traj.deepest_target,
+            "pid": os.getpid()}
