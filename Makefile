@@ -59,6 +59,7 @@ bench-ingest: venv
 bench-big: venv
 	$(PY) scripts/make_big_archive.py out/bench-big
 	scripts/isolated.sh $(PY) -m ocean_current_ros.bench_big out/bench-big
+	scripts/isolated.sh $(PY) -m ocean_current_core.apps.bench_batch out/bench-big
 
 bench-ros: venv data
 	scripts/isolated.sh $(PY) -m ocean_current_ros.bench --db $(DATA_DB)

@@ -165,6 +165,38 @@ class RegularGrid:
         la, lo = self._lat_list, self._lon_list
         return [(la[j], lo[i]), (la[j], lo[i1]), (la[j1], lo[i]), (la[j1], lo[i1])]
 
+    def outside_reasons(self, lat: np.ndarray, lon: np.ndarray) -> tuple[np.ndarray, list[str]]:
+        """Why each point is outside the grid, for arrays: an index into a list of reasons
+        (-1 where the point is inside), the bound :meth:`locate_scalar` names, without the
+        point's own value (the caller has it). Longitude is checked first, as there."""
+        lo, la = self._lon_list, self._lat_list
+        code = np.full(lat.shape, -1, dtype=np.int16)
+        texts: list[str] = []
+
+        def mark(where: np.ndarray, text: str) -> None:
+            where = where & (code < 0)
+            if where.any():
+                code[where] = len(texts)
+                texts.append(text)
+        x = lo[0] + np.mod(lon - lo[0], 360.0)
+        if not self.periodic:
+            x = np.where((x > lo[-1] + EDGE_TOL_DEG) & (x - 360.0 >= lo[0] - EDGE_TOL_DEG),
+                         x - 360.0, x)
+        for name, ax, v in (("longitude", lo, x), ("latitude", la, lat)):
+            if len(ax) == 1:
+                mark(np.abs(v - ax[0]) > EDGE_TOL_DEG,
+                     f"{name} is not the data's only {name} {short(ax[0])}")
+                continue
+            if name == "longitude" and self.periodic:
+                continue
+            out = (v < ax[0] - EDGE_TOL_DEG) | (v > ax[-1] + EDGE_TOL_DEG)
+            west = np.mod(ax[0] - v, 360.0) < np.mod(v - ax[-1], 360.0) \
+                if name == "longitude" else v < ax[0]
+            low, high = ("west", "east") if name == "longitude" else ("south", "north")
+            mark(out & west, f"{name} outside the data ({low} bound {short(ax[0])})")
+            mark(out & ~west, f"{name} outside the data ({high} bound {short(ax[-1])})")
+        return code, texts
+
     # -- one point ----------------------------------------------------------------------------
     def locate_scalar(self, lat: float, lon: float) -> tuple[int, int, float, float]:
         """(i, j, fx, fy) of one point; OutOfDomainError names the bound crossed."""

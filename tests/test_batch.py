@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import glob
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -20,6 +21,7 @@ from nc_factory import write_grid
 from ocean_current_core import CurrentDatabase, current_field
 from ocean_current_core.archive import ZarrArchive
 from ocean_current_core.batch import Engine, read_points, run_batch, starts
+from ocean_current_core.errors import OutOfDomainError
 from ocean_current_core.field import iso_from_epoch
 from ocean_current_core.floatsim import FloatParameters, simulate
 from ocean_current_core.interpolation import METHODS
@@ -70,6 +72,9 @@ def scattered(n, seed=3, outside=0.08):
     depth = rng.uniform(0, 3000, n)
     k = rng.random(n) < outside
     lat[k] += rng.choice([-15.0, 15.0], k.sum())
+    k = rng.random(n) < outside / 2
+    lon[k] += 60.0
+    depth[rng.random(n) < outside / 2] = 6000.0
     return lat, lon, depth
 
 
@@ -95,6 +100,12 @@ def library(path, lat, lon, depth, method, time=None, mode="none"):
         return current_field(src, time, time_interpolation=mode).velocity(lat, lon, depth, method)
 
 
+def without_value(message):
+    """A reason with the point's own value taken out: what the batch writes."""
+    message = re.sub(r"^(latitude|longitude|depth) (\S+ (m )?)?is ", r"\1 ", message)
+    return re.sub(r"around \(\S+, \S+\) at \S+ m", "around the point at its depth", message)
+
+
 # ------------------------------------------------------------------------------- answers
 @pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("store", ["sqlite", "archive"])
@@ -110,8 +121,19 @@ def test_batch_answers_are_the_librarys(store, method, archive, tmp_path):
     np.testing.assert_allclose(res.v, v, rtol=0, atol=1e-12)
     assert res.stats["tasks"] > (40 if store == "archive" else 8)
     invalid = np.nonzero(~res.valid)[0]
-    assert invalid.size > 400 and set(res.reasons) == set(invalid.tolist())
-    assert all(res.reasons[int(k)] for k in invalid)
+    assert invalid.size > 400 and np.array_equal(res.reason_code >= 0, ~res.valid)
+    # each reason is the scalar query's, without the point's own value (the row has it)
+    with open_source(path) as src:
+        field = current_field(src)
+        kinds = set()
+        for k in invalid[::7]:
+            try:
+                field.velocity(float(lat[k]), float(lon[k]), float(depth[k]), method)
+                raise AssertionError(f"point {k} has a value in the scalar query")
+            except OutOfDomainError as exc:
+                assert without_value(res.reason(int(k))) == without_value(str(exc))
+                kinds.add(without_value(str(exc)).split(" (")[0])
+    assert len(kinds) >= 4, kinds  # outside in lat and lon, below the deepest level, no data
 
 
 def test_a_time_column_blends_each_point_at_its_own_instant(archive, tmp_path):
@@ -177,8 +199,12 @@ def test_the_command_on_a_two_worker_cluster_keeps_order_and_marks_invalid(clust
     reason = t["reason"].to_pylist()
     assert np.array_equal(valid, np.isfinite(ul))
     assert all((r is None) == ok for r, ok in zip(reason, valid))
-    outside = np.nonzero(np.abs(lat) > 51.5)[0]
-    assert outside.size and all("latitude" in reason[k] for k in outside)
+    outside = np.nonzero(((lat < -9.5) | (lat > 51.5)) & (lon <= 149.5))[0]
+    assert outside.size and all(reason[k].startswith("latitude outside the data (")
+                                for k in outside)
+    east = np.nonzero(lon > 149.5)[0]
+    assert east.size and all(reason[k] == "longitude outside the data (east bound 149.5)"
+                             for k in east)
     assert pq.read_metadata(tmp_path / "r.parquet").metadata[b"ocean_current.engine"] == \
         b"dask.distributed"
 
@@ -345,7 +371,7 @@ def test_every_point_invalid_exits_3_and_east_north_are_offsets(tmp_path):
     r = cli("batch", "--db", DB, "--points", pts, "--out", tmp_path / "r.csv",
             "--origin-lat", 20, "--origin-lon", 130)
     assert r.returncode == 3, r.stderr
-    assert "every point is invalid; first: depth 9000" in r.stderr
+    assert "every point is invalid; first: depth below the deepest level 5500.0 m" in r.stderr
     t, _, _ = read_result(tmp_path / "r.csv")
     assert t.column_names[:5] == ["east", "north", "depth", "lat", "lon"]
     assert t["lat"][0].as_py() == 20.0 and t["lon"][1].as_py() > 130.0

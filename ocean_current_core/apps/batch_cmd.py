@@ -48,14 +48,15 @@ def cmd_batch(a: argparse.Namespace) -> int:
         meta = {"source": src.name, "method": a.method, "time": a.time or "",
                 "time_interpolation": a.time_interpolation, "tasks": result.stats["tasks"],
                 "engine": "dask.distributed" if engine.distributed else "single process"}
-    write_results(a.out, points, result.u, result.v, result.reasons, meta)
+    write_results(a.out, points, result.u, result.v, result.reason_code, result.reason_texts,
+                  meta)
     n, bad = points.size, result.stats["invalid"]
     where = f"{engine.workers} local worker(s)" if engine.workers else \
         (f"the cluster at {a.scheduler}" if a.scheduler else "this process")
     print(f"wrote {a.out}: {n} point(s), {n - bad} valid, {bad} invalid; "
           f"{result.stats['tasks']} task(s) on {where}")
     if n and bad == n:
-        first = result.reasons.get(0, next(iter(result.reasons.values()), "invalid"))
+        first = result.reason(0)
         print(f"{PROG}: every point is invalid; first: {first}", file=sys.stderr)
         return 3
     if n == 0:

@@ -159,9 +159,11 @@ def read_points(path: str, origin: tuple[float, float] | None = None,
 
 
 def write_results(path: str, points: Points, u: np.ndarray, v: np.ndarray,
-                  reasons: dict[int, str], metadata: dict[str, str]) -> None:
+                  reason_code: np.ndarray, reason_texts: list[str],
+                  metadata: dict[str, str]) -> None:
     """The output table (see the module docstring), written to a temporary file beside
-    ``path`` and renamed, so that a failed run leaves no partial output."""
+    ``path`` and renamed, so that a failed run leaves no partial output. ``reason_code`` is an
+    index into ``reason_texts`` per point (-1 where valid)."""
     import pyarrow as pa
     import pyarrow.csv as pacsv
     import pyarrow.parquet as pq
@@ -172,16 +174,16 @@ def write_results(path: str, points: Points, u: np.ndarray, v: np.ndarray,
     if points.computed_latlon:
         table = table.append_column("lat", pa.array(points.lat, pa.float64()))
         table = table.append_column("lon", pa.array(points.lon, pa.float64()))
-    reason: list[str | None] = [None] * points.size
-    for p, r in reasons.items():
-        reason[p] = r
-    for q in np.nonzero(~valid)[0].tolist():
-        if reason[q] is None:
-            reason[q] = "invalid"
+    texts = list(reason_texts) + ["invalid"]
+    code = np.where(valid, -1, np.where(reason_code >= 0, reason_code, len(texts) - 1))
+    reason = pa.DictionaryArray.from_arrays(pa.array(code.astype(np.int32), mask=code < 0),
+                                            pa.array(texts, pa.string()))
+    if fmt == "csv":
+        reason = reason.cast(pa.string())
     table = table.append_column("u", pa.array(u, pa.float64(), mask=~valid))
     table = table.append_column("v", pa.array(v, pa.float64(), mask=~valid))
     table = table.append_column("valid", pa.array(valid, pa.bool_()))
-    table = table.append_column("reason", pa.array(reason, pa.string()))
+    table = table.append_column("reason", reason)
     table = table.replace_schema_metadata({f"ocean_current.{k}": str(x)
                                            for k, x in metadata.items()})
     tmp = f"{path}.partial-{os.getpid()}"

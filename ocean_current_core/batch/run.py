@@ -34,18 +34,45 @@ DEFAULT_TASK_POINTS = 200_000
 
 @dataclass
 class BatchResult:
-    """u, v (m/s, NaN where invalid) in the input's order, each invalid point's reason, and
-    what the run did (tasks, time per phase, workers' memory)."""
+    """u, v (m/s, NaN where invalid) in the input's order; each invalid point's reason (an
+    index into ``reason_texts``, -1 where the point is valid); what the run did (tasks, time
+    per phase)."""
 
     u: np.ndarray
     v: np.ndarray
-    reasons: dict[int, str]
+    reason_code: np.ndarray
+    reason_texts: list[str]
     stats: dict = field(default_factory=dict)
 
     @property
     def valid(self) -> np.ndarray:
         """Where the point has an answer."""
         return np.isfinite(self.u) & np.isfinite(self.v)
+
+    def reason(self, k: int) -> str | None:
+        """Why point ``k`` is invalid (None where it is valid)."""
+        c = int(self.reason_code[k])
+        return None if c < 0 else self.reason_texts[c]
+
+
+class _Reasons:
+    """The run's reasons: one text table, a code per point, the first part's reason kept."""
+
+    def __init__(self, n: int) -> None:
+        self.code = np.full(n, -1, dtype=np.int16)
+        self.texts: list[str] = []
+        self._ids: dict[str, int] = {}
+
+    def add(self, index: np.ndarray, codes: np.ndarray, texts: list[str]) -> None:
+        if not texts:
+            return
+        remap = np.array([self._ids.setdefault(t, len(self._ids)) for t in texts],
+                         dtype=np.int16)
+        self.texts = list(self._ids)
+        sel = codes >= 0
+        where = index[sel]
+        fresh = self.code[where] < 0
+        self.code[where[fresh]] = remap[codes[sel][fresh]]
 
 
 def _location(source: CurrentSource) -> str:
@@ -77,8 +104,8 @@ def resolve_parts(source: CurrentSource, points: Points, time: str | None, time_
 
 def plan(source: CurrentSource, points: Points, method: str, time: str | None = None,
          time_interpolation: str = "none", task_points: int = DEFAULT_TASK_POINTS,
-         where: str = "points") -> tuple[list[PointTask], dict[int, str]]:
-    """The tasks of a batch and the reasons of the points that need none (outside the grid).
+         where: str = "points") -> tuple[list[PointTask], _Reasons]:
+    """The tasks of a batch, and the reasons of the points that need none (outside the grid).
     """
     from ..sources import is_tiled
 
@@ -94,7 +121,7 @@ def plan(source: CurrentSource, points: Points, method: str, time: str | None = 
             per_time.setdefault(t, []).append((sel, np.full(sel.size, w)))
     tiled = is_tiled(source)
     tasks: list[PointTask] = []
-    outside: dict[int, str] = {}
+    outside = _Reasons(points.size)
     for t, groups in per_time.items():
         idx = np.concatenate([g[0] for g in groups])
         wts = np.concatenate([g[1] for g in groups])
@@ -107,14 +134,9 @@ def plan(source: CurrentSource, points: Points, method: str, time: str | None = 
         grid = RegularGrid(axes.lon, axes.lat)
         lat, lon = points.lat[idx], points.lon[idx]
         i, j, _, _, ok = grid.locate(lat, lon)
-        for m in np.nonzero(~ok)[0].tolist():
-            q = int(idx[m])
-            if q not in outside:
-                try:
-                    grid.locate_scalar(float(lat[m]), float(lon[m]))
-                    outside[q] = "outside the grid"
-                except OceanCurrentError as exc:
-                    outside[q] = str(exc)
+        if not ok.all():
+            codes, texts = grid.outside_reasons(lat[~ok], lon[~ok])
+            outside.add(idx[~ok], codes, texts)
         if tiled:
             from ..tiles import TileSet
             tiles = TileSet(source, t, source.tile)  # type: ignore[attr-defined]
@@ -150,25 +172,24 @@ def run_batch(source: CurrentSource, points: Points, method: str = "spline",
     n = points.size
     u = np.zeros(n)
     v = np.zeros(n)
-    reasons: dict[int, str] = dict(outside)
-    if outside:
-        out = np.fromiter(outside.keys(), dtype=np.int64, count=len(outside))
-        u[out] = np.nan
-        v[out] = np.nan
-    done = len(outside)  # answered already: they need no task
+    reasons = outside
+    out = reasons.code >= 0
+    u[out] = np.nan
+    v[out] = np.nan
+    done = int(out.sum())  # answered already: they need no task
     stats: dict[str, Any] = {"tasks": len(tasks), "points": n, "read_s": 0.0,
-                             "precompute_s": 0.0, "evaluate_s": 0.0}
+                             "precompute_s": 0.0, "evaluate_s": 0.0, "reasons_s": 0.0}
     pids: set[int] = set()
     with using(engine) as eng:
         results: Iterator[PointResult] = eng.map(evaluate_points, tasks)
         for res in results:
             u[res.index] += res.u
             v[res.index] += res.v
-            for p, r in res.reasons:
-                reasons.setdefault(p, r)
+            reasons.add(res.index, res.codes, res.texts)
             stats["read_s"] += res.read_s
             stats["precompute_s"] += res.precompute_s
             stats["evaluate_s"] += res.evaluate_s
+            stats["reasons_s"] += res.reasons_s
             pids.add(res.pid)
             done += res.index.size
             if progress is not None:
@@ -178,8 +199,8 @@ def run_batch(source: CurrentSource, points: Points, method: str = "spline",
     bad = ~(np.isfinite(u) & np.isfinite(v))
     u[bad] = np.nan
     v[bad] = np.nan
-    reasons = {p: r for p, r in reasons.items() if bad[p]}
+    reasons.code[~bad] = -1
     stats["invalid"] = int(bad.sum())
     stats["workers"] = len(pids)
-    return BatchResult(u, v, reasons, stats)
+    return BatchResult(u, v, reasons.code, reasons.texts, stats)
 

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import DatabaseError, OceanCurrentError
+from ..errors import DatabaseError
 from ..field import Tables
 from ..floatsim import FloatParameters, simulate
 from ..memory import MemoryBudget, default_budget
@@ -82,15 +82,18 @@ class PointTask:
 @dataclass
 class PointResult:
     """A task's answer: weighted u, v at its points, the reasons of its invalid points, and
-    where its time went (read and precompute: only what was not already in the budget)."""
+    where its time went (read and precompute: only what was not already in the budget; reasons:
+    the scalar queries that name why a point is invalid)."""
 
     index: np.ndarray
     u: np.ndarray
     v: np.ndarray
-    reasons: list[tuple[int, str]]
+    codes: np.ndarray       # per point: an index into texts, -1 where the point has a value
+    texts: list[str]
     read_s: float
     precompute_s: float
     evaluate_s: float
+    reasons_s: float
     pid: int
 
 
@@ -116,8 +119,8 @@ def _holder(task: PointTask, src: Any) -> Tables | TileSet:
 
 
 def evaluate_points(task: PointTask) -> PointResult:
-    """Evaluate one :class:`PointTask`; every invalid point gets the reason the library gives
-    for it (the scalar query's message)."""
+    """Evaluate one :class:`PointTask`; every invalid point gets its reason (the bound the
+    scalar query would name)."""
     src = _source(task.source)
     now = src.change_token(task.time)
     if now != task.token:
@@ -132,19 +135,17 @@ def evaluate_points(task: PointTask) -> PointResult:
         interp = holder.get(task.time, task.token, task.method)
     t0 = time_module.perf_counter()
     a, b = interp.velocity(task.lat, task.lon, task.depth)
-    evaluate_s = time_module.perf_counter() - t0
-    bad = np.nonzero(~(np.isfinite(a) & np.isfinite(b)))[0]
-    reasons = []
-    for k in bad:
-        try:
-            interp.velocity_scalar(float(task.lat[k]), float(task.lon[k]), float(task.depth[k]))
-            reasons.append((int(task.index[k]), "no value (the array query gave none)"))
-        except OceanCurrentError as exc:
-            reasons.append((int(task.index[k]), str(exc)))
-    return PointResult(task.index, task.weight * a, task.weight * b, reasons,
+    t1 = time_module.perf_counter()
+    bad = ~(np.isfinite(a) & np.isfinite(b))
+    codes = np.full(a.size, -1, dtype=np.int16)
+    texts: list[str] = []
+    if bad.any():
+        codes[bad], texts = interp.invalid_reasons(task.lat[bad], task.lon[bad],
+                                                   task.depth[bad])
+    return PointResult(task.index, task.weight * a, task.weight * b, codes, texts,
                        holder.timings["read_s"] - before["read_s"],
                        holder.timings["precompute_s"] - before["precompute_s"],
-                       evaluate_s, os.getpid())
+                       t1 - t0, time_module.perf_counter() - t1, os.getpid())
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,7 @@ from ..errors import GridError, InvalidQueryError, OutOfDomainError
 from ..grid import Grid, RegularGrid, short
 from ..snapshot import Snapshot
 from .columns import ColumnCoefficients
-from .depth import SharedDepthAxis
+from .depth import EDGE_TOL_M, SharedDepthAxis
 from .methods import check_method
 
 _CHUNK = 16384  # points per vectorised block (keeps gathers in cache)
@@ -118,6 +118,36 @@ class Interpolator:
                   j: np.ndarray, fx: np.ndarray, fy: np.ndarray, base: np.ndarray,
                   dz: np.ndarray, ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         raise NotImplementedError
+
+    def invalid_reasons(self, lat: np.ndarray, lon: np.ndarray, depth: np.ndarray
+                        ) -> tuple[np.ndarray, list[str]]:
+        """Why each of these points (all invalid) has no value, vectorised: an index into a
+        list of reasons, in the order :meth:`velocity_scalar` checks them (not finite, outside
+        the grid, outside the depth axis, no data around), naming the bound crossed but not
+        the point's own value (the caller has it)."""
+        lat = np.asarray(lat, dtype=np.float64)
+        lon = np.asarray(lon, dtype=np.float64)
+        depth = np.asarray(depth, dtype=np.float64)
+        finite = np.isfinite(lat) & np.isfinite(lon) & np.isfinite(depth)
+        code, texts = self.grid.outside_reasons(np.where(finite, lat, 0.0),
+                                                np.where(finite, lon, 0.0)) \
+            if isinstance(self.grid, RegularGrid) else \
+            (np.full(lat.shape, -1, dtype=np.int16), [])
+        code[~finite] = -1
+
+        def mark(where: np.ndarray, text: str) -> None:
+            where = where & (code < 0)
+            if where.any():
+                code[where] = len(texts)
+                texts.append(text)
+        mark(~finite, "a coordinate is not finite")
+        mark(finite & (depth < -EDGE_TOL_M), "depth above the sea surface (depth >= 0)")
+        mark(finite & (depth > self.depth.max + EDGE_TOL_M),
+             f"depth below the deepest level {short(self.depth.max)} m of the data")
+        mark(np.ones(lat.shape, bool), "no valid column around the point at its depth"
+             if self.method == "nearest" else "no valid data around the point at its depth "
+             "(land, or below the seabed of every surrounding column)")
+        return code, texts
 
     # -- one point ----------------------------------------------------------------------------
     def velocity_scalar(self, lat: float, lon: float, depth: float) -> tuple[float, float]:
