@@ -14,7 +14,7 @@ export RMW_IMPLEMENTATION := rmw_fastrtps_cpp
 export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: all venv msgs data demo test typecheck bench bench-ingest bench-ros bench-big report lint clean
+.PHONY: all venv msgs data demo test typecheck bench bench-ingest bench-ros bench-big report lint clean fuzz soak faults reliability
 
 all: demo
 
@@ -63,6 +63,29 @@ bench-big: venv
 
 bench-ros: venv data
 	scripts/isolated.sh $(PY) -m ocean_current_ros.bench --db $(DATA_DB)
+
+# Reliability campaigns (issue 14), each bounded and deterministic from OCEAN_CURRENT_FUZZ_SEED;
+# `make test` runs a short slice of each. Figures in out/reliability/*.json.
+FUZZ_CASES ?= 10000
+FUZZ_REQUESTS ?= 3000
+SOAK_S ?= 600
+FAULT_REPEAT ?= 10
+
+fuzz: venv data
+	rm -f out/reliability/fuzz_requests.json
+	OCEAN_CURRENT_FUZZ_CASES=$(FUZZ_CASES) OCEAN_CURRENT_FUZZ_REQUESTS=$(FUZZ_REQUESTS) \
+	  scripts/isolated.sh $(PY) -m pytest -q -s -p no:cacheprovider --timeout=3000 tests/test_fuzz_netcdf.py tests/test_fuzz_requests.py
+
+soak: venv data
+	OCEAN_CURRENT_SOAK_S=$(SOAK_S) OCEAN_CURRENT_SOAK_CHANGE_S=10 \
+	  scripts/isolated.sh $(PY) -m pytest -q -s -p no:cacheprovider --timeout=3000 tests/test_soak.py
+
+faults: venv data
+	rm -f out/reliability/faults.json
+	OCEAN_CURRENT_FAULT_REPEAT=$(FAULT_REPEAT) \
+	  scripts/isolated.sh $(PY) -m pytest -q -s -p no:cacheprovider --timeout=3000 tests/test_faults.py
+
+reliability: fuzz soak faults
 
 report: venv data
 	$(VENV)/bin/ocean-current report --db $(DATA_DB) --out out/report

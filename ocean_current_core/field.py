@@ -22,9 +22,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .errors import InvalidQueryError, TimeSelectionError
+from .errors import TimeSelectionError
 from .geodesy import offset_to_geographic
-from .interpolation import METHODS, Interpolator, check_method
+from .interpolation import METHODS, Interpolator, check_method, query_arrays, query_scalars
 from .memory import MemoryBudget, default_budget
 from .notes import say_once
 from .snapshot import Region, Snapshot
@@ -138,15 +138,12 @@ class CurrentField:
         parts = self._held.get(method)
         if parts is None:
             parts = self.interpolators(check_method(method))
+        if type(lat) is float and type(lon) is float and type(depth) is float:
+            return _blend_scalar(parts, lat, lon, depth)
         if (type(lat) in _SCALARS and type(lon) in _SCALARS and type(depth) in _SCALARS) or (
                 np.ndim(lat) == 0 and np.ndim(lon) == 0 and np.ndim(depth) == 0):
-            try:
-                lat, lon, depth = float(lat), float(lon), float(depth)  # type: ignore[arg-type]
-            except (TypeError, ValueError):
-                raise InvalidQueryError(f"query ({lat!r}, {lon!r}, {depth!r}) is not a number"
-                                        ) from None
-            return _blend_scalar(parts, lat, lon, depth)
-        return _blend_arrays(parts, lat, lon, depth)
+            return _blend_scalar(parts, *query_scalars(lat, lon, depth))
+        return _blend_arrays(parts, *query_arrays(lat, lon, depth))
 
     def velocity_at_offset(self, lat0: float, lon0: float, east: ArrayLike, north: ArrayLike,
                            depth: ArrayLike, method: str = "spline",

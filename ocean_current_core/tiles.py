@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike
 from .errors import DatabaseError, InvalidQueryError
 from .field import TimeVaryingCurrent, field_parts
 from .grid import RegularGrid
-from .interpolation import Interpolator, check_method
+from .interpolation import Interpolator, check_method, query_arrays, query_scalars
 from .memory import MemoryBudget, default_budget
 from .snapshot import Region, Snapshot
 from .source import CurrentSource
@@ -149,9 +149,8 @@ class TiledField:
         arrays (NaN where invalid) for arrays."""
         check_method(method)
         if np.ndim(lat) == 0 and np.ndim(lon) == 0 and np.ndim(depth) == 0:
-            return self._velocity_scalar(float(lat), float(lon), float(depth),  # type: ignore
-                                         method)
-        return self._velocity_arrays(lat, lon, depth, method)
+            return self._velocity_scalar(*query_scalars(lat, lon, depth), method)
+        return self._velocity_arrays(*query_arrays(lat, lon, depth), method)
 
     def _velocity_scalar(self, la: float, lo: float, z: float,
                          method: str) -> tuple[float, float]:
@@ -165,9 +164,7 @@ class TiledField:
 
     def _velocity_arrays(self, lat: ArrayLike, lon: ArrayLike, depth: ArrayLike,
                          method: str) -> tuple[np.ndarray, np.ndarray]:
-        la, lo, z = np.broadcast_arrays(np.asarray(lat, dtype=np.float64),
-                                        np.asarray(lon, dtype=np.float64),
-                                        np.asarray(depth, dtype=np.float64))
+        la, lo, z = query_arrays(lat, lon, depth)
         shape = la.shape
         la, lo, z = la.ravel(), lo.ravel(), z.ravel()
         u = np.full(la.size, np.nan)

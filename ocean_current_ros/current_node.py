@@ -98,6 +98,8 @@ class OceanCurrentNode(Node):
         self.poses_tile_not_ready = 0
         self.last_outside_reason = ""
         self.last_error = ""
+        self.reloads = 0           # databases switched to after they changed under the node
+        self.database_fault = ""   # why the database cannot be read now ("" when it can)
         pose_topic = self.get_parameter("pose_topic").value
         current_topic = self.get_parameter("current_topic").value
         self._status = self.create_publisher(String, "~/status", 10)
@@ -169,6 +171,11 @@ class OceanCurrentNode(Node):
         except (OceanCurrentError, TypeError) as exc:
             self.get_logger().warning(f"parameter change {changes} rejected: {exc}")
             return SetParametersResult(successful=False, reason=str(exc))
+        except Exception as exc:  # a fault of ours: rejected and logged, the node serves on
+            self.get_logger().error(f"parameter change {changes} failed: "
+                                    f"{type(exc).__name__}: {exc}")
+            return SetParametersResult(successful=False,
+                                       reason=f"{type(exc).__name__}: {exc}")
         self._serving = serving  # one reference swap: the next message uses it whole
         old.retire(serving)
         self._say_steady(serving)
@@ -236,7 +243,30 @@ class OceanCurrentNode(Node):
         return False
 
     def _publish_status(self) -> None:
+        self._check_database()
         self._status.publish(String(data=json.dumps(self.status())))
+
+    def _check_database(self) -> None:
+        """Once a second: a database changed under the node (a snapshot replaced or added,
+        another file at its path) is switched to whole, as a parameter change is; one that
+        is gone or unreadable is reported and what was loaded is served on."""
+        serving = self._serving
+        kind, why = serving.check()
+        fault = why if kind == "fault" else ""
+        if kind == "changed":
+            try:
+                new = Serving(serving.settings, serving, reopen=True)
+            except (OceanCurrentError, TypeError) as exc:
+                fault = f"{why}, but it cannot be served ({exc}); serving what was loaded"
+            else:
+                new.first_stamp = serving.first_stamp  # follow_stamp goes on where it was
+                self._serving = new
+                serving.retire(new)
+                self.reloads += 1
+                self.get_logger().info(f"{why}: now serving it ({new.field.time})")
+        if fault and fault != self.database_fault:
+            self.get_logger().warning(fault)
+        self.database_fault = fault
 
     def status(self) -> dict:
         """Counts, the serving time and method, and the memory budget's figures."""
@@ -248,7 +278,8 @@ class OceanCurrentNode(Node):
                 "time": serving.field.time, "method": serving.settings.method,
                 "poses_tile_not_ready": self.poses_tile_not_ready,
                 "cache": serving.budget.stats(), "tiles": serving.tile_stats(),
-                "prefetch": serving.prefetch.stats() if serving.prefetch else None}
+                "prefetch": serving.prefetch.stats() if serving.prefetch else None,
+                "reloads": self.reloads, "database_fault": self.database_fault}
 
     # -- services -----------------------------------------------------------------------------
     def _on_query(self, request, response):

@@ -2,11 +2,13 @@
 
 ``ros2 bag`` is not on PyPI, so the project brings this recorder: it subscribes to the current
 and pose topics (serialized, as they come off the wire) and writes a rosbag2 with MCAP storage
-and ``metadata.yaml``, readable by ``ros2 bag info`` and by ``rosbags``. On a ROS install the
+and ``metadata.yaml``, readable by ``ros2 bag info`` and by ``rosbags``, in files of at most
+``--max-bag-duration`` seconds each (``ocean_current_core.apps.bag_split``): a recorder killed
+mid-way leaves a readable bag of everything up to its last split. On a ROS install the
 same node output can be recorded with ``ros2 bag record -s mcap /current_velocity /pose``.
 
 Usage: current_recorder --output BAG [--current-topic T] [--pose-topic T] [--duration S]
-       [--max-messages N]
+       [--max-messages N] [--max-bag-duration S]
 """
 
 from __future__ import annotations
@@ -23,10 +25,10 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.task import Future
-from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 from std_msgs.msg import String
 
+from ocean_current_core.apps.bag_split import SplitBagWriter
 from ocean_current_core.errors import ConfigError, OceanCurrentError
 
 
@@ -34,7 +36,8 @@ class CurrentRecorder(Node):
     """Writes every message of the two topics with its receive time."""
 
     def __init__(self, output: str, current_topic: str, pose_topic: str,
-                 duration: float = 0.0, max_messages: int = 0, **kwargs) -> None:
+                 duration: float = 0.0, max_messages: int = 0,
+                 max_bag_duration: float = 10.0, **kwargs) -> None:
         super().__init__("current_recorder", **kwargs)
         if os.path.exists(output):
             raise ConfigError(f"{output} exists already; the recorder never overwrites")
@@ -49,15 +52,12 @@ class CurrentRecorder(Node):
         if duration > 0:
             self._stop_timer = self.create_timer(duration, self._stop)
         store = get_typestore(Stores.ROS2_JAZZY)
-        self._writer = Writer(output, version=9, storage_plugin=StoragePlugin.MCAP)
-        self._writer.open()
+        self._writer = SplitBagWriter(output, max_bag_duration, store)
         self._connections = {
-            current_topic: self._writer.add_connection(
-                self.resolve_topic_name(current_topic), "geometry_msgs/msg/TwistStamped",
-                typestore=store),
-            pose_topic: self._writer.add_connection(
-                self.resolve_topic_name(pose_topic), "geometry_msgs/msg/PoseStamped",
-                typestore=store),
+            current_topic: self._writer.connection(
+                self.resolve_topic_name(current_topic), "geometry_msgs/msg/TwistStamped"),
+            pose_topic: self._writer.connection(
+                self.resolve_topic_name(pose_topic), "geometry_msgs/msg/PoseStamped"),
         }
         for topic, msg_type in ((current_topic, TwistStamped), (pose_topic, PoseStamped)):
             self.create_subscription(msg_type, topic, self._writer_for(topic),
@@ -103,12 +103,17 @@ def main(args=None) -> int:
                    help="stop after S seconds (default 0: at Ctrl-C)")
     p.add_argument("--max-messages", type=int, default=0,
                    help="stop after N messages (default 0: no limit)")
+    p.add_argument("--max-bag-duration", type=float, default=10.0,
+                   help="close a file of the bag every S seconds, so that a killed recording "
+                   "keeps all but the last S seconds (default 10; 0: one file)")
     a = p.parse_args(argv)
     rclpy.init(args=args)
     node = None
     try:
+        if a.max_bag_duration < 0:
+            raise ConfigError(f"--max-bag-duration must be >= 0 (got {a.max_bag_duration})")
         node = CurrentRecorder(a.output, a.current_topic, a.pose_topic, a.duration,
-                               a.max_messages)
+                               a.max_messages, a.max_bag_duration)
         rclpy.spin_until_future_complete(node, node.done)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -5,11 +5,12 @@ the core alone."""
 from __future__ import annotations
 
 import math
+import os
 import threading
 from dataclasses import dataclass, replace
 
 from ocean_current_core.apps.default_data import ensure_default_database
-from ocean_current_core.errors import ConfigError
+from ocean_current_core.errors import ConfigError, OceanCurrentError
 from ocean_current_core.field import CurrentField, current_field
 from ocean_current_core.prefetch import Prefetcher
 from ocean_current_core.tiles import TiledField
@@ -68,21 +69,36 @@ class Settings:
             raise ConfigError(f"prefetch_lead_m {self.prefetch_lead_m} is not in 0..1e6 m")
 
 
+def file_identity(path: str) -> tuple[int, int] | None:
+    """(device, inode) of a local database (the directory of an archive); None for a URL.
+    Another file copied or renamed over the path has another."""
+    if "://" in path:
+        return None
+    st = os.stat(path)
+    return st.st_dev, st.st_ino
+
+
 class Serving:
     """A database, the field at the chosen time and the settings. Callbacks ``acquire`` it
     while they use it; a replaced one is ``retire``d and its database closed once no callback
     holds it any more (a database the next serving shares stays open)."""
 
-    def __init__(self, settings: Settings, previous: Serving | None = None) -> None:
+    def __init__(self, settings: Settings, previous: Serving | None = None,
+                 reopen: bool = False) -> None:
         settings.check()
         path = settings.database or ensure_default_database()
         same_budget = previous is not None and previous.settings.cache_mb == settings.cache_mb
         self.budget = previous.budget if same_budget else \
             MemoryBudget(settings.cache_mb * 2 ** 20)
-        if previous is not None and previous.db.path == path and same_budget:
+        if previous is not None and previous.db.path == path and same_budget and not reopen:
             self.db = previous.db
+            self.identity = previous.identity
         else:
-            self.db = open_source(path, budget=self.budget)
+            self.db = open_source(path, budget=self.budget)  # names a missing database
+            try:
+                self.identity = file_identity(path)
+            except OSError:  # gone again already: check() will say so
+                self.identity = None
         try:
             self.settings = replace(settings, database=path)
             s = self.settings
@@ -97,6 +113,7 @@ class Serving:
             if previous is None or self.db is not previous.db:
                 self.db.close()
             raise
+        self.times = self.db.times()
         self.first_stamp: float | None = None
         # On an archive: a worker loads the tiles ahead of the vehicle (and the one a pose
         # needs, which waits for it at most tile_wait_s).
@@ -112,6 +129,35 @@ class Serving:
         self._retired = False
         self._closed = False
         self._lock = threading.Lock()
+
+    def check(self) -> tuple[str, str]:
+        """Whether what is served is still what the database holds: ``("ok", "")``,
+        ``("changed", why)`` (another file at the path, a snapshot replaced or added: build
+        a new serving to switch to it) or ``("fault", why)`` (the file gone or unreadable:
+        keep serving what is loaded, and say so)."""
+        path = self.settings.database
+        if "://" not in path:
+            try:
+                now = file_identity(path)
+            except FileNotFoundError:
+                return "fault", f"{path}: the database is gone; serving what was loaded"
+            except OSError as exc:
+                return "fault", (f"{path}: the database cannot be read ({exc.strerror}); "
+                                 "serving what was loaded")
+            if now != self.identity:
+                return "changed", f"{path} was replaced by another file"
+            if not os.access(path, os.R_OK):
+                return "fault", (f"{path}: the database is not readable; serving what was "
+                                 "loaded")
+        try:
+            for _, t, token in self.field.parts:
+                if self.db.change_token(t) != token:
+                    return "changed", f"snapshot {t} was replaced in {path}"
+            if self.db.times() != self.times:
+                return "changed", f"the snapshots of {path} changed"
+        except OceanCurrentError as exc:
+            return "fault", f"{exc}; serving what was loaded"
+        return "ok", ""
 
     def _field(self, time: str | None) -> CurrentField | TiledField:
         """The field at ``time``: whole on the SQLite store, tile by tile on an archive (its

@@ -545,7 +545,24 @@ def build_parser() -> argparse.ArgumentParser:
     _add_json(s)
     s.set_defaults(func=lambda a: __import__("ocean_current_core.apps.bag",
                                              fromlist=["main"]).main(a))
+
+    s = sub.add_parser("bag-repair", help="rebuild a killed recording's metadata.yaml from its "
+                       "closed splits")
+    s.add_argument("bag", help="a bag directory written by current_recorder")
+    s.set_defaults(func=cmd_bag_repair)
     return p
+
+
+def cmd_bag_repair(a: argparse.Namespace) -> int:
+    from .bag_split import repair
+
+    r = repair(a.bag)
+    print(f"repaired {a.bag}: {r['splits']} closed split(s), {r['messages']} message(s) "
+          "readable")
+    if r["unfinished_splits"]:
+        print(f"  left out: {r['unfinished_splits']} unfinished split(s), "
+              f"{r['unfinished_bytes']} bytes (the messages after the last split)")
+    return 0
 
 
 class _NoteFormatter(logging.Formatter):

@@ -20,6 +20,7 @@ replaced snapshot's old slot stays on disk until the archive is compacted (not d
 from __future__ import annotations
 
 import os
+import uuid
 from collections.abc import Callable, Hashable, Sequence
 from typing import Any, cast
 
@@ -90,6 +91,9 @@ class ZarrArchive:
                                 f"{attrs['format_version']} is newer than this software's "
                                 f"{FORMAT_VERSION}; upgrade ocean_current to read it")
         self._map: dict[str, int] = {t: int(s) for t, s in attrs.get("snapshots", {}).items()}
+        # Another archive written at the same path has another id: nothing cached from this
+        # one is taken for it (archives from before the id: None, the slot alone).
+        self._id = attrs.get("archive_id")
         self._catalog = attrs.get("catalog", {"sources": []})
         self._cells: dict[str, int] = dict(attrs.get("valid_cells", {}))
         self.tile = tuple(self._group["u"].chunks[2:4])
@@ -116,8 +120,10 @@ class ZarrArchive:
         return _times.bracket(t, [_times.epoch_seconds(x) for x in t], instant, self.path)
 
     def change_token(self, time: str) -> Hashable:
-        """The slot of snapshot ``time`` (a replacement gets a new one)."""
-        return self._map.get(time)
+        """The archive's id and the slot of snapshot ``time`` (a replacement gets a new slot,
+        another archive at the same path another id)."""
+        slot = self._map.get(time)
+        return None if slot is None else (self._id, slot)
 
     def grid(self, time: str) -> GridAxes:
         """The archive's axes (one grid for every snapshot)."""
@@ -319,6 +325,7 @@ def _write_unsafe(path: str, files: list[CurrentFile], replace: bool, tile: int,
                                fill_value=np.nan, attributes={"units": "m s-1"},
                                dimension_names=("slot", "depth", "lat", "lon"))
         attrs: dict[str, Any] = {"format": FORMAT, "format_version": FORMAT_VERSION,
+                                 "archive_id": uuid.uuid4().hex,
                                  "snapshots": {}, "catalog": {"sources": []}}
         _commit(path, attrs)  # an empty archive, readable, before any data is written
         group = _open(path, "r+")

@@ -26,7 +26,7 @@ query paths), ``table`` (the four polynomial methods), ``nearest``.
 """
 
 from ..grid import EDGE_TOL_DEG
-from .base import Interpolator
+from .base import Interpolator, query_arrays, query_scalars
 from .columns import (NEWTON_LINEAR_ABOVE_M, NEWTON_LINEAR_BELOW_M, ColumnCoefficients,
                       evaluation_axis)
 from .depth import EDGE_TOL_M, SharedDepthAxis
@@ -36,4 +36,5 @@ from .table import TableInterpolator
 
 __all__ = ["EDGE_TOL_DEG", "EDGE_TOL_M", "METHODS", "NEWTON_LINEAR_ABOVE_M",
            "NEWTON_LINEAR_BELOW_M", "ColumnCoefficients", "Interpolator", "NearestInterpolator",
-           "SharedDepthAxis", "TableInterpolator", "check_method", "evaluation_axis"]
+           "SharedDepthAxis", "TableInterpolator", "check_method", "evaluation_axis",
+           "query_arrays", "query_scalars"]

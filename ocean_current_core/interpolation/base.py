@@ -35,6 +35,43 @@ def refuse_point(lat: float, lon: float, depth: float) -> NoReturn:
     raise InvalidQueryError(f"query ({lat:.6g}, {lon:.6g}, {depth:.6g}) is not a point")
 
 
+_NAMES = ("latitude", "longitude", "depth")
+
+
+def query_scalars(lat: object, lon: object, depth: object) -> tuple[float, float, float]:
+    """Three numbers of a one-point query as floats; a bool, a string, a complex number or
+    anything else that is not a real number is refused (never silently taken as one)."""
+    out = []
+    for name, x in zip(_NAMES, (lat, lon, depth)):
+        kind = np.asarray(x).dtype.kind if not isinstance(x, (float, int)) else "f"
+        if isinstance(x, (bool, np.bool_)) or kind not in "fiu":
+            raise InvalidQueryError(f"{name} {x!r} is not a real number")
+        out.append(float(x))  # type: ignore[arg-type]
+    return out[0], out[1], out[2]
+
+
+def query_arrays(lat: ArrayLike, lon: ArrayLike, depth: ArrayLike
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Three arrays of a query as float64, broadcast together; arrays that are not of real
+    numbers (bool, complex, strings, objects) or shapes that do not broadcast are refused."""
+    arrays = []
+    for name, x in zip(_NAMES, (lat, lon, depth)):
+        try:
+            a = np.asarray(x)
+        except (TypeError, ValueError) as exc:
+            raise InvalidQueryError(f"{name}: not an array of numbers ({exc})") from None
+        if a.dtype.kind not in "fiu":
+            raise InvalidQueryError(f"{name}: an array of {a.dtype} values, not real numbers")
+        arrays.append(a.astype(np.float64, copy=False))
+    try:
+        b = np.broadcast_arrays(*arrays)
+    except ValueError:
+        raise InvalidQueryError("latitude, longitude and depth have shapes "
+                                f"{', '.join(str(a.shape) for a in arrays)}, which do not "
+                                "broadcast together") from None
+    return b[0], b[1], b[2]
+
+
 class Interpolator:
     """Queries of one snapshot with one method. ``Interpolator(snapshot, method)`` gives the
     method's own class (:class:`~.nearest.NearestInterpolator` or
@@ -86,10 +123,7 @@ class Interpolator:
     def velocity(self, lat: ArrayLike, lon: ArrayLike, depth: ArrayLike
                  ) -> tuple[np.ndarray, np.ndarray]:
         """u, v (m/s) at arrays of points; NaN in both where a point is invalid."""
-        lat = np.asarray(lat, dtype=np.float64)
-        lon = np.asarray(lon, dtype=np.float64)
-        depth = np.asarray(depth, dtype=np.float64)
-        lat, lon, depth = np.broadcast_arrays(lat, lon, depth)
+        lat, lon, depth = query_arrays(lat, lon, depth)
         shape = lat.shape
         lat, lon, depth = lat.ravel(), lon.ravel(), depth.ravel()
         u = np.empty(lat.size)

@@ -63,6 +63,11 @@ VELOCITY_UNITS = {
 }
 
 
+# A value above this (m/s) is not an ocean current (the fastest tidal races run at ~ 10 m/s):
+# a file holding one is refused, not served (an undeclared fill value, or wrong units).
+MAX_SPEED_M_S = 100.0
+
+
 def velocity_factor(units: str, where: str) -> float:
     """The factor that turns ``units`` into m/s; an unknown unit is an error, never a guess."""
     key = " ".join(units.strip().lower().split())
@@ -150,6 +155,14 @@ class CurrentFile:
         invalid = ~(np.isfinite(u) & np.isfinite(v))
         u[invalid] = np.nan
         v[invalid] = np.nan
+        for name, a in ((self.u_name, u), (self.v_name, v)):
+            fast = np.abs(a) > MAX_SPEED_M_S
+            if fast.any():
+                raise InputFileError(
+                    f"{self.path}: {int(fast.sum())} value(s) of {name!r} in time step {index} "
+                    f"exceed {MAX_SPEED_M_S:g} m/s (up to {float(np.nanmax(np.abs(a))):.6g} "
+                    "m/s): not a current; an undeclared fill value? (declare it as "
+                    "_FillValue or missing_value)")
         return u, v
 
     def _read_var(self, name: str, index: int) -> np.ndarray:
@@ -352,7 +365,7 @@ def _decode_times(var: netCDF4.Variable, values: np.ndarray, path: str) -> list[
     try:
         dates = cftime.num2date(np.asarray(values, dtype=np.float64), units, calendar,
                                 only_use_cftime_datetimes=True)
-    except (ValueError, TypeError) as exc:
+    except (ValueError, TypeError, OverflowError) as exc:
         raise InputFileError(f"{path}: cannot decode time {var.name!r} "
                              f"(units {units!r}, calendar {calendar!r}): {exc}") from None
     out = []
@@ -370,8 +383,13 @@ def _decode_times(var: netCDF4.Variable, values: np.ndarray, path: str) -> list[
 
 
 def _normalise_lon(values: np.ndarray) -> np.ndarray:
-    """Unwrap longitudes so that they increase across 180 / 360, first value in [-180, 180)."""
-    unwrapped = np.unwrap(values.astype(np.float64), period=360.0)
+    """Unwrap longitudes so that they increase across 180 / 360, first value in [-180, 180).
+    An axis that is monotonic as written is kept as written (shifted only): unwrapping it
+    would turn a step of more than 180 degrees east into one west, another grid."""
+    a = values.astype(np.float64)
+    d = np.diff(a)
+    monotonic = a.size < 2 or bool(np.all(d > 0) or np.all(d < 0))
+    unwrapped = a if monotonic else np.unwrap(a, period=360.0)
     first = (unwrapped[0] + 180.0) % 360.0 - 180.0
     return unwrapped - unwrapped[0] + first
 

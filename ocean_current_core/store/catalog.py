@@ -70,6 +70,16 @@ def snapshot_id(conn: sqlite3.Connection, time: str) -> int | None:
     return row[0] if row else None
 
 
+def snapshot_token(conn: sqlite3.Connection, time: str, checksums: bool
+                   ) -> tuple[int, str | None] | None:
+    """Snapshot ``time``'s row id and its blobs' checksum (schema 2 on): what changes when it
+    is replaced, and what differs when another database is put at the same path."""
+    sql = "SELECT id, checksum FROM snapshot WHERE time = ?" if checksums else \
+        "SELECT id, NULL FROM snapshot WHERE time = ?"
+    row = conn.execute(sql, (time,)).fetchone()
+    return (row[0], row[1]) if row else None
+
+
 def grid(conn: sqlite3.Connection, time: str) -> GridAxes | None:
     """The axes of snapshot ``time`` (uncompressed blobs: no u/v decoded)."""
     row = conn.execute("SELECT lon, lat, depth FROM snapshot WHERE time = ?",

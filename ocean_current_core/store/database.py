@@ -215,9 +215,12 @@ class CurrentDatabase:
         """The current row id of snapshot ``time`` (changes when it is replaced)."""
         return catalog.snapshot_id(self._conn, time)
 
-    def change_token(self, time: str) -> int | None:
-        """The source protocol's change token: the snapshot's row id."""
-        return self.snapshot_id(time)
+    @_sql_errors("read the snapshot table")
+    def change_token(self, time: str) -> tuple[int, str | None] | None:
+        """The source protocol's change token: the snapshot's row id and checksum (so that a
+        replaced snapshot, or another database copied over this one, is never served from
+        what was cached of the old)."""
+        return catalog.snapshot_token(self._conn, time, self.schema_version >= 2)
 
     # ------------------------------------------------------------------ retrieval
     @_sql_errors("read the grid")
@@ -240,10 +243,11 @@ class CurrentDatabase:
         """The snapshot that ``time`` names, as arrays (kept in the memory budget; reloaded
         when it has been replaced)."""
         key = self.resolve_time(time)
-        sid = catalog.snapshot_id(self._conn, key)
-        if sid is None:  # replaced or removed between the two statements
+        token = catalog.snapshot_token(self._conn, key, self.schema_version >= 2)
+        if token is None:  # replaced or removed between the two statements
             raise TimeSelectionError(f"snapshot {key} vanished from {self.path}; try again")
-        cache_key = ("snapshot", os.path.abspath(self.path), key, sid)
+        sid = token[0]
+        cache_key = ("snapshot", os.path.abspath(self.path), key, token)
         return self.budget.get_or_make(cache_key, lambda: self._decode(key, sid))
 
     def _decode(self, key: str, sid: int) -> tuple[Snapshot, int]:
