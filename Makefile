@@ -68,12 +68,14 @@ bench-ros: venv data
 # `make test` runs a short slice of each. Figures in out/reliability/*.json.
 FUZZ_CASES ?= 10000
 FUZZ_REQUESTS ?= 3000
+FUZZ_NODE ?= 3000
 SOAK_S ?= 600
 FAULT_REPEAT ?= 10
 
 fuzz: venv data
 	rm -f out/reliability/fuzz_requests.json
 	OCEAN_CURRENT_FUZZ_CASES=$(FUZZ_CASES) OCEAN_CURRENT_FUZZ_REQUESTS=$(FUZZ_REQUESTS) \
+	  OCEAN_CURRENT_FUZZ_NODE=$(FUZZ_NODE) \
 	  scripts/isolated.sh $(PY) -m pytest -q -s -p no:cacheprovider --timeout=3000 tests/test_fuzz_netcdf.py tests/test_fuzz_requests.py
 
 soak: venv data

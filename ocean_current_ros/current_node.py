@@ -14,8 +14,9 @@ returns only when it is built and validated, never stops the poses being answere
 state meanwhile; the swap is one reference assignment. Poses are answered one at a time, in
 order. (rclpy's MultiThreadedExecutor with callback groups would do the same in one node, but
 it dispatched only about 180 callbacks a second here: a 1 kHz stream lost four poses in five.)
-The pose queue keeps the last 1000 (KEEP_LAST, not KEEP_ALL: bounded memory if a subscriber
-stalls; 1000 is 1 s at 1 kHz, twice the longest build measured).
+The pose queue keeps the last 10 000 (KEEP_LAST, not KEEP_ALL: bounded memory, ~1 MB, if a
+subscriber stalls; 10 s at 1 kHz: with 1000, a 10-minute soak at 1 kHz with parameter changes
+and service calls lost 70 of 600 000 poses on this 2-core machine).
 """
 
 from __future__ import annotations
@@ -48,7 +49,7 @@ from .serving import RUNTIME, Serving, Settings
 
 NODE_NAME = "ocean_current"
 STREAM_NODE_NAME = "ocean_current_stream"
-POSE_QUEUE = 1000
+POSE_QUEUE = 10000
 # A pose for which no current is known: outside the data (in space or time), or not a point.
 OUTSIDE = (OutOfDomainError, InvalidQueryError, GeodesyError, TimeSelectionError)
 

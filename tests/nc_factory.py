@@ -81,3 +81,15 @@ def month_file(tmp_path, name, days, value=None, shape=(3, 3, 4)):
     return str(write_grid(tmp_path / name, times=days, u=u, v=-u,
                           lon=10.0 + np.arange(nx), lat=40.0 + 0.5 * np.arange(ny),
                           depth=[0.0, 10.0, 50.0] if nz == 3 else 5.0 * np.arange(nz)))
+
+
+def global_file(tmp_path, name="g.nc"):
+    """A global grid of 18 columns (20 degrees apart: the seam cell is 340 -> 360), 4 rows and
+    3 levels, with a current that varies across the seam."""
+    lon = np.arange(0.0, 360.0, 20.0)
+    lat = np.array([-10.0, 0.0, 10.0, 20.0])
+    depth = np.array([0.0, 50.0, 200.0])
+    x = lon[None, None, None, :] + 0 * lat[None, None, :, None] + 0 * depth[None, :, None, None]
+    u = np.cos(np.radians(x)) * (1 + 0.1 * lat[None, None, :, None])
+    return write_grid(tmp_path / name, lon=lon, lat=lat, depth=depth, u=u, v=0.5 * u,
+                      dtype="f8")

@@ -37,23 +37,28 @@ def script(name: str) -> str:
 
 
 class Process:
-    """A console script in its own process; stopped with SIGINT (then killed) at close."""
+    """A console script in its own process; stopped with SIGINT (then killed) at close. Its
+    output goes to a file, read at close: a pipe that nobody reads until then fills (64 KB)
+    and blocks the process in its next log line (the node fuzz found it: a 40 s stall)."""
 
     def __init__(self, args: list[str], domain: int, cwd: str | None = None) -> None:
+        import tempfile
+        self._log = tempfile.TemporaryFile(mode="w+")
         self.proc = subprocess.Popen(args, env=ros_env(domain), cwd=cwd,
-                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                                     stdout=self._log, stderr=subprocess.STDOUT, text=True)
         self.output = ""
 
     def close(self, timeout: float = 15.0) -> int:
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGINT)
             try:
-                self.output, _ = self.proc.communicate(timeout=timeout)
+                self.proc.wait(timeout=timeout)
             except subprocess.TimeoutExpired:
                 self.proc.kill()
-                self.output, _ = self.proc.communicate(timeout=timeout)
-        else:
-            self.output, _ = self.proc.communicate(timeout=timeout)
+                self.proc.wait(timeout=timeout)
+        self._log.seek(0)
+        self.output = self._log.read()
+        self._log.close()
         return self.proc.returncode
 
 
@@ -120,3 +125,24 @@ def parameter(name: str, value):
     else:
         pv = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value)
     return Parameter(name=name, value=pv)
+
+
+def warm_up(client: Client, pub, got: list, status: list):
+    """Publish a pose 20 m down until a current comes back (the graph shows a subscription
+    before the publisher has matched it), then wait until the node's own count says every
+    warm-up answer has arrived. Returns (the pose message, the warm-up count)."""
+    import json
+
+    from geometry_msgs.msg import PoseStamped
+    assert client.wait_for(lambda: pub.get_subscription_count() > 0)
+    msg = PoseStamped()
+    msg.pose.position.z = -20.0
+    msg.pose.orientation.w = 1.0
+    end = time.monotonic() + 20.0
+    while not got and time.monotonic() < end:
+        pub.publish(msg)
+        time.sleep(0.05)
+    assert got, "no current came back during the warm-up"
+    assert client.wait_for(lambda: status and json.loads(status[-1].data)[
+        "currents_published"] == len(got) == json.loads(status[-1].data)["poses_received"])
+    return msg, len(got)

@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 import pytest
-from nc_factory import month_file, write_grid
+from nc_factory import global_file, month_file, write_grid
 
 from ocean_current_core import CurrentDatabase, current_field
 from ocean_current_core.archive import ZarrArchive, is_archive
@@ -219,13 +219,7 @@ def test_only_the_tiles_a_query_needs_are_read(both):
 
 @pytest.mark.parametrize("method", METHODS)
 def test_a_global_grid_is_tiled_across_its_seam(tmp_path, method):
-    lon = np.arange(0.0, 360.0, 20.0)  # 18 columns; the seam cell is 340 -> 360
-    lat = np.array([-10.0, 0.0, 10.0, 20.0])
-    depth = np.array([0.0, 50.0, 200.0])
-    x = lon[None, None, None, :] + 0 * lat[None, None, :, None] + 0 * depth[None, :, None, None]
-    u = np.cos(np.radians(x)) * (1 + 0.1 * lat[None, None, :, None])
-    nc = write_grid(tmp_path / "g.nc", lon=lon, lat=lat, depth=depth, u=u, v=0.5 * u,
-                    dtype="f8")
+    nc = global_file(tmp_path)  # 18 columns; the seam cell is 340 -> 360
     with CurrentDatabase(tmp_path / "g.db", create=True) as db:
         db.ingest([str(nc)])
         whole = current_field(db)

@@ -16,7 +16,7 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 import pytest
-from nc_factory import write_grid
+from nc_factory import global_file
 
 from ocean_current_core import CurrentDatabase, current_field
 from ocean_current_core.archive import ZarrArchive
@@ -157,13 +157,7 @@ def test_a_time_column_blends_each_point_at_its_own_instant(archive, tmp_path):
 
 
 def test_a_global_archive_is_batched_across_its_seam(tmp_path):
-    lon = np.arange(0.0, 360.0, 20.0)
-    lat = np.array([-10.0, 0.0, 10.0, 20.0])
-    depth = np.array([0.0, 50.0, 200.0])
-    x = lon[None, None, None, :] + 0 * lat[None, None, :, None] + 0 * depth[None, :, None, None]
-    u = np.cos(np.radians(x)) * (1 + 0.1 * lat[None, None, :, None])
-    nc = write_grid(tmp_path / "g.nc", lon=lon, lat=lat, depth=depth, u=u, v=0.5 * u,
-                    dtype="f8")
+    nc = global_file(tmp_path)
     ZarrArchive.ingest(str(tmp_path / "g.zarr"), [str(nc)], tile=3)
     rng = np.random.default_rng(2)
     q_lat, q_lon = rng.uniform(-10, 20, 4000), rng.uniform(-180, 540, 4000)

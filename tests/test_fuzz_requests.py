@@ -14,7 +14,7 @@ import os
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, seed, settings
+from hypothesis import HealthCheck, Phase, given, seed, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
@@ -26,6 +26,7 @@ from ocean_current_core.interpolation import METHODS
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DB = os.path.join(ROOT, "data", "default_cora_synthetic.db")
 N = int(os.environ.get("OCEAN_CURRENT_FUZZ_REQUESTS", "200"))
+N_NODE = int(os.environ.get("OCEAN_CURRENT_FUZZ_NODE", str(N)))
 SEED = int(os.environ.get("OCEAN_CURRENT_FUZZ_SEED", "20261213"))
 OUT = os.path.join(ROOT, "out", "reliability")
 FIGURES: dict[str, dict] = {}
@@ -33,6 +34,7 @@ FIGURES: dict[str, dict] = {}
 NUMBERS = st.one_of(st.floats(allow_nan=True, allow_infinity=True),
                     st.floats(-90, 90), st.floats(99, 150), st.floats(0, 6000),
                     st.sampled_from([0.0, -0.0, 1e300, -1e300, 5e-324, 30.0, 130.0, 10.0]))
+INT64 = st.integers(-2 ** 63, 2 ** 63 - 1)  # what a ROS parameter can hold
 SETTINGS = dict(deadline=None, database=None, suppress_health_check=list(HealthCheck))
 
 
@@ -192,11 +194,11 @@ def test_the_node_answers_or_refuses_any_request_and_stays_up(tmp_path, default_
     assert expected.success
     calls = {"pose": 0, "point": 0, "batch": 0, "parameters": 0}
     params = st.sampled_from([
-        ("method", st.one_of(st.sampled_from(METHODS), st.text(max_size=5), st.integers())),
+        ("method", st.one_of(st.sampled_from(METHODS), st.text(max_size=5), INT64)),
         ("time", st.one_of(st.sampled_from(["2020-01", "2020-02-15", "", "1999", "x"]),
                            st.floats())),
         ("origin_latitude", st.one_of(st.floats(), st.text(max_size=3), st.booleans())),
-        ("origin_longitude", st.one_of(st.floats(-1e6, 1e6), st.integers())),
+        ("origin_longitude", st.one_of(st.floats(-1e6, 1e6), INT64)),
         ("time_interpolation", st.sampled_from(["none", "linear", "cubic", ""])),
         ("cache_mb", st.one_of(st.integers(-5, 1 << 22), st.floats())),
         ("geodesy", st.sampled_from(["spherical", "wgs84", "flat"])),
@@ -214,13 +216,17 @@ def test_the_node_answers_or_refuses_any_request_and_stays_up(tmp_path, default_
                                               st.sampled_from(["", "pchip", "x"]))),
         st.tuples(st.just("parameters"), st.lists(params, min_size=1, max_size=3)),
     )
+    recent: list = []  # the cases before a failure: the node's state is theirs
     try:
-        @settings(max_examples=N, **SETTINGS)
+        # No shrinking: a failure can be the state earlier cases left, which shrinking loses.
+        @settings(max_examples=N_NODE, phases=[Phase.explicit, Phase.generate], **SETTINGS)
         @seed(SEED)
         @given(case=cases)
         def one(case):
             kind, body = case
             calls[kind] += 1
+            recent.append(repr(case))
+            del recent[:-2000]
             if kind == "pose":
                 msg = PoseStamped()
                 p, q = msg.pose.position, msg.pose.orientation
@@ -256,4 +262,10 @@ def test_the_node_answers_or_refuses_any_request_and_stays_up(tmp_path, default_
         one()
     finally:
         FIGURES["node"] = calls
-        rig.close()
+        try:
+            rig.close()
+        finally:
+            os.makedirs(OUT, exist_ok=True)
+            with open(os.path.join(OUT, "fuzz_node.log"), "w") as fh:
+                fh.write("\n".join(["the last cases:", *recent, "the node's log:",
+                                     rig.node.output]))

@@ -10,7 +10,7 @@ import time
 
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from rcl_interfaces.srv import SetParameters
-from ros_helpers import Client, Process, new_domain, parameter, script
+from ros_helpers import Client, Process, new_domain, parameter, script, warm_up
 from std_msgs.msg import String
 from test_ros_node import params_file
 
@@ -30,22 +30,7 @@ def test_a_1khz_stream_across_method_and_time_changes_loses_no_pose(tmp_path, de
         got, _ = client.collect(TwistStamped, "/current_velocity", depth=100000)
         status, _ = client.collect(String, "/ocean_current/status")
         pub = n.create_publisher(PoseStamped, "/pose", 1000)
-        assert client.wait_for(lambda: pub.get_subscription_count() > 0)
-        # Warm up until a current comes back (the graph shows a subscription before the
-        # publisher has matched it), then count from a clean slate.
-        msg = PoseStamped()
-        msg.pose.position.z = -20.0
-        msg.pose.orientation.w = 1.0
-        end = time.monotonic() + 20.0
-        while not got and time.monotonic() < end:
-            pub.publish(msg)
-            time.sleep(0.05)
-        assert got, "no current came back during the warm-up"
-        # Until the node's own count says every warm-up answer has arrived.
-        assert client.wait_for(lambda: status and json.loads(status[-1].data)[
-            "currents_published"] == len(got) and json.loads(status[-1].data)[
-            "poses_received"] == len(got))
-        warm = len(got)
+        msg, warm = warm_up(client, pub, got, status)
         got.clear()
         results = []
 

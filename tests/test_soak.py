@@ -15,7 +15,7 @@ import time
 
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from rcl_interfaces.srv import SetParameters
-from ros_helpers import Client, Process, new_domain, parameter, script
+from ros_helpers import Client, Process, new_domain, parameter, script, warm_up
 from std_msgs.msg import String
 from test_ros_node import params_file
 
@@ -53,19 +53,8 @@ def test_the_node_soaks_at_1khz_with_flat_memory(tmp_path, default_db_path):
         assert setp.wait_for_service(timeout_sec=30), "the node did not come up"
         got, _ = client.collect(TwistStamped, "/current_velocity", depth=100000)
         status, _ = client.collect(String, "/ocean_current/status")
-        pub = n.create_publisher(PoseStamped, "/pose", 1000)
-        assert client.wait_for(lambda: pub.get_subscription_count() > 0)
-        msg = PoseStamped()
-        msg.pose.position.z = -20.0
-        msg.pose.orientation.w = 1.0
-        end = time.monotonic() + 20.0
-        while not got and time.monotonic() < end:
-            pub.publish(msg)
-            time.sleep(0.05)
-        assert got, "no current came back during the warm-up"
-        assert client.wait_for(lambda: status and json.loads(status[-1].data)[
-            "currents_published"] == len(got) == json.loads(status[-1].data)["poses_received"])
-        warm = len(got)
+        pub = n.create_publisher(PoseStamped, "/pose", 10000)  # as deep as the node's queue
+        msg, warm = warm_up(client, pub, got, status)
         got.clear()
         stop = threading.Event()
         failures: list = []

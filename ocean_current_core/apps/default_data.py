@@ -180,8 +180,8 @@ def data_dir() -> str:
     env = os.environ.get("OCEAN_CURRENT_DATA_DIR")
     if env:
         return env
-    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    checkout = os.path.join(here, "data")
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    checkout = os.path.join(root, "data")  # the checkout's data/, beside ocean_current_core/
     if os.path.isfile(os.path.join(checkout, "make_default_dataset.py")):
         return checkout
     return os.path.join(os.path.expanduser("~"), ".local", "share", "ocean_current")

@@ -13,7 +13,7 @@ from __future__ import annotations
 import os
 import threading
 import time as time_module
-from collections.abc import Hashable
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass
 from typing import Any
 
@@ -26,24 +26,29 @@ from ..memory import MemoryBudget, default_budget
 from ..tiles import TileSet, time_varying
 
 _lock = threading.Lock()
-_open: dict[tuple[str, int], Any] = {}
-_tilesets: dict[tuple[str, str, int], TileSet] = {}
-_tables: dict[tuple[str, int], Tables] = {}
+_open: dict[tuple, Any] = {}
+_tilesets: dict[tuple, TileSet] = {}
+_tables: dict[tuple, Tables] = {}
 _currents: dict[tuple, Any] = {}
 
 
-def _source(path: str) -> Any:
-    """This thread's open source at ``path`` (SQLite connections stay with their thread)."""
-    from ..sources import open_source
-
-    key = (path, threading.get_ident())
+def _kept(store: dict, key: tuple, make: Callable[[], Any]) -> Any:
+    """``store[key + (this thread,)]``, made once (SQLite connections stay with their
+    thread, and so does what reads through them)."""
+    key = (*key, threading.get_ident())
     with _lock:
-        src = _open.get(key)
-    if src is None:
-        src = open_source(path, budget=_budget())
+        found = store.get(key)
+    if found is None:
+        found = make()
         with _lock:
-            _open[key] = src
-    return src
+            store[key] = found
+    return found
+
+
+def _source(path: str) -> Any:
+    """This thread's open source at ``path``."""
+    from ..sources import open_source
+    return _kept(_open, (path,), lambda: open_source(path, budget=_budget()))
 
 
 def _budget() -> MemoryBudget:
@@ -100,22 +105,9 @@ class PointResult:
 def _holder(task: PointTask, src: Any) -> Tables | TileSet:
     """This thread's tables (whole grid) or tile set (a tiled source) for the task."""
     if task.tile is None:
-        key: tuple = (task.source, threading.get_ident())
-        with _lock:
-            tables = _tables.get(key)
-        if tables is None:
-            tables = Tables(src, _budget())
-            with _lock:
-                _tables[key] = tables
-        return tables
-    key = (task.source, task.time, threading.get_ident())
-    with _lock:
-        tiles = _tilesets.get(key)
-    if tiles is None:
-        tiles = TileSet(src, task.time, src.tile, _budget())
-        with _lock:
-            _tilesets[key] = tiles
-    return tiles
+        return _kept(_tables, (task.source,), lambda: Tables(src, _budget()))
+    return _kept(_tilesets, (task.source, task.time),
+                 lambda: TileSet(src, task.time, src.tile, _budget()))
 
 
 def evaluate_points(task: PointTask) -> PointResult:
@@ -168,13 +160,8 @@ class MemberTask:
 def run_member(task: MemberTask) -> dict:
     """Run one float; its rows, cycle ends and why it stopped (if it did)."""
     src = _source(task.source)
-    key = (task.source, task.time_interpolation, task.start, threading.get_ident())
-    with _lock:
-        current = _currents.get(key)
-    if current is None:
-        current = time_varying(src, task.time_interpolation, task.start, _budget())
-        with _lock:
-            _currents[key] = current
+    current = _kept(_currents, (task.source, task.time_interpolation, task.start),
+                    lambda: time_varying(src, task.time_interpolation, task.start, _budget()))
     traj = simulate(current, task.params, task.origin, task.start_epoch, task.cycles,
                     task.method, dt=task.dt, geodesy=task.geodesy)
     return {"member": task.member, "rows": traj.rows, "cycle_ends": traj.cycle_ends,

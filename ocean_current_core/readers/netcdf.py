@@ -352,7 +352,8 @@ def _monotonic(values: np.ndarray, path: str, name: str) -> bool:
         return True
     bad = int(np.argmax(~((d > 0) if d[0] > 0 else (d < 0)))) + 1
     raise InputFileError(f"{path}: axis {name!r} is not strictly monotonic "
-                         f"(value {values[bad]!r} at index {bad} after {values[bad - 1]!r})")
+                         f"(value {float(values[bad])!r} at index {bad} after "
+                         f"{float(values[bad - 1])!r})")
 
 
 def _decode_times(var: netCDF4.Variable, values: np.ndarray, path: str) -> list[str]:
@@ -362,9 +363,14 @@ def _decode_times(var: netCDF4.Variable, values: np.ndarray, path: str) -> list[
         raise InputFileError(f"{path}: time variable {var.name!r} has units {units!r}, "
                              "expected '<unit> since <date>' (a file with one time step "
                              "takes --time ISO instead)")
+    numbers = np.ma.filled(np.ma.asarray(values).astype(np.float64), np.nan)
+    bad = ~np.isfinite(numbers)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise InputFileError(f"{path}: time variable {var.name!r} has a value that is not a "
+                             f"time ({numbers[k]} at index {k}: missing, NaN or infinite)")
     try:
-        dates = cftime.num2date(np.asarray(values, dtype=np.float64), units, calendar,
-                                only_use_cftime_datetimes=True)
+        dates = cftime.num2date(numbers, units, calendar, only_use_cftime_datetimes=True)
     except (ValueError, TypeError, OverflowError) as exc:
         raise InputFileError(f"{path}: cannot decode time {var.name!r} "
                              f"(units {units!r}, calendar {calendar!r}): {exc}") from None
@@ -383,15 +389,16 @@ def _decode_times(var: netCDF4.Variable, values: np.ndarray, path: str) -> list[
 
 
 def _normalise_lon(values: np.ndarray) -> np.ndarray:
-    """Unwrap longitudes so that they increase across 180 / 360, first value in [-180, 180).
+    """Unwrap longitudes so that they increase across 180 / 360, the westernmost value (the
+    first once the axis is ascending) in [-180, 180).
     An axis that is monotonic as written is kept as written (shifted only): unwrapping it
     would turn a step of more than 180 degrees east into one west, another grid."""
     a = values.astype(np.float64)
     d = np.diff(a)
     monotonic = a.size < 2 or bool(np.all(d > 0) or np.all(d < 0))
     unwrapped = a if monotonic else np.unwrap(a, period=360.0)
-    first = (unwrapped[0] + 180.0) % 360.0 - 180.0
-    return unwrapped - unwrapped[0] + first
+    low = float(np.min(unwrapped))  # the first value once ascending (a descending axis flips)
+    return unwrapped - low + ((low + 180.0) % 360.0 - 180.0)
 
 
 def open_current_file(path: str, *, u_var: str | None = None, v_var: str | None = None,
@@ -554,6 +561,10 @@ def _describe(ds: netCDF4.Dataset, path: str, size: int, u_var: str | None, v_va
         raise InputFileError(f"{path}: {u_name!r} has dimensions {uv.dimensions} but {v_name!r} "
                              f"has {vv.dimensions}; both components must share one grid")
     dims = uv.dimensions
+    empty = [f"{d!r}" for d in dims if len(ds.dimensions[d]) == 0]
+    if empty:
+        raise InputFileError(f"{path}: {u_name!r} has no data: dimension(s) {', '.join(empty)} "
+                             "of length 0")
     explicit = {"lon": lon_var, "lat": lat_var, "depth": depth_var, "time": time_var}
     roles = _find_axes(ds, path, u_name, v_name, dims, explicit)
 
