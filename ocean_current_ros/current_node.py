@@ -45,7 +45,7 @@ from ocean_current_msgs.srv import QueryCurrent, QueryCurrentBatch
 
 from .conversions import (batch_arrays, check_point, current_to_twist, fail, fill_batch_response,
                           fill_point_response, pose_to_offset)
-from .serving import RUNTIME, Serving, Settings
+from .serving import RUNTIME, Serving, Settings, build, follow_database
 
 NODE_NAME = "ocean_current"
 STREAM_NODE_NAME = "ocean_current_stream"
@@ -68,6 +68,45 @@ def pose_qos() -> QoSProfile:
     """The pose subscription's QoS (see the module docstring)."""
     return QoSProfile(depth=POSE_QUEUE, history=HistoryPolicy.KEEP_LAST,
                       reliability=ReliabilityPolicy.RELIABLE)
+
+
+_DBL, _INT = ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_INTEGER
+# The node's parameters: (name, default, description, descriptor options).
+PARAMETERS = (
+    ("database", "", "SQLite current database; empty: the embedded default (synthetic "
+     "CORA grid)", {}),
+    ("time", "", "snapshot time (ISO 8601, YYYY-MM-DD or YYYY-MM); empty: the first "
+     "snapshot; with time_interpolation linear any instant between the first and last",
+     {}),
+    ("method", "spline", "interpolation method: " + "|".join(METHODS), {}),
+    ("time_interpolation", "none", "none: one snapshot; linear: blend the two "
+     "snapshots around `time`", {}),
+    ("follow_stamp", False, "with time_interpolation linear: take each pose's current at "
+     "`time` plus the time since the first pose's stamp, so a long run moves through "
+     "the months", {"kind": ParameterType.PARAMETER_BOOL}),
+    ("origin_latitude", 30.0, "deployment point latitude, degrees north",
+     {"low": -89.999, "high": 89.999, "kind": _DBL}),
+    ("origin_longitude", 130.0, "deployment point longitude, degrees east",
+     {"low": -180.0, "high": 360.0, "kind": _DBL}),
+    ("geodesy", "spherical", "offset -> lat/lon: spherical (the paper's Eq. 3) or wgs84 "
+     "(tangent plane)", {}),
+    ("frame_convention", "enu", "enu (x east, y north, z up) or ned (x north, y east, "
+     "z down), for poses and currents", {}),
+    ("frame_id", "world", "header.frame_id of the published currents", {}),
+    ("cache_mb", 512, "memory budget (MB) for decoded snapshots and the methods' "
+     "tables together, least recently used evicted", {"low": 16, "high": 1 << 20,
+                                                       "kind": _INT}),
+    ("tile_wait_s", 0.25, "on an archive: how long a pose waits for its tile to be "
+     "read before it is skipped (and counted)", {"low": 0.0, "high": 10.0,
+                                                 "kind": _DBL}),
+    ("prefetch_lead_m", 5000.0, "on an archive: how far ahead along the vehicle's "
+     "direction of travel tiles are read before they are needed", {
+         "low": 0.0, "high": 1e6, "kind": _DBL}),
+    ("pose_topic", "pose", "geometry_msgs/PoseStamped input (offset from the "
+     "deployment point, m)", {"read_only": True}),
+    ("current_topic", "current_velocity", "geometry_msgs/TwistStamped output (UUV "
+     "Simulator / DAVE: remap to /hydrodynamics/current_velocity)", {"read_only": True}),
+)
 
 
 class PoseStream(Node):
@@ -118,42 +157,7 @@ class OceanCurrentNode(Node):
             f"{self.resolve_topic_name(current_topic)}")
 
     def _declare(self) -> None:
-        dbl, integer = ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_INTEGER
-        for name, default, text, extra in (
-            ("database", "", "SQLite current database; empty: the embedded default (synthetic "
-             "CORA grid)", {}),
-            ("time", "", "snapshot time (ISO 8601, YYYY-MM-DD or YYYY-MM); empty: the first "
-             "snapshot; with time_interpolation linear any instant between the first and last",
-             {}),
-            ("method", "spline", "interpolation method: " + "|".join(METHODS), {}),
-            ("time_interpolation", "none", "none: one snapshot; linear: blend the two "
-             "snapshots around `time`", {}),
-            ("follow_stamp", False, "with time_interpolation linear: take each pose's current at "
-             "`time` plus the time since the first pose's stamp, so a long run moves through "
-             "the months", {"kind": ParameterType.PARAMETER_BOOL}),
-            ("origin_latitude", 30.0, "deployment point latitude, degrees north",
-             {"low": -89.999, "high": 89.999, "kind": dbl}),
-            ("origin_longitude", 130.0, "deployment point longitude, degrees east",
-             {"low": -180.0, "high": 360.0, "kind": dbl}),
-            ("geodesy", "spherical", "offset -> lat/lon: spherical (the paper's Eq. 3) or wgs84 "
-             "(tangent plane)", {}),
-            ("frame_convention", "enu", "enu (x east, y north, z up) or ned (x north, y east, "
-             "z down), for poses and currents", {}),
-            ("frame_id", "world", "header.frame_id of the published currents", {}),
-            ("cache_mb", 512, "memory budget (MB) for decoded snapshots and the methods' "
-             "tables together, least recently used evicted", {"low": 16, "high": 1 << 20,
-                                                               "kind": integer}),
-            ("tile_wait_s", 0.25, "on an archive: how long a pose waits for its tile to be "
-             "read before it is skipped (and counted)", {"low": 0.0, "high": 10.0,
-                                                         "kind": dbl}),
-            ("prefetch_lead_m", 5000.0, "on an archive: how far ahead along the vehicle's "
-             "direction of travel tiles are read before they are needed", {
-                 "low": 0.0, "high": 1e6, "kind": dbl}),
-            ("pose_topic", "pose", "geometry_msgs/PoseStamped input (offset from the "
-             "deployment point, m)", {"read_only": True}),
-            ("current_topic", "current_velocity", "geometry_msgs/TwistStamped output (UUV "
-             "Simulator / DAVE: remap to /hydrodynamics/current_velocity)", {"read_only": True}),
-        ):
+        for name, default, text, extra in PARAMETERS:
             self.declare_parameter(name, default, _descriptor(text, **extra))
 
     # -- parameters ---------------------------------------------------------------------------
@@ -167,16 +171,13 @@ class OceanCurrentNode(Node):
         if not changes:
             return SetParametersResult(successful=True)
         old = self._serving
-        try:
-            serving = Serving(self._settings_from(changes), old)
-        except (OceanCurrentError, TypeError) as exc:
-            self.get_logger().warning(f"parameter change {changes} rejected: {exc}")
-            return SetParametersResult(successful=False, reason=str(exc))
-        except Exception as exc:  # a fault of ours: rejected and logged, the node serves on
-            self.get_logger().error(f"parameter change {changes} failed: "
-                                    f"{type(exc).__name__}: {exc}")
-            return SetParametersResult(successful=False,
-                                       reason=f"{type(exc).__name__}: {exc}")
+        serving, why, ours = build(self._settings_from(changes), old)
+        if serving is None:
+            if ours:  # two call sites: rclpy's logger keeps one severity per call site
+                self.get_logger().error(f"parameter change {changes} failed: {why}")
+            else:
+                self.get_logger().warning(f"parameter change {changes} rejected: {why}")
+            return SetParametersResult(successful=False, reason=why)
         self._serving = serving  # one reference swap: the next message uses it whole
         old.retire(serving)
         self._say_steady(serving)
@@ -252,19 +253,12 @@ class OceanCurrentNode(Node):
         another file at its path) is switched to whole, as a parameter change is; one that
         is gone or unreadable is reported and what was loaded is served on."""
         serving = self._serving
-        kind, why = serving.check()
-        fault = why if kind == "fault" else ""
-        if kind == "changed":
-            try:
-                new = Serving(serving.settings, serving, reopen=True)
-            except (OceanCurrentError, TypeError) as exc:
-                fault = f"{why}, but it cannot be served ({exc}); serving what was loaded"
-            else:
-                new.first_stamp = serving.first_stamp  # follow_stamp goes on where it was
-                self._serving = new
-                serving.retire(new)
-                self.reloads += 1
-                self.get_logger().info(f"{why}: now serving it ({new.field.time})")
+        new, fault, why = follow_database(serving)
+        if new is not None:
+            self._serving = new
+            serving.retire(new)
+            self.reloads += 1
+            self.get_logger().info(f"{why}: now serving it ({new.field.time})")
         if fault and fault != self.database_fault:
             self.get_logger().warning(fault)
         self.database_fault = fault

@@ -270,3 +270,29 @@ class Serving:
     @property
     def db_closed(self) -> bool:
         return self._closed and not getattr(self, "_keep_db", False)
+
+
+def build(settings: Settings, previous: Serving | None, reopen: bool = False
+          ) -> tuple[Serving | None, str, bool]:
+    """A new serving state, or (None, why not, whether the failure is a fault of ours rather
+    than of the settings): a parameter change and a database switch are refused alike, and
+    the node serves on with what it has."""
+    try:
+        return Serving(settings, previous, reopen=reopen), "", False
+    except (OceanCurrentError, TypeError) as exc:
+        return None, str(exc), False
+    except Exception as exc:  # noqa: BLE001 - never a dead parameter service
+        return None, f"{type(exc).__name__}: {exc}", True
+
+
+def follow_database(serving: Serving) -> tuple[Serving | None, str, str]:
+    """Once a second: (a serving of the changed database to switch to, or None; the fault to
+    report, or ""; why it changed). See :meth:`Serving.check`."""
+    kind, why = serving.check()
+    if kind != "changed":
+        return None, why if kind == "fault" else "", ""
+    new, reason, _ = build(serving.settings, serving, reopen=True)
+    if new is None:
+        return None, f"{why}, but it cannot be served ({reason}); serving what was loaded", ""
+    new.first_stamp = serving.first_stamp  # follow_stamp goes on where it was
+    return new, "", why

@@ -97,15 +97,23 @@ class Rig:
                 break
         assert arrived.is_set(), "no current came back during the warm-up"
 
+        seen: dict[int, int] = {}  # status count -> currents here when it was looked at
+
         def quiet() -> bool:
             # Poses sent before discovery matched are lost, so "received == sent" need not
-            # ever hold: wait until two statuses in a row show the same counts (nothing more
-            # is arriving) and every current the node published has arrived here.
-            if len(self.status) < 2:
+            # ever hold, and so are currents the node published before this subscription
+            # matched (under load, CI saw it): wait until two statuses in a row show the same
+            # counts (nothing more is arriving) and every current the node published has
+            # arrived here, or none more arrived between the two (the rest were lost early).
+            k = len(self.status)
+            seen.setdefault(k, len(got))
+            if k < 2:
                 return False
             a, b = (json.loads(m.data) for m in self.status[-2:])
-            return a["poses_received"] == b["poses_received"] and \
-                b["currents_published"] == len(got)
+            if a["poses_received"] != b["poses_received"] or \
+                    a["currents_published"] != b["currents_published"]:
+                return False
+            return b["currents_published"] == len(got) or seen.get(k - 1) == len(got)
         n = len(self.status)
         assert self.client.wait_for(lambda: len(self.status) >= n + 2 and quiet()), \
             "the warm-up's answers did not all arrive"
