@@ -14,7 +14,6 @@ snapshot is a steady field, held at every instant (said once).
 
 from __future__ import annotations
 
-import os
 import time as time_module
 from collections.abc import Hashable, Sequence
 from typing import Any
@@ -28,7 +27,7 @@ from .interpolation import METHODS, Interpolator, check_method, query_arrays, qu
 from .memory import MemoryBudget, default_budget
 from .notes import say_once
 from .snapshot import Region, Snapshot
-from .source import CurrentSource
+from .source import CurrentSource, location
 from .times import (TIME_INTERPOLATIONS, blend, check_time_interpolation, classify,
                     epoch_seconds, iso_from_epoch, resolve_instant)
 
@@ -49,7 +48,7 @@ class Tables:
         self.source = source
         self.budget = budget or getattr(source, "budget", None) or default_budget()
         self.region = region
-        self._name = os.path.abspath(source.name) if "://" not in source.name else source.name
+        self._name = location(source)
         self.timings = {"read_s": 0.0, "precompute_s": 0.0}  # spent on misses, for benchmarks
 
     def get(self, time: str, token: Hashable, method: str) -> Interpolator:

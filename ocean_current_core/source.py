@@ -21,6 +21,7 @@ query path):
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 from collections.abc import Hashable
@@ -28,6 +29,13 @@ from collections.abc import Hashable
 import numpy as np
 
 from .snapshot import Region, Snapshot
+
+
+def location(source: CurrentSource) -> str:
+    """Where a source is, the same from any working directory: its URL, or its absolute path
+    (what caches key on, and what a task on another process opens)."""
+    name = source.name
+    return name if "://" in name else os.path.abspath(name)
 
 
 @dataclass(frozen=True)

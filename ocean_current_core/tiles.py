@@ -10,7 +10,6 @@ of its own. Tiles and their tables live in the one memory budget, least recently
 
 from __future__ import annotations
 
-import os
 import time as time_module
 from collections.abc import Hashable, Sequence
 from dataclasses import replace
@@ -25,7 +24,7 @@ from .grid import RegularGrid
 from .interpolation import Interpolator, check_method, query_arrays, query_scalars
 from .memory import MemoryBudget, default_budget
 from .snapshot import Region, Snapshot
-from .source import CurrentSource
+from .source import CurrentSource, location
 from .times import blend
 
 _SCALARS = (float, int, np.float64, np.float32, np.int64)
@@ -45,7 +44,7 @@ class TileSet:
         self.grid = RegularGrid(self.axes.lon, self.axes.lat)
         self.ty, self.tx = tile
         self.ny, self.nx = self.axes.lat.size, self.axes.lon.size
-        self._name = os.path.abspath(source.name) if "://" not in source.name else source.name
+        self._name = location(source)
         self.reads = 0
         self.read_failures = 0
         # A tile whose read failed is retried with backoff: 0.5 s, doubling, at most 30 s.
@@ -63,6 +62,16 @@ class TileSet:
         if self.grid.periodic:
             ti = np.where(i == self.nx - 1, SEAM, ti)
         return j // self.ty, ti
+
+    @staticmethod
+    def keys(tj: np.ndarray, ti: np.ndarray) -> np.ndarray:
+        """One int64 per tile (tj, ti), the seam's column included, for grouping points."""
+        return (tj.astype(np.int64) << 32) + (ti.astype(np.int64) + 1)
+
+    @staticmethod
+    def from_key(key: int) -> tuple[int, int]:
+        """The (tj, ti) of a :meth:`keys` value."""
+        return int(key >> 32), int(key & 0xFFFFFFFF) - 1
 
     def tile_index(self, i: int, j: int) -> tuple[int, int]:
         """(tj, ti) of one cell."""
@@ -174,10 +183,10 @@ class TiledField:
                                                 np.where(finite, lo, self.tiles.axes.lon[0]))
         ok &= finite
         tj, ti = self.tiles.tile_of(i, j)
-        key = (tj.astype(np.int64) << 32) + (ti.astype(np.int64) + 1)
+        key = TileSet.keys(tj, ti)
         for k in np.unique(key[ok]):
             sel = np.nonzero(ok & (key == k))[0]
-            a_tj, a_ti = int(k >> 32), int(k & 0xFFFFFFFF) - 1
+            a_tj, a_ti = TileSet.from_key(k)
             uu = vv = None
             for w, interp in self._interps(method, a_tj, a_ti):
                 a, b = interp.velocity(la[sel], lo[sel], z[sel])

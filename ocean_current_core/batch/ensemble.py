@@ -24,7 +24,7 @@ import numpy as np
 
 from ..errors import InvalidQueryError
 from ..floatsim import FloatParameters, check_dt
-from ..source import CurrentSource
+from ..source import CurrentSource, location
 from ..geodesy import geographic_to_offset, offset_to_geographic
 from ..times import epoch_seconds, iso_from_epoch, resolve_instant
 from .engine import Engine, using
@@ -81,7 +81,7 @@ def run_ensemble(source: CurrentSource, time: str | None, origin: tuple[float, f
     start = resolve_instant(source.times(), time) if time_interpolation != "none" else \
         source.resolve_time(time)
     start_epoch = epoch_seconds(start)
-    name = source.name if "://" in source.name else os.path.abspath(source.name)
+    name = location(source)
     tasks = [MemberTask(name, k, (float(lat[k]), float(lon[k])), start, start_epoch,
                         time_interpolation, params, cycles, method, dt, geodesy)
              for k in range(n)]

@@ -12,7 +12,6 @@ on the same points.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
@@ -23,7 +22,8 @@ from ..errors import OceanCurrentError, TimeSelectionError
 from ..field import field_parts
 from ..grid import RegularGrid
 from ..interpolation import check_method
-from ..source import CurrentSource
+from ..source import CurrentSource, location
+from ..tiles import TileSet
 from ..times import epoch_seconds
 from .engine import Engine, using
 from .points import Points
@@ -75,11 +75,6 @@ class _Reasons:
         self.code[where[fresh]] = remap[codes[sel][fresh]]
 
 
-def _location(source: CurrentSource) -> str:
-    name = source.name
-    return name if "://" in name else os.path.abspath(name)
-
-
 def resolve_parts(source: CurrentSource, points: Points, time: str | None, time_interpolation: str,
                   where: str) -> tuple[list[list[tuple[float, str]]], np.ndarray]:
     """The distinct time parts of the points and, per point, which of them it takes."""
@@ -112,7 +107,7 @@ def plan(source: CurrentSource, points: Points, method: str, time: str | None = 
     check_method(method)
     if task_points < 1:
         raise OceanCurrentError(f"task_points must be at least 1 (got {task_points})")
-    location = _location(source)
+    where_it_is = location(source)
     parts, which = resolve_parts(source, points, time, time_interpolation, where)
     per_time: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     for k, pk in enumerate(parts):
@@ -130,20 +125,19 @@ def plan(source: CurrentSource, points: Points, method: str, time: str | None = 
         order = np.argsort(idx, kind="stable")  # the input's order within each task
         idx, wts = idx[order], wts[order]
         token = source.change_token(t)
-        axes = source.grid(t)
-        grid = RegularGrid(axes.lon, axes.lat)
+        tiles = TileSet(source, t, source.tile) if tiled else None  # type: ignore[attr-defined]
+        if tiles is not None:
+            grid = tiles.grid
+        else:
+            axes = source.grid(t)
+            grid = RegularGrid(axes.lon, axes.lat)
         lat, lon = points.lat[idx], points.lon[idx]
         i, j, _, _, ok = grid.locate(lat, lon)
         if not ok.all():
             codes, texts = grid.outside_reasons(lat[~ok], lon[~ok])
             outside.add(idx[~ok], codes, texts)
-        if tiled:
-            from ..tiles import TileSet
-            tiles = TileSet(source, t, source.tile)  # type: ignore[attr-defined]
-            tj, ti = tiles.tile_of(i, j)
-            key = (tj.astype(np.int64) << 32) + (ti.astype(np.int64) + 1)
-        else:
-            key = np.zeros(idx.size, dtype=np.int64)
+        key = TileSet.keys(*tiles.tile_of(i, j)) if tiles is not None else \
+            np.zeros(idx.size, dtype=np.int64)
         key = np.where(ok, key, -1)
         order = np.argsort(key, kind="stable")
         sk = key[order]
@@ -151,12 +145,11 @@ def plan(source: CurrentSource, points: Points, method: str, time: str | None = 
         for run in np.split(order, cuts):
             if run.size == 0 or key[run[0]] < 0:
                 continue
-            k0 = int(key[run[0]])
-            tile = (k0 >> 32, (k0 & 0xFFFFFFFF) - 1) if tiled else None
+            tile = TileSet.from_key(int(key[run[0]])) if tiled else None
             for s in range(0, run.size, task_points):
                 r = run[s:s + task_points]
                 p = idx[r]
-                tasks.append(PointTask(location, t, token, method, tile, p, points.lat[p],
+                tasks.append(PointTask(where_it_is, t, token, method, tile, p, points.lat[p],
                                        points.lon[p], points.depth[p], wts[r]))
     return tasks, outside
 
