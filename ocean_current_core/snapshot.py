@@ -36,12 +36,18 @@ class Region:
 
 @dataclass(frozen=True)
 class Snapshot:
-    """The current at one time on a regular grid.
+    """The current at one time.
 
-    ``lon`` (degrees east, ascending, may exceed 180), ``lat`` (degrees north, ascending),
-    ``depth`` (metres, positive down, ascending); ``u`` (east) and ``v`` (north) in m/s with
-    shape ``(depth, lat, lon)`` and NaN where the cell is invalid. ``time`` is ISO 8601 UTC.
-    ``region`` says which block of its source's grid it holds (None: the whole grid).
+    On a regular grid ``lon`` (degrees east, ascending, may exceed 180) and ``lat`` (degrees
+    north, ascending) are 1-D axes; on a curvilinear grid both are 2-D ``(rows, columns)``
+    arrays of the points' positions. ``depth`` (metres, positive down) is a 1-D ascending axis
+    shared by every column (z-levels) or a ``(level, rows, columns)`` array of each column's own
+    level depths, ascending down each column (terrain-following s-levels). ``u`` (east) and
+    ``v`` (north) in m/s with shape ``(level, rows, columns)`` and NaN where the cell is
+    invalid. ``time`` is ISO 8601 UTC. ``region`` says which block of its source's grid it
+    holds (None: the whole grid). ``held_above``: whether the shallowest level is the model's
+    top level, so that its value is held up to the surface (False for a file that kept only
+    deeper levels: above them nothing is known).
     """
 
     time: str
@@ -53,6 +59,17 @@ class Snapshot:
     source: str = ""
     snapshot_id: int = 0
     region: Region | None = None
+    held_above: bool = True
+
+    @property
+    def curvilinear(self) -> bool:
+        """Whether the positions are 2-D (a curvilinear grid)."""
+        return self.lon.ndim == 2
+
+    @property
+    def column_depths(self) -> bool:
+        """Whether each column has its own level depths (s-levels)."""
+        return self.depth.ndim == 3
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -67,8 +84,15 @@ class Snapshot:
 
     def cut(self, region: Region) -> Snapshot:
         """The block ``region`` of this (whole) snapshot, as a snapshot of its own."""
-        region.check(self.lat.size, self.lon.size)
+        ny, nx = self.u.shape[1:]
+        region.check(ny, nx)
         rows, cols = slice(region.j0, region.j1), slice(region.i0, region.i1)
-        return replace(self, lon=self.lon[cols], lat=self.lat[rows],
+        if self.curvilinear:
+            lon, lat = self.lon[rows, cols], self.lat[rows, cols]
+        else:
+            lon, lat = self.lon[cols], self.lat[rows]
+        depth = self.depth[:, rows, cols] if self.column_depths else self.depth
+        return replace(self, lon=np.ascontiguousarray(lon), lat=np.ascontiguousarray(lat),
+                       depth=np.ascontiguousarray(depth),
                        u=np.ascontiguousarray(self.u[:, rows, cols]),
                        v=np.ascontiguousarray(self.v[:, rows, cols]), region=region)

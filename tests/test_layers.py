@@ -17,7 +17,7 @@ PKG = os.path.join(ROOT, "ocean_current_core")
 # Lowest first. A module may import from its own layer and those below, never above.
 LAYERS = [
     {"errors", "notes", "times", "memory"},                 # vocabulary and services
-    {"snapshot", "source", "grid", "geodesy"},               # data types, the grid, geodesy
+    {"snapshot", "source", "grid", "curvilinear", "geodesy"},  # data types, grids, geodesy
     {"readers"},                                             # NetCDF in
     {"store", "archive", "sources"},                         # SQLite, Zarr, opening
     {"interpolation"},                                       # the methods

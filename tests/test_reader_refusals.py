@@ -210,9 +210,3 @@ def test_gfdl_axis_options_that_name_no_axis_of_the_velocity_are_refused(real):
     assert "name it with --lon-var" not in str(err.value)
     with open_current_file(path, depth_var="PSZT1_10", lon_var="PSXU91_108", **GFDL_MAP) as f:
         assert f.depth.size == 10 and f.lon.size == 18
-
-
-def test_real_roms_and_croco_files_are_refused_as_c_grids(real):
-    for name in ("Nordic_subset_day1.nc", "croco_his.nc"):
-        with pytest.raises(InputFileError, match="ROMS/CROCO staggered C-grid"):
-            open_current_file(real(name), u_var="u", v_var="v")

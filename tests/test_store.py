@@ -109,7 +109,7 @@ def test_new_months_can_be_added(tmp_path):
     db.ingest([month_file(tmp_path, "b.nc", (31.0,))])
     assert [m["time"][:7] for m in db.months()] == ["2000-01", "2000-02"]
     info = db.info()
-    assert info["rows"] == 72 and info["snapshots"] == 2 and info["schema_version"] == 2
+    assert info["rows"] == 72 and info["snapshots"] == 2 and info["schema_version"] == 3
     src = info["sources"][0]
     assert src["name"] == "a.nc" and len(src["sha256"]) == 64 and src["units"] == ["m s-1"] * 2
 

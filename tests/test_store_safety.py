@@ -124,14 +124,44 @@ def test_a_kilobyte_flipped_mid_file_gives_the_same_answer_or_a_one_line_error(t
                 one_line_error(proc, "damaged|malformed|not a database|cannot", proc.returncode)
 
 
-def make_version_1(path) -> None:
-    """Turn a version-2 database into what version 1 wrote (no checksum column)."""
+def make_version(path, version: int = 1) -> None:
+    """Turn a database of today's schema into what version 1 (no checksum, no layout columns)
+    or 2 (no layout columns) wrote."""
     c = sqlite3.connect(path, isolation_level=None)
-    c.execute("ALTER TABLE snapshot DROP COLUMN checksum")
+    for column in (("checksum",) if version == 1 else ()) + ("held_above", "levels", "layout"):
+        c.execute(f"ALTER TABLE snapshot DROP COLUMN {column}")
     c.execute("DELETE FROM schema_version")
-    c.execute("INSERT INTO schema_version VALUES (1, 'ocean_current', '2026-01-01T00:00:00Z')")
-    c.execute("PRAGMA user_version = 1")
+    c.execute(f"INSERT INTO schema_version VALUES ({version}, 'ocean_current', "
+              "'2026-01-01T00:00:00Z')")
+    c.execute(f"PRAGMA user_version = {version}")
     c.close()
+
+
+def make_version_1(path) -> None:
+    """Turn a database into what version 1 wrote."""
+    make_version(path, 1)
+
+
+def test_a_version_2_database_is_read_then_upgraded_to_3_on_its_next_write(small_db, tmp_path):
+    with CurrentDatabase(small_db) as db:
+        expected = db.snapshot().u.copy()
+        token = db.change_token(db.times()[0])
+    make_version(small_db, 2)
+    before = sha(small_db)
+    with CurrentDatabase(small_db) as db:
+        assert db.schema_version == 2
+        np.testing.assert_array_equal(db.snapshot().u, expected)
+        assert db.change_token(db.times()[0]) == token  # the checksums are kept
+    assert sha(small_db) == before  # reading wrote nothing
+    with CurrentDatabase(small_db) as db:
+        db.ingest([month_file(tmp_path, "b.nc", (31.0,), shape=(3, 5, 6))])
+        assert db.schema_version == SCHEMA_VERSION == 3
+        np.testing.assert_array_equal(db.snapshot(db.times()[0]).u, expected)
+    c = sqlite3.connect(small_db)
+    rows = c.execute("SELECT layout, levels, held_above FROM snapshot ORDER BY time").fetchall()
+    assert rows == [("regular", "shared", 1)] * 2
+    assert [r[0] for r in c.execute("SELECT version FROM schema_version ORDER BY version")] \
+        == [2, 3]
 
 
 def test_a_version_1_database_is_read_then_upgraded_on_its_next_write(small_db, tmp_path,
@@ -146,7 +176,7 @@ def test_a_version_1_database_is_read_then_upgraded_on_its_next_write(small_db, 
         np.testing.assert_array_equal(db.snapshot().u, expected)
     with CurrentDatabase(small_db) as db:
         db.info()
-    said = [r.message for r in caplog.records if "read without blob checksums" in r.message]
+    said = [r.message for r in caplog.records if "without blob checksums" in r.message]
     assert len(said) == 1  # said once
     assert sha(small_db) == before  # reading wrote nothing
     with CurrentDatabase(small_db) as db:
@@ -157,7 +187,7 @@ def test_a_version_1_database_is_read_then_upgraded_on_its_next_write(small_db, 
     rows = c.execute("SELECT lon, lat, depth, u, v, checksum FROM snapshot").fetchall()
     assert len(rows) == 2 and all(r[5] == checksum(r[:5]) for r in rows)
     assert [r[0] for r in c.execute("SELECT version FROM schema_version ORDER BY version")] \
-        == [1, 2]
+        == [1, SCHEMA_VERSION]
     c.close()
 
 
@@ -170,7 +200,7 @@ def test_a_damaged_version_1_database_is_not_upgraded(small_db, tmp_path):
     flip(small_db, blob_offset(small_db, u), 64)
     before = sha(small_db)
     one_line_error(cli("ingest", "--db", small_db, month_file(tmp_path, "b.nc", (31.0,))),
-                   "is damaged .*the upgrade to schema version 2 is not made")
+                   "is damaged .*the upgrade to schema version 3 is not made")
     assert sha(small_db) == before
 
 

@@ -73,6 +73,13 @@ def _add_reader_options(p: argparse.ArgumentParser) -> None:
                    "coordinate (default: the file's own times; refused when it has them)")
     g.add_argument("--units", help="velocity unit, overriding the variables' units attribute "
                    "(default: the attribute)")
+    g = p.add_argument_group("ROMS/CROCO native output (C-grid, s-levels)")
+    g.add_argument("--grid", help="the model's grid file, where the history file lacks the "
+                   "positions, masks, angle or h (CROCO); it must describe the same grid "
+                   "(default: none, the history file's own)")
+    g.add_argument("--time-origin", help="the date (ISO 8601) a model time without a reference "
+                   "date counts from (CROCO's 'second since initialization'; default: "
+                   "none, refused without it)")
 
 
 def cmd_ingest(a: argparse.Namespace) -> int:
@@ -80,7 +87,7 @@ def cmd_ingest(a: argparse.Namespace) -> int:
     from ..store import CurrentDatabase, check_database_path
 
     opts = {k: getattr(a, k) for k in ("u_var", "v_var", "lon_var", "lat_var", "depth_var",
-                                       "time_var", "time", "units")}
+                                       "time_var", "time", "units", "grid", "time_origin")}
     if not os.path.isdir(a.db):
         check_database_path(a.db)
     new = not os.path.exists(a.db)

@@ -15,11 +15,13 @@ from typing import NoReturn
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ..curvilinear import grid_of
 from ..errors import GridError, InvalidQueryError, OutOfDomainError
-from ..grid import Grid, RegularGrid, short
+from ..grid import Grid, short
 from ..snapshot import Snapshot
 from .columns import ColumnCoefficients
 from .depth import EDGE_TOL_M, SharedDepthAxis
+from .levels import ColumnDepthAxes, ColumnRows, corner_columns, corner_weights, corners_scalar
 from .methods import check_method
 
 _CHUNK = 16384  # points per vectorised block (keeps gathers in cache)
@@ -75,7 +77,9 @@ def query_arrays(lat: ArrayLike, lon: ArrayLike, depth: ArrayLike
 class Interpolator:
     """Queries of one snapshot with one method. ``Interpolator(snapshot, method)`` gives the
     method's own class (:class:`~.nearest.NearestInterpolator` or
-    :class:`~.table.TableInterpolator`); ``grid`` defaults to the snapshot's regular grid."""
+    :class:`~.table.TableInterpolator`); ``grid`` defaults to the snapshot's own (regular or
+    curvilinear). A snapshot whose columns have their own level depths (s-levels) is queried
+    column by column: each corner at the depth in its own levels (:mod:`.levels`)."""
 
     method: str
 
@@ -91,28 +95,42 @@ class Interpolator:
     def __init__(self, snapshot: Snapshot, method: str, grid: Grid | None = None) -> None:
         self.snapshot = snapshot
         self.method = check_method(method)
-        self.grid = grid if grid is not None else RegularGrid(snapshot.lon, snapshot.lat)
-        nz = snapshot.depth.size
+        self.grid = grid if grid is not None else grid_of(snapshot.lon, snapshot.lat)
+        nz = snapshot.u.shape[0] if snapshot.column_depths else snapshot.depth.size
         expected = (nz, self.grid.ny, self.grid.nx)
         for name in ("u", "v"):
             if getattr(snapshot, name).shape != expected:
                 raise GridError(f"snapshot {snapshot.time}: {name} has shape "
                                 f"{getattr(snapshot, name).shape}, the grid needs {expected} "
                                 "(depth, lat, lon)")
-        if nz > 1 and not np.all(np.diff(snapshot.depth) > 0):
-            raise GridError(f"snapshot {snapshot.time}: the depth axis must be strictly "
-                            "ascending")
-        if nz and snapshot.depth[0] < 0:
-            raise GridError(f"snapshot {snapshot.time}: depths must be >= 0 (positive down)")
-        self.columns = ColumnCoefficients(snapshot, self.method)
-        self.depth = SharedDepthAxis(self.columns.axis)
+        self.per_column = snapshot.column_depths
+        self.depth: SharedDepthAxis | ColumnDepthAxes
+        self.columns: ColumnCoefficients | ColumnRows
+        if self.per_column:
+            if snapshot.depth.shape != expected:
+                raise GridError(f"snapshot {snapshot.time}: level depths have shape "
+                                f"{snapshot.depth.shape}, the grid needs {expected}")
+            rows = ColumnRows(snapshot, self.method)
+            self.columns, self.depth = rows, rows.axes
+        else:
+            if nz > 1 and not np.all(np.diff(snapshot.depth) > 0):
+                raise GridError(f"snapshot {snapshot.time}: the depth axis must be strictly "
+                                "ascending")
+            if nz and snapshot.depth[0] < 0:
+                raise GridError(f"snapshot {snapshot.time}: depths must be >= 0 (positive "
+                                "down)")
+            coefficients = ColumnCoefficients(snapshot, self.method)
+            self.columns, self.depth = coefficients, SharedDepthAxis(coefficients.axis)
         self.depth_max = self.depth.max
         self.nx, self.ny = self.grid.nx, self.grid.ny
         self.periodic = self.grid.periodic
+        self._park = self.grid.corner_positions_scalar(0, 0)[0]
         # Deepest valid level of every column (NaN: no valid level), for column_bottom().
         valid = np.isfinite(snapshot.u) & np.isfinite(snapshot.v)
         last = nz - 1 - np.argmax(valid[::-1], axis=0)
-        self._bottom = np.where(valid.any(axis=0), snapshot.depth[last], np.nan).tolist()
+        deepest = np.take_along_axis(snapshot.depth, last[None], axis=0)[0] \
+            if self.per_column else snapshot.depth[last]
+        self._bottom = np.where(valid.any(axis=0), deepest, np.nan).tolist()
 
     @property
     def nbytes(self) -> int:
@@ -138,11 +156,15 @@ class Interpolator:
         with np.errstate(invalid="ignore"):
             finite = np.isfinite(lat) & np.isfinite(lon) & np.isfinite(h)
             if not finite.all():  # NaN/inf in, NaN out: park them on a safe point first
-                lat = np.where(finite, lat, self.snapshot.lat[0])
-                lon = np.where(finite, lon, self.snapshot.lon[0])
+                lat = np.where(finite, lat, self._park[0])
+                lon = np.where(finite, lon, self._park[1])
                 h = np.where(finite, h, 0.0)
             i, j, fx, fy, ok = self.grid.locate(lat, lon)
             ok &= finite & self.depth.inside(h)
+            if isinstance(self.depth, ColumnDepthAxes):
+                found = [self.depth.index(h, c) for c in corner_columns(self.grid, i, j)]
+                return self._evaluate_columns(lat, lon, h, i, j, found,
+                                              corner_weights(fx, fy), ok)
             k, dz, h = self.depth.index(h, ok)
         base = (k * self.ny + j) * self.nx + i
         base[~ok] = 0
@@ -151,6 +173,20 @@ class Interpolator:
     def _evaluate(self, lat: np.ndarray, lon: np.ndarray, h: np.ndarray, i: np.ndarray,
                   j: np.ndarray, fx: np.ndarray, fy: np.ndarray, base: np.ndarray,
                   dz: np.ndarray, ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        raise NotImplementedError
+
+    def _evaluate_columns(self, lat: np.ndarray, lon: np.ndarray, h: np.ndarray,
+                          i: np.ndarray, j: np.ndarray,
+                          found: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
+                          weights: list[np.ndarray], ok: np.ndarray
+                          ) -> tuple[np.ndarray, np.ndarray]:
+        """Per-column depth axes: for each corner its own (row, depth below the segment's
+        top, whether the column has the depth), and its bilinear weight."""
+        raise NotImplementedError
+
+    def _evaluate_columns_scalar(self, lat: float, lon: float, depth: float, i: int, j: int,
+                                 corners: list[tuple[int, float, float] | None]
+                                 ) -> tuple[float, float]:
         raise NotImplementedError
 
     def invalid_reasons(self, lat: np.ndarray, lon: np.ndarray, depth: np.ndarray
@@ -163,10 +199,9 @@ class Interpolator:
         lon = np.asarray(lon, dtype=np.float64)
         depth = np.asarray(depth, dtype=np.float64)
         finite = np.isfinite(lat) & np.isfinite(lon) & np.isfinite(depth)
-        code, texts = self.grid.outside_reasons(np.where(finite, lat, 0.0),
-                                                np.where(finite, lon, 0.0)) \
-            if isinstance(self.grid, RegularGrid) else \
-            (np.full(lat.shape, -1, dtype=np.int16), [])
+        outside = getattr(self.grid, "outside_reasons", None)
+        code, texts = outside(np.where(finite, lat, 0.0), np.where(finite, lon, 0.0)) \
+            if outside is not None else (np.full(lat.shape, -1, dtype=np.int16), [])
         code[~finite] = -1
 
         def mark(where: np.ndarray, text: str) -> None:
@@ -190,6 +225,10 @@ class Interpolator:
         if not (-1e300 < lat < 1e300 and -1e300 < lon < 1e300 and -1e300 < depth < 1e300):
             refuse_point(lat, lon, depth)
         i, j, fx, fy = self.grid.locate_scalar(lat, lon)
+        if isinstance(self.depth, ColumnDepthAxes):
+            depth = self.depth.check_scalar(depth)
+            return self._evaluate_columns_scalar(
+                lat, lon, depth, i, j, corners_scalar(self.depth, self.grid, i, j, fx, fy, depth))
         k, dz, depth = self.depth.index_scalar(depth)
         nx, ny = self.nx, self.ny
         di = (1 if i < nx - 1 else 1 - nx) if nx > 1 else 0  # wraps east on a global grid

@@ -56,6 +56,57 @@ class NearestInterpolator(Interpolator):
         v[~ok] = np.nan
         return u, v
 
+    def _evaluate_columns(self, lat: np.ndarray, lon: np.ndarray, h: np.ndarray,
+                          i: np.ndarray, j: np.ndarray,
+                          found: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
+                          weights: list[np.ndarray], ok: np.ndarray
+                          ) -> tuple[np.ndarray, np.ndarray]:
+        best_d = np.full(h.size, np.inf)
+        u = np.full(h.size, np.nan)
+        v = np.full(h.size, np.nan)
+        plat = np.radians(lat)
+        cos_p = np.cos(plat)
+        # A column without the depth is left out; the bilinear weights do not matter to the
+        # nearest column (all four corners are candidates, as on z-levels).
+        for q, (clat, clon) in enumerate(self.grid.corner_positions(i, j)):
+            row, _, has = found[q]
+            r = np.take(self.rows, np.where(ok, row, 0), axis=0)
+            take_a = (h - r[:, 0]) <= (r[:, 3] - h)
+            cu = np.where(take_a, r[:, 1], r[:, 4])
+            cv = np.where(take_a, r[:, 2], r[:, 5])
+            qlat = np.radians(clat)
+            hav = np.sin((qlat - plat) / 2) ** 2 + cos_p * np.cos(qlat) * \
+                np.sin(np.radians((clon - lon + 180.0) % 360.0 - 180.0) / 2) ** 2
+            better = has & np.isfinite(cu) & (hav < best_d)
+            best_d = np.where(better, hav, best_d)
+            u = np.where(better, cu, u)
+            v = np.where(better, cv, v)
+        u[~ok] = np.nan
+        v[~ok] = np.nan
+        return u, v
+
+    def _evaluate_columns_scalar(self, lat: float, lon: float, depth: float, i: int, j: int,
+                                 corners: list[tuple[int, float, float] | None]
+                                 ) -> tuple[float, float]:
+        best = None
+        p = math.radians(lat)
+        for corner, (clat, clon) in zip(corners, self.grid.corner_positions_scalar(i, j)):
+            if corner is None:
+                continue
+            za, ua, va, zb, ub, vb = self.rows[corner[0]].tolist()
+            cu, cv = (ua, va) if (depth - za) <= (zb - depth) else (ub, vb)
+            if cu != cu:
+                continue
+            q = math.radians(clat)
+            hav = math.sin((q - p) / 2) ** 2 + math.cos(p) * math.cos(q) * \
+                math.sin(math.radians((clon - lon + 180.0) % 360.0 - 180.0) / 2) ** 2
+            if best is None or hav < best[0]:
+                best = (hav, cu, cv)
+        if best is None:
+            raise OutOfDomainError(f"no valid column around ({short(lat)}, {short(lon)}) at "
+                                   f"{short(depth)} m")
+        return best[1], best[2]
+
     def _evaluate_scalar(self, lat: float, lon: float, depth: float, i: int, j: int, fx: float,
                          fy: float, base: int, di: int, dj: int, dz: float
                          ) -> tuple[float, float]:

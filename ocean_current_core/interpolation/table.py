@@ -27,6 +27,12 @@ class TableInterpolator(Interpolator):
         keep = np.r_[0:order, 4:4 + order]
         zeroed = np.where(self.valid[:, None], rows[:, keep], 0.0)
         weight = self.valid.astype(np.float64)
+        if self.per_column:  # corners differ in segment: no pairing (see _evaluate_columns)
+            self.rows = np.ascontiguousarray(zeroed)
+            self._pairs, self._wpairs = self.rows, weight
+            del rows, zeroed
+            self.columns.rows = None  # type: ignore[assignment]
+            return
         # Corners (i, j) and its east neighbour side by side: row b of ``_pairs`` holds row b
         # and the row of the column east of it, so that one gather fetches both corners;
         # ``rows`` is a view of its first half.
@@ -85,6 +91,59 @@ class TableInterpolator(Interpolator):
             u = np.where(valid, num[:, 0] / den, np.nan)
             v = np.where(valid, num[:, 1] / den, np.nan)
         return u, v
+
+    def _evaluate_columns(self, lat: np.ndarray, lon: np.ndarray, h: np.ndarray,
+                          i: np.ndarray, j: np.ndarray,
+                          found: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
+                          weights: list[np.ndarray], ok: np.ndarray
+                          ) -> tuple[np.ndarray, np.ndarray]:
+        order = self.order
+        n = h.size
+        num = np.zeros((n, 2))
+        den = np.zeros(n)
+        for pair in ((0, 1), (2, 3)):
+            part_num = np.zeros((n, 2))
+            part_den = np.zeros(n)
+            for q in pair:
+                row = np.where(ok, found[q][0], 0)
+                w = weights[q] * found[q][2] * np.take(self._wpairs, row)
+                r = np.take(self.rows, row, axis=0).reshape(n, 2, order)
+                dz = found[q][1][:, None]
+                c = r[..., order - 1]
+                for o in range(order - 2, -1, -1):
+                    c = r[..., o] + dz * c
+                part_num += w[:, None] * c
+                part_den += w
+            num += part_num
+            den += part_den
+        valid = ok & (den > 0.0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            u = np.where(valid, num[:, 0] / den, np.nan)
+            v = np.where(valid, num[:, 1] / den, np.nan)
+        return u, v
+
+    def _evaluate_columns_scalar(self, lat: float, lon: float, depth: float, i: int, j: int,
+                                 corners: list[tuple[int, float, float] | None]
+                                 ) -> tuple[float, float]:
+        num_u = num_v = den = 0.0
+        order = self.order
+        for corner in corners:
+            if corner is None or corner[2] <= 0.0 or not self.valid[corner[0]]:
+                continue
+            row, dz, w = corner
+            r = self.rows[row].tolist()
+            cu, cv = r[order - 1], r[2 * order - 1]
+            for o in range(order - 2, -1, -1):
+                cu = r[o] + dz * cu
+                cv = r[order + o] + dz * cv
+            num_u += w * cu
+            num_v += w * cv
+            den += w
+        if den <= 0.0:
+            raise OutOfDomainError(f"no valid data around ({short(lat)}, {short(lon)}) at "
+                                   f"{short(depth)} m (land, or outside the levels of every "
+                                   "surrounding column)")
+        return num_u / den, num_v / den
 
     def _evaluate_scalar(self, lat: float, lon: float, depth: float, i: int, j: int, fx: float,
                          fy: float, base: int, di: int, dj: int, dz: float

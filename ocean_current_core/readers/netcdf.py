@@ -143,6 +143,10 @@ class CurrentFile:
             "axis_variables": {k: v.variable for k, v in self.axes.items()},
         }
 
+    def step_depth(self, index: int) -> np.ndarray:
+        """The depth levels (shared by every column and time step)."""
+        return self.depth
+
     def read_step(self, index: int) -> tuple[np.ndarray, np.ndarray]:
         """Velocities of step ``index``: ``(u, v)``, shape (depth, lat, lon), m/s, NaN invalid."""
         try:
@@ -404,11 +408,15 @@ def _normalise_lon(values: np.ndarray) -> np.ndarray:
 def open_current_file(path: str, *, u_var: str | None = None, v_var: str | None = None,
                       lon_var: str | None = None, lat_var: str | None = None,
                       depth_var: str | None = None, time_var: str | None = None,
-                      time: str | None = None, units: str | None = None) -> CurrentFile:
-    """Open and validate a gridded u/v NetCDF file (see the module docstring).
+                      time: str | None = None, units: str | None = None,
+                      grid: str | None = None, time_origin: str | None = None) -> Any:
+    """Open and validate a gridded u/v NetCDF file (see the module docstring), or ROMS/CROCO
+    native output (:mod:`.roms`: a :class:`~.roms.ModelFile`).
 
     ``time`` sets the snapshot time of a file with no time coordinate (or overrides the time of
     a single-step file); ``units`` overrides the velocity variables' ``units`` attribute.
+    ``grid`` (a model's grid file) and ``time_origin`` (the date a model's time counts from,
+    where its units name none) are for ROMS/CROCO files only.
     """
     if not os.path.exists(path):
         raise InputFileError(f"{path}: no such file")
@@ -419,6 +427,27 @@ def open_current_file(path: str, *, u_var: str | None = None, v_var: str | None 
         ds = netCDF4.Dataset(path, "r")
     except (OSError, RuntimeError, ValueError) as exc:
         raise InputFileError(f"{path}: not a readable NetCDF file ({exc})") from None
+    from .roms import is_model_file, open_model_file
+    try:
+        model = is_model_file(ds, u_var)
+    except (OSError, RuntimeError, ValueError, KeyError) as exc:
+        ds.close()
+        raise InputFileError(f"{path}: cannot read the file's layout ({exc})") from None
+    if model:
+        ds.close()
+        given = [o for o, x in (("--lon-var", lon_var), ("--lat-var", lat_var),
+                                ("--depth-var", depth_var), ("--time-var", time_var),
+                                ("--time", time), ("--units", units)) if x]
+        if given:
+            raise InputFileError(f"{path}: a ROMS/CROCO file: {', '.join(given)} do not apply "
+                                 "(its grid, levels and units come from the file; a time "
+                                 "without a date takes --time-origin)")
+        return open_model_file(path, grid=grid, time_origin=time_origin, u_var=u_var,
+                               v_var=v_var)
+    if grid is not None or time_origin is not None:
+        ds.close()
+        raise InputFileError(f"{path}: --grid and --time-origin are for ROMS/CROCO model "
+                             "files; this is not one")
     try:
         return _describe(ds, path, size, u_var, v_var, lon_var, lat_var, depth_var, time_var,
                          time, units)

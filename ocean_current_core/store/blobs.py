@@ -43,8 +43,10 @@ def checksum(blobs: Sequence[bytes]) -> str:
 
 
 def decode(path: str, time: str, snapshot_id: int, shape: tuple[int, int, int], dtype: str,
-           codec: str, blobs: Sequence[bytes], source: str, stored: str | None) -> Snapshot:
-    """The snapshot of a row; ``stored`` None (schema 1) skips the checksum."""
+           codec: str, blobs: Sequence[bytes], source: str, stored: str | None,
+           layout: tuple[str, str, bool] = ("regular", "shared", True)) -> Snapshot:
+    """The snapshot of a row; ``stored`` None (schema 1) skips the checksum; ``layout``
+    (schema 3: positions, levels, held_above) gives the blobs' shapes."""
     nz, ny, nx = shape
     damaged = f"{path}: snapshot {time} is damaged ({{}}); re-ingest it from {source} with " \
         "--replace"
@@ -55,7 +57,12 @@ def decode(path: str, time: str, snapshot_id: int, shape: tuple[int, int, int], 
                    if a != b]
             raise DatabaseError(damaged.format(
                 f"the checksum of its {'/'.join(bad) or 'data'} does not match"))
-    shapes = ((nx,), (ny,), (nz,), (nz, ny, nx), (nz, ny, nx))
+    positions, levels, held = layout
+    if positions not in ("regular", "curvilinear") or levels not in ("shared", "columns"):
+        raise DatabaseError(damaged.format(f"unknown layout {positions!r}/{levels!r}"))
+    flat = positions == "regular"
+    shapes = ((nx,) if flat else (ny, nx), (ny,) if flat else (ny, nx),
+              (nz,) if levels == "shared" else (nz, ny, nx), (nz, ny, nx), (nz, ny, nx))
     arrays = []
     for name, blob, shp in zip(BLOB_NAMES, blobs, shapes):
         packed = name in ("u", "v")
@@ -69,4 +76,4 @@ def decode(path: str, time: str, snapshot_id: int, shape: tuple[int, int, int], 
         a.flags.writeable = False
         arrays.append(a)
     return Snapshot(time=time, lon=arrays[0], lat=arrays[1], depth=arrays[2], u=arrays[3],
-                    v=arrays[4], source=source, snapshot_id=snapshot_id)
+                    v=arrays[4], source=source, snapshot_id=snapshot_id, held_above=held)

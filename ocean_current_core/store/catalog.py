@@ -80,11 +80,18 @@ def snapshot_token(conn: sqlite3.Connection, time: str, checksums: bool
     return (row[0], row[1]) if row else None
 
 
-def grid(conn: sqlite3.Connection, time: str) -> GridAxes | None:
-    """The axes of snapshot ``time`` (uncompressed blobs: no u/v decoded)."""
-    row = conn.execute("SELECT lon, lat, depth FROM snapshot WHERE time = ?",
-                       (time,)).fetchone()
+def grid(conn: sqlite3.Connection, time: str, layouts: bool = True) -> GridAxes | None:
+    """The axes of snapshot ``time`` (uncompressed blobs: no u/v decoded); 2-D positions and
+    per-column level depths in their shapes (``layouts``: schema 3 on)."""
+    extra = ", layout, levels" if layouts else ", 'regular', 'shared'"
+    row = conn.execute("SELECT lon, lat, depth, n_depth, n_lat, n_lon" + extra +
+                       " FROM snapshot WHERE time = ?", (time,)).fetchone()
     if row is None:
         return None
-    lon, lat, depth = (np.frombuffer(b, dtype="<f8").copy() for b in row)
+    lon, lat, depth = (np.frombuffer(b, dtype="<f8").copy() for b in row[:3])
+    nz, ny, nx = row[3:6]
+    if row[6] == "curvilinear":
+        lon, lat = lon.reshape(ny, nx), lat.reshape(ny, nx)
+    if row[7] == "columns":
+        depth = depth.reshape(nz, ny, nx)
     return GridAxes(lon=lon, lat=lat, depth=depth)

@@ -115,8 +115,9 @@ class CurrentDatabase:
             raise DatabaseError(f"{self.path}: {problem}")
         if version < SCHEMA_VERSION:
             say_once(f"v{version}:{os.path.abspath(self.path)}",
-                     f"{self.path}: schema version {version}, read without blob checksums; "
-                     f"it is upgraded to version {SCHEMA_VERSION} on its next write")
+                     f"{self.path}: schema version {version}, read as regular grids"
+                     f"{' without blob checksums' if version < 2 else ''}; it is upgraded "
+                     f"to version {SCHEMA_VERSION} on its next write")
         return version
 
     @property
@@ -148,7 +149,7 @@ class CurrentDatabase:
             self._conn.close()
             self._conn, self._writable = conn, True
         if self.schema_version < SCHEMA_VERSION:
-            schema.upgrade(self._conn, self.path)
+            schema.upgrade(self._conn, self.path, self.schema_version)
             self.schema_version = SCHEMA_VERSION
         return self._conn
 
@@ -226,7 +227,7 @@ class CurrentDatabase:
     @_sql_errors("read the grid")
     def grid(self, time: str) -> GridAxes:
         """The axes of snapshot ``time`` (no data decoded)."""
-        found = catalog.grid(self._conn, time)
+        found = catalog.grid(self._conn, time, self.schema_version >= 3)
         if found is None:
             raise TimeSelectionError(f"no snapshot {time} in {self.path}")
         return found
@@ -234,7 +235,7 @@ class CurrentDatabase:
     def read_region(self, time: str, region: Region) -> Snapshot:
         """The columns of ``region`` of snapshot ``time`` (cut from the decoded whole)."""
         whole = self.snapshot(time)
-        if region == Region.whole(whole.lat.size, whole.lon.size):
+        if region == Region.whole(*whole.u.shape[1:]):
             return whole
         return whole.cut(region)
 
@@ -252,12 +253,14 @@ class CurrentDatabase:
 
     def _decode(self, key: str, sid: int) -> tuple[Snapshot, int]:
         check = ", s.checksum" if self.schema_version >= 2 else ", NULL"
+        layout = ", s.layout, s.levels, s.held_above" if self.schema_version >= 3 else \
+            ", 'regular', 'shared', 1"
         row = self._conn.execute(
             "SELECT s.n_depth, s.n_lat, s.n_lon, s.value_dtype, s.codec, s.lon, s.lat, "
-            "s.depth, s.u, s.v, f.name" + check + " FROM snapshot s JOIN source_file f "
-            "ON f.id = s.source_id WHERE s.id = ?", (sid,)).fetchone()
+            "s.depth, s.u, s.v, f.name" + check + layout + " FROM snapshot s JOIN source_file "
+            "f ON f.id = s.source_id WHERE s.id = ?", (sid,)).fetchone()
         if row is None:
             raise TimeSelectionError(f"snapshot {key} vanished from {self.path}; try again")
         snap = decode(self.path, key, sid, tuple(row[0:3]), row[3], row[4], row[5:10],
-                      row[10], row[11])
+                      row[10], row[11], layout=(row[12], row[13], bool(row[14])))
         return snap, snap.nbytes

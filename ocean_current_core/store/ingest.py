@@ -65,6 +65,23 @@ def source_of(conn: sqlite3.Connection, time: str) -> str:
     return row[0] if row else "?"
 
 
+def _rows(sid: int, lon: np.ndarray, lat: np.ndarray, depth: np.ndarray, u: np.ndarray,
+          v: np.ndarray, valid: np.ndarray) -> Iterable[tuple]:
+    """The paper's rows of one snapshot, in primary-key order where the axes are regular
+    (lon, lat, depth: the B-tree is appended to); every cell its own position and depth."""
+    ut, vt = u.transpose(2, 1, 0), v.transpose(2, 1, 0)
+    mask = valid.transpose(2, 1, 0)
+    i, j, k = np.nonzero(mask)
+    if lon.ndim == 2:
+        lons, lats = lon[j, i], lat[j, i]
+    else:
+        lons, lats = lon[i], lat[j]
+    depths = depth[k, j, i] if depth.ndim == 3 else depth[k]
+    n = i.size
+    return zip([sid] * n, lons.tolist(), lats.tolist(), depths.tolist(), ut[mask].tolist(),
+               vt[mask].tolist())
+
+
 def write_file(conn: sqlite3.Connection, db_path: str, f: CurrentFile, replace: bool,
                progress: Callable[[str], None] | None) -> IngestResult:
     """One validated file in one transaction: whole or not at all."""
@@ -98,23 +115,22 @@ def write_file(conn: sqlite3.Connection, db_path: str, f: CurrentFile, replace: 
                 c.execute("DELETE FROM current WHERE snapshot_id = ?", (old[0],))
                 c.execute("DELETE FROM snapshot WHERE id = ?", (old[0],))
                 replaced.append(time)
-            blobs, dtype = encode(f.lon, f.lat, f.depth, u, v)
+            depth = f.step_depth(step)
+            blobs, dtype = encode(f.lon, f.lat, depth, u, v)
+            layout = "curvilinear" if f.lon.ndim == 2 else "regular"
+            levels = "columns" if depth.ndim == 3 else "shared"
             cur = c.execute(
                 "INSERT INTO snapshot (time, epoch, source_id, step_index, n_depth, "
                 "n_lat, n_lon, valid_cells, value_dtype, codec, lon, lat, depth, u, v, "
-                "checksum) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                "checksum, layout, levels, held_above) "
+                "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 (time, epoch_seconds(time), source_id, step, *u.shape, n_valid, dtype,
-                 "zlib", *blobs, checksum(blobs)))
+                 "zlib", *blobs, checksum(blobs), layout, levels,
+                 int(getattr(f, "held_above", True))))
             sid = cur.lastrowid
-            # Rows in primary-key order (lon, lat, depth): the B-tree is appended to.
-            ut, vt = u.transpose(2, 1, 0), v.transpose(2, 1, 0)
-            mask = valid.transpose(2, 1, 0)
-            i, j, k = np.nonzero(mask)
             c.executemany(
                 "INSERT INTO current (snapshot_id, lon, lat, depth, u, v) "
-                "VALUES (?, ?, ?, ?, ?, ?)",
-                zip([sid] * n_valid, f.lon[i].tolist(), f.lat[j].tolist(),
-                    f.depth[k].tolist(), ut[mask].tolist(), vt[mask].tolist()))
+                "VALUES (?, ?, ?, ?, ?, ?)", _rows(int(sid or 0), f.lon, f.lat, depth, u, v, valid))
             rows_total += n_valid
             if progress:
                 progress(f"{f.name}: {time} ({n_valid} cells)")

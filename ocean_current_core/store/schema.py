@@ -1,8 +1,11 @@
 """The database file: its schema, how it is recognised, opened and upgraded.
 
 One SQLite file in WAL mode; ``application_id`` says it is ours and ``user_version`` its schema
-version. Version 2 added the snapshot checksums; a version-1 file is read as it is and upgraded
-(:func:`upgrade`, one transaction) on its next write. Reading opens the file read-only, with
+version. Version 2 added the snapshot checksums, version 3 the grid layouts of model output
+(``layout``: 'regular' 1-D axes or 'curvilinear' 2-D positions; ``levels``: 'shared' z-levels
+or 'columns', each column's own level depths; ``held_above``). An older file is read as it is
+(its snapshots are all regular, shared, held) and upgraded (:func:`upgrade`, one transaction)
+on its next write. Reading opens the file read-only, with
 ``immutable`` as the fallback where SQLite cannot make a WAL database's ``-shm`` (a read-only
 directory: nothing can write there either); writing proves it can write before anything else.
 """
@@ -21,7 +24,7 @@ from ..times import iso
 from .blobs import checksum
 
 APPLICATION_ID = 0x4F43464C  # "OCFL": ocean current field
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 SQLITE_MAGIC = b"SQLite format 3\x00"
 
 SCHEMA = """
@@ -57,11 +60,16 @@ CREATE TABLE snapshot (
     valid_cells INTEGER NOT NULL,
     value_dtype TEXT    NOT NULL,                   -- '<f4' or '<f8', lossless for the data
     codec       TEXT    NOT NULL,                   -- 'zlib' (level 1) for the u/v blobs
-    lon         BLOB    NOT NULL,                   -- '<f8', degrees east, ascending
-    lat         BLOB    NOT NULL,                   -- '<f8', degrees north, ascending
-    depth       BLOB    NOT NULL,                   -- '<f8', metres, positive down, ascending
+    lon         BLOB    NOT NULL,                   -- '<f8', degrees east: (n_lon) ascending,
+                                                    -- or (n_lat, n_lon) when curvilinear
+    lat         BLOB    NOT NULL,                   -- '<f8', degrees north, likewise
+    depth       BLOB    NOT NULL,                   -- '<f8', metres, positive down, ascending:
+                                                    -- (n_depth), or (n_depth, n_lat, n_lon)
     u           BLOB    NOT NULL,                   -- codec(value_dtype), m/s, (depth, lat, lon)
     v           BLOB    NOT NULL,
+    layout      TEXT    NOT NULL DEFAULT 'regular',
+    levels      TEXT    NOT NULL DEFAULT 'shared',
+    held_above  INTEGER NOT NULL DEFAULT 1,
     checksum    TEXT                                -- 'crc32:' + lon,lat,depth,u,v (schema 2)
 );
 CREATE TABLE current (
@@ -193,14 +201,23 @@ def initialise(conn: sqlite3.Connection) -> None:
         raise
 
 
-def upgrade(conn: sqlite3.Connection, path: str) -> None:
-    """Version 1 -> 2 in one transaction: a checksum for every snapshot, computed after its
-    blobs have been proved whole (zlib's own Adler-32 check on decompression)."""
+LAYOUT_COLUMNS = ("ALTER TABLE snapshot ADD COLUMN layout TEXT NOT NULL DEFAULT 'regular'",
+                  "ALTER TABLE snapshot ADD COLUMN levels TEXT NOT NULL DEFAULT 'shared'",
+                  "ALTER TABLE snapshot ADD COLUMN held_above INTEGER NOT NULL DEFAULT 1")
+
+
+def upgrade(conn: sqlite3.Connection, path: str, version: int) -> None:
+    """Version 1 or 2 -> 3 in one transaction: (from 1) a checksum for every snapshot,
+    computed after its blobs have been proved whole (zlib's own Adler-32 check on
+    decompression); the layout columns, every existing snapshot regular and shared."""
     conn.execute("BEGIN IMMEDIATE")
     try:
-        conn.execute("ALTER TABLE snapshot ADD COLUMN checksum TEXT")
-        rows = conn.execute("SELECT id, time, lon, lat, depth, u, v, codec FROM snapshot"
-                            ).fetchall()
+        for statement in LAYOUT_COLUMNS:
+            conn.execute(statement)
+        rows = [] if version >= 2 else conn.execute(
+            "SELECT id, time, lon, lat, depth, u, v, codec FROM snapshot").fetchall()
+        if version < 2:
+            conn.execute("ALTER TABLE snapshot ADD COLUMN checksum TEXT")
         for sid, time, *blobs, codec in rows:
             if codec == "zlib":
                 for name, blob in zip(("u", "v"), blobs[3:]):
@@ -209,7 +226,7 @@ def upgrade(conn: sqlite3.Connection, path: str) -> None:
                     except zlib.error as exc:
                         raise DatabaseError(
                             f"{path}: snapshot {time} is damaged ({name}: {exc}); the "
-                            "upgrade to schema version 2 is not made") from None
+                            f"upgrade to schema version {SCHEMA_VERSION} is not made") from None
             conn.execute("UPDATE snapshot SET checksum = ? WHERE id = ?",
                          (checksum(blobs), sid))
         conn.execute("INSERT INTO schema_version VALUES (?, ?, ?)",
@@ -219,8 +236,8 @@ def upgrade(conn: sqlite3.Connection, path: str) -> None:
     except BaseException:
         conn.execute("ROLLBACK")
         raise
-    log.warning(f"{path}: upgraded to schema version {SCHEMA_VERSION} "
-                f"({len(rows)} snapshot checksums)")
+    log.warning(f"{path}: upgraded from schema version {version} to {SCHEMA_VERSION} "
+                f"({len(rows)} snapshot checksums, layout columns)")
 
 
 def diagnosis(conn: sqlite3.Connection) -> str:

@@ -1,0 +1,229 @@
+"""A curvilinear horizontal grid (2-D latitudes and longitudes, as ROMS, CROCO and NEMO write
+them), behind the same interface as :class:`~.grid.RegularGrid`.
+
+Locating a point: a KD-tree over the cells' centres (unit vectors on the sphere, built once per
+grid) gives a first cell; the point's coordinates in that cell come from inverting the bilinear
+map of its four corners (Newton's method on ``x(fx, fy)``, as Parcels does on curvilinear
+grids, in degrees with longitudes unwrapped around the grid's centre); where they fall outside
+[0, 1] the search walks to the neighbouring cell they point to, a few steps at most. One point
+at a time (a vehicle) starts from the last cell found, so the tree is only asked when the
+vehicle has moved more than a few cells. A point that no cell holds is outside the grid.
+
+``grid_of(lon, lat)`` picks the grid for a snapshot's coordinates: 1-D axes a regular grid,
+2-D arrays a curvilinear one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .errors import GridError, OutOfDomainError
+from .grid import EDGE_TOL_DEG, Grid, Location, RegularGrid, short
+
+_CELL_TOL = 1e-9        # fx, fy this far outside [0, 1] are still in the cell (then clipped)
+_WALK_STEPS = 6         # cells walked from a first guess before the guess is given up
+_NEWTON_STEPS = 8
+
+
+def grid_of(lon: np.ndarray, lat: np.ndarray) -> Grid:
+    """The grid of a snapshot's coordinates: regular for 1-D axes, curvilinear for 2-D."""
+    if np.ndim(lon) == 2 or np.ndim(lat) == 2:
+        return CurvilinearGrid(lon, lat)
+    return RegularGrid(lon, lat)
+
+
+def _unit(lat: np.ndarray, lon: np.ndarray) -> np.ndarray:
+    la, lo = np.radians(lat), np.radians(lon)
+    return np.stack([np.cos(la) * np.cos(lo), np.cos(la) * np.sin(lo), np.sin(la)], axis=-1)
+
+
+class CurvilinearGrid:
+    """2-D ``lon``, ``lat`` of shape (ny, nx) (rows along j, columns along i), validated once:
+    finite, at least 2 x 2 points, latitudes in -90..90, spanning under 360 degrees of
+    longitude, and no cell folded over (the corners of every cell in the same turning sense)."""
+
+    periodic = False
+
+    def __init__(self, lon: np.ndarray, lat: np.ndarray) -> None:
+        lon = np.asarray(lon, dtype=np.float64)
+        lat = np.asarray(lat, dtype=np.float64)
+        if lon.ndim != 2 or lon.shape != lat.shape:
+            raise GridError(f"a curvilinear grid needs 2-D longitudes and latitudes of one "
+                            f"shape (got {lon.shape} and {lat.shape})")
+        if lon.shape[0] < 2 or lon.shape[1] < 2:
+            raise GridError(f"a curvilinear grid needs at least 2 x 2 points (got {lon.shape})")
+        if not (np.all(np.isfinite(lon)) and np.all(np.isfinite(lat))):
+            raise GridError("the 2-D longitudes or latitudes have values that are not finite")
+        if lat.min() < -90.0 or lat.max() > 90.0:
+            raise GridError(f"latitudes leave -90..90 ({lat.min():g} .. {lat.max():g})")
+        # Longitudes continuous across the grid (no jump at the antimeridian), centred.
+        ref = float(lon.flat[0])
+        lon = ref + np.mod(lon - ref + 180.0, 360.0) - 180.0
+        if lon.max() - lon.min() >= 360.0:
+            raise GridError(f"the grid spans {lon.max() - lon.min():g} degrees of longitude")
+        self.lon, self.lat = np.ascontiguousarray(lon), np.ascontiguousarray(lat)
+        self.ny, self.nx = lon.shape
+        self.centre_lon = float(0.5 * (lon.min() + lon.max()))
+        self.bounds = (float(lon.min()), float(lon.max()), float(lat.min()), float(lat.max()))
+        x0, x1 = lon[:-1, :-1], lon[:-1, 1:]
+        x2, x3 = lon[1:, :-1], lon[1:, 1:]
+        y0, y1 = lat[:-1, :-1], lat[:-1, 1:]
+        y2, y3 = lat[1:, :-1], lat[1:, 1:]
+        # Each cell as x(fx, fy) = a + b fx + c fy + d fx fy (in degrees), for the inversion.
+        self._coef = np.stack([x0, x1 - x0, x2 - x0, x0 - x1 - x2 + x3,
+                               y0, y1 - y0, y2 - y0, y0 - y1 - y2 + y3], axis=-1
+                              ).reshape(-1, 8)
+        cross = (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
+        cross2 = (x3 - x2) * (y3 - y1) - (x3 - x1) * (y3 - y2)
+        sense = np.sign(np.concatenate([cross.ravel(), cross2.ravel()]))
+        if np.any(sense == 0) or abs(sense.sum()) != sense.size:
+            raise GridError("the 2-D longitudes and latitudes fold over or repeat a point "
+                            "(a cell with corners in both turning senses or none)")
+        centres = _unit(0.25 * (y0 + y1 + y2 + y3), 0.25 * (x0 + x1 + x2 + x3))
+        self._tree = cKDTree(centres.reshape(-1, 3))
+        self._coef_list = self._coef.tolist()
+        self._lon_list, self._lat_list = lon.tolist(), lat.tolist()
+        self._last = (0, 0)
+
+    # -- arrays -------------------------------------------------------------------------------
+    def _x(self, lon: np.ndarray) -> np.ndarray:
+        c = self.centre_lon
+        return c + np.mod(lon - c + 180.0, 360.0) - 180.0
+
+    def _invert(self, cell: np.ndarray, x: np.ndarray, y: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+        a, b, c, d, e, f, g, h = np.take(self._coef, cell, axis=0).T
+        fx = np.full(x.shape, 0.5)
+        fy = np.full(x.shape, 0.5)
+        x, y = x - a, y - e  # relative to the cell's first corner: no rounding of the origin
+        for _ in range(_NEWTON_STEPS):
+            rx = b * fx + c * fy + d * fx * fy - x
+            ry = f * fx + g * fy + h * fx * fy - y
+            j11, j12 = b + d * fy, c + d * fx
+            j21, j22 = f + h * fy, g + h * fx
+            det = j11 * j22 - j12 * j21
+            with np.errstate(divide="ignore", invalid="ignore"):
+                dx = (j22 * rx - j12 * ry) / det
+                dy = (j11 * ry - j21 * rx) / det
+            fx = fx - dx
+            fy = fy - dy
+            if not (np.abs(dx).max(initial=0.0) > 1e-15 or np.abs(dy).max(initial=0.0) > 1e-15):
+                break
+        return fx, fy
+
+    def locate(self, lat: np.ndarray, lon: np.ndarray) -> Location:
+        """(i, j, fx, fy, ok) of arrays of points; ok False where no cell holds the point."""
+        lat = np.asarray(lat, dtype=np.float64)
+        x = self._x(np.asarray(lon, dtype=np.float64))
+        ncx = self.nx - 1
+        if lat.size == 0:
+            z = np.zeros(0, np.intp)
+            return z, z.copy(), np.zeros(0), np.zeros(0), np.zeros(0, bool)
+        _, cell = self._tree.query(_unit(lat, x), k=1)
+        ci, cj = cell % ncx, cell // ncx
+        ok = np.zeros(lat.shape, bool)
+        fx = np.zeros(lat.shape)
+        fy = np.zeros(lat.shape)
+        todo = np.arange(lat.size)
+        for _ in range(_WALK_STEPS + 1):
+            gx, gy = self._invert(cj[todo] * ncx + ci[todo], x[todo], lat[todo])
+            inside = (gx >= -_CELL_TOL) & (gx <= 1 + _CELL_TOL) & \
+                (gy >= -_CELL_TOL) & (gy <= 1 + _CELL_TOL)
+            found = todo[inside]
+            ok[found] = True
+            fx[found], fy[found] = gx[inside], gy[inside]
+            rest = ~inside
+            todo, gx, gy = todo[rest], gx[rest], gy[rest]
+            if todo.size == 0:
+                break
+            si = np.where(gx < 0, -1, np.where(gx > 1, 1, 0))
+            sj = np.where(gy < 0, -1, np.where(gy > 1, 1, 0))
+            ni = np.clip(ci[todo] + si, 0, ncx - 1)
+            nj = np.clip(cj[todo] + sj, 0, self.ny - 2)
+            moved = (ni != ci[todo]) | (nj != cj[todo])  # stuck at the edge: outside
+            todo, ni, nj = todo[moved], ni[moved], nj[moved]
+            ci[todo], cj[todo] = ni, nj
+        np.clip(fx, 0.0, 1.0, out=fx)
+        np.clip(fy, 0.0, 1.0, out=fy)
+        return ci.astype(np.intp), cj.astype(np.intp), fx, fy, ok
+
+    def east(self, i: np.ndarray) -> np.ndarray:
+        """The column after each ``i`` along the grid's i axis (itself at the last)."""
+        return np.minimum(i + 1, self.nx - 1)
+
+    def corner_positions(self, i: np.ndarray, j: np.ndarray
+                         ) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(lat, lon) of the corners (i,j), (i+1,j), (i,j+1), (i+1,j+1), in degrees."""
+        i1, j1 = self.east(i), np.minimum(j + 1, self.ny - 1)
+        la, lo = self.lat, self.lon
+        return [(la[j, i], lo[j, i]), (la[j, i1], lo[j, i1]), (la[j1, i], lo[j1, i]),
+                (la[j1, i1], lo[j1, i1])]
+
+    def corner_positions_scalar(self, i: int, j: int) -> list[tuple[float, float]]:
+        """The same for one cell, as plain floats."""
+        la, lo = self._lat_list, self._lon_list
+        return [(la[j][i], lo[j][i]), (la[j][i + 1], lo[j][i + 1]),
+                (la[j + 1][i], lo[j + 1][i]), (la[j + 1][i + 1], lo[j + 1][i + 1])]
+
+    def outside_text(self) -> str:
+        """Why a point is outside (without the point's own value)."""
+        w, e, s, n = self.bounds
+        return (f"outside the data's curvilinear grid ({self.ny} x {self.nx} points within "
+                f"longitude {short(w)}..{short(e)}, latitude {short(s)}..{short(n)})")
+
+    def outside_reasons(self, lat: np.ndarray, lon: np.ndarray) -> tuple[np.ndarray, list[str]]:
+        """Why each point is outside the grid: index into the reasons, -1 where inside."""
+        ok = self.locate(lat, lon)[4]
+        code = np.where(ok, -1, 0).astype(np.int16)
+        return code, [f"position {self.outside_text()}"] if (~ok).any() else []
+
+    # -- one point ----------------------------------------------------------------------------
+    def _invert_scalar(self, cell: int, x: float, y: float) -> tuple[float, float]:
+        a, b, c, d, e, f, g, h = self._coef_list[cell]
+        fx = fy = 0.5
+        x, y = x - a, y - e
+        for _ in range(_NEWTON_STEPS):
+            rx = b * fx + c * fy + d * fx * fy - x
+            ry = f * fx + g * fy + h * fx * fy - y
+            j11, j12, j21, j22 = b + d * fy, c + d * fx, f + h * fy, g + h * fx
+            det = j11 * j22 - j12 * j21
+            dx = (j22 * rx - j12 * ry) / det
+            dy = (j11 * ry - j21 * rx) / det
+            fx -= dx
+            fy -= dy
+            if abs(dx) < 1e-15 and abs(dy) < 1e-15:
+                break
+        return fx, fy
+
+    def _walk(self, i: int, j: int, x: float, y: float) -> tuple[int, int, float, float] | None:
+        ncx, ncy = self.nx - 1, self.ny - 1
+        for _ in range(_WALK_STEPS + 1):
+            fx, fy = self._invert_scalar(j * ncx + i, x, y)
+            si = -1 if fx < -_CELL_TOL else (1 if fx > 1 + _CELL_TOL else 0)
+            sj = -1 if fy < -_CELL_TOL else (1 if fy > 1 + _CELL_TOL else 0)
+            if si == 0 and sj == 0:
+                return i, j, min(max(fx, 0.0), 1.0), min(max(fy, 0.0), 1.0)
+            ni, nj = min(max(i + si, 0), ncx - 1), min(max(j + sj, 0), ncy - 1)
+            if ni == i and nj == j:
+                return None
+            i, j = ni, nj
+        return None
+
+    def locate_scalar(self, lat: float, lon: float) -> tuple[int, int, float, float]:
+        """(i, j, fx, fy) of one point, from the last cell found (the KD-tree when that walk
+        fails); OutOfDomainError where no cell holds it."""
+        if not -90.0 - EDGE_TOL_DEG <= lat <= 90.0 + EDGE_TOL_DEG:
+            raise OutOfDomainError(f"latitude {short(lat)} is not a latitude")
+        c = self.centre_lon
+        x = c + (lon - c + 180.0) % 360.0 - 180.0
+        found = self._walk(*self._last, x, lat)
+        if found is None:
+            _, cell = self._tree.query(_unit(np.array(lat), np.array(x)), k=1)
+            ncx = self.nx - 1
+            found = self._walk(int(cell) % ncx, int(cell) // ncx, x, lat)
+        if found is None:
+            raise OutOfDomainError(f"position ({short(lat)}, {short(lon)}) is "
+                                   f"{self.outside_text()}")
+        self._last = (found[0], found[1])
+        return found

@@ -1,0 +1,357 @@
+"""Model grids as they come: ROMS/CROCO C-grids on s-levels, curvilinear horizontal search,
+per-column depth axes for every method. Expected values are computed here from the raw files
+with netCDF4 and from ROMS's formulas, never from the implementation."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import subprocess
+import sys
+
+import netCDF4
+import numpy as np
+import pytest
+
+from ocean_current_core import CurrentDatabase
+from ocean_current_core.curvilinear import CurvilinearGrid
+from ocean_current_core.errors import OutOfDomainError
+from ocean_current_core.interpolation import METHODS, Interpolator
+from ocean_current_core.readers import open_current_file
+from ocean_current_core.snapshot import Snapshot
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+CLI = [sys.executable, "-m", "ocean_current_core.apps.cli"]
+T0 = "2020-01-01T00:00:00Z"
+
+
+def raw(var, index=Ellipsis):
+    """Values unpacked in float64 (packed value * scale_factor + add_offset), with no masking
+    (the masks say what is valid; netCDF4's own unpacking of float32 attributes is float32)."""
+    var.set_auto_maskandscale(False)
+    a = np.asarray(var[index], dtype=np.float64)
+    return a * float(getattr(var, "scale_factor", 1.0)) + float(getattr(var, "add_offset", 0.0))
+
+
+def expected_rho(u, v, mask_u, mask_v, angle, j, i):
+    """(east, north) at rho (j, i) from the C-grid, written out point by point: u-point i lies
+    between rho i and i + 1, so rho i's u neighbours are u[i - 1] and u[i] (those present and
+    unmasked), likewise v along eta; then rotated by angle."""
+    def side(a, m, pts):
+        vals = [a[p] for p in pts if 0 <= p[0] < a.shape[0] and 0 <= p[1] < a.shape[1]
+                and m[p] > 0.5]
+        return sum(vals) / len(vals) if vals else math.nan
+    ur = side(u, mask_u, [(j, i - 1), (j, i)])
+    vr = side(v, mask_v, [(j - 1, i), (j, i)])
+    a = angle[j, i]
+    return ur * math.cos(a) - vr * math.sin(a), ur * math.sin(a) + vr * math.cos(a)
+
+
+def vt2_depths(ds, grd, step):
+    """Depths below the surface of every rho level (bottom level first), Vtransform 2:
+    z = zeta + (zeta + h) (hc s + h C) / (hc + h); depth = zeta - z."""
+    h = raw((grd or ds)["h"])
+    zeta = raw(ds["zeta"], step)
+    s = raw(ds["s_rho"])
+    cs = raw(ds["Cs_r"]) if "Cs_r" in ds.variables else raw(ds["Cs_rho"])
+    hc = float(raw(ds["hc"])) if "hc" in ds.variables else float(ds.getncattr("hc"))
+    z = zeta + (zeta + h) * (hc * s[:, None, None] + h * cs[:, None, None]) / (hc + h)
+    return zeta - z
+
+
+@pytest.mark.parametrize("case", ["nordic", "croco"])
+def test_at_rho_points_and_levels_every_method_gives_the_rotated_c_grid_average(real, case):
+    if case == "nordic":
+        path, grid, origin, step = real("Nordic_subset_day1.nc"), None, None, 0
+    else:  # CROCO's first record is all zeros: its second
+        path, grid, origin, step = real("croco_his.nc"), real("croco_grd.nc"), \
+            "2000-01-01", 1
+    f = open_current_file(path, grid=grid, time_origin=origin)
+    east, north = f.read_step(step)
+    snap = Snapshot(f.times[step], f.lon, f.lat, f.step_depth(step), east, north,
+                    held_above=f.held_above)
+    f.close()
+    ds = netCDF4.Dataset(path)
+    grd = netCDF4.Dataset(grid) if grid else None
+    g = grd or ds
+    u, v = raw(ds["u"], step), raw(ds["v"], step)
+    mask_u, mask_v, mask_rho = raw(g["mask_u"]), raw(g["mask_v"]), raw(g["mask_rho"])
+    angle, lon, lat = raw(g["angle"]), raw(g["lon_rho"]), raw(g["lat_rho"])
+    depths = vt2_depths(ds, grd, step)
+    nz, ny, nx = depths.shape
+    interps = {m: Interpolator(snap, m) for m in METHODS}
+    checked = 0
+    for j in range(0, ny, 3):
+        for i in range(0, nx, 3):
+            for k in range(nz):
+                e, n = expected_rho(u[k], v[k], mask_u, mask_v, angle, j, i)
+                if mask_rho[j, i] < 0.5 or math.isnan(e):
+                    continue
+                for m, it in interps.items():
+                    got = it.velocity(lat[j, i], lon[j, i], depths[k, j, i])
+                    one = it.velocity_scalar(lat[j, i], lon[j, i], depths[k, j, i])
+                    assert abs(got[0] - e) < 1e-9 and abs(got[1] - n) < 1e-9, (m, j, i, k)
+                    assert abs(one[0] - e) < 1e-9 and abs(one[1] - n) < 1e-9, (m, j, i, k)
+                checked += 1
+    assert checked > 100
+    ds.close()
+    if grd:
+        grd.close()
+
+
+def test_land_is_invalid_by_the_masks_not_by_fill_values(real):
+    f = open_current_file(real("Nordic_subset_day1.nc"))
+    east, _ = f.read_step(0)
+    ds = netCDF4.Dataset(real("Nordic_subset_day1.nc"))
+    land = raw(ds["mask_rho"]) < 0.5
+    assert land.any() and np.all(np.isnan(east[:, land]))
+    assert np.isfinite(east[:, ~land]).any()
+    # the raw land value is 0.341 m/s (an unusable int16 _FillValue of 1e37)
+    assert np.allclose(raw(ds["u"], 0)[:, raw(ds["mask_u"]) < 0.5], 0.3410598, atol=1e-6)
+    ds.close()
+    f.close()
+
+
+def test_top_level_held_only_when_it_is_the_models_top(real):
+    nordic = open_current_file(real("Nordic_subset_day1.nc"))
+    croco = open_current_file(real("croco_his.nc"), grid=real("croco_grd.nc"),
+                              time_origin="2000-01-01")
+    assert nordic.held_above and not croco.held_above
+    for f, step in ((nordic, 0), (croco, 1)):
+        e, n = f.read_step(step)
+        d = f.step_depth(step)
+        snap = Snapshot(f.times[step], f.lon, f.lat, d, e, n, held_above=f.held_above)
+        ok = np.isfinite(e[0])
+        j, i = np.argwhere(ok)[len(np.argwhere(ok)) // 2]
+        it = Interpolator(snap, "trilinear")
+        above = 0.5 * d[0, j, i]
+        if f.held_above:
+            assert it.velocity_scalar(f.lat[j, i], f.lon[j, i], above) == \
+                pytest.approx(it.velocity_scalar(f.lat[j, i], f.lon[j, i], d[0, j, i]),
+                              abs=1e-9)
+        else:
+            with pytest.raises(OutOfDomainError):
+                it.velocity_scalar(f.lat[j, i], f.lon[j, i], above)
+            assert np.isnan(it.velocity(f.lat[j, i], f.lon[j, i], above)[0])
+        f.close()
+
+
+# -- synthetic ROMS files -----------------------------------------------------------------
+def roms_file(path, *, angle_deg=0.0, ny=6, nx=7, nz=4, vtransform=2, u_len=None,
+              v_len=None, with_angle=True, u_value=1.0, v_value=0.0, hc=20.0, time_units=
+              "seconds since 2020-01-01 00:00:00", h=None, zeta=0.25, lon0=10.0, lat0=60.0):
+    """A small ROMS history file: a grid whose xi axis points ``angle_deg`` from east."""
+    a = math.radians(angle_deg)
+    jj, ii = np.mgrid[0:ny, 0:nx].astype(float)
+    x = ii * math.cos(a) - jj * math.sin(a)  # km east
+    y = ii * math.sin(a) + jj * math.cos(a)  # km north
+    lat = lat0 + y / 111.0
+    lon = lon0 + x / (111.0 * np.cos(np.radians(lat0)))
+    ds = netCDF4.Dataset(path, "w")
+    nu = nx - 1 if u_len is None else u_len
+    nv = ny - 1 if v_len is None else v_len
+    for name, n in (("ocean_time", 1), ("s_rho", nz), ("s_w", nz + 1), ("eta_rho", ny),
+                    ("xi_rho", nx), ("eta_u", ny), ("xi_u", nu), ("eta_v", nv), ("xi_v", nx)):
+        ds.createDimension(name, n)
+    t = ds.createVariable("ocean_time", "f8", ("ocean_time",))
+    t.units = time_units
+    t[:] = [0.0]
+    for name, vals in (("lon_rho", lon), ("lat_rho", lat)):
+        ds.createVariable(name, "f8", ("eta_rho", "xi_rho"))[:] = vals
+    if with_angle:
+        ds.createVariable("angle", "f8", ("eta_rho", "xi_rho"))[:] = np.full((ny, nx), a)
+    hh = np.full((ny, nx), 100.0) + 10 * ii if h is None else h
+    ds.createVariable("h", "f8", ("eta_rho", "xi_rho"))[:] = hh
+    ds.createVariable("zeta", "f8", ("ocean_time", "eta_rho", "xi_rho"))[:] = \
+        np.full((1, ny, nx), zeta)
+    s = (np.arange(1, nz + 1) - nz - 0.5) / nz
+    ds.createVariable("s_rho", "f8", ("s_rho",))[:] = s
+    ds.createVariable("Cs_r", "f8", ("s_rho",))[:] = -(s ** 2)
+    ds.createVariable("hc", "f8", ())[...] = hc
+    ds.createVariable("Vtransform", "i4", ())[...] = vtransform
+    for name, dims, shape in (("mask_rho", ("eta_rho", "xi_rho"), (ny, nx)),
+                              ("mask_u", ("eta_u", "xi_u"), (ny, nu)),
+                              ("mask_v", ("eta_v", "xi_v"), (nv, nx))):
+        ds.createVariable(name, "f8", dims)[:] = np.ones(shape)
+    for name, dims, shape, val in (("u", ("eta_u", "xi_u"), (ny, nu), u_value),
+                                   ("v", ("eta_v", "xi_v"), (nv, nx), v_value)):
+        var = ds.createVariable(name, "f4", ("ocean_time", "s_rho") + dims)
+        var.units = "meter second-1"
+        var[:] = np.full((1, nz) + shape, val)
+    ds.close()
+    return str(path)
+
+
+@pytest.mark.parametrize("angle_deg", [0.0, 30.0, 90.0, 180.0])
+def test_a_current_along_xi_comes_out_at_the_grids_angle(tmp_path, angle_deg):
+    path = roms_file(tmp_path / "r.nc", angle_deg=angle_deg)
+    f = open_current_file(path)
+    e, n = f.read_step(0)
+    snap = Snapshot(f.times[0], f.lon, f.lat, f.step_depth(0), e, n, held_above=f.held_above)
+    a = math.radians(angle_deg)
+    assert np.allclose(e, math.cos(a), atol=1e-6) and np.allclose(n, math.sin(a), atol=1e-6)
+    jm, im = 2, 3
+    for m in METHODS:
+        got = Interpolator(snap, m).velocity_scalar(f.lat[jm, im] + 0.001, f.lon[jm, im],
+                                                     30.0)
+        assert math.degrees(math.atan2(got[1], got[0])) % 360 == pytest.approx(
+            angle_deg % 360, abs=1e-3)
+    f.close()
+
+
+@pytest.mark.parametrize("vtransform", [1, 2])
+def test_s_level_depths_follow_romss_formulas(tmp_path, vtransform):
+    h = np.array([[50.0, 400.0, 3000.0]] * 3)
+    path = roms_file(tmp_path / "r.nc", ny=3, nx=3, nz=5, vtransform=vtransform, h=h,
+                     zeta=0.7, hc=20.0)
+    got = open_current_file(path).step_depth(0)
+    nz, hc, zeta = 5, 20.0, 0.7
+    for k in range(nz):  # k = 0 is the bottom level in the file, the deepest depth
+        s = (k + 1 - nz - 0.5) / nz
+        c = -(s ** 2)
+        for col, hh in enumerate((50.0, 400.0, 3000.0)):
+            if vtransform == 1:
+                z0 = hc * s + (hh - hc) * c
+                z = z0 + zeta * (1 + z0 / hh)
+            else:
+                z = zeta + (zeta + hh) * (hc * s + hh * c) / (hc + hh)
+            assert got[nz - 1 - k, 1, col] == pytest.approx(zeta - z, abs=1e-9)
+
+
+def test_both_c_grid_lengths_and_the_edge_rule(tmp_path):
+    full = open_current_file(roms_file(tmp_path / "a.nc", u_value=0.5))
+    same = open_current_file(roms_file(tmp_path / "b.nc", u_len=7, v_len=6, u_value=0.5))
+    for f in (full, same):
+        e, _ = f.read_step(0)
+        # every rho point has at least one u neighbour: the edge uses the one it has
+        assert np.allclose(e, 0.5, atol=1e-6)
+        f.close()
+
+
+def digest(path):
+    return hashlib.sha256(open(path, "rb").read()).hexdigest() if os.path.exists(path) else None
+
+
+def one_line(proc, pattern):
+    import re
+    assert proc.returncode == 2, (proc.stdout, proc.stderr)
+    errs = [x for x in proc.stderr.splitlines() if "error:" in x]
+    assert len(errs) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert re.search(pattern, errs[0]), errs[0]
+
+
+def test_bad_model_input_is_refused_in_one_line_and_the_database_is_unchanged(tmp_path, real):
+    db = tmp_path / "c.db"
+    good = roms_file(tmp_path / "good.nc")
+    subprocess.run([*CLI, "ingest", "--db", str(db), good], check=True, capture_output=True,
+                   cwd=ROOT)
+    before = digest(db)
+    grid_bad_h = roms_file(tmp_path / "grd.nc", h=np.full((6, 7), 900.0))
+    grid_bad_shape = roms_file(tmp_path / "grd2.nc", ny=5)
+    cases = [
+        ([roms_file(tmp_path / "s.nc", u_len=4)], "u.* is \\(6, 4\\) horizontally.*bad|"
+         "s.nc: 'u' is \\(6, 4\\) horizontally"),
+        ([roms_file(tmp_path / "n.nc", nx=1, u_len=1, with_angle=False)],
+         "n.nc: no angle, and one rho point along xi"),
+        ([good, "--grid", grid_bad_h], "good.nc: the grid file .*grd.nc does not match: h is"),
+        ([good, "--grid", grid_bad_shape], "good.nc: the grid file .*grd2.nc does not match"),
+        ([roms_file(tmp_path / "t.nc", time_units="second")],
+         "t.nc: time 'ocean_time' has units 'second' and no reference date.*--time-origin"),
+        ([good, "--time-origin", "2001-01-01"], "good.nc: --time-origin given, but time"),
+        ([real("croco_his.nc")], "croco_his.nc: time 'time' has units 'second'"),
+        ([real("Nordic_subset_day1.nc"), "--grid", real("croco_grd.nc")],
+         "Nordic_subset_day1.nc: the grid file .*croco_grd.nc does not match"),
+        ([roms_file(tmp_path / "w.nc", angle_deg=30.0, with_angle=True).replace(
+            "w.nc", "w.nc")], None),
+    ]
+    # an angle that disagrees with the positions
+    wrong = roms_file(tmp_path / "wrong.nc", angle_deg=30.0)
+    with netCDF4.Dataset(wrong, "a") as ds:
+        ds["angle"][:] = np.zeros((6, 7))
+    cases[-1] = ([wrong], "wrong.nc: angle 0.0000 rad at rho point .* disagrees")
+    for args, pattern in cases:
+        proc = subprocess.run([*CLI, "ingest", "--db", str(db), "--replace", *args],
+                              capture_output=True, text=True, cwd=ROOT, timeout=120)
+        one_line(proc, pattern)
+        assert digest(db) == before, args
+
+
+def test_the_store_keeps_curvilinear_s_level_snapshots_exactly(real, tmp_path):
+    db = CurrentDatabase(tmp_path / "n.db", create=True)
+    db.ingest([real(f"Nordic_subset_day{d}.nc") for d in (1, 2, 3)])
+    db.ingest([real("croco_his.nc")], grid=real("croco_grd.nc"), time_origin="2000-01-01")
+    f = open_current_file(real("Nordic_subset_day2.nc"))
+    snap = db.snapshot("2016-02-03T12:00:00Z")
+    e, n = f.read_step(0)
+    np.testing.assert_array_equal(snap.u, e)
+    np.testing.assert_array_equal(snap.depth, f.step_depth(0))
+    np.testing.assert_array_equal(snap.lon, f.lon)
+    assert snap.curvilinear and snap.column_depths and snap.held_above
+    assert not db.snapshot("2000-01-04T00:00:00Z").held_above
+    grid = db.grid("2016-02-03T12:00:00Z")
+    assert grid.lon.shape == (21, 31) and grid.depth.shape == (35, 21, 31)
+    db.close()
+
+
+def smooth_snapshot(lon, lat, depth, seed=3):
+    rng = np.random.default_rng(seed)
+    nz = depth.shape[0]
+    ny, nx = (lat.shape if lat.ndim == 2 else (lat.size, lon.size))
+    zz = depth if depth.ndim == 3 else depth[:, None, None] * np.ones((1, ny, nx))
+    jj, ii = np.mgrid[0:ny, 0:nx]
+    u = 0.3 * np.sin(0.3 * ii + 0.2 * jj)[None] * np.exp(-zz / 800.0) + 0.05 * \
+        rng.standard_normal((nz, ny, nx))
+    v = 0.2 * np.cos(0.25 * ii - 0.1 * jj)[None] * np.exp(-zz / 500.0)
+    u[6:, 2, 3] = np.nan  # a short column
+    v[6:, 2, 3] = np.nan
+    u[:, 4, 4] = v[:, 4, 4] = np.nan  # land
+    return u, v
+
+
+def test_regular_grid_in_2d_and_per_column_depths_give_the_regular_answers(tmp_path):
+    lon = np.linspace(10, 12, 9)
+    lat = np.linspace(60, 61, 7)
+    depth = np.array([1.0, 5, 12, 30, 60, 100, 200, 400, 800, 1500, 3000, 4000])
+    u, v = smooth_snapshot(lon, lat, depth)
+    L, A = np.meshgrid(lon, lat)
+    regular = Snapshot(T0, lon, lat, depth, u, v)
+    curvi = Snapshot(T0, L, A, depth, u, v)
+    columns = Snapshot(T0, L, A, np.broadcast_to(depth[:, None, None], u.shape).copy(), u, v)
+    rng = np.random.default_rng(0)
+    n = 20000
+    q = (rng.uniform(59.99, 61.01, n), rng.uniform(9.99, 12.01, n), rng.uniform(-0.1, 4100, n))
+    for m in METHODS:
+        want = Interpolator(regular, m).velocity(*q)
+        for other in (curvi, columns):
+            it = Interpolator(other, m)
+            got = it.velocity(*q)
+            assert np.array_equal(np.isnan(got[0]), np.isnan(want[0])), m
+            assert np.nanmax(np.abs(got[0] - want[0])) < 1e-12, m
+            assert np.nanmax(np.abs(got[1] - want[1])) < 1e-12, m
+            for p in range(0, 400):
+                try:
+                    one = it.velocity_scalar(q[0][p], q[1][p], q[2][p])
+                except OutOfDomainError:
+                    assert np.isnan(want[0][p]), (m, p)
+                    continue
+                assert abs(one[0] - want[0][p]) < 1e-12 and abs(one[1] - want[1][p]) < 1e-12
+
+
+def test_curvilinear_search_finds_the_cell_or_says_outside():
+    a = math.radians(30)
+    jj, ii = np.mgrid[0:20, 0:30].astype(float)
+    x, y = ii * math.cos(a) - jj * math.sin(a), ii * math.sin(a) + jj * math.cos(a)
+    g = CurvilinearGrid(10 + 0.05 * x, 60 + 0.025 * y)
+    rng = np.random.default_rng(1)
+    fi, fj = rng.uniform(0, 29, 5000), rng.uniform(0, 19, 5000)
+    xs, ys = fi * math.cos(a) - fj * math.sin(a), fi * math.sin(a) + fj * math.cos(a)
+    i, j, fx, fy, ok = g.locate(60 + 0.025 * ys, 10 + 0.05 * xs)
+    assert ok.all()
+    assert np.allclose(i + fx, fi, atol=1e-9) and np.allclose(j + fy, fj, atol=1e-9)
+    for p in range(200):  # one vehicle moving: the walk from the last cell
+        got = g.locate_scalar(60 + 0.025 * ys[p], 10 + 0.05 * xs[p])
+        assert got[0] + got[2] == pytest.approx(fi[p], abs=1e-9)
+    assert not g.locate(np.array([59.0]), np.array([10.0]))[4][0]
+    with pytest.raises(OutOfDomainError, match="outside the data's curvilinear grid"):
+        g.locate_scalar(59.0, 10.0)
