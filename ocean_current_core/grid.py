@@ -3,8 +3,9 @@
 Both query paths of every method (vectorised and scalar) find their cell through a grid; the
 methods never look at coordinates themselves. :class:`RegularGrid` (1-D ascending longitudes
 and latitudes, global ones wrapping in longitude) is today's implementation; a curvilinear
-grid implements the same three things: ``locate`` (arrays), ``locate_scalar`` (one point,
-raising where it is outside) and ``corner_positions`` (for the nearest-column distances).
+grid (:mod:`.curvilinear`) implements the same things: ``locate`` (arrays), ``locate_scalar``
+(one point, raising where it is outside), ``corner_positions`` (for the nearest-column
+distances) and ``outside_reasons``.
 
 A cell is ``(i, j)`` .. ``(i + 1, j + 1)`` in index space; ``fx``, ``fy`` in [0, 1] are the
 point's coordinates in the cell, so the bilinear weights are ``(1-fx)(1-fy)``, ``fx(1-fy)``,
@@ -59,6 +60,10 @@ class Grid(Protocol):
 
     def corner_positions_scalar(self, i: int, j: int) -> list[tuple[float, float]]:
         """The same for one cell, as plain floats."""
+        ...
+
+    def outside_reasons(self, lat: np.ndarray, lon: np.ndarray) -> tuple[np.ndarray, list[str]]:
+        """Why each point is outside: an index into the reasons (-1 inside), and the reasons."""
         ...
 
 

@@ -40,26 +40,67 @@ def location(source: CurrentSource) -> str:
 
 @dataclass(frozen=True)
 class GridAxes:
-    """The axes of a snapshot's grid, without its data: what a region is cut from."""
+    """The axes of a snapshot's grid, without its data: what a region is cut from. On a
+    curvilinear grid ``lon``/``lat`` are 2-D positions; with s-levels ``depth`` holds each
+    column's own level depths ``(levels, rows, columns)``."""
 
     lon: np.ndarray
     lat: np.ndarray
     depth: np.ndarray
 
     @property
+    def curvilinear(self) -> bool:
+        """Whether the positions are 2-D."""
+        return self.lon.ndim == 2
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """(levels, rows, columns)."""
+        ny, nx = self.lon.shape if self.curvilinear else (self.lat.size, self.lon.size)
+        return (self.depth.shape[0] if self.depth.ndim == 3 else self.depth.size), ny, nx
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        """(south, north, west, east) in degrees, longitudes as the grid holds them."""
+        if self.curvilinear:
+            return (float(self.lat.min()), float(self.lat.max()), float(self.lon.min()),
+                    float(self.lon.max()))
+        return float(self.lat[0]), float(self.lat[-1]), float(self.lon[0]), float(self.lon[-1])
+
+    @property
     def whole(self) -> Region:
         """The region that covers the whole grid."""
-        return Region.whole(self.lat.size, self.lon.size)
+        return Region.whole(*self.shape[1:])
 
     def region_of_box(self, lat0: float, lat1: float, lon0: float, lon1: float) -> Region:
         """The smallest region whose columns enclose the box: from the last node at or below
         each lower bound to the first node at or above each upper bound, so that every point
-        of the box has its four corners in it."""
+        of the box has its four corners in it. On a curvilinear grid: the index box of the
+        points within a cell's size of the box, one more row and column around."""
+        if self.curvilinear:
+            return self._curvilinear_box(lat0, lat1, lon0, lon1)
         j0 = max(int(np.searchsorted(self.lat, lat0, side="right")) - 1, 0)
         j1 = min(int(np.searchsorted(self.lat, lat1, side="left")) + 1, self.lat.size)
         i0 = max(int(np.searchsorted(self.lon, lon0, side="right")) - 1, 0)
         i1 = min(int(np.searchsorted(self.lon, lon1, side="left")) + 1, self.lon.size)
         return Region(j0, max(j1, j0 + 1), i0, max(i1, i0 + 1))
+
+    def _curvilinear_box(self, lat0: float, lat1: float, lon0: float, lon1: float) -> Region:
+        lon, lat = self.lon, self.lat
+        ny, nx = lon.shape
+        cell = max(float(np.max(np.abs(np.diff(lat, axis=a)))) for a in (0, 1)
+                   if lat.shape[a] > 1) if lat.size > 1 else 0.0
+        cell_lon = max(float(np.max(np.abs((np.diff(lon, axis=a) + 180) % 360 - 180)))
+                       for a in (0, 1) if lon.shape[a] > 1) if lon.size > 1 else 0.0
+        mid = 0.5 * (lon0 + lon1)
+        x = mid + (lon - mid + 180.0) % 360.0 - 180.0
+        near = (lat >= lat0 - cell) & (lat <= lat1 + cell) & (x >= lon0 - cell_lon) & \
+            (x <= lon1 + cell_lon)
+        if not near.any():
+            return self.whole
+        rows, cols = np.nonzero(near.any(axis=1))[0], np.nonzero(near.any(axis=0))[0]
+        return Region(max(int(rows[0]) - 1, 0), min(int(rows[-1]) + 2, ny),
+                      max(int(cols[0]) - 1, 0), min(int(cols[-1]) + 2, nx))
 
 
 @runtime_checkable

@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike
 
 from .errors import DatabaseError, InvalidQueryError
 from .field import TimeVaryingCurrent, field_parts
-from .grid import RegularGrid
+from .curvilinear import grid_of
 from .interpolation import Interpolator, check_method, query_arrays, query_scalars
 from .memory import MemoryBudget, default_budget
 from .snapshot import Region, Snapshot
@@ -41,9 +41,10 @@ class TileSet:
         self.source = source
         self.budget = budget or getattr(source, "budget", None) or default_budget()
         self.axes = source.grid(time)
-        self.grid = RegularGrid(self.axes.lon, self.axes.lat)
+        self.grid = grid_of(self.axes.lon, self.axes.lat)
         self.ty, self.tx = tile
-        self.ny, self.nx = self.axes.lat.size, self.axes.lon.size
+        self.ny, self.nx = self.axes.shape[1:]
+        self.park = self.grid.corner_positions_scalar(0, 0)[0]  # a point inside, for NaN in
         self._name = location(source)
         self.reads = 0
         self.read_failures = 0
@@ -179,8 +180,8 @@ class TiledField:
         u = np.full(la.size, np.nan)
         v = np.full(la.size, np.nan)
         finite = np.isfinite(la) & np.isfinite(lo) & np.isfinite(z)
-        i, j, _, _, ok = self.tiles.grid.locate(np.where(finite, la, self.tiles.axes.lat[0]),
-                                                np.where(finite, lo, self.tiles.axes.lon[0]))
+        i, j, _, _, ok = self.tiles.grid.locate(np.where(finite, la, self.tiles.park[0]),
+                                                np.where(finite, lo, self.tiles.park[1]))
         ok &= finite
         tj, ti = self.tiles.tile_of(i, j)
         key = TileSet.keys(tj, ti)

@@ -16,7 +16,7 @@ import pytest
 
 from ocean_current_core import CurrentDatabase
 from ocean_current_core.curvilinear import CurvilinearGrid
-from ocean_current_core.errors import OutOfDomainError
+from ocean_current_core.errors import InputFileError, OutOfDomainError
 from ocean_current_core.interpolation import METHODS, Interpolator
 from ocean_current_core.readers import open_current_file
 from ocean_current_core.snapshot import Snapshot
@@ -355,3 +355,158 @@ def test_curvilinear_search_finds_the_cell_or_says_outside():
     assert not g.locate(np.array([59.0]), np.array([10.0]))[4][0]
     with pytest.raises(OutOfDomainError, match="outside the data's curvilinear grid"):
         g.locate_scalar(59.0, 10.0)
+
+
+# -- projected CF grids ------------------------------------------------------------------
+PS = {"grid_mapping_name": "polar_stereographic", "straight_vertical_longitude_from_pole": -45.0,
+      "latitude_of_projection_origin": 90.0, "standard_parallel": 70.0, "false_easting": 0.0,
+      "false_northing": 0.0, "semi_major_axis": 6378137.0,
+      "inverse_flattening": 298.257223563}
+
+
+def projected_file(path, *, mapping=PS, shift_lat=0.0, components="x", with_latlon=True):
+    import pyproj
+    xs = np.arange(-300.0, 301.0, 50.0)  # km
+    ys = np.arange(-2200.0, -1799.0, 50.0)
+    ds = netCDF4.Dataset(path, "w")
+    for n, a in (("time", [0.0]), ("depth", [0.0, 10.0, 50.0]), ("y", ys), ("x", xs)):
+        ds.createDimension(n, len(a))
+    t = ds.createVariable("time", "f8", ("time",))
+    t.units = "hours since 2020-01-01"
+    t[:] = [0.0]
+    d = ds.createVariable("depth", "f8", ("depth",))
+    d.units, d.positive = "m", "down"
+    d[:] = [0.0, 10.0, 50.0]
+    for n, a, std in (("x", xs, "projection_x_coordinate"), ("y", ys, "projection_y_coordinate")):
+        var = ds.createVariable(n, "f8", (n,))
+        var.units, var.standard_name = "km", std
+        var[:] = a
+    gm = ds.createVariable("crs", "i4", ())
+    for k, val in mapping.items():
+        gm.setncattr(k, val)
+    if with_latlon:
+        X, Y = np.meshgrid(xs * 1000, ys * 1000)
+        crs = pyproj.CRS.from_cf(PS)
+        lon, lat = pyproj.Transformer.from_crs(crs, crs.geodetic_crs,
+                                               always_xy=True).transform(X, Y)
+        for n, a, u in (("lat", lat + shift_lat, "degrees_north"), ("lon", lon, "degrees_east")):
+            var = ds.createVariable(n, "f8", ("y", "x"))
+            var.units = u
+            var[:] = a
+    names = ("x_sea_water_velocity", "y_sea_water_velocity") if components == "x" else \
+        ("eastward_sea_water_velocity", "northward_sea_water_velocity")
+    for n, std, val in (("ux", names[0], 1.0), ("vy", names[1], 0.0)):
+        var = ds.createVariable(n, "f4", ("time", "depth", "y", "x"))
+        var.standard_name, var.units, var.grid_mapping = std, "m s-1", "crs"
+        if with_latlon:
+            var.coordinates = "lat lon"
+        var[:] = np.full((1, 3, len(ys), len(xs)), val)
+    ds.close()
+    return str(path)
+
+
+def test_projected_grid_components_along_x_are_rotated_by_the_local_grid_angle(tmp_path):
+    for with_latlon in (True, False):
+        f = open_current_file(projected_file(tmp_path / f"p{with_latlon}.nc",
+                                             with_latlon=with_latlon))
+        e, n = f.read_step(0)
+        theta = np.radians(f.lon - (-45.0))  # north polar stereographic: x along (cos, -sin)
+        assert np.allclose(e[0], np.cos(theta), atol=1e-6)
+        assert np.allclose(n[0], -np.sin(theta), atol=1e-6)
+        snap = Snapshot(f.times[0], f.lon, f.lat, f.depth, e, n)
+        for m in METHODS:
+            lat, lon = f.lat[4, 6] + 0.01, f.lon[4, 6] + 0.02
+            got = Interpolator(snap, m).velocity_scalar(lat, lon, 5.0)
+            th = math.radians(lon + 45.0)
+            assert got == pytest.approx((math.cos(th), -math.sin(th)), abs=2e-3), m
+        f.close()
+
+
+def test_projected_grid_refusals(tmp_path):
+    with pytest.raises(InputFileError, match="bad.nc: grid_mapping 'crs' \\(no_such_projection\\) "
+                       "is not a projection pyproj knows"):
+        open_current_file(projected_file(tmp_path / "bad.nc", mapping={
+            "grid_mapping_name": "no_such_projection"}))
+    with pytest.raises(InputFileError, match="off.nc: lat/lon and the projection of x/y by 'crs' "
+                       "disagree at point .* more than a cell"):
+        open_current_file(projected_file(tmp_path / "off.nc", shift_lat=1.0))
+    # within a cell: accepted, and the file's own positions are the ones used
+    f = open_current_file(projected_file(tmp_path / "near.nc", shift_lat=0.05))
+    assert f.lat.max() > 0.04 + open_current_file(projected_file(
+        tmp_path / "near0.nc")).lat.max()
+
+
+def curvilinear_cf_file(path, components):
+    a = math.radians(30.0)
+    jj, ii = np.mgrid[0:12, 0:15].astype(float)
+    lat = 40.0 + 0.05 * (ii * math.sin(a) + jj * math.cos(a))
+    lon = 5.0 + 0.05 * (ii * math.cos(a) - jj * math.sin(a)) / math.cos(math.radians(40.0))
+    ds = netCDF4.Dataset(path, "w")
+    for n, k in (("time_counter", 1), ("deptht", 2), ("y", 12), ("x", 15)):
+        ds.createDimension(n, k)
+    t = ds.createVariable("time_counter", "f8", ("time_counter",))
+    t.units = "seconds since 2020-01-01"
+    t[:] = [0.0]
+    d = ds.createVariable("deptht", "f4", ("deptht",))
+    d.units, d.positive = "m", "down"
+    d[:] = [1.0, 20.0]
+    for n, arr, u in (("nav_lat", lat, "degrees_north"), ("nav_lon", lon, "degrees_east")):
+        var = ds.createVariable(n, "f8", ("y", "x"))
+        var.units = u
+        var[:] = arr
+    for n, std, val in zip(("uo", "vo"), components, (0.3, -0.1)):
+        var = ds.createVariable(n, "f4", ("time_counter", "deptht", "y", "x"))
+        var.standard_name, var.units, var.coordinates = std, "m/s", "nav_lat nav_lon"
+        var[:] = np.full((1, 2, 12, 15), val)
+    ds.close()
+    return str(path)
+
+
+def test_curvilinear_cf_grid_with_east_north_or_grid_relative_components(tmp_path):
+    a = math.radians(30.0)
+    for comps, want in ((("eastward_sea_water_velocity", "northward_sea_water_velocity"),
+                         (0.3, -0.1)),
+                        (("x_sea_water_velocity", "y_sea_water_velocity"),
+                         (0.3 * math.cos(a) + 0.1 * math.sin(a),
+                          0.3 * math.sin(a) - 0.1 * math.cos(a)))):
+        path = curvilinear_cf_file(tmp_path / f"{comps[0]}.nc", comps)
+        db = tmp_path / f"{comps[0]}.db"
+        subprocess.run([*CLI, "ingest", "--db", str(db), path], check=True,
+                       capture_output=True, cwd=ROOT)
+        out = subprocess.run([*CLI, "query", "--db", str(db), "--lat", "40.3", "--lon", "5.2",
+                              "--depth", "10", "--json"], capture_output=True, text=True,
+                             cwd=ROOT, check=True).stdout
+        import json
+        got = json.loads(out)
+        got = got[0] if isinstance(got, list) else got
+        assert got["u"] == pytest.approx(want[0], abs=2e-3)
+        assert got["v"] == pytest.approx(want[1], abs=2e-3)
+
+
+def test_the_archive_holds_model_grids_and_its_tiles_answer_as_the_whole(real, tmp_path):
+    from ocean_current_core.archive import ZarrArchive
+    from ocean_current_core.field import current_field
+    from ocean_current_core.tiles import tiled_field
+    cases = [([real(f"Nordic_subset_day{d}.nc") for d in (1, 2, 3)], {}, 8,
+              "2016-02-03T12:00:00Z", (66.6, 68.1, 12.2, 15.8, 300.0)),
+             ([real("croco_his.nc")], {"grid": real("croco_grd.nc"),
+                                       "time_origin": "2000-01-01"}, 16,
+              "2000-01-04T00:00:00Z", (-38.0, -26.0, 8.0, 22.0, 5000.0))]
+    rng = np.random.default_rng(5)
+    for k, (files, opts, tile, t, box) in enumerate(cases):
+        db = CurrentDatabase(tmp_path / f"{k}.db", create=True)
+        db.ingest(files, **opts)
+        path = str(tmp_path / f"{k}.zarr")
+        ZarrArchive.ingest(path, files, tile=tile, **opts)
+        arc = ZarrArchive(path)
+        assert arc.format_version == 2 and arc.columns
+        n = 20000
+        q = (rng.uniform(box[0], box[1], n), rng.uniform(box[2], box[3], n),
+             rng.uniform(0, box[4], n))
+        whole, tiled = current_field(db, t), tiled_field(arc, t, tile=arc.tile)
+        for m in METHODS:
+            a, b = whole.velocity(*q, m), tiled.velocity(*q, m)
+            assert np.array_equal(np.isnan(a[0]), np.isnan(b[0])) and np.isfinite(a[0]).sum() > 100
+            assert np.nanmax(np.abs(a[0] - b[0])) < 1e-12 and np.nanmax(np.abs(a[1] - b[1])) < 1e-12
+        np.testing.assert_array_equal(arc.grid(t).depth, db.grid(t).depth)
+        db.close()

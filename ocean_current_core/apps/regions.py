@@ -33,20 +33,21 @@ def load(source: Any, time: str | None, box: str | None, budget_bytes: int) -> S
     axes = source.grid(key)
     if box:
         lat0, lat1, lon0, lon1 = parse_box(box)
-        if lat1 < axes.lat[0] or lat0 > axes.lat[-1] or lon1 < axes.lon[0] or \
-                lon0 > axes.lon[-1]:
+        south, north, west, east = axes.bounds
+        if lat1 < south or lat0 > north or lon1 < west or lon0 > east:
             raise InvalidQueryError(f"--box {box}: outside the data (latitude "
-                                    f"{axes.lat[0]:g} .. {axes.lat[-1]:g}, longitude "
-                                    f"{axes.lon[0]:g} .. {axes.lon[-1]:g})")
+                                    f"{south:g} .. {north:g}, longitude "
+                                    f"{west:g} .. {east:g})")
         region = axes.region_of_box(lat0, lat1, lon0, lon1)
     else:
         region = axes.whole
     rows, cols = region.shape
-    need = rows * cols * axes.depth.size * BYTES_PER_CELL
+    levels = axes.shape[0]
+    need = rows * cols * levels * BYTES_PER_CELL
     if need > budget_bytes:
         what = f"--box {box}" if box else f"snapshot {key}"
         raise InvalidQueryError(
-            f"{source.name}: {what} is {cols} x {rows} columns x {axes.depth.size} levels: "
+            f"{source.name}: {what} is {cols} x {rows} columns x {levels} levels: "
             f"about {need / 2 ** 20:.0f} MB to work on, over the memory budget of "
             f"{budget_bytes / 2 ** 20:.0f} MB; give a smaller --box LAT0,LAT1,LON0,LON1 "
             "(or a larger --cache-mb)")

@@ -3,6 +3,9 @@
 The project's layout (Zarr v3, one group):
 
 * ``lon``, ``lat``, ``depth``: the axes, float64, ascending (degrees east, north; metres down);
+  on a curvilinear grid (format version 2) ``lon``/``lat`` are the 2-D positions, and with
+  s-levels (``levels: columns``) ``level_depth`` holds each snapshot's level depths per column,
+  ``(slot, depth, lat, lon)`` chunked like u and v (``depth`` then holds the first snapshot's);
 * ``u``, ``v``: float32 (float64 where float32 would not hold the data exactly), shape
   ``(slot, depth, lat, lon)``, NaN where invalid, chunked by whole columns: ``(1, all levels,
   64, 64)`` by default, so that a tile's per-column fits are those of the whole grid;
@@ -34,7 +37,7 @@ from ..source import GridAxes
 from .. import times as _times
 
 FORMAT = "ocean_current_archive"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: curvilinear grids and s-levels (a regular archive is still written 1)
 DEFAULT_TILE = 64
 
 
@@ -99,6 +102,9 @@ class ZarrArchive:
         self.tile = tuple(self._group["u"].chunks[2:4])
         self._axes = GridAxes(*(np.asarray(self._group[n][:], dtype=np.float64)
                                 for n in ("lon", "lat", "depth")))
+        self.format_version = int(attrs.get("format_version", 1))
+        self.columns = attrs.get("levels") == "columns"
+        self.held_above = bool(attrs.get("held_above", True))
 
     # ------------------------------------------------------------------ the source protocol
     @property
@@ -126,9 +132,13 @@ class ZarrArchive:
         return None if slot is None else (self._id, slot)
 
     def grid(self, time: str) -> GridAxes:
-        """The archive's axes (one grid for every snapshot)."""
+        """The archive's axes (one grid for every snapshot; with s-levels, that snapshot's
+        level depths)."""
         if time not in self._map:
             raise TimeSelectionError(f"no snapshot {time} in {self.path}")
+        if self.columns:
+            depth = np.asarray(self._group["level_depth"][self._map[time]], dtype=np.float64)
+            return GridAxes(self._axes.lon, self._axes.lat, depth)
         return self._axes
 
     def read_region(self, time: str, region: Region) -> Snapshot:
@@ -138,7 +148,7 @@ class ZarrArchive:
         if slot is None:
             raise TimeSelectionError(f"no snapshot {time} in {self.path}")
         ax = self._axes
-        region.check(ax.lat.size, ax.lon.size)
+        region.check(*ax.shape[1:])
         key = ("archive", self.path if self.remote else os.path.abspath(self.path), time, slot,
                region)
 
@@ -154,9 +164,15 @@ class ZarrArchive:
             u[bad] = np.nan
             v[bad] = np.nan
             whole = region == ax.whole
-            snap = Snapshot(time=time, lon=ax.lon[cols], lat=ax.lat[rows], depth=ax.depth,
+            if ax.curvilinear:
+                lon, lat = ax.lon[rows, cols], ax.lat[rows, cols]
+            else:
+                lon, lat = ax.lon[cols], ax.lat[rows]
+            depth = np.asarray(self._group["level_depth"][slot, :, rows, cols],
+                               dtype=np.float64) if self.columns else ax.depth
+            snap = Snapshot(time=time, lon=lon, lat=lat, depth=depth,
                             u=u, v=v, source=self._source_of(time), snapshot_id=slot,
-                            region=None if whole else region)
+                            region=None if whole else region, held_above=self.held_above)
             return snap, snap.nbytes
         if region != ax.whole:
             # A tile: its interpolator holds it (in the budget), so it is not kept twice.
@@ -184,7 +200,7 @@ class ZarrArchive:
         """One entry per snapshot: time, source file, grid shape (depth, lat, lon), cells."""
         ax = self._axes
         return [{"time": t, "source": self._source_of(t),
-                 "shape": [ax.depth.size, ax.lat.size, ax.lon.size],
+                 "shape": list(ax.shape),
                  "valid_cells": int(self._cells.get(t, 0)),
                  "synthetic": any(t in s["times"] and s.get("synthetic")
                                   for s in self._catalog["sources"])} for t in self.times()]
@@ -194,7 +210,7 @@ class ZarrArchive:
         ax = self._axes
         sources = []
         for s in self._catalog.get("sources", []):
-            grid = {k: {"n": int(a.size), "min": float(a[0]), "max": float(a[-1])}
+            grid = {k: {"n": int(a.size), "min": float(np.min(a)), "max": float(np.max(a))}
                     for k, a in (("lon", ax.lon), ("lat", ax.lat), ("depth", ax.depth))}
             sources.append({"name": s["name"], "sha256": s["sha256"], "size_bytes": 0,
                             "ingested_at": "", "variables": s["variables"],
@@ -203,15 +219,15 @@ class ZarrArchive:
                             "grid": grid})
         cells = int(sum(self._cells.get(t, 0) for t in self._map))
         times = self.times()
-        return {"database": self.path, "schema_version": f"zarr archive {FORMAT_VERSION}",
+        return {"database": self.path, "schema_version": f"zarr archive {self.format_version}",
                 "size_bytes": 0 if self.remote else sum(
                     os.path.getsize(os.path.join(d, f)) for d, _, fs in os.walk(self.path)
                     for f in fs),
                 "snapshots": len(times), "first": times[0] if times else None,
                 "last": times[-1] if times else None, "rows": cells, "valid_cells": cells,
-                "lon_range": [float(ax.lon[0]), float(ax.lon[-1])],
-                "lat_range": [float(ax.lat[0]), float(ax.lat[-1])],
-                "depth_range_m": [float(ax.depth[0]), float(ax.depth[-1])],
+                "lon_range": [ax.bounds[2], ax.bounds[3]],
+                "lat_range": [ax.bounds[0], ax.bounds[1]],
+                "depth_range_m": [float(np.min(ax.depth)), float(np.max(ax.depth))],
                 "sources": sources}
 
     def close(self) -> None:
@@ -251,7 +267,7 @@ def _write(path: str, files: list[CurrentFile], replace: bool, tile: int,
     saved: dict[str, bytes] = {}
     first_slot = 0
     if is_archive(path):
-        for name in ("u", "v"):
+        for name in ARRAYS:
             meta = os.path.join(path, name, "zarr.json")
             if os.path.isfile(meta):
                 with open(meta, "rb") as fh:
@@ -275,10 +291,13 @@ def _write(path: str, files: list[CurrentFile], replace: bool, tile: int,
         raise
 
 
+ARRAYS = ("u", "v", "level_depth")  # the arrays with a slot dimension
+
+
 def _roll_back(path: str, saved: dict[str, bytes], first_slot: int) -> None:
     import shutil
 
-    for name in ("u", "v"):
+    for name in ARRAYS:
         chunks = os.path.join(path, name, "c")
         if os.path.isdir(chunks):
             for entry in os.listdir(chunks):
@@ -293,7 +312,7 @@ def _roll_back(path: str, saved: dict[str, bytes], first_slot: int) -> None:
                 fh.write(data)
         except OSError:
             pass
-    for folder in (path, os.path.join(path, "u"), os.path.join(path, "v")):
+    for folder in (path, *(os.path.join(path, name) for name in ARRAYS)):
         for entry in os.listdir(folder) if os.path.isdir(folder) else ():
             if entry.endswith(".partial"):
                 os.remove(os.path.join(folder, entry))
@@ -315,17 +334,25 @@ def _write_unsafe(path: str, files: list[CurrentFile], replace: bool, tile: int,
                 uu, vv = f.read_step(k)
                 if not (_lossless_f4(uu) and _lossless_f4(vv)):
                     dtype = "f8"
-        for name, values in (("lon", first.lon), ("lat", first.lat), ("depth", first.depth)):
+        depth0 = first.step_depth(0)
+        for name, values in (("lon", first.lon), ("lat", first.lat), ("depth", depth0)):
             a = group.create_array(name, shape=values.shape, dtype="f8")
             a[:] = values
-        nz, ny, nx = first.depth.size, first.lat.size, first.lon.size
-        for name in ("u", "v"):
-            group.create_array(name, shape=(0, nz, ny, nx), dtype=dtype,
+        nz, ny, nx = first.read_step(0)[0].shape
+        columns = depth0.ndim == 3
+        for name in ("u", "v") + (("level_depth",) if columns else ()):
+            group.create_array(name, shape=(0, nz, ny, nx),
+                               dtype="f8" if name == "level_depth" else dtype,
                                chunks=(1, nz, min(tile, ny), min(tile, nx)),
-                               fill_value=np.nan, attributes={"units": "m s-1"},
+                               fill_value=np.nan, attributes={"units": "m" if name ==
+                                                              "level_depth" else "m s-1"},
                                dimension_names=("slot", "depth", "lat", "lon"))
-        attrs: dict[str, Any] = {"format": FORMAT, "format_version": FORMAT_VERSION,
+        model = first.lon.ndim == 2 or columns
+        attrs: dict[str, Any] = {"format": FORMAT, "format_version": 2 if model else 1,
                                  "archive_id": uuid.uuid4().hex,
+                                 "layout": "curvilinear" if first.lon.ndim == 2 else "regular",
+                                 "levels": "columns" if columns else "shared",
+                                 "held_above": bool(getattr(first, "held_above", True)),
                                  "snapshots": {}, "catalog": {"sources": []}}
         _commit(path, attrs)  # an empty archive, readable, before any data is written
         group = _open(path, "r+")
@@ -337,8 +364,20 @@ def _write_unsafe(path: str, files: list[CurrentFile], replace: bool, tile: int,
     axes = [np.asarray(group[n][:]) for n in ("lon", "lat", "depth")]
     snapshots = dict(attrs["snapshots"])
     cells = dict(attrs.get("valid_cells", {}))
+    columns = attrs.get("levels") == "columns"
     for f in files:
-        for got, want, name in zip((f.lon, f.lat, f.depth), axes, ("lon", "lat", "depth")):
+        depth = f.step_depth(0)
+        if (depth.ndim == 3) != columns or bool(getattr(f, "held_above", True)) != \
+                bool(attrs.get("held_above", True)):
+            raise InputFileError(f"{f.path}: its levels are not the archive's ("
+                                 f"{'s-levels' if depth.ndim == 3 else 'z-levels'}, the "
+                                 f"archive has {'s-levels' if columns else 'z-levels'}"
+                                 ", or another top level)")
+        for got, want, name in zip((f.lon, f.lat, depth), axes, ("lon", "lat", "depth")):
+            if columns and name == "depth":
+                if got.shape != want.shape:
+                    raise InputFileError(f"{f.path}: its levels are not the archive's")
+                continue
             if got.shape != want.shape or not np.array_equal(got, want):
                 raise InputFileError(f"{f.path}: its {name} axis is not the archive's "
                                      f"({got.size} values, the archive has {want.size})")
@@ -348,6 +387,7 @@ def _write_unsafe(path: str, files: list[CurrentFile], replace: bool, tile: int,
                 raise SnapshotExistsError(f"{f.path}: snapshot {there[0]} is already in "
                                           f"{path}; use --replace to replace it")
     u_arr, v_arr = group["u"], group["v"]
+    d_arr = group["level_depth"] if columns else None
     # Recover from a killed write: the committed slots are those the map names; anything
     # beyond the highest is an unreferenced leftover and is overwritten.
     slot = max(snapshots.values(), default=-1) + 1
@@ -361,6 +401,9 @@ def _write_unsafe(path: str, files: list[CurrentFile], replace: bool, tile: int,
             shape = (slot + 1, *uu.shape)
             u_arr.resize(shape)
             v_arr.resize(shape)
+            dd = f.step_depth(k) if d_arr is not None else None
+            if d_arr is not None:
+                d_arr.resize(shape)
             # One chunk per call: a failed write (a full disk) leaves nothing pending that
             # could land after the roll-back.
             ty, tx = u_arr.chunks[2:4]
@@ -369,6 +412,8 @@ def _write_unsafe(path: str, files: list[CurrentFile], replace: bool, tile: int,
                     block = (slot, slice(None), slice(j0, j0 + ty), slice(i0, i0 + tx))
                     u_arr[block] = uu[:, j0:j0 + ty, i0:i0 + tx]
                     v_arr[block] = vv[:, j0:j0 + ty, i0:i0 + tx]
+                    if d_arr is not None and dd is not None:
+                        d_arr[block] = dd[:, j0:j0 + ty, i0:i0 + tx]
             snapshots[t] = slot
             cells[t] = int(np.isfinite(uu).sum())
             written.append(t)

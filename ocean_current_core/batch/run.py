@@ -20,7 +20,8 @@ import numpy as np
 
 from ..errors import OceanCurrentError, TimeSelectionError
 from ..field import field_parts
-from ..grid import RegularGrid
+from ..curvilinear import grid_of
+from ..grid import Grid
 from ..interpolation import check_method
 from ..source import CurrentSource, location
 from ..tiles import TileSet
@@ -126,11 +127,12 @@ def plan(source: CurrentSource, points: Points, method: str, time: str | None = 
         idx, wts = idx[order], wts[order]
         token = source.change_token(t)
         tiles = TileSet(source, t, source.tile) if tiled else None  # type: ignore[attr-defined]
+        grid: Grid
         if tiles is not None:
             grid = tiles.grid
         else:
             axes = source.grid(t)
-            grid = RegularGrid(axes.lon, axes.lat)
+            grid = grid_of(axes.lon, axes.lat)
         lat, lon = points.lat[idx], points.lon[idx]
         i, j, _, _, ok = grid.locate(lat, lon)
         if not ok.all():

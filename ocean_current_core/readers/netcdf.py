@@ -448,6 +448,18 @@ def open_current_file(path: str, *, u_var: str | None = None, v_var: str | None 
         ds.close()
         raise InputFileError(f"{path}: --grid and --time-origin are for ROMS/CROCO model "
                              "files; this is not one")
+    from .cf_grids import candidate, is_cf_grid, open_cf_grid_file
+    try:
+        name = candidate(ds, u_var)
+        if name is not None and not (lon_var or lat_var) and is_cf_grid(ds, name):
+            return open_cf_grid_file(ds, path, u_var=u_var, v_var=v_var, time_var=time_var,
+                                     time=time, units=units)
+    except InputFileError:
+        ds.close()
+        raise
+    except (OSError, RuntimeError, ValueError, KeyError, IndexError) as exc:
+        ds.close()
+        raise InputFileError(f"{path}: cannot read the file's layout ({exc})") from None
     try:
         return _describe(ds, path, size, u_var, v_var, lon_var, lat_var, depth_var, time_var,
                          time, units)

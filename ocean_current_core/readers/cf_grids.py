@@ -1,0 +1,406 @@
+"""CF files on grids that are not regular in longitude/latitude: projected grids with a
+``grid_mapping`` (polar stereographic, Lambert conformal, Mercator, rotated pole, ... as pyproj
+reads CF), and curvilinear grids with 2-D latitude/longitude (NEMO's ``nav_lat``/``nav_lon``).
+
+* **Positions** come from the file's 2-D latitude/longitude where it has them; on a projected
+  grid they are checked against pyproj's projection of x/y and must agree within a cell (the
+  file is refused naming the point and both positions otherwise); without them the projection
+  gives them.
+* **Components.** Eastward/northward components are taken as they are. Components along the
+  grid's axes (CF ``x_sea_water_velocity``/``y_sea_water_velocity``, also spelled
+  ``sea_water_x_velocity``) are turned to east/north with the local directions of the grid's
+  x and y axes: from the projection (the azimuths, on the projection's ellipsoid, of the
+  images of small steps along x and along y: right for projections that are not conformal
+  too), or, without one, from the positions of the neighbouring points along x and along y.
+* An unknown ``grid_mapping`` (a name pyproj cannot turn into a CRS) is refused in one line.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from typing import Any
+
+import netCDF4
+import numpy as np
+
+from ..errors import InputFileError
+from .netcdf import (EAST_STANDARD_NAMES, MAX_SPEED_M_S, NORTH_STANDARD_NAMES, _snapshot_times,
+                     sha256_of, velocity_factor)
+
+X_STANDARD_NAMES = ("x_sea_water_velocity", "sea_water_x_velocity")
+Y_STANDARD_NAMES = ("y_sea_water_velocity", "sea_water_y_velocity")
+PROJECTED_AXES = ("projection_x_coordinate", "projection_y_coordinate", "grid_longitude",
+                  "grid_latitude")
+LENGTH_UNITS = {"m": 1.0, "meter": 1.0, "meters": 1.0, "metre": 1.0, "metres": 1.0,
+                "km": 1000.0, "kilometer": 1000.0, "kilometers": 1000.0, "kilometre": 1000.0,
+                "kilometres": 1000.0}
+EARTH_RADIUS_M = 6371008.8
+
+
+def _attr(var: Any, name: str) -> str:
+    return str(getattr(var, name, "")).strip()
+
+
+def _std(var: Any) -> str:
+    return _attr(var, "standard_name").lower()
+
+
+def _mapping(ds: netCDF4.Dataset, var: netCDF4.Variable) -> netCDF4.Variable | None:
+    key = _attr(var, "grid_mapping").split(":")[0].split()
+    if not key:
+        return None
+    gm = ds.variables.get(key[0])
+    if gm is None:
+        return None
+    return None if _attr(gm, "grid_mapping_name").lower() == "latitude_longitude" else gm
+
+
+def _latlon_2d(ds: netCDF4.Dataset, var: netCDF4.Variable) -> tuple[str, str] | None:
+    """The 2-D latitude/longitude of a variable (``coordinates``, then usual names)."""
+    names = _attr(var, "coordinates").split() + ["lat", "lon", "latitude", "longitude",
+                                                  "nav_lat", "nav_lon"]
+    dims = var.dimensions[-2:]
+    lat = lon = None
+    for n in names:
+        v = ds.variables.get(n)
+        if v is None or v.ndim != 2 or tuple(v.dimensions) != tuple(dims):
+            continue
+        units, std = _attr(v, "units").lower(), _std(v)
+        if lat is None and (std == "latitude" or units.startswith("degree") and "n" in units
+                            and "e" not in units.replace("degree", "")):
+            lat = n
+        elif lon is None and (std == "longitude" or units.startswith("degree")):
+            lon = n
+    return (lat, lon) if lat and lon else None
+
+
+def is_cf_grid(ds: netCDF4.Dataset, u_name: str) -> bool:
+    """Whether the velocity is on a projected grid or has 2-D positions varying along both of
+    its horizontal dimensions (a curvilinear CF grid)."""
+    var = ds.variables.get(u_name)
+    if var is None or var.ndim < 2:
+        return False
+    if _mapping(ds, var) is not None:
+        return True
+    if any(_std(ds.variables[d]) in PROJECTED_AXES for d in var.dimensions[-2:]
+           if d in ds.variables):
+        return True
+    found = _latlon_2d(ds, var)
+    if found is None:
+        return False
+    a = np.ma.filled(np.ma.asarray(ds.variables[found[0]][:]).astype(np.float64), np.nan)
+    return bool(np.nanstd(np.diff(a, axis=1)) > 1e-6 or np.nanmax(np.abs(np.diff(a, axis=1)))
+                > 1e-6)
+
+
+def _pick(ds: netCDF4.Dataset, path: str, explicit: str | None, std_names: tuple[str, ...],
+          what: str, option: str) -> str | None:
+    if explicit:
+        if explicit not in ds.variables:
+            raise InputFileError(f"{path}: {option} {explicit!r}: no such variable")
+        return explicit
+    found = [n for n, v in ds.variables.items() if _std(v) in std_names and v.ndim >= 2]
+    if len(found) > 1:
+        raise InputFileError(f"{path}: several {what} variables ({', '.join(found)}); choose "
+                             f"one with {option} NAME")
+    return found[0] if found else None
+
+
+def haversine_m(lat1: np.ndarray, lon1: np.ndarray, lat2: np.ndarray, lon2: np.ndarray
+                ) -> np.ndarray:
+    """Great-circle distance in metres (spherical Earth)."""
+    p1, p2 = np.radians(lat1), np.radians(lat2)
+    h = np.sin((p2 - p1) / 2) ** 2 + np.cos(p1) * np.cos(p2) * \
+        np.sin(np.radians(lon2 - lon1) / 2) ** 2
+    return 2 * EARTH_RADIUS_M * np.arcsin(np.sqrt(np.clip(h, 0.0, 1.0)))
+
+
+def _directions(lat: np.ndarray, lon0: np.ndarray, lat0: np.ndarray, lon1: np.ndarray,
+                lat1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit (east, north) of the step from (lat0, lon0) to (lat1, lon1)."""
+    de = ((lon1 - lon0 + 180.0) % 360.0 - 180.0) * np.cos(np.radians(lat))
+    dn = lat1 - lat0
+    n = np.hypot(de, dn)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return de / n, dn / n
+
+
+@dataclass
+class GridFile:
+    """A validated CF file on a projected or curvilinear grid (a CurrentFile's interface)."""
+
+    path: str
+    u_name: str
+    v_name: str
+    u_units: str
+    v_units: str
+    lon: np.ndarray
+    lat: np.ndarray
+    depth: np.ndarray
+    times: list[str]
+    attributes: dict[str, str]
+    size_bytes: int
+    mapping: str
+    grid_relative: bool
+    axes_en: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # x east/north, y east/north
+    _ds: netCDF4.Dataset = field(repr=False)
+    _dims: dict[str, str | None] = field(default_factory=dict)
+    _flip: bool = False
+    _factors: tuple[float, float] = (1.0, 1.0)
+    held_above: bool = True
+
+    @property
+    def name(self) -> str:
+        """The file's base name."""
+        return os.path.basename(self.path)
+
+    @property
+    def synthetic(self) -> bool:
+        """Whether the file says it holds synthetic data."""
+        return str(self.attributes.get("synthetic", "")).lower() in ("true", "1", "yes")
+
+    def sha256(self) -> str:
+        """Hex SHA-256 of the file's bytes."""
+        return sha256_of(self.path)
+
+    def grid_description(self) -> dict:
+        """JSON-able summary of the grid, for the catalog."""
+        return {"layout": "curvilinear", "mapping": self.mapping,
+                "grid_relative_components": self.grid_relative,
+                "n_y": int(self.lon.shape[0]), "n_x": int(self.lon.shape[1]),
+                "lon": {"min": float(self.lon.min()), "max": float(self.lon.max())},
+                "lat": {"min": float(self.lat.min()), "max": float(self.lat.max())},
+                "depth_levels": [float(x) for x in self.depth]}
+
+    def step_depth(self, index: int) -> np.ndarray:
+        """The depth levels (shared by every column)."""
+        return self.depth
+
+    def _read(self, name: str, index: int) -> np.ndarray:
+        var = self._ds.variables[name]
+        var.set_auto_maskandscale(True)
+        sel: list[Any] = []
+        for d in var.dimensions:
+            if d == self._dims.get("time"):
+                sel.append(index)
+            elif d in (self._dims.get("depth"), self._dims["y"], self._dims["x"]):
+                sel.append(slice(None))
+            else:
+                sel.append(0)
+        a = np.ma.filled(np.ma.asarray(var[tuple(sel)]).astype(np.float64), np.nan)
+        kept = [d for d in var.dimensions if d in (self._dims.get("depth"), self._dims["y"],
+                                                    self._dims["x"])]
+        if self._dims.get("depth") is None:
+            a = a[None]
+            kept = ["_"] + kept
+        order = (self._dims.get("depth") or "_", str(self._dims["y"]), str(self._dims["x"]))
+        a = np.transpose(a, [kept.index(d) for d in order])
+        return np.ascontiguousarray(a[::-1] if self._flip else a)
+
+    def read_step(self, index: int) -> tuple[np.ndarray, np.ndarray]:
+        """East and north (m/s), (depth, y, x), NaN invalid."""
+        try:
+            u = self._read(self.u_name, index) * self._factors[0]
+            v = self._read(self.v_name, index) * self._factors[1]
+        except (OSError, RuntimeError, ValueError, IndexError) as exc:
+            raise InputFileError(f"{self.path}: cannot read the velocity data ({exc})") from None
+        for name, a in ((self.u_name, u), (self.v_name, v)):
+            if np.nanmax(np.abs(a), initial=0.0) > MAX_SPEED_M_S:
+                raise InputFileError(f"{self.path}: values of {name!r} in time step {index} "
+                                     f"exceed {MAX_SPEED_M_S:g} m/s: not a current; an "
+                                     "undeclared fill value?")
+        if self.grid_relative:
+            xe, xn, ye, yn = self.axes_en
+            u, v = u * xe + v * ye, u * xn + v * yn
+        bad = ~(np.isfinite(u) & np.isfinite(v))
+        u[bad] = np.nan
+        v[bad] = np.nan
+        return u, v
+
+    def close(self) -> None:
+        """Close the file."""
+        try:
+            self._ds.close()
+        except (RuntimeError, OSError):
+            pass
+
+    def __enter__(self) -> GridFile:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def candidate(ds: netCDF4.Dataset, u_var: str | None) -> str | None:
+    """The variable that would be the eastward (or grid-x) component."""
+    if u_var:
+        return u_var if u_var in ds.variables else None
+    for names in (EAST_STANDARD_NAMES, X_STANDARD_NAMES):
+        for n, v in ds.variables.items():
+            if _std(v) in names and v.ndim >= 2:
+                return n
+    return None
+
+
+def _role(ds: netCDF4.Dataset, dim: str) -> str | None:
+    v = ds.variables.get(dim)
+    if v is None:
+        return None
+    std, axis, units = _std(v), _attr(v, "axis").upper(), _attr(v, "units").lower()
+    if std == "time" or axis == "T" or " since " in units or dim in ("time", "t", "ocean_time",
+                                                                     "time_counter"):
+        return "time"
+    if std in ("depth", "depth_below_geoid") or axis == "Z" or _attr(v, "positive") or \
+            dim in ("depth", "deptht", "depthu", "depthv", "lev", "z"):
+        return "depth"
+    return None
+
+
+def _crs(ds: netCDF4.Dataset, path: str, gm: netCDF4.Variable) -> Any:
+    import pyproj
+    attrs = {k: gm.getncattr(k) for k in gm.ncattrs()}
+    attrs = {k: (v.item() if hasattr(v, "item") and np.size(v) == 1 else
+                 (list(np.ravel(v)) if hasattr(v, "shape") else v)) for k, v in attrs.items()}
+    try:
+        return pyproj.CRS.from_cf(attrs)
+    except Exception as exc:  # pyproj raises several kinds for an unknown or incomplete one
+        raise InputFileError(f"{path}: grid_mapping {gm.name!r} "
+                             f"({_attr(gm, 'grid_mapping_name') or 'no grid_mapping_name'}) is "
+                             f"not a projection pyproj knows ({str(exc).splitlines()[0]})"
+                             ) from None
+
+
+def _axis_values(ds: netCDF4.Dataset, path: str, dim: str, angular: bool) -> np.ndarray:
+    v = ds.variables.get(dim)
+    if v is None:
+        raise InputFileError(f"{path}: dimension {dim!r} has no coordinate variable (the "
+                             "projection's x/y)")
+    a = np.ma.filled(np.ma.asarray(v[:]).astype(np.float64), np.nan)
+    if not np.all(np.isfinite(a)):
+        raise InputFileError(f"{path}: coordinate {dim!r} has values that are not finite")
+    if angular:
+        return a
+    units = _attr(v, "units").lower()
+    if units not in LENGTH_UNITS:
+        raise InputFileError(f"{path}: projection coordinate {dim!r} has units "
+                             f"{_attr(v, 'units')!r}; expected m or km")
+    return a * LENGTH_UNITS[units]
+
+
+def open_cf_grid_file(ds: netCDF4.Dataset, path: str, *, u_var: str | None = None,
+                      v_var: str | None = None, time_var: str | None = None,
+                      time: str | None = None, units: str | None = None) -> GridFile:
+    """Validate an open CF dataset on a projected or curvilinear grid (module docstring)."""
+    from ..curvilinear import CurvilinearGrid
+    from ..errors import GridError
+    u_name = _pick(ds, path, u_var, EAST_STANDARD_NAMES, "eastward", "--u-var")
+    v_name = _pick(ds, path, v_var, NORTH_STANDARD_NAMES, "northward", "--v-var")
+    if u_name is None and v_name is None:
+        u_name = _pick(ds, path, None, X_STANDARD_NAMES, "grid-x", "--u-var")
+        v_name = _pick(ds, path, None, Y_STANDARD_NAMES, "grid-y", "--v-var")
+    if u_name is None or v_name is None:
+        raise InputFileError(f"{path}: no pair of velocity components (eastward/northward or "
+                             "x_/y_sea_water_velocity); map them with --u-var/--v-var")
+    uvar, vvar = ds.variables[u_name], ds.variables[v_name]
+    rel = [_std(x) in X_STANDARD_NAMES + Y_STANDARD_NAMES for x in (uvar, vvar)]
+    if rel[0] != rel[1]:
+        raise InputFileError(f"{path}: {u_name!r} and {v_name!r}: one is grid-relative, the "
+                             "other eastward/northward")
+    if uvar.dimensions != vvar.dimensions:
+        raise InputFileError(f"{path}: {u_name!r} and {v_name!r} are on different dimensions "
+                             f"({uvar.dimensions} and {vvar.dimensions})")
+    y_dim, x_dim = uvar.dimensions[-2:]
+    dims: dict[str, str | None] = {"x": x_dim, "y": y_dim, "time": None, "depth": None}
+    for d in uvar.dimensions[:-2]:
+        role = _role(ds, d)
+        if role is None or dims[role] is not None:
+            if len(ds.dimensions[d]) != 1:
+                raise InputFileError(f"{path}: dimension {d!r} of {u_name!r} is neither time "
+                                     "nor depth")
+            continue
+        dims[role] = d
+    gm = _mapping(ds, uvar)
+    pos = _latlon_2d(ds, uvar)
+    file_lat = file_lon = None
+    if pos is not None:
+        file_lat = np.ma.filled(np.ma.asarray(ds.variables[pos[0]][:]).astype(float), np.nan)
+        file_lon = np.ma.filled(np.ma.asarray(ds.variables[pos[1]][:]).astype(float), np.nan)
+    if gm is None and any(_std(ds.variables[d]) in PROJECTED_AXES for d in (x_dim, y_dim)
+                          if d in ds.variables):
+        raise InputFileError(f"{path}: {x_dim!r}/{y_dim!r} are projection coordinates but "
+                             f"{u_name!r} names no grid_mapping saying which projection")
+    if gm is not None:
+        crs = _crs(ds, path, gm)
+        import pyproj
+        angular = _std(ds.variables.get(x_dim)) == "grid_longitude" if x_dim in ds.variables \
+            else False
+        xs, ys = _axis_values(ds, path, x_dim, angular), _axis_values(ds, path, y_dim, angular)
+        X, Y = np.meshgrid(xs, ys)
+        to_geo = pyproj.Transformer.from_crs(crs, crs.geodetic_crs, always_xy=True)
+        plon, plat = to_geo.transform(X, Y)
+        step = float(np.median(np.abs(np.concatenate([np.diff(xs), np.diff(ys)]))))
+        cell_m = step * (111_195.0 if angular else 1.0)
+        if file_lat is not None:
+            off = haversine_m(file_lat, file_lon, plat, plon)  # type: ignore[arg-type]
+            if not np.all(np.isfinite(off)) or np.nanmax(off) > cell_m:
+                k = np.unravel_index(int(np.nanargmax(np.where(np.isfinite(off), off,
+                                                               np.inf))), off.shape)
+                raise InputFileError(
+                    f"{path}: {pos[0]}/{pos[1]} and the projection of {x_dim}/{y_dim} by "  # type: ignore[index]
+                    f"{gm.name!r} disagree at point {tuple(int(x) for x in k)}: "
+                    f"({file_lat[k]:.5f}, {file_lon[k]:.5f}) against ({plat[k]:.5f}, "  # type: ignore[index]
+                    f"{plon[k]:.5f}), {off[k] / 1000:.3g} km apart, more than a cell "
+                    f"({cell_m / 1000:.3g} km)")
+            lat, lon = file_lat, np.asarray(file_lon)
+        else:
+            lat, lon = plat, plon
+        eps = 1e-3 * step
+        geod = crs.get_geod() or pyproj.Geod(ellps="WGS84")
+        azimuths = []
+        for dx, dy in ((eps, 0.0), (0.0, eps)):  # the images of small steps along x and y
+            lon1, lat1 = to_geo.transform(X + dx, Y + dy)
+            azimuths.append(np.radians(geod.inv(plon, plat, lon1, lat1)[0]))
+        xe, xn = np.sin(azimuths[0]), np.cos(azimuths[0])
+        ye, yn = np.sin(azimuths[1]), np.cos(azimuths[1])
+        mapping = f"{gm.name}: {_attr(gm, 'grid_mapping_name')}"
+    else:
+        if file_lat is None:
+            raise InputFileError(f"{path}: no 2-D latitude/longitude for {u_name!r}")
+        lat, lon = file_lat, np.asarray(file_lon)
+        gy, gx = np.gradient(lat)
+        ly, lx = np.gradient(np.degrees(np.unwrap(np.radians(lon), axis=1)))
+        xe, xn = _directions(lat, np.zeros_like(lat), np.zeros_like(lat), lx, gx)
+        ye, yn = _directions(lat, np.zeros_like(lat), np.zeros_like(lat), ly, gy)
+        mapping = "none (2-D latitude/longitude)"
+    try:
+        CurvilinearGrid(lon, lat)
+    except GridError as exc:
+        raise InputFileError(f"{path}: the 2-D positions are not a usable grid ({exc})") from None
+    if dims["depth"] is not None:
+        dvar = ds.variables[dims["depth"]]
+        depth = np.ma.filled(np.ma.asarray(dvar[:]).astype(np.float64), np.nan)
+        if _attr(dvar, "positive").lower() == "up":
+            depth = -depth
+        if _attr(dvar, "units").lower() not in LENGTH_UNITS or \
+                LENGTH_UNITS[_attr(dvar, "units").lower()] != 1.0:
+            raise InputFileError(f"{path}: depth {dims['depth']!r} has units "
+                                 f"{_attr(dvar, 'units')!r}; expected m")
+    else:
+        depth = np.array([0.0])
+    flip = bool(depth.size > 1 and depth[0] > depth[-1])
+    depth = depth[::-1].copy() if flip else depth
+    if not np.all(np.isfinite(depth)) or (depth.size > 1 and not np.all(np.diff(depth) > 0)):
+        raise InputFileError(f"{path}: depth levels are not finite and strictly monotonic")
+    tdim = dims["time"]
+    roles = {"time": (tdim, tdim)} if tdim is not None and tdim in ds.variables else {}
+    times = _snapshot_times(ds, path, roles, time_var, time)
+    unit_names = [units or _attr(x, "units") for x in (uvar, vvar)]
+    factors = (velocity_factor(unit_names[0], f"{path}: {u_name!r}"),
+               velocity_factor(unit_names[1], f"{path}: {v_name!r}"))
+    return GridFile(path=os.path.abspath(path), u_name=u_name, v_name=v_name,
+                    u_units=unit_names[0], v_units=unit_names[1], lon=np.asarray(lon),
+                    lat=np.asarray(lat), depth=depth, times=times,
+                    attributes={k: str(ds.getncattr(k))[:2000] for k in ds.ncattrs()},
+                    size_bytes=os.path.getsize(path), mapping=mapping, grid_relative=rel[0],
+                    axes_en=(xe, xn, ye, yn), _ds=ds, _dims=dims, _flip=flip, _factors=factors)
