@@ -510,3 +510,30 @@ def test_the_archive_holds_model_grids_and_its_tiles_answer_as_the_whole(real, t
             assert np.nanmax(np.abs(a[0] - b[0])) < 1e-12 and np.nanmax(np.abs(a[1] - b[1])) < 1e-12
         np.testing.assert_array_equal(arc.grid(t).depth, db.grid(t).depth)
         db.close()
+
+
+def test_validate_and_report_work_on_a_curvilinear_s_level_database(real, tmp_path):
+    import json
+    db = tmp_path / "n.db"
+    subprocess.run([*CLI, "ingest", "--db", str(db), real("Nordic_subset_day1.nc")],
+                   check=True, capture_output=True, cwd=ROOT)
+    out = subprocess.run([*CLI, "validate", "--db", str(db), "--json"], capture_output=True,
+                         text=True, cwd=ROOT, timeout=300)
+    assert out.returncode == 0, out.stderr
+    result = json.loads(out.stdout)
+    assert result["grid"]["layout"] == "curvilinear" and "s-levels" in result["grid"]["levels"]
+    for m in METHODS:
+        entry = result["methods"][m]
+        assert entry["node_max_error"] < 1e-9 and entry["node_invalid"] == 0
+        for kind in ("horizontal", "vertical"):
+            assert entry[kind]["n_points"] > 1000 and entry[kind]["rmse_u"] < 0.2
+    rep = tmp_path / "rep"
+    proc = subprocess.run([*CLI, "report", "--db", str(db), "--out", str(rep),
+                           "--float-cycles", "1"], capture_output=True, text=True, cwd=ROOT,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    for name in ("profile.png", "quiver.png", "holdout.png", "float_3d.png", "index.html"):
+        assert (rep / name).stat().st_size > 1000, name
+    page = (rep / "index.html").read_text()
+    assert "MET Norway" in page and "curvilinear" in page and "s-levels" in page
+    assert "GFDL" not in page  # "momentum" in the ROMS attributes is not "mom"

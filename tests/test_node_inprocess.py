@@ -332,3 +332,22 @@ def test_follow_stamp_on_an_archive_reads_the_next_time_step_ahead(tmp_path):
                                                                                  abs=1e-12)
     finally:
         rig.close()
+
+
+def test_the_node_serves_a_roms_curvilinear_s_level_database(tmp_path, real):
+    from ocean_current_core import current_field
+    db = str(tmp_path / "nordic.db")
+    with CurrentDatabase(db, create=True) as d:
+        d.ingest([real(f"Nordic_subset_day{k}.nc") for k in (1, 2)])
+        want = current_field(d, "2016-02-02T12:00:00Z").velocity(67.3, 14.0, 20.0, "spline")
+    rig = InProcess(db, method="spline", origin_latitude=67.3, origin_longitude=14.0)
+    try:
+        r = rig.client.call(rig.query, QueryCurrent.Request(latitude=67.3, longitude=14.0,
+                                                            depth=20.0))
+        assert r.success and (r.velocity.x, r.velocity.y) == pytest.approx(want, abs=1e-12)
+        b = rig.client.call(rig.batch, QueryCurrentBatch.Request(
+            latitude=[67.3, 60.0], longitude=[14.0, 14.0], depth=[20.0, 20.0]))
+        assert b.success and list(b.valid) == [True, False]
+        assert b.east[0] == pytest.approx(want[0], abs=1e-12)
+    finally:
+        rig.close()

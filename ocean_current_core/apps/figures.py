@@ -15,10 +15,16 @@ FIGSIZE = (12, 7)   # inches at DPI: every figure is 1200 x 700 pixels
 DPI = 100
 COLORS = {"data": "black", "nearest": "tab:gray", "trilinear": "tab:blue",
           "newton": "tab:orange", "spline": "tab:green", "pchip": "tab:red"}
+# Matched as whole words of the file name and attributes (a bare substring would find "mom"
+# in "momentum" and credit GFDL for a ROMS file).
 ATTRIBUTIONS = (
+    (("nordic-4km", "met norway", "met.no", "norwegian meteorological"), "Model results of "
+     "the Norwegian Meteorological Institute (MET Norway), Nordic-4km ROMS; credit MET Norway"),
+    (("croco", "benguela test model"),
+     "CROCO (croco-ocean.org) Benguela test configuration"),
     (("cmems", "glorys", "copernicus", "mercator"),
      "Generated using E.U. Copernicus Marine Service Information"),
-    (("gfdl", "gt4d", "mom"),
+    (("gfdl", "gt4d", "gt4d011", "ferret"),
      "NOAA/GFDL model output distributed with the PMEL Ferret benchmarks (public domain)"),
     (("hycom",), "HYCOM consortium data, approved for public release; distribution unlimited"),
 )
@@ -39,9 +45,11 @@ def attribution_for(db) -> str:
         if synthetic:
             text = "SYNTHETIC data: the ocean_current default dataset (not observations)"
         else:
-            blob = (name + attrs).lower()
-            text = next((t for keys, t in ATTRIBUTIONS if any(k in blob for k in keys)),
-                        f"Data: {name}")
+            import re
+            blob = (name + " " + attrs).lower()
+            text = next((t for keys, t in ATTRIBUTIONS if any(
+                re.search(r"(?<![a-z0-9])" + re.escape(k) + r"(?![a-z])", blob)
+                for k in keys)), f"Data: {name}")
         if text not in lines:
             lines.append(text)
     return "; ".join(lines)
@@ -65,12 +73,33 @@ def default_point(snap) -> tuple[float, float]:
     top = np.where(np.isfinite(snap.u[0]), np.hypot(snap.u[0], snap.v[0]), -1.0)
     top = np.where(deep, top, -1.0)
     j, i = np.unravel_index(int(np.argmax(top)), top.shape)
+    if snap.curvilinear:
+        return float(snap.lat[j, i]), float(snap.lon[j, i])
     return float(snap.lat[j]), float(snap.lon[i])
+
+
+def column_position(snap, j: int, i: int) -> tuple[float, float]:
+    """(lat, lon) of column (j, i) on any grid."""
+    if snap.curvilinear:
+        return float(snap.lat[j, i]), float(snap.lon[j, i])
+    return float(snap.lat[j]), float(snap.lon[i])
+
+
+def column_depths(snap, j: int, i: int) -> np.ndarray:
+    """The level depths of column (j, i): its own on s-levels, the shared axis otherwise."""
+    return snap.depth[:, j, i] if snap.column_depths else snap.depth
 
 
 def surrounding_columns(snap, lat: float, lon: float) -> list[tuple[int, int, float]]:
     """The data columns a point's value comes from: ``(j, i, bilinear weight)`` of the (up to)
     four surrounding nodes with non-zero weight, heaviest first."""
+    if snap.curvilinear:
+        from ..curvilinear import CurvilinearGrid
+        i, j, fx, fy = CurvilinearGrid(snap.lon, snap.lat).locate_scalar(lat, lon)
+        corners = [(j, i, (1 - fx) * (1 - fy)), (j, i + 1, fx * (1 - fy)),
+                   (j + 1, i, (1 - fx) * fy), (j + 1, i + 1, fx * fy)]
+        return sorted([c for c in corners if c[2] > 1e-12], key=lambda c: -c[2])
+
     def locate(ax, x):
         if ax.size == 1:
             return [(0, 1.0)]
@@ -95,24 +124,28 @@ def profile_figure(snap, lat: float, lon: float, path: str, attribution: str,
     value comes from, and the five methods (the paper's Figures 12-13)."""
     plt = _plt()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=FIGSIZE, sharey=True)
-    zmax = min(max_depth, float(snap.depth[-1]))
+    cols = surrounding_columns(snap, lat, lon)
+    deepest = max(float(np.nanmax(column_depths(snap, j, i))) for j, i, _ in cols) \
+        if cols else float(np.max(snap.depth))
+    zmax = min(max_depth, deepest)
     z = np.linspace(0.0, zmax, 800)
     for m in METHODS:
         it = Interpolator(snap, m)
         u, v = it.velocity(np.full(z.size, lat), np.full(z.size, lon), z)
         a1.plot(np.hypot(u, v), z, color=COLORS[m], label=m, **STYLES[m])
         a2.plot(direction_deg(u, v), z, color=COLORS[m], label=m, **STYLES[m])
-    cols = surrounding_columns(snap, lat, lon)
     for n, (j, i, w) in enumerate(cols):
         cu, cv = snap.u[:, j, i], snap.v[:, j, i]
-        ok = np.isfinite(cu) & (snap.depth <= zmax)
-        where = f"{snap.lat[j]:.3f} N, {snap.lon[i]:.3f} E"
+        cz = column_depths(snap, j, i)  # on s-levels the column's own level depths
+        ok = np.isfinite(cu) & (cz <= zmax)
+        clat, clon = column_position(snap, j, i)
+        where = f"{clat:.3f} N, {clon:.3f} E"
         label = (f"data at this column ({where})" if len(cols) == 1 else
                  f"data, column {where} (bilinear weight {w:.2f})")
         mk = MARKERS[n % len(MARKERS)]
-        a1.plot(np.hypot(cu, cv)[ok], snap.depth[ok], mk, color="black", ms=4, mfc="none"
+        a1.plot(np.hypot(cu, cv)[ok], cz[ok], mk, color="black", ms=4, mfc="none"
                 if n else "black", label=label)
-        a2.plot(direction_deg(cu, cv)[ok], snap.depth[ok], mk, color="black", ms=4, mfc="none"
+        a2.plot(direction_deg(cu, cv)[ok], cz[ok], mk, color="black", ms=4, mfc="none"
                 if n else "black")
     a1.set_xlabel("current speed (m/s)")
     a2.set_xlabel("direction the current flows to (degrees clockwise from north)")
@@ -135,29 +168,46 @@ def quiver_figure(snap, depth_index: int, lat: float, lon: float, path: str, att
     """One depth before interpolation (the grid) and after it at 0.1 and 0.05 deg, with the land
     mask (the paper's Figures 14-18, 21-22). The interpolated panels zoom on a window."""
     plt = _plt()
-    depth = float(snap.depth[depth_index])
+    valid = np.isfinite(snap.u[depth_index])
+    if snap.column_depths:  # a level is not a surface: its median depth over the water
+        level_depths = snap.depth[depth_index][valid]
+        depth = float(np.median(level_depths)) if level_depths.size else 0.0
+    else:
+        depth = float(snap.depth[depth_index])
     fig, axes = plt.subplots(1, 3, figsize=FIGSIZE, gridspec_kw={"wspace": 0.35})
     it = Interpolator(snap, method)
-    dlon = float(np.median(np.diff(snap.lon))) if snap.lon.size > 1 else 1.0
+    if snap.curvilinear:
+        glon, glat = snap.lon, snap.lat
+        dlon = float(np.median(np.abs(np.diff(snap.lon, axis=1)))) if snap.lon.shape[1] > 1 \
+            else 1.0
+    else:
+        glon, glat = np.meshgrid(snap.lon, snap.lat)
+        dlon = float(np.median(np.diff(snap.lon))) if snap.lon.size > 1 else 1.0
     hw = half_width or max(4 * dlon, 0.5)
-    lon0, lon1 = max(lon - hw, snap.lon[0]), min(lon + hw, snap.lon[-1])
-    lat0, lat1 = max(lat - hw, snap.lat[0]), min(lat + hw, snap.lat[-1])
-    valid = np.isfinite(snap.u[depth_index])
+    lon0, lon1 = max(lon - hw, float(glon.min())), min(lon + hw, float(glon.max()))
+    lat0, lat1 = max(lat - hw, float(glat.min())), min(lat + hw, float(glat.max()))
     speed_max = float(np.nanmax(np.hypot(snap.u[depth_index], snap.v[depth_index])) or 1.0)
     for ax, res in zip(axes, (None, 0.1, 0.05)):
         # Outside the grid: blue-grey background; land or below the seabed: grey; water: white.
         ax.set_facecolor(OUTSIDE_COLOR)
-        ax.pcolormesh(snap.lon, snap.lat, np.where(valid, 0.0, 1.0), cmap="Greys", vmin=0,
+        ax.pcolormesh(glon, glat, np.where(valid, 0.0, 1.0), cmap="Greys", vmin=0,
                       vmax=1.6, shading="nearest", zorder=1)
         if res is None:
-            lo, la = np.meshgrid(snap.lon, snap.lat)
+            lo, la = glon, glat
             u, v = snap.u[depth_index], snap.v[depth_index]
-            step = max(1, int(max(snap.lon.size, snap.lat.size) / 45))
+            step = max(1, int(max(glon.shape) / 45))
+            if snap.curvilinear:  # the grid itself, in lon/lat (every ``step``-th line)
+                for r in range(0, glon.shape[0], step):
+                    ax.plot(glon[r], glat[r], color="0.55", lw=0.4, zorder=1.5)
+                for c in range(0, glon.shape[1], step):
+                    ax.plot(glon[:, c], glat[:, c], color="0.55", lw=0.4, zorder=1.5)
             lo, la, u, v = lo[::step, ::step], la[::step, ::step], u[::step, ::step], \
                 v[::step, ::step]
             spacing = dlon * step
-            title = f"data grid ({dlon:.3g} deg)" + (f", one arrow in {step}" if step > 1
-                                                     else "")
+            title = (f"data grid ({'curvilinear, ' if snap.curvilinear else ''}{dlon:.3g} "
+                     "deg)") + (f", one arrow in {step}" if step > 1 else "")
+            if snap.column_depths:
+                title += f"\ns-level {depth_index} (median {depth:.3g} m)"
             ax.add_patch(plt.Rectangle((lon0, lat0), lon1 - lon0, lat1 - lat0, fill=False,
                                        ec="tab:red", lw=1))
         else:

@@ -8,11 +8,13 @@ import json
 import os
 import time as _time
 
+import numpy as np
+
 from . import figures
 from .bench import run as run_bench
 from ..floatsim import FloatParameters
 from .float_run import run_float
-from ..errors import InvalidQueryError
+from ..errors import InvalidQueryError, OutOfDomainError
 from ..interpolation import EDGE_TOL_DEG, METHODS
 from .validation import public, validate_snapshot
 
@@ -37,12 +39,23 @@ def write_report(db, time: str | None, out: str, point=None, bench_points: int =
     snap = snapshot if snapshot is not None else db.snapshot(time)
     attribution = figures.attribution_for(db)
     lat, lon = point or figures.default_point(snap)
-    inside_lon = (snap.lon[0] - EDGE_TOL_DEG <= snap.lon[0] + (lon - snap.lon[0]) % 360.0
-                  <= snap.lon[-1] + EDGE_TOL_DEG)
-    if not (snap.lat[0] - EDGE_TOL_DEG <= lat <= snap.lat[-1] + EDGE_TOL_DEG and inside_lon):
-        raise InvalidQueryError(f"--point {lat:.6g},{lon:.6g} is outside the data of snapshot "
-                                f"{snap.time} (latitude {snap.lat[0]:g} .. {snap.lat[-1]:g}, "
-                                f"longitude {snap.lon[0]:g} .. {snap.lon[-1]:g})")
+    nz, ny, nx = snap.u.shape
+    if snap.curvilinear:
+        from ..curvilinear import CurvilinearGrid
+        try:
+            CurvilinearGrid(snap.lon, snap.lat).locate_scalar(lat, lon)
+        except OutOfDomainError as exc:
+            raise InvalidQueryError(f"--point {lat:.6g},{lon:.6g}: {exc} (snapshot "
+                                    f"{snap.time})") from None
+    else:
+        inside_lon = (snap.lon[0] - EDGE_TOL_DEG <= snap.lon[0] + (lon - snap.lon[0]) % 360.0
+                      <= snap.lon[-1] + EDGE_TOL_DEG)
+        if not (snap.lat[0] - EDGE_TOL_DEG <= lat <= snap.lat[-1] + EDGE_TOL_DEG
+                and inside_lon):
+            raise InvalidQueryError(f"--point {lat:.6g},{lon:.6g} is outside the data of "
+                                    f"snapshot {snap.time} (latitude {snap.lat[0]:g} .. "
+                                    f"{snap.lat[-1]:g}, longitude {snap.lon[0]:g} .. "
+                                    f"{snap.lon[-1]:g})")
     os.makedirs(out, exist_ok=True)
     made = []
 
@@ -59,11 +72,14 @@ def write_report(db, time: str | None, out: str, point=None, bench_points: int =
                  figures.profile_figure(snap, lat, lon, os.path.join(out, "profile.png"),
                                         attribution)))
     say("[2/6] quiver maps before and after interpolation")
-    if snap.lon.size < 2 or snap.lat.size < 2:
-        left_out.append(f"quiver maps: the grid is {snap.lon.size} x {snap.lat.size} columns "
+    surface = (f"s-level 0 (the shallowest kept; median depth "
+               f"{float(np.nanmedian(snap.depth[0])):.3g} m)" if snap.column_depths
+               else f"{snap.depth[0]:g} m")
+    if nx < 2 or ny < 2:
+        left_out.append(f"quiver maps: the grid is {nx} x {ny} columns "
                         "(lon x lat), so there is no horizontal field to map")
     else:
-        made.append(("quiver.png", f"Currents at {snap.depth[0]:g} m: the data grid (left, the "
+        made.append(("quiver.png", f"Currents at {surface}: the data grid (left, the "
                      "red box is the zoom window) and the spline field resampled at 0.1 and 0.05 "
                      "deg (the paper's Figures 14-18, 21-22); white is water, grey land or below "
                      "the seabed, blue-grey outside the data grid.",
@@ -83,6 +99,10 @@ def write_report(db, time: str | None, out: str, point=None, bench_points: int =
     if not hasattr(db, "connection"):
         left_out.append("timing: the benchmark compares with the paper's way, which queries "
                         "the SQLite row table; this is an archive")
+    elif snap.curvilinear or snap.column_depths:
+        left_out.append("timing: the benchmark compares with scipy's RegularGridInterpolator "
+                        "and the paper's way, which need a regular z-level grid; model grids "
+                        "are timed by `make bench-grids` (README)")
     else:
         bench = run_bench(db, snap.time, bench_points, single_points=300, batch_repeats=3)
         with open(os.path.join(out, "bench.json"), "w") as fh:
@@ -98,7 +118,7 @@ def write_report(db, time: str | None, out: str, point=None, bench_points: int =
     params = FloatParameters()
     fl = {"separations": [], "effective_mass_kg": params.effective_mass(),
           "parameter_notes": params.check()}
-    if snap.lon.size < 2 or snap.lat.size < 2:
+    if nx < 2 or ny < 2:
         left_out.append("float: a single data column, which the float leaves with its first "
                         "step")
     else:
@@ -147,8 +167,9 @@ table{{border-collapse:collapse;margin:1em 0}}td,th{{border:1px solid #bbb;paddi
 text-align:right}}figcaption{{color:#333;margin-bottom:2em}}</style></head><body>
 <h1>Ocean current report</h1>
 <p>Database <code>{html.escape(db.path)}</code>, snapshot {snap.time} from
-<code>{html.escape(snap.source)}</code>, grid {snap.lon.size} x {snap.lat.size} x
-{snap.depth.size} (lon x lat x depth), point {lat:.3f} N {lon:.3f} E.</p>
+<code>{html.escape(snap.source)}</code>, grid {nx} x {ny} x
+{nz} (lon x lat x depth{", curvilinear" if snap.curvilinear else ""}{", s-levels" if
+snap.column_depths else ""}), point {lat:.3f} N {lon:.3f} E.</p>
 <p><b>Attribution:</b> {html.escape(attribution)}</p>
 {figs}
 {"".join(f"<p><b>Left out or incomplete:</b> {html.escape(x)}</p>" for x in left_out)}

@@ -6,6 +6,9 @@
   of u, v, speed and direction, with the number of points predicted (and of those the reduced
   grid cannot predict, e.g. next to a coast or below the new deepest level).
 
+On a curvilinear grid the dropped nodes are every other row and column of its index space
+(the reduced grid is a coarser curvilinear grid); on s-levels every other level of each column.
+
 Direction errors are wrapped into -180..180 degrees and counted only where the data's speed is
 at least ``DIRECTION_MIN_SPEED`` (a direction of a near-zero current means nothing).
 """
@@ -29,11 +32,26 @@ def direction_deg(u, v):
     return np.mod(np.degrees(np.arctan2(u, v)), 360.0)
 
 
+def positions(snap: Snapshot, k: np.ndarray, j: np.ndarray, i: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(lat, lon, depth) of the nodes (k, j, i) of a snapshot of any layout."""
+    lat, lon = (snap.lat[j, i], snap.lon[j, i]) if snap.curvilinear else (snap.lat[j],
+                                                                           snap.lon[i])
+    return lat, lon, (snap.depth[k, j, i] if snap.column_depths else snap.depth[k])
+
+
 def _reduced(snap: Snapshot, keep_lon, keep_lat, keep_depth) -> Snapshot:
-    return Snapshot(snap.time, snap.lon[keep_lon], snap.lat[keep_lat], snap.depth[keep_depth],
+    if snap.curvilinear:
+        lon = snap.lon[np.ix_(keep_lat, keep_lon)]
+        lat = snap.lat[np.ix_(keep_lat, keep_lon)]
+    else:
+        lon, lat = snap.lon[keep_lon], snap.lat[keep_lat]
+    depth = snap.depth[np.ix_(keep_depth, keep_lat, keep_lon)] if snap.column_depths else \
+        snap.depth[keep_depth]
+    return Snapshot(snap.time, lon, lat, np.ascontiguousarray(depth),
                     np.ascontiguousarray(snap.u[np.ix_(keep_depth, keep_lat, keep_lon)]),
                     np.ascontiguousarray(snap.v[np.ix_(keep_depth, keep_lat, keep_lon)]),
-                    snap.source, snapshot_id=-1)
+                    snap.source, snapshot_id=-1, held_above=snap.held_above)
 
 
 def _errors(u, v, tu, tv) -> dict:
@@ -78,9 +96,12 @@ def holdout_points(snap: Snapshot, kind: str):
 
 def validate_snapshot(snap: Snapshot, methods=METHODS, progress=None) -> dict:
     """Node reproduction and hold-out errors of every method on one snapshot."""
+    nz, ny, nx = snap.u.shape
     result = {"time": snap.time, "source": snap.source,
-              "grid": {"n_lon": int(snap.lon.size), "n_lat": int(snap.lat.size),
-                       "n_depth": int(snap.depth.size)},
+              "grid": {"n_lon": int(nx), "n_lat": int(ny), "n_depth": int(nz),
+                       "layout": "curvilinear" if snap.curvilinear else "regular",
+                       "levels": "s-levels (per column)" if snap.column_depths else
+                       "z-levels"},
               "valid_cells": int(np.isfinite(snap.u).sum()), "methods": {},
               "direction_min_speed_m_s": DIRECTION_MIN_SPEED, "points": {}}
     z, y, x = np.nonzero(np.isfinite(snap.u))
@@ -89,7 +110,7 @@ def validate_snapshot(snap: Snapshot, methods=METHODS, progress=None) -> dict:
         if progress:
             progress(f"validating {m}")
         it = Interpolator(snap, m)
-        u, v = it.velocity(snap.lat[y], snap.lon[x], snap.depth[z])
+        u, v = it.velocity(*positions(snap, z, y, x))
         node_err = float(np.nanmax(np.abs(np.concatenate([u - snap.u[z, y, x],
                                                           v - snap.v[z, y, x]]))))
         entry = {"node_max_error": node_err, "node_points": int(z.size),
@@ -99,14 +120,15 @@ def validate_snapshot(snap: Snapshot, methods=METHODS, progress=None) -> dict:
                 entry[kind] = {"skipped": "the grid is too small for this hold-out"}
                 continue
             k, j, i = idx
-            pu, pv = Interpolator(reduced, m).velocity(snap.lat[j], snap.lon[i], snap.depth[k])
+            plat, plon, pdep = positions(snap, k, j, i)
+            pu, pv = Interpolator(reduced, m).velocity(plat, plon, pdep)
             ok = np.isfinite(pu)
             tu, tv = snap.u[k, j, i], snap.v[k, j, i]
             e = _errors(pu[ok], pv[ok], tu[ok], tv[ok])
             e["n_points"] = int(ok.sum())
             e["n_not_predicted"] = int((~ok).sum())
             entry[kind] = e
-            result["points"][(m, kind)] = (snap.lon[i][ok], snap.lat[j][ok], snap.depth[k][ok],
+            result["points"][(m, kind)] = (plon[ok], plat[ok], pdep[ok],
                                            pu[ok], pv[ok], tu[ok], tv[ok])
         result["methods"][m] = entry
     return result
