@@ -14,7 +14,7 @@ export RMW_IMPLEMENTATION := rmw_fastrtps_cpp
 export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: all venv msgs data demo test typecheck bench bench-ingest bench-ros bench-big report lint clean fuzz soak faults reliability
+.PHONY: all venv msgs data demo test typecheck bench bench-ingest bench-ros bench-big bench-grids report lint clean fuzz soak faults reliability
 
 all: demo
 
@@ -60,6 +60,15 @@ bench-big: venv
 	$(PY) scripts/make_big_archive.py out/bench-big
 	scripts/isolated.sh $(PY) -m ocean_current_ros.bench_big out/bench-big
 	scripts/isolated.sh $(PY) -m ocean_current_core.apps.bench_batch out/bench-big
+
+# Model grids against regular ones and against OpenDrift's ROMS reader, which is installed into a
+# scratch venv of its own (out/opendrift-venv, from PyPI; never a dependency of this project).
+OPENDRIFT_VENV := out/opendrift-venv
+bench-grids: venv data
+	test -x $(OPENDRIFT_VENV)/bin/python || $(PYTHON) -m venv $(OPENDRIFT_VENV)
+	$(OPENDRIFT_VENV)/bin/pip install --quiet --disable-pip-version-check opendrift==1.14.12 2>&1 \
+	  | grep -v "^WARNING: Location 'file:" ; test $${PIPESTATUS[0]} -eq 0
+	$(PY) -m ocean_current_core.apps.bench_grids --opendrift-python $(OPENDRIFT_VENV)/bin/python
 
 bench-ros: venv data
 	scripts/isolated.sh $(PY) -m ocean_current_ros.bench --db $(DATA_DB)

@@ -1,19 +1,26 @@
 """A curvilinear horizontal grid (2-D latitudes and longitudes, as ROMS, CROCO and NEMO write
 them), behind the same interface as :class:`~.grid.RegularGrid`.
 
-Locating a point: a KD-tree over the cells' centres (unit vectors on the sphere, built once per
-grid) gives a first cell; the point's coordinates in that cell come from inverting the bilinear
-map of its four corners (Newton's method on ``x(fx, fy)``, as Parcels does on curvilinear
-grids, in degrees with longitudes unwrapped around the grid's centre); where they fall outside
-[0, 1] the search walks to the neighbouring cell they point to, a few steps at most. One point
-at a time (a vehicle) starts from the last cell found, so the tree is only asked when the
-vehicle has moved more than a few cells. A point that no cell holds is outside the grid.
+Locating a point: a lookup table of bins about half a cell in size over the grid's box, each
+holding the cell whose centre is nearest to the bin's centre (found once per grid with a
+KD-tree over the cells' centres, as unit vectors on the sphere), gives a first cell; the
+point's coordinates in that cell come from inverting the bilinear map of its four corners
+(Newton's method on ``x(fx, fy)``, as Parcels does on curvilinear grids, in degrees with
+longitudes unwrapped around the grid's centre); where they fall outside [0, 1] the search walks
+to the cell they point to, a few steps at most. One point at a time (a vehicle) starts from the
+last cell found, one step at most, and from the table's guess when that fails. A point that no
+cell holds is outside the grid. Grids are shared: ``grid_of`` keeps the last few built, by the
+bytes of their positions (every method and every snapshot of a model's series use one grid).
 
 ``grid_of(lon, lat)`` picks the grid for a snapshot's coordinates: 1-D axes a regular grid,
 2-D arrays a curvilinear one.
 """
 
 from __future__ import annotations
+
+import hashlib
+import threading
+from collections import OrderedDict
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -26,16 +33,56 @@ _WALK_STEPS = 6         # cells walked from a first guess before the guess is gi
 _NEWTON_STEPS = 8
 
 
+_BIN_LIMIT = 8_000_000  # bins of the first-guess table at most (4 bytes each)
+_SHARED: OrderedDict[bytes, CurvilinearGrid] = OrderedDict()
+_SHARED_MAX = 8
+_SHARED_LOCK = threading.Lock()
+
+
 def grid_of(lon: np.ndarray, lat: np.ndarray) -> Grid:
-    """The grid of a snapshot's coordinates: regular for 1-D axes, curvilinear for 2-D."""
+    """The grid of a snapshot's coordinates: regular for 1-D axes, curvilinear for 2-D (one
+    shared instance per set of positions)."""
     if np.ndim(lon) == 2 or np.ndim(lat) == 2:
-        return CurvilinearGrid(lon, lat)
+        lon = np.ascontiguousarray(lon, dtype=np.float64)
+        lat = np.ascontiguousarray(lat, dtype=np.float64)
+        key = hashlib.sha1(lon.tobytes() + lat.tobytes() + repr(lon.shape).encode()).digest()
+        with _SHARED_LOCK:
+            found = _SHARED.get(key)
+            if found is not None:
+                _SHARED.move_to_end(key)
+                return found
+        grid = CurvilinearGrid(lon, lat)
+        with _SHARED_LOCK:
+            _SHARED[key] = grid
+            while len(_SHARED) > _SHARED_MAX:
+                _SHARED.popitem(last=False)
+        return grid
     return RegularGrid(lon, lat)
 
 
 def _unit(lat: np.ndarray, lon: np.ndarray) -> np.ndarray:
     la, lo = np.radians(lat), np.radians(lon)
     return np.stack([np.cos(la) * np.cos(lo), np.cos(la) * np.sin(lo), np.sin(la)], axis=-1)
+
+
+def _guess_table(lon: np.ndarray, lat: np.ndarray, bounds: tuple[float, float, float, float],
+                 tree: cKDTree) -> tuple[tuple, np.ndarray]:
+    """The first-guess table: bins of about half a cell over the grid's box, each the cell whose
+    centre is nearest to the bin's (the KD-tree is needed only here)."""
+    w, e, s, n = bounds
+    step_y = float(np.median(np.abs(np.diff(lat, axis=0)))) if lat.shape[0] > 1 else 1.0
+    step_x = float(np.median(np.abs(np.diff(lon, axis=1)))) if lon.shape[1] > 1 else 1.0
+    # Half a cell: the first guess is then the right cell for most points (about 6 in 10 with
+    # one-cell bins, 8 in 10 with half-cell ones, measured on a rotated grid).
+    dy = max(0.5 * max(step_y, float(np.median(np.abs(np.diff(lat, axis=1))))), 1e-9)
+    dx = max(0.5 * max(step_x, float(np.median(np.abs(np.diff(lon, axis=0))))), 1e-9)
+    ny_b, nx_b = int((n - s) / dy) + 2, int((e - w) / dx) + 2
+    while ny_b * nx_b > _BIN_LIMIT:
+        dy, dx = dy * 1.5, dx * 1.5
+        ny_b, nx_b = int((n - s) / dy) + 2, int((e - w) / dx) + 2
+    gx, gy = np.meshgrid(w + (np.arange(nx_b) + 0.5) * dx, s + (np.arange(ny_b) + 0.5) * dy)
+    _, cell = tree.query(_unit(gy, gx).reshape(-1, 3), k=1)
+    return (w, s, dx, dy, nx_b, ny_b), cell.astype(np.int32).reshape(ny_b, nx_b)
 
 
 class CurvilinearGrid:
@@ -81,10 +128,18 @@ class CurvilinearGrid:
             raise GridError("the 2-D longitudes and latitudes fold over or repeat a point "
                             "(a cell with corners in both turning senses or none)")
         centres = _unit(0.25 * (y0 + y1 + y2 + y3), 0.25 * (x0 + x1 + x2 + x3))
-        self._tree = cKDTree(centres.reshape(-1, 3))
+        self._bin, self._table = _guess_table(lon, lat, self.bounds,
+                                              cKDTree(centres.reshape(-1, 3)))
+        self._coef_rows = np.ascontiguousarray(self._coef.T)
         self._coef_list = self._coef.tolist()
         self._lon_list, self._lat_list = lon.tolist(), lat.tolist()
         self._last = (0, 0)
+
+    def _first_guess(self, lat: np.ndarray, x: np.ndarray) -> np.ndarray:
+        w, s, dx, dy, nx_b, ny_b = self._bin
+        bx = np.clip(((x - w) / dx).astype(np.intp), 0, nx_b - 1)
+        by = np.clip(((lat - s) / dy).astype(np.intp), 0, ny_b - 1)
+        return self._table[by, bx]
 
     # -- arrays -------------------------------------------------------------------------------
     def _x(self, lon: np.ndarray) -> np.ndarray:
@@ -93,7 +148,7 @@ class CurvilinearGrid:
 
     def _invert(self, cell: np.ndarray, x: np.ndarray, y: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray]:
-        a, b, c, d, e, f, g, h = np.take(self._coef, cell, axis=0).T
+        a, b, c, d, e, f, g, h = np.take(self._coef_rows, cell, axis=1)  # 8 contiguous rows
         fx = np.full(x.shape, 0.5)
         fy = np.full(x.shape, 0.5)
         x, y = x - a, y - e  # relative to the cell's first corner: no rounding of the origin
@@ -120,7 +175,8 @@ class CurvilinearGrid:
         if lat.size == 0:
             z = np.zeros(0, np.intp)
             return z, z.copy(), np.zeros(0), np.zeros(0), np.zeros(0, bool)
-        _, cell = self._tree.query(_unit(lat, x), k=1)
+        with np.errstate(invalid="ignore"):
+            cell = self._first_guess(lat, x)
         ci, cj = cell % ncx, cell // ncx
         ok = np.zeros(lat.shape, bool)
         fx = np.zeros(lat.shape)
@@ -137,8 +193,10 @@ class CurvilinearGrid:
             todo, gx, gy = todo[rest], gx[rest], gy[rest]
             if todo.size == 0:
                 break
-            si = np.where(gx < 0, -1, np.where(gx > 1, 1, 0))
-            sj = np.where(gy < 0, -1, np.where(gy > 1, 1, 0))
+            # The cell coordinates outside [0, 1] say how many cells away the point is (exact
+            # on a uniform grid): jump there, at most 3 cells a step.
+            si = np.clip(np.floor(gx), -3, 3).astype(np.intp)
+            sj = np.clip(np.floor(gy), -3, 3).astype(np.intp)
             ni = np.clip(ci[todo] + si, 0, ncx - 1)
             nj = np.clip(cj[todo] + sj, 0, self.ny - 2)
             moved = (ni != ci[todo]) | (nj != cj[todo])  # stuck at the edge: outside
@@ -196,9 +254,10 @@ class CurvilinearGrid:
                 break
         return fx, fy
 
-    def _walk(self, i: int, j: int, x: float, y: float) -> tuple[int, int, float, float] | None:
+    def _walk(self, i: int, j: int, x: float, y: float, steps: int = _WALK_STEPS
+              ) -> tuple[int, int, float, float] | None:
         ncx, ncy = self.nx - 1, self.ny - 1
-        for _ in range(_WALK_STEPS + 1):
+        for _ in range(steps + 1):
             fx, fy = self._invert_scalar(j * ncx + i, x, y)
             si = -1 if fx < -_CELL_TOL else (1 if fx > 1 + _CELL_TOL else 0)
             sj = -1 if fy < -_CELL_TOL else (1 if fy > 1 + _CELL_TOL else 0)
@@ -211,17 +270,20 @@ class CurvilinearGrid:
         return None
 
     def locate_scalar(self, lat: float, lon: float) -> tuple[int, int, float, float]:
-        """(i, j, fx, fy) of one point, from the last cell found (the KD-tree when that walk
-        fails); OutOfDomainError where no cell holds it."""
+        """(i, j, fx, fy) of one point: from the last cell found (one step at most), else from
+        the table's guess; OutOfDomainError where no cell holds it."""
         if not -90.0 - EDGE_TOL_DEG <= lat <= 90.0 + EDGE_TOL_DEG:
             raise OutOfDomainError(f"latitude {short(lat)} is not a latitude")
         c = self.centre_lon
         x = c + (lon - c + 180.0) % 360.0 - 180.0
-        found = self._walk(*self._last, x, lat)
-        if found is None:
-            _, cell = self._tree.query(_unit(np.array(lat), np.array(x)), k=1)
+        # A vehicle: its last cell, or the one its cell coordinates there point to.
+        found = self._walk(*self._last, x, lat, 1)
+        if found is None:  # moved far (or another caller): the table's guess
+            w, s, dx, dy, nx_b, ny_b = self._bin
+            cell = int(self._table[min(max(int((lat - s) / dy), 0), ny_b - 1),
+                                   min(max(int((x - w) / dx), 0), nx_b - 1)])
             ncx = self.nx - 1
-            found = self._walk(int(cell) % ncx, int(cell) // ncx, x, lat)
+            found = self._walk(cell % ncx, cell // ncx, x, lat)
         if found is None:
             raise OutOfDomainError(f"position ({short(lat)}, {short(lon)}) is "
                                    f"{self.outside_text()}")

@@ -436,7 +436,7 @@ def test_an_archive_from_a_newer_version_and_an_unreachable_url_are_refused(tmp_
     (path / "zarr.json").write_text(json.dumps(root))
     before = tree_digest(path)
     with pytest.raises(DatabaseError, match=r"n\.zarr: archive format version 99 is newer than "
-                                            r"this software's 1; upgrade ocean_current"):
+                                            r"this software's 2; upgrade ocean_current"):
         ZarrArchive(str(path))
     r = cli("months", "--db", path)
     assert r.returncode == 2 and "format version 99 is newer" in r.stderr

@@ -270,6 +270,11 @@ def test_bad_model_input_is_refused_in_one_line_and_the_database_is_unchanged(tm
     with netCDF4.Dataset(wrong, "a") as ds:
         ds["angle"][:] = np.zeros((6, 7))
     cases[-1] = ([wrong], "wrong.nc: angle 0.0000 rad at rho point .* disagrees")
+    cases.append(([projected_file(tmp_path / "gm.nc", mapping={
+        "grid_mapping_name": "no_such_projection"})],
+        "gm.nc: grid_mapping 'crs' \\(no_such_projection\\) is not a projection pyproj knows"))
+    cases.append(([projected_file(tmp_path / "far.nc", shift_lat=1.0)],
+                  "far.nc: lat/lon and the projection of x/y by 'crs' disagree"))
     for args, pattern in cases:
         proc = subprocess.run([*CLI, "ingest", "--db", str(db), "--replace", *args],
                               capture_output=True, text=True, cwd=ROOT, timeout=120)
@@ -537,3 +542,54 @@ def test_validate_and_report_work_on_a_curvilinear_s_level_database(real, tmp_pa
     page = (rep / "index.html").read_text()
     assert "MET Norway" in page and "curvilinear" in page and "s-levels" in page
     assert "GFDL" not in page  # "momentum" in the ROMS attributes is not "mom"
+
+
+def test_a_rotated_pole_grid_is_read_through_its_grid_mapping(tmp_path):
+    path = str(tmp_path / "rot.nc")
+    rl, ra = np.arange(-5.0, 5.01, 0.5), np.arange(-4.0, 4.01, 0.5)
+    ds = netCDF4.Dataset(path, "w")
+    for n, a in (("time", [0.0]), ("depth", [0.0, 10.0]), ("rlat", ra), ("rlon", rl)):
+        ds.createDimension(n, len(a))
+    t = ds.createVariable("time", "f8", ("time",))
+    t.units = "hours since 2020-01-01"
+    t[:] = [0.0]
+    d = ds.createVariable("depth", "f8", ("depth",))
+    d.units, d.positive = "m", "down"
+    d[:] = [0.0, 10.0]
+    for n, a, std in (("rlon", rl, "grid_longitude"), ("rlat", ra, "grid_latitude")):
+        var = ds.createVariable(n, "f8", (n,))
+        var.units, var.standard_name = "degrees", std
+        var[:] = a
+    gm = ds.createVariable("rotated_pole", "i4", ())
+    gm.grid_mapping_name = "rotated_latitude_longitude"
+    gm.grid_north_pole_latitude = 40.0
+    gm.grid_north_pole_longitude = -170.0
+    for n, std, val in (("u", "x_sea_water_velocity", 0.6), ("v", "y_sea_water_velocity", 0.8)):
+        var = ds.createVariable(n, "f4", ("time", "depth", "rlat", "rlon"))
+        var.standard_name, var.units, var.grid_mapping = std, "m s-1", "rotated_pole"
+        var[:] = np.full((1, 2, ra.size, rl.size), val)
+    ds.close()
+    f = open_current_file(path)
+    e, n = f.read_step(0)
+    assert f.lat.min() > 40 and f.lat.max() < 60  # rotated pole at 40 N: centre near 50 N, 10 E
+    assert np.allclose(np.hypot(e, n), 1.0, atol=1e-6)  # a rotation keeps the speed
+    # at the rotated grid's centre the rotated axes are east/north (the pole's meridian)
+    j, i = np.argmin(np.abs(ra)), np.argmin(np.abs(rl))
+    assert (e[0, j, i], n[0, j, i]) == pytest.approx((0.6, 0.8), abs=1e-4)
+    f.close()
+
+
+def test_the_model_grid_benchmark_runs_on_the_nordic_grid_and_a_synthetic_one(real, tmp_path):
+    """Figures are not asserted (speed lives in the README); the protocol must run and give
+    every figure, on a real and a synthetic model grid."""
+    from ocean_current_core.apps.bench_grids import bench_snapshot, synthetic
+    db = CurrentDatabase(tmp_path / "n.db", create=True)
+    db.ingest([real("Nordic_subset_day1.nc")])
+    results = [bench_snapshot(db.snapshot(), "nordic", batch_sizes=(2000,)),
+               bench_snapshot(synthetic(40, curvilinear=True), "synthetic", batch_sizes=(2000,))]
+    for r in results:
+        for m in ("trilinear", "spline"):
+            e = r["methods"][m]
+            assert e["vehicle_median_us"] > 0 and e["batch_2000_points_per_s"] > 0
+    assert results[1]["layout"] == "curvilinear" and results[1]["levels"] == "s-levels"
+    db.close()

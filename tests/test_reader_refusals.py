@@ -59,7 +59,7 @@ def write_projected(path, *, x_attrs, y_attrs, uv_std=None, grid_mapping=None, l
 @pytest.mark.parametrize("x_attrs,y_attrs,match", [
     pytest.param({"standard_name": "projection_x_coordinate", "units": "km", "axis": "X"},
                  {"standard_name": "projection_y_coordinate", "units": "km", "axis": "Y"},
-                 "standard_name 'projection_x_coordinate': projected coordinates",
+                 "'X'/'Y' are projection coordinates but 'u' names no grid_mapping",
                  id="projection-standard-names"),
     pytest.param({"units": "km", "axis": "X"}, {"units": "km", "axis": "Y"},
                  "axis 'X' has units 'km', not degrees", id="km-units-only"),
@@ -78,8 +78,10 @@ def test_projected_grid_mapping_is_refused_even_with_degree_axes(tmp_path):
     deg = ({"units": "degrees_east"}, {"units": "degrees_north"})
     p = write_projected(tmp_path / "gm.nc", x_attrs=deg[0], y_attrs=deg[1],
                         grid_mapping="polar_stereographic")
-    with pytest.raises(InputFileError, match=r"gm\.nc: 'u' is on a projected grid \(grid_mapping "
-                                             r"'crs': polar_stereographic\)"):
+    # (projected grids are read since issue 13; this mapping lacks its parameters, and degrees
+    # are no projection coordinates: refused either way, naming the mapping)
+    with pytest.raises(InputFileError, match=r"gm\.nc: grid_mapping 'crs' \(polar_stereographic\)"
+                                             r" is not a projection pyproj knows"):
         open_current_file(p)
     # A latitude_longitude mapping is the regular grid itself: fine.
     p = write_projected(tmp_path / "ll.nc", x_attrs=deg[0], y_attrs=deg[1],
@@ -92,12 +94,16 @@ def test_rotated_pole_is_refused_by_name(tmp_path):
     rot = ({"standard_name": "grid_longitude", "units": "degrees"},
            {"standard_name": "grid_latitude", "units": "degrees"})
     p = write_projected(tmp_path / "rot.nc", x_attrs=rot[0], y_attrs=rot[1], latlon=False)
-    with pytest.raises(InputFileError, match="standard_name 'grid_longitude': a rotated-pole"):
+    # (rotated poles are read through their grid_mapping since issue 13: without one the
+    # rotation is unknown)
+    with pytest.raises(InputFileError, match="rot.nc: 'X'/'Y' are projection coordinates but "
+                                             "'u' names no grid_mapping"):
         open_current_file(p)
     deg = ({"units": "degrees_east"}, {"units": "degrees_north"})
     p = write_projected(tmp_path / "rgm.nc", x_attrs=deg[0], y_attrs=deg[1], latlon=False,
                         grid_mapping="rotated_latitude_longitude")
-    with pytest.raises(InputFileError, match="rotated-pole grid"):
+    with pytest.raises(InputFileError, match=r"rgm.nc: grid_mapping 'crs' "
+                                             r"\(rotated_latitude_longitude\) is not a projection"):
         open_current_file(p)
 
 

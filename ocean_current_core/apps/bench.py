@@ -272,6 +272,14 @@ def main(a) -> int:
         raise ConfigError(f"{path}: bench runs on an SQLite database (the paper's way it "
                           "compares with queries the row table); ingest the files into one")
     with CurrentDatabase(path) as db:
+        snap = db.snapshot(a.time)
+        if snap.curvilinear or snap.column_depths:
+            # scipy's RegularGridInterpolator and the paper's SQL way need a regular z-level
+            # grid: a model grid gets the model-grid protocol (bench_grids) instead.
+            from .bench_grids import bench_snapshot, table
+            g = bench_snapshot(snap, os.path.basename(path))
+            print(json.dumps(g, indent=2) if a.json else table([g], None))
+            return 0
         r = run(db, a.time, a.points,
                 progress=None if a.json else (lambda s: print(s, file=sys.stderr, flush=True)))
     print(json.dumps(r, indent=2) if a.json else format_result(r))

@@ -162,7 +162,10 @@ class Interpolator:
             i, j, fx, fy, ok = self.grid.locate(lat, lon)
             ok &= finite & self.depth.inside(h)
             if isinstance(self.depth, ColumnDepthAxes):
-                found = [self.depth.index(h, c) for c in corner_columns(self.grid, i, j)]
+                cols = corner_columns(self.grid, i, j)
+                first = self.depth.index(h, cols[0])
+                near = (first[0] - cols[0]) // self.depth.ncol
+                found = [first] + [self.depth.index_near(h, c, near) for c in cols[1:]]
                 return self._evaluate_columns(lat, lon, h, i, j, found,
                                               corner_weights(fx, fy), ok)
             k, dz, h = self.depth.index(h, ok)

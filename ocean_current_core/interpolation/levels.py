@@ -67,22 +67,32 @@ class ColumnDepthAxes:
         self.top[empty] = np.inf
         self.bottom = np.where(empty, -np.inf, breaks[:, -1])
         self._lists: dict[int, list[float]] = {}
+        self._top_list, self._bottom_list = self.top.tolist(), self.bottom.tolist()
+        self._guess_table(empty)
 
     def inside(self, h: np.ndarray) -> np.ndarray:
         """Depths within the deepest column's range (each column is checked per corner)."""
         return (h >= -EDGE_TOL_M) & (h <= self.max + EDGE_TOL_M)
 
-    def index(self, h: np.ndarray, col: np.ndarray
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(row, dz, inside)`` of depths ``h`` in columns ``col``: the table row
-        (``k * ncol + col``), the depth below the segment's top, and whether the column has the
-        depth (to the tolerance; then on its range)."""
-        top, bottom = self.top[col], self.bottom[col]
-        inside = (h >= top - EDGE_TOL_M) & (h <= bottom + EDGE_TOL_M)
-        hh = np.clip(h, np.where(inside, top, 0.0), np.where(inside, bottom, 0.0))
+    def _guess_table(self, empty: np.ndarray) -> None:
+        """A first guess of the segment from the depth's fraction of its column's range: the
+        columns' typical breakpoint fractions (their median), tabulated in 1024 steps."""
+        span = self.breaks[:, -1] - self.breaks[:, 0]
+        ok = ~empty & (span > 0)
+        if not ok.any():
+            self._guess = None
+            return
+        frac = (self.breaks[ok] - self.breaks[ok, :1]) / span[ok, None]
+        typical = np.median(frac, axis=0)
+        t = (np.arange(1024) + 0.5) / 1024
+        self._guess = np.clip(np.searchsorted(typical, t, side="left") - 1, 0,
+                              self.nseg - 1).astype(np.intp)
+        self._span = np.where(ok, span, 1.0)
+
+    def _binary(self, hh: np.ndarray, col: np.ndarray) -> np.ndarray:
         nb = self.nseg + 1
-        lo = np.zeros(h.shape, np.intp)
-        hi = np.full(h.shape, nb, np.intp)
+        lo = np.zeros(hh.shape, np.intp)
+        hi = np.full(hh.shape, nb, np.intp)
         start = col * nb
         for _ in range(self._steps):  # lo = how many breakpoints lie above (< h)
             mid = (lo + hi) >> 1
@@ -90,17 +100,71 @@ class ColumnDepthAxes:
             less &= mid < hi
             lo = np.where(less, mid + 1, lo)
             hi = np.where(less, hi, mid)
-        k = np.clip(lo - 1, 0, self.nseg - 1)
-        return k * self.ncol + col, hh - np.take(self._flat, start + k), inside
+        return np.clip(lo - 1, 0, self.nseg - 1)
+
+    def _correct(self, hh: np.ndarray, col: np.ndarray, k: np.ndarray) -> np.ndarray:
+        """Segment ``k`` where it holds ``hh`` (most points: a neighbouring column's segment, or
+        the table's guess, is right), moved a step or two where not; the binary search for
+        the points still not there."""
+        nb = self.nseg + 1
+        last = self.nseg - 1
+        flat = self._flat
+
+        def wrong(kk: np.ndarray, start: np.ndarray, h: np.ndarray) -> np.ndarray:
+            lo_ok = (kk == 0) | (np.take(flat, start + kk) < h)
+            hi_ok = (kk == last) | (np.take(flat, start + kk + 1) >= h)
+            return ~(lo_ok & hi_ok)
+        bad = np.nonzero(wrong(k, col * nb, hh))[0]
+        if bad.size == 0:
+            return k
+        kb, hb, cb = k[bad], hh[bad], col[bad]
+        start = cb * nb
+        for _ in range(2):
+            kb += (np.take(flat, start + kb + 1) < hb) & (kb < last)
+            kb -= (np.take(flat, start + kb) >= hb) & (kb > 0)
+        still = wrong(kb, start, hb)
+        if still.any():
+            kb[still] = self._binary(hb[still], cb[still])
+        k[bad] = kb
+        return k
+
+    def _clipped(self, h: np.ndarray, col: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        top, bottom = self.top[col], self.bottom[col]
+        inside = (h >= top - EDGE_TOL_M) & (h <= bottom + EDGE_TOL_M)
+        return np.clip(h, np.where(inside, top, 0.0), np.where(inside, bottom, 0.0)), inside
+
+    def index(self, h: np.ndarray, col: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(row, dz, inside)`` of depths ``h`` in columns ``col``: the table row
+        (``k * ncol + col``), the depth below the segment's top, and whether the column has the
+        depth (to the tolerance; then on its range)."""
+        hh, inside = self._clipped(h, col)
+        if self._guess is None:
+            k = self._binary(hh, col)
+        else:
+            t = (hh - self.breaks.ravel()[col * (self.nseg + 1)]) / self._span[col]
+            k = self._correct(hh, col, self._guess[np.clip((t * 1024).astype(np.intp), 0,
+                                                           1023)])
+        return k * self.ncol + col, hh - np.take(self._flat, col * (self.nseg + 1) + k), inside
+
+    def index_near(self, h: np.ndarray, col: np.ndarray, near: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`index`, starting from segment ``near`` (a neighbouring column's: its levels
+        are alike, so a step or two finds the segment)."""
+        hh, inside = self._clipped(h, col)
+        k = self._correct(hh, col, near.copy())
+        return k * self.ncol + col, hh - np.take(self._flat, col * (self.nseg + 1) + k), inside
 
     def index_scalar(self, h: float, col: int) -> tuple[int, float] | None:
         """``(row, dz)`` of one depth in column ``col``; None where the column lacks it."""
-        top, bottom = self.top[col], self.bottom[col]
+        top, bottom = self._top_list[col], self._bottom_list[col]  # floats: no numpy per call
         if not top - EDGE_TOL_M <= h <= bottom + EDGE_TOL_M:
             return None
         h = min(max(h, top), bottom)
         ax = self._lists.get(col)
         if ax is None:
+            if len(self._lists) > 50_000:
+                self._lists.clear()
             ax = self._lists[col] = self.breaks[col].tolist()
         k = min(max(bisect.bisect_left(ax, h) - 1, 0), self.nseg - 1)
         return k * self.ncol + col, h - ax[k]
@@ -326,14 +390,28 @@ def corner_weights(fx: np.ndarray, fy: np.ndarray) -> list[np.ndarray]:
 def corners_scalar(axes: ColumnDepthAxes, grid: Grid, i: int, j: int, fx: float, fy: float,
                    h: float) -> list[tuple[int, float, float] | None]:
     """Per corner of one point's cell: (row, dz, weight), None where the column lacks depth
-    ``h``."""
+    ``h`` (:meth:`ColumnDepthAxes.index_scalar` for four columns, inlined: the vehicle's
+    per-call cost)."""
     nx = grid.nx
     i1 = i + 1 if i + 1 < nx else i
     j1 = j + 1 if j + 1 < grid.ny else j
     gx, gy = 1.0 - fx, 1.0 - fy
+    tops, bottoms, lists = axes._top_list, axes._bottom_list, axes._lists
+    ncol, last = axes.ncol, axes.nseg - 1
     out: list[tuple[int, float, float] | None] = []
     for col, w in ((j * nx + i, gx * gy), (j * nx + i1, fx * gy), (j1 * nx + i, gx * fy),
                    (j1 * nx + i1, fx * fy)):
-        found = axes.index_scalar(h, col)
-        out.append(None if found is None else (found[0], found[1], w))
+        top, bottom = tops[col], bottoms[col]
+        if h < top - EDGE_TOL_M or h > bottom + EDGE_TOL_M:
+            out.append(None)
+            continue
+        hh = top if h < top else (bottom if h > bottom else h)
+        ax = lists.get(col)
+        if ax is None:
+            if len(lists) > 50_000:  # a bound on the cache of columns a vehicle has passed
+                lists.clear()
+            ax = lists[col] = axes.breaks[col].tolist()
+        k = bisect.bisect_left(ax, hh) - 1
+        k = 0 if k < 0 else (last if k > last else k)
+        out.append((k * ncol + col, hh - ax[k], w))
     return out

@@ -30,6 +30,7 @@ class TableInterpolator(Interpolator):
         if self.per_column:  # corners differ in segment: no pairing (see _evaluate_columns)
             self.rows = np.ascontiguousarray(zeroed)
             self._pairs, self._wpairs = self.rows, weight
+            self._valid_bytes = self.valid.tobytes()  # one byte a row: indexed as a plain int
             del rows, zeroed
             self.columns.rows = None  # type: ignore[assignment]
             return
@@ -127,8 +128,9 @@ class TableInterpolator(Interpolator):
                                  ) -> tuple[float, float]:
         num_u = num_v = den = 0.0
         order = self.order
+        valid = self._valid_bytes
         for corner in corners:
-            if corner is None or corner[2] <= 0.0 or not self.valid[corner[0]]:
+            if corner is None or corner[2] <= 0.0 or not valid[corner[0]]:
                 continue
             row, dz, w = corner
             r = self.rows[row].tolist()

@@ -75,6 +75,13 @@ def _latlon_2d(ds: netCDF4.Dataset, var: netCDF4.Variable) -> tuple[str, str] | 
     return (lat, lon) if lat and lon else None
 
 
+def _degrees(var: Any) -> bool:
+    units = _attr(var, "units").lower().replace(" ", "")
+    return _std(var) in ("longitude", "latitude") or units in (
+        "degrees_east", "degree_east", "degree_e", "degrees_e", "degreee", "degreese",
+        "degrees_north", "degree_north", "degree_n", "degrees_n", "degreen", "degreesn")
+
+
 def is_cf_grid(ds: netCDF4.Dataset, u_name: str) -> bool:
     """Whether the velocity is on a projected grid or has 2-D positions varying along both of
     its horizontal dimensions (a curvilinear CF grid)."""
@@ -86,6 +93,9 @@ def is_cf_grid(ds: netCDF4.Dataset, u_name: str) -> bool:
     if any(_std(ds.variables[d]) in PROJECTED_AXES for d in var.dimensions[-2:]
            if d in ds.variables):
         return True
+    if any(_degrees(ds.variables[d]) for d in var.dimensions[-2:] if d in ds.variables):
+        return False  # 1-D longitude/latitude axes: the regular reader (which checks 2-D
+        # coordinates against them)
     found = _latlon_2d(ds, var)
     if found is None:
         return False
@@ -333,11 +343,16 @@ def open_cf_grid_file(ds: netCDF4.Dataset, path: str, *, u_var: str | None = Non
     if gm is not None:
         crs = _crs(ds, path, gm)
         import pyproj
-        angular = _std(ds.variables.get(x_dim)) == "grid_longitude" if x_dim in ds.variables \
-            else False
+        # Rotated-pole coordinates are angles (degrees), the others lengths (m, km).
+        angular = _attr(gm, "grid_mapping_name").lower() == "rotated_latitude_longitude" or \
+            (x_dim in ds.variables and _std(ds.variables[x_dim]) == "grid_longitude")
         xs, ys = _axis_values(ds, path, x_dim, angular), _axis_values(ds, path, y_dim, angular)
         X, Y = np.meshgrid(xs, ys)
-        to_geo = pyproj.Transformer.from_crs(crs, crs.geodetic_crs, always_xy=True)
+        # The longitude/latitude the projection is of: for a rotated pole (a derived
+        # geographic CRS, its own geodetic CRS) the unrotated one it derives from.
+        target = crs.source_crs if crs.is_derived and crs.source_crs is not None else \
+            crs.geodetic_crs
+        to_geo = pyproj.Transformer.from_crs(crs, target, always_xy=True)
         plon, plat = to_geo.transform(X, Y)
         step = float(np.median(np.abs(np.concatenate([np.diff(xs), np.diff(ys)]))))
         cell_m = step * (111_195.0 if angular else 1.0)
@@ -356,7 +371,10 @@ def open_cf_grid_file(ds: netCDF4.Dataset, path: str, *, u_var: str | None = Non
         else:
             lat, lon = plat, plon
         eps = 1e-3 * step
-        geod = crs.get_geod() or pyproj.Geod(ellps="WGS84")
+        # A rotated pole turns the sphere: its axes are at right angles on a sphere, so their
+        # directions are taken on one (on the ellipsoid they would be 3e-4 rad askew).
+        geod = pyproj.Geod(a=6371229.0, b=6371229.0) if angular else \
+            (crs.get_geod() or pyproj.Geod(ellps="WGS84"))
         azimuths = []
         for dx, dy in ((eps, 0.0), (0.0, eps)):  # the images of small steps along x and y
             lon1, lat1 = to_geo.transform(X + dx, Y + dy)
