@@ -593,3 +593,16 @@ def test_the_model_grid_benchmark_runs_on_the_nordic_grid_and_a_synthetic_one(re
             assert e["vehicle_median_us"] > 0 and e["batch_2000_points_per_s"] > 0
     assert results[1]["layout"] == "curvilinear" and results[1]["levels"] == "s-levels"
     db.close()
+
+
+def test_a_z_level_snapshot_not_held_above_is_invalid_above_its_shallowest_level():
+    lon, lat = np.linspace(10, 11, 4), np.linspace(60, 61, 3)
+    depth = np.array([100.0, 200.0, 300.0])
+    u = np.ones((3, 3, 4))
+    for held in (True, False):
+        snap = Snapshot(T0, lon, lat, depth, u, 0.5 * u, held_above=held)
+        for m in METHODS:
+            it = Interpolator(snap, m)
+            got = it.velocity(60.5, 10.5, np.array([50.0, 150.0]))[0]
+            assert got[1] == pytest.approx(1.0)
+            assert (got[0] == pytest.approx(1.0)) if held else np.isnan(got[0]), (m, held)

@@ -10,6 +10,7 @@ axis's, shared by both.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import NoReturn
 
 import numpy as np
@@ -93,6 +94,11 @@ class Interpolator:
         return super().__new__(cls)
 
     def __init__(self, snapshot: Snapshot, method: str, grid: Grid | None = None) -> None:
+        if not snapshot.column_depths and not snapshot.held_above and snapshot.depth.size:
+            # Not held above the shallowest level: the per-column rule says so exactly (the
+            # shared-axis tables always hold it): the same axis given to every column.
+            snapshot = replace(snapshot, depth=np.ascontiguousarray(np.broadcast_to(
+                snapshot.depth[:, None, None], snapshot.u.shape)))
         self.snapshot = snapshot
         self.method = check_method(method)
         self.grid = grid if grid is not None else grid_of(snapshot.lon, snapshot.lat)

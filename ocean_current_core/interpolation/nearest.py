@@ -88,33 +88,25 @@ class NearestInterpolator(Interpolator):
     def _evaluate_columns_scalar(self, lat: float, lon: float, depth: float, i: int, j: int,
                                  corners: list[tuple[int, float, float] | None]
                                  ) -> tuple[float, float]:
-        best = None
-        p = math.radians(lat)
-        for corner, (clat, clon) in zip(corners, self.grid.corner_positions_scalar(i, j)):
-            if corner is None:
-                continue
-            za, ua, va, zb, ub, vb = self.rows[corner[0]].tolist()
-            cu, cv = (ua, va) if (depth - za) <= (zb - depth) else (ub, vb)
-            if cu != cu:
-                continue
-            q = math.radians(clat)
-            hav = math.sin((q - p) / 2) ** 2 + math.cos(p) * math.cos(q) * \
-                math.sin(math.radians((clon - lon + 180.0) % 360.0 - 180.0) / 2) ** 2
-            if best is None or hav < best[0]:
-                best = (hav, cu, cv)
-        if best is None:
-            raise OutOfDomainError(f"no valid column around ({short(lat)}, {short(lon)}) at "
-                                   f"{short(depth)} m")
-        return best[1], best[2]
+        return self._nearest_scalar(lat, lon, depth, i, j,
+                                    [None if c is None else c[0] for c in corners])
 
     def _evaluate_scalar(self, lat: float, lon: float, depth: float, i: int, j: int, fx: float,
                          fy: float, base: int, di: int, dj: int, dz: float
                          ) -> tuple[float, float]:
+        return self._nearest_scalar(lat, lon, depth, i, j,
+                                    [base, base + di, base + dj, base + dj + di])
+
+    def _nearest_scalar(self, lat: float, lon: float, depth: float, i: int, j: int,
+                        rows: list[int | None]) -> tuple[float, float]:
+        """Of the corners' rows (None: that column lacks the depth), the nearest valid one's
+        nearest level, in plain Python."""
         best = None
         p = math.radians(lat)
-        cells = (base, base + di, base + dj, base + dj + di)
-        for c, (clat, clon) in zip(cells, self.grid.corner_positions_scalar(i, j)):
-            za, ua, va, zb, ub, vb = self.rows[c].tolist()
+        for row, (clat, clon) in zip(rows, self.grid.corner_positions_scalar(i, j)):
+            if row is None:
+                continue
+            za, ua, va, zb, ub, vb = self.rows[row].tolist()
             cu, cv = (ua, va) if (depth - za) <= (zb - depth) else (ub, vb)
             if cu != cu:
                 continue

@@ -26,7 +26,7 @@ import numpy as np
 
 from ..errors import InputFileError
 from .netcdf import (EAST_STANDARD_NAMES, MAX_SPEED_M_S, NORTH_STANDARD_NAMES, _snapshot_times,
-                     sha256_of, velocity_factor)
+                     OpenFile, velocity_factor)
 
 X_STANDARD_NAMES = ("x_sea_water_velocity", "sea_water_x_velocity")
 Y_STANDARD_NAMES = ("y_sea_water_velocity", "sea_water_y_velocity")
@@ -137,7 +137,7 @@ def _directions(lat: np.ndarray, lon0: np.ndarray, lat0: np.ndarray, lon1: np.nd
 
 
 @dataclass
-class GridFile:
+class GridFile(OpenFile):
     """A validated CF file on a projected or curvilinear grid (a CurrentFile's interface)."""
 
     path: str
@@ -159,20 +159,6 @@ class GridFile:
     _flip: bool = False
     _factors: tuple[float, float] = (1.0, 1.0)
     held_above: bool = True
-
-    @property
-    def name(self) -> str:
-        """The file's base name."""
-        return os.path.basename(self.path)
-
-    @property
-    def synthetic(self) -> bool:
-        """Whether the file says it holds synthetic data."""
-        return str(self.attributes.get("synthetic", "")).lower() in ("true", "1", "yes")
-
-    def sha256(self) -> str:
-        """Hex SHA-256 of the file's bytes."""
-        return sha256_of(self.path)
 
     def grid_description(self) -> dict:
         """JSON-able summary of the grid, for the catalog."""
@@ -227,19 +213,6 @@ class GridFile:
         u[bad] = np.nan
         v[bad] = np.nan
         return u, v
-
-    def close(self) -> None:
-        """Close the file."""
-        try:
-            self._ds.close()
-        except (RuntimeError, OSError):
-            pass
-
-    def __enter__(self) -> GridFile:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 def candidate(ds: netCDF4.Dataset, u_var: str | None) -> str | None:

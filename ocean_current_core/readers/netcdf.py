@@ -98,8 +98,44 @@ class AxisInfo:
     units: str = ""
 
 
+class OpenFile:
+    """What every validated file shares: its name, synthetic flag and digest, and closing it
+    (``path``, ``attributes`` and the open dataset ``_ds`` come from the dataclass)."""
+
+    path: str
+    attributes: dict[str, str]
+    _ds: netCDF4.Dataset
+
+    @property
+    def name(self) -> str:
+        """The file's base name."""
+        return os.path.basename(self.path)
+
+    @property
+    def synthetic(self) -> bool:
+        """Whether the file says (global attribute ``synthetic``) that its data are synthetic."""
+        return str(self.attributes.get("synthetic", "")).lower() in ("true", "1", "yes")
+
+    def sha256(self) -> str:
+        """Hex SHA-256 of the file's bytes."""
+        return sha256_of(self.path)
+
+    def close(self) -> None:
+        """Close the NetCDF file (errors on close are ignored: it was only read)."""
+        try:
+            self._ds.close()
+        except (RuntimeError, OSError):
+            pass
+
+    def __enter__(self) -> Any:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
 @dataclass
-class CurrentFile:
+class CurrentFile(OpenFile):
     """A validated gridded current file; ``read_step(i)`` gives the data of time step ``i``."""
 
     path: str
@@ -118,20 +154,6 @@ class CurrentFile:
     _u_factor: float = 1.0
     _v_factor: float = 1.0
     _dims: tuple[str, ...] = ()
-
-    @property
-    def name(self) -> str:
-        """The file's base name."""
-        return os.path.basename(self.path)
-
-    @property
-    def synthetic(self) -> bool:
-        """Whether the file says (global attribute ``synthetic``) that its data are synthetic."""
-        return str(self.attributes.get("synthetic", "")).lower() in ("true", "1", "yes")
-
-    def sha256(self) -> str:
-        """Hex SHA-256 of the file's bytes."""
-        return sha256_of(self.path)
 
     def grid_description(self) -> dict:
         """JSON-able summary of the grid axes, for the catalog."""
@@ -186,19 +208,6 @@ class CurrentFile:
             if self.axes[role].flip:
                 data = np.flip(data, axis=i)
         return np.ascontiguousarray(data)
-
-    def close(self) -> None:
-        """Close the NetCDF file (errors on close are ignored: it was only read)."""
-        try:
-            self._ds.close()
-        except (RuntimeError, OSError):
-            pass
-
-    def __enter__(self) -> CurrentFile:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 def _attr(var: netCDF4.Variable, name: str, default: str = "") -> str:

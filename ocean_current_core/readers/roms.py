@@ -38,7 +38,7 @@ import numpy as np
 
 from ..errors import InputFileError
 from ..notes import say_once
-from .netcdf import MAX_SPEED_M_S, _decode_times, sha256_of, velocity_factor
+from .netcdf import MAX_SPEED_M_S, OpenFile, _decode_times, velocity_factor
 
 MODEL_DIMS = {"xi_u", "eta_u", "xi_v", "eta_v"}
 H_TOLERANCE_M = 0.01       # |h(history) - h(grid)| allowed, plus 1e-4 of h
@@ -124,7 +124,7 @@ def angle_from_positions(lon: np.ndarray, lat: np.ndarray) -> np.ndarray:
 
 
 @dataclass
-class ModelFile:
+class ModelFile(OpenFile):
     """A validated ROMS/CROCO history file (with its grid file); ``read_step(i)`` gives east
     and north at rho points, ``step_depth(i)`` each column's level depths."""
 
@@ -154,23 +154,9 @@ class ModelFile:
     _factors: tuple[float, float] = (1.0, 1.0)
 
     @property
-    def name(self) -> str:
-        """The file's base name."""
-        return os.path.basename(self.path)
-
-    @property
-    def synthetic(self) -> bool:
-        """Whether the file says it holds synthetic data."""
-        return str(self.attributes.get("synthetic", "")).lower() in ("true", "1", "yes")
-
-    @property
     def depth(self) -> np.ndarray:
         """The level depths of the first time step (for the catalog)."""
         return self.step_depth(0)
-
-    def sha256(self) -> str:
-        """Hex SHA-256 of the file's bytes."""
-        return sha256_of(self.path)
 
     def grid_description(self) -> dict:
         """JSON-able summary of the grid, for the catalog."""
@@ -222,19 +208,6 @@ class ModelFile:
         east[bad] = np.nan
         north[bad] = np.nan
         return np.ascontiguousarray(east[::-1]), np.ascontiguousarray(north[::-1])
-
-    def close(self) -> None:
-        """Close the files."""
-        try:
-            self._ds.close()
-        except (RuntimeError, OSError):
-            pass
-
-    def __enter__(self) -> ModelFile:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 def _find2d(sources: list[tuple[str, netCDF4.Dataset]], name: str, shape: tuple[int, int] | None
