@@ -227,6 +227,28 @@ def test_both_c_grid_lengths_and_the_edge_rule(tmp_path):
         # every rho point has at least one u neighbour: the edge uses the one it has
         assert np.allclose(e, 0.5, atol=1e-6)
         f.close()
+    # u growing along xi (u-point k holds k): rho i is the mean of u-points i-1 and i; rho 0
+    # has only u-point 0; on a full grid the last rho point only u-point L-2, on a same-index
+    # subset both L-2 and L-1
+    for u_len in (6, 7):
+        path = roms_file(tmp_path / f"g{u_len}.nc", u_len=u_len)
+        with netCDF4.Dataset(path, "a") as ds:
+            ds["u"][:] = np.broadcast_to(np.arange(u_len, dtype=float), ds["u"].shape)
+        f = open_current_file(path)
+        e = f.read_step(0)[0][0, 2]
+        want = [0.0] + [i - 0.5 for i in range(1, 7)]
+        if u_len == 6:
+            want[6] = 5.0
+        assert np.allclose(e, want, atol=1e-6), (u_len, e)
+        f.close()
+
+
+def test_without_angle_it_is_computed_from_the_positions(tmp_path):
+    f = open_current_file(roms_file(tmp_path / "na.nc", angle_deg=30.0, with_angle=False))
+    e, n = f.read_step(0)
+    a = math.radians(30.0)
+    assert np.allclose(e, math.cos(a), atol=2e-3) and np.allclose(n, math.sin(a), atol=2e-3)
+    f.close()
 
 
 def digest(path):
