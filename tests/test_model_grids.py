@@ -554,6 +554,17 @@ def test_validate_and_report_work_on_a_curvilinear_s_level_database(real, tmp_pa
         assert entry["node_max_error"] < 1e-9 and entry["node_invalid"] == 0
         for kind in ("horizontal", "vertical"):
             assert entry[kind]["n_points"] > 1000 and entry[kind]["rmse_u"] < 0.2
+    for store in (db, tmp_path / "n.zarr"):
+        if store != db:
+            subprocess.run([*CLI, "ingest", "--db", str(store), real("Nordic_subset_day1.nc")],
+                           check=True, capture_output=True, cwd=ROOT)
+        for command in ("info", "months"):
+            proc = subprocess.run([*CLI, command, "--db", str(store)], capture_output=True,
+                                  text=True, cwd=ROOT, timeout=120)
+            assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
+            assert "31x21x35" in proc.stdout, proc.stdout
+            if command == "info":
+                assert "(lon x lat x depth, curvilinear, s-levels)" in proc.stdout
     rep = tmp_path / "rep"
     proc = subprocess.run([*CLI, "report", "--db", str(db), "--out", str(rep),
                            "--float-cycles", "1"], capture_output=True, text=True, cwd=ROOT,

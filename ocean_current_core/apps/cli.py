@@ -177,7 +177,9 @@ def cmd_info(a: argparse.Namespace) -> int:
         tag = "  SYNTHETIC" if s["synthetic"] else ""
         print(f"source          {s['name']}{tag}: {s['snapshots']} snapshot(s), "
               f"{'/'.join(s['variables'])} [{'/'.join(s['units'])}], grid "
-              f"{g['lon']['n']}x{g['lat']['n']}x{g['depth']['n']} (lon x lat x depth), "
+              f"{g['lon']['n']}x{g['lat']['n']}x{g['depth']['n']} (lon x lat x depth"
+              f"{', ' + g['layout'] if 'layout' in g else ''}"
+              f"{', ' + g['vertical'] if 'vertical' in g else ''}), "
               f"sha256 {s['sha256'][:12]}")
     return 0
 

@@ -210,8 +210,14 @@ class ZarrArchive:
         ax = self._axes
         sources = []
         for s in self._catalog.get("sources", []):
-            grid = {k: {"n": int(a.size), "min": float(np.min(a)), "max": float(np.max(a))}
-                    for k, a in (("lon", ax.lon), ("lat", ax.lat), ("depth", ax.depth))}
+            nz, ny, nx = ax.shape
+            grid: dict[str, Any] = {
+                k: {"n": n, "min": float(np.min(a)), "max": float(np.max(a))}
+                for k, a, n in (("lon", ax.lon, nx), ("lat", ax.lat, ny), ("depth", ax.depth, nz))}
+            if ax.curvilinear:
+                grid["layout"] = "curvilinear"
+            if self.columns:
+                grid["vertical"] = "s-levels"
             sources.append({"name": s["name"], "sha256": s["sha256"], "size_bytes": 0,
                             "ingested_at": "", "variables": s["variables"],
                             "units": s["units"], "synthetic": bool(s.get("synthetic")),

@@ -164,9 +164,12 @@ class GridFile(OpenFile):
         """JSON-able summary of the grid, for the catalog."""
         return {"layout": "curvilinear", "mapping": self.mapping,
                 "grid_relative_components": self.grid_relative,
-                "n_y": int(self.lon.shape[0]), "n_x": int(self.lon.shape[1]),
-                "lon": {"min": float(self.lon.min()), "max": float(self.lon.max())},
-                "lat": {"min": float(self.lat.min()), "max": float(self.lat.max())},
+                "lon": {"n": int(self.lon.shape[1]), "min": float(self.lon.min()),
+                        "max": float(self.lon.max())},
+                "lat": {"n": int(self.lon.shape[0]), "min": float(self.lat.min()),
+                        "max": float(self.lat.max())},
+                "depth": {"n": int(self.depth.size), "min": float(self.depth.min()),
+                          "max": float(self.depth.max())},
                 "depth_levels": [float(x) for x in self.depth]}
 
     def step_depth(self, index: int) -> np.ndarray:

@@ -160,12 +160,16 @@ class ModelFile(OpenFile):
 
     def grid_description(self) -> dict:
         """JSON-able summary of the grid, for the catalog."""
+        depth = self.step_depth(0)
         return {"layout": "curvilinear", "vertical": "s-levels",
-                "n_eta": int(self.lon.shape[0]), "n_xi": int(self.lon.shape[1]),
-                "lon": {"min": float(self.lon.min()), "max": float(self.lon.max())},
-                "lat": {"min": float(self.lat.min()), "max": float(self.lat.max())},
-                "levels": int(self.s_rho.size), "Vtransform": self.vtransform, "hc": self.hc,
-                "held_above": self.held_above, "grid_file": self.grid_path}
+                "lon": {"n": int(self.lon.shape[1]), "min": float(self.lon.min()),
+                        "max": float(self.lon.max())},
+                "lat": {"n": int(self.lon.shape[0]), "min": float(self.lat.min()),
+                        "max": float(self.lat.max())},
+                "depth": {"n": int(self.s_rho.size), "min": float(depth.min()),
+                          "max": float(depth.max())},
+                "Vtransform": self.vtransform, "hc": self.hc, "held_above": self.held_above,
+                "grid_file": self.grid_path}
 
     def _step(self, name: str, index: int) -> np.ndarray:
         var = self._ds.variables[name]
