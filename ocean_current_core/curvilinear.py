@@ -228,7 +228,7 @@ class CurvilinearGrid:
         """Why a point is outside (without the point's own value)."""
         w, e, s, n = self.bounds
         return (f"outside the data's curvilinear grid ({self.ny} x {self.nx} points within "
-                f"longitude {short(w)}..{short(e)}, latitude {short(s)}..{short(n)})")
+                f"longitude {w:.6g}..{e:.6g}, latitude {s:.6g}..{n:.6g})")
 
     def outside_reasons(self, lat: np.ndarray, lon: np.ndarray) -> tuple[np.ndarray, list[str]]:
         """Why each point is outside the grid: index into the reasons, -1 where inside."""
