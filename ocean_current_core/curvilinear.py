@@ -135,6 +135,13 @@ class CurvilinearGrid:
         self._lon_list, self._lat_list = lon.tolist(), lat.tolist()
         self._last = (0, 0)
 
+    def place_key(self, lat: np.ndarray, lon: np.ndarray) -> np.ndarray:
+        """A sort key of where points are: their first-guess bin, row by row."""
+        w, s, dx, dy, nx_b, ny_b = self._bin
+        by = np.clip(((lat - s) / dy).astype(np.int64), 0, ny_b - 1)
+        bx = np.clip(((self._x(lon) - w) / dx).astype(np.int64), 0, nx_b - 1)
+        return by * nx_b + bx
+
     def _first_guess(self, lat: np.ndarray, x: np.ndarray) -> np.ndarray:
         w, s, dx, dy, nx_b, ny_b = self._bin
         bx = np.clip(((x - w) / dx).astype(np.intp), 0, nx_b - 1)

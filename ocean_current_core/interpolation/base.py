@@ -147,15 +147,34 @@ class Interpolator:
     def velocity(self, lat: ArrayLike, lon: ArrayLike, depth: ArrayLike
                  ) -> tuple[np.ndarray, np.ndarray]:
         """u, v (m/s) at arrays of points; NaN in both where a point is invalid."""
-        lat, lon, depth = query_arrays(lat, lon, depth)
-        shape = lat.shape
-        lat, lon, depth = lat.ravel(), lon.ravel(), depth.ravel()
-        u = np.empty(lat.size)
-        v = np.empty(lat.size)
-        for s in range(0, lat.size, _CHUNK):
+        a, b, c = query_arrays(lat, lon, depth)
+        shape = a.shape
+        la, lo, dp = a.ravel(), b.ravel(), c.ravel()
+        order = self._by_place(la, lo)
+        if order is not None:
+            la, lo, dp = la[order], lo[order], dp[order]
+        u = np.empty(la.size)
+        v = np.empty(la.size)
+        for s in range(0, la.size, _CHUNK):
             sl = slice(s, s + _CHUNK)
-            u[sl], v[sl] = self._block(lat[sl], lon[sl], depth[sl])
+            u[sl], v[sl] = self._block(la[sl], lo[sl], dp[sl])
+        if order is not None:
+            back_u, back_v = np.empty_like(u), np.empty_like(v)
+            back_u[order], back_v[order] = u, v
+            u, v = back_u, back_v
         return u.reshape(shape), v.reshape(shape)
+
+    def _by_place(self, lat: np.ndarray, lon: np.ndarray) -> np.ndarray | None:
+        """On per-column levels, many points are taken in the order of where they are (their
+        first-guess bin on a curvilinear grid, their cell on a regular one), so that each block
+        reads neighbouring columns' levels and rows; random points otherwise miss the cache at
+        every corner. None (the given order) for a block's worth of points or fewer."""
+        if not self.per_column or lat.size <= _CHUNK:
+            return None
+        with np.errstate(invalid="ignore"):
+            key = self.grid.place_key(np.nan_to_num(lat), np.nan_to_num(lon)) \
+                if hasattr(self.grid, "place_key") else None
+        return None if key is None else np.argsort(key, kind="stable")
 
     def _block(self, lat: np.ndarray, lon: np.ndarray, h: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray]:
