@@ -32,13 +32,30 @@ class NearestInterpolator(Interpolator):
                   dz: np.ndarray, ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         di = self.grid.east(i) - i
         dj = self.nx if self.ny > 1 else 0
-        corners = (base, base + di, base + dj, base + dj + di)
+        every = np.ones(h.size, bool)
+        return self._nearest(lat, lon, h, i, j, [base, base + di, base + dj, base + dj + di],
+                             [every] * 4, ok)
+
+    def _evaluate_columns(self, lat: np.ndarray, lon: np.ndarray, h: np.ndarray,
+                          i: np.ndarray, j: np.ndarray,
+                          found: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
+                          weights: list[np.ndarray], ok: np.ndarray
+                          ) -> tuple[np.ndarray, np.ndarray]:
+        # A column without the depth is left out; the bilinear weights do not matter to the
+        # nearest column (all four corners are candidates, as on z-levels).
+        return self._nearest(lat, lon, h, i, j, [np.where(ok, f[0], 0) for f in found],
+                             [f[2] for f in found], ok)
+
+    def _nearest(self, lat: np.ndarray, lon: np.ndarray, h: np.ndarray, i: np.ndarray,
+                 j: np.ndarray, rows: list[np.ndarray], has: list[np.ndarray], ok: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """Of the four corners' rows (where ``has``), the nearest valid one's nearest level."""
         best_d = np.full(h.size, np.inf)
         u = np.full(h.size, np.nan)
         v = np.full(h.size, np.nan)
         plat = np.radians(lat)
         cos_p = np.cos(plat)
-        for c, (clat, clon) in zip(corners, self.grid.corner_positions(i, j)):
+        for c, present, (clat, clon) in zip(rows, has, self.grid.corner_positions(i, j)):
             r = np.take(self.rows, c, axis=0)
             take_a = (h - r[:, 0]) <= (r[:, 3] - h)
             cu = np.where(take_a, r[:, 1], r[:, 4])
@@ -48,36 +65,7 @@ class NearestInterpolator(Interpolator):
             # then equal to the bit, and a tie goes to the first (western, southern) corner.
             hav = np.sin((q - plat) / 2) ** 2 + cos_p * np.cos(q) * \
                 np.sin(np.radians((clon - lon + 180.0) % 360.0 - 180.0) / 2) ** 2
-            better = np.isfinite(cu) & (hav < best_d)
-            best_d = np.where(better, hav, best_d)
-            u = np.where(better, cu, u)
-            v = np.where(better, cv, v)
-        u[~ok] = np.nan
-        v[~ok] = np.nan
-        return u, v
-
-    def _evaluate_columns(self, lat: np.ndarray, lon: np.ndarray, h: np.ndarray,
-                          i: np.ndarray, j: np.ndarray,
-                          found: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
-                          weights: list[np.ndarray], ok: np.ndarray
-                          ) -> tuple[np.ndarray, np.ndarray]:
-        best_d = np.full(h.size, np.inf)
-        u = np.full(h.size, np.nan)
-        v = np.full(h.size, np.nan)
-        plat = np.radians(lat)
-        cos_p = np.cos(plat)
-        # A column without the depth is left out; the bilinear weights do not matter to the
-        # nearest column (all four corners are candidates, as on z-levels).
-        for q, (clat, clon) in enumerate(self.grid.corner_positions(i, j)):
-            row, _, has = found[q]
-            r = np.take(self.rows, np.where(ok, row, 0), axis=0)
-            take_a = (h - r[:, 0]) <= (r[:, 3] - h)
-            cu = np.where(take_a, r[:, 1], r[:, 4])
-            cv = np.where(take_a, r[:, 2], r[:, 5])
-            qlat = np.radians(clat)
-            hav = np.sin((qlat - plat) / 2) ** 2 + cos_p * np.cos(qlat) * \
-                np.sin(np.radians((clon - lon + 180.0) % 360.0 - 180.0) / 2) ** 2
-            better = has & np.isfinite(cu) & (hav < best_d)
+            better = present & np.isfinite(cu) & (hav < best_d)
             best_d = np.where(better, hav, best_d)
             u = np.where(better, cu, u)
             v = np.where(better, cv, v)
