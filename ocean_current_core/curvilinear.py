@@ -135,18 +135,19 @@ class CurvilinearGrid:
         self._lon_list, self._lat_list = lon.tolist(), lat.tolist()
         self._last = (0, 0)
 
+    def _bin_of(self, lat: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(row, column) of the first-guess bins of points (``x``: unwrapped longitudes)."""
+        w, s, dx, dy, nx_b, ny_b = self._bin
+        return (np.clip(((lat - s) / dy).astype(np.intp), 0, ny_b - 1),
+                np.clip(((x - w) / dx).astype(np.intp), 0, nx_b - 1))
+
     def place_key(self, lat: np.ndarray, lon: np.ndarray) -> np.ndarray:
         """A sort key of where points are: their first-guess bin, row by row."""
-        w, s, dx, dy, nx_b, ny_b = self._bin
-        by = np.clip(((lat - s) / dy).astype(np.int64), 0, ny_b - 1)
-        bx = np.clip(((self._x(lon) - w) / dx).astype(np.int64), 0, nx_b - 1)
-        return by * nx_b + bx
+        by, bx = self._bin_of(lat, self._x(lon))
+        return by.astype(np.int64) * self._table.shape[1] + bx
 
     def _first_guess(self, lat: np.ndarray, x: np.ndarray) -> np.ndarray:
-        w, s, dx, dy, nx_b, ny_b = self._bin
-        bx = np.clip(((x - w) / dx).astype(np.intp), 0, nx_b - 1)
-        by = np.clip(((lat - s) / dy).astype(np.intp), 0, ny_b - 1)
-        return self._table[by, bx]
+        return self._table[self._bin_of(lat, x)]
 
     # -- arrays -------------------------------------------------------------------------------
     def _x(self, lon: np.ndarray) -> np.ndarray:

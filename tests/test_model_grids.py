@@ -391,6 +391,16 @@ PS = {"grid_mapping_name": "polar_stereographic", "straight_vertical_longitude_f
       "inverse_flattening": 298.257223563}
 
 
+def time_and_depth(ds, time_name, time_units, depth_name, depths, depth_dtype="f8"):
+    """The time (one step at 0) and depth coordinates of a small CF test file."""
+    t = ds.createVariable(time_name, "f8", (time_name,))
+    t.units = time_units
+    t[:] = [0.0]
+    d = ds.createVariable(depth_name, depth_dtype, (depth_name,))
+    d.units, d.positive = "m", "down"
+    d[:] = depths
+
+
 def projected_file(path, *, mapping=PS, shift_lat=0.0, components="x", with_latlon=True):
     import pyproj
     xs = np.arange(-300.0, 301.0, 50.0)  # km
@@ -398,12 +408,7 @@ def projected_file(path, *, mapping=PS, shift_lat=0.0, components="x", with_latl
     ds = netCDF4.Dataset(path, "w")
     for n, a in (("time", [0.0]), ("depth", [0.0, 10.0, 50.0]), ("y", ys), ("x", xs)):
         ds.createDimension(n, len(a))
-    t = ds.createVariable("time", "f8", ("time",))
-    t.units = "hours since 2020-01-01"
-    t[:] = [0.0]
-    d = ds.createVariable("depth", "f8", ("depth",))
-    d.units, d.positive = "m", "down"
-    d[:] = [0.0, 10.0, 50.0]
+    time_and_depth(ds, "time", "hours since 2020-01-01", "depth", [0.0, 10.0, 50.0])
     for n, a, std in (("x", xs, "projection_x_coordinate"), ("y", ys, "projection_y_coordinate")):
         var = ds.createVariable(n, "f8", (n,))
         var.units, var.standard_name = "km", std
@@ -471,12 +476,7 @@ def curvilinear_cf_file(path, components):
     ds = netCDF4.Dataset(path, "w")
     for n, k in (("time_counter", 1), ("deptht", 2), ("y", 12), ("x", 15)):
         ds.createDimension(n, k)
-    t = ds.createVariable("time_counter", "f8", ("time_counter",))
-    t.units = "seconds since 2020-01-01"
-    t[:] = [0.0]
-    d = ds.createVariable("deptht", "f4", ("deptht",))
-    d.units, d.positive = "m", "down"
-    d[:] = [1.0, 20.0]
+    time_and_depth(ds, "time_counter", "seconds since 2020-01-01", "deptht", [1.0, 20.0], "f4")
     for n, arr, u in (("nav_lat", lat, "degrees_north"), ("nav_lon", lon, "degrees_east")):
         var = ds.createVariable(n, "f8", ("y", "x"))
         var.units = u
@@ -583,12 +583,7 @@ def test_a_rotated_pole_grid_is_read_through_its_grid_mapping(tmp_path):
     ds = netCDF4.Dataset(path, "w")
     for n, a in (("time", [0.0]), ("depth", [0.0, 10.0]), ("rlat", ra), ("rlon", rl)):
         ds.createDimension(n, len(a))
-    t = ds.createVariable("time", "f8", ("time",))
-    t.units = "hours since 2020-01-01"
-    t[:] = [0.0]
-    d = ds.createVariable("depth", "f8", ("depth",))
-    d.units, d.positive = "m", "down"
-    d[:] = [0.0, 10.0]
+    time_and_depth(ds, "time", "hours since 2020-01-01", "depth", [0.0, 10.0])
     for n, a, std in (("rlon", rl, "grid_longitude"), ("rlat", ra, "grid_latitude")):
         var = ds.createVariable(n, "f8", (n,))
         var.units, var.standard_name = "degrees", std

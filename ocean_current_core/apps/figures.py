@@ -94,8 +94,8 @@ def surrounding_columns(snap, lat: float, lon: float) -> list[tuple[int, int, fl
     """The data columns a point's value comes from: ``(j, i, bilinear weight)`` of the (up to)
     four surrounding nodes with non-zero weight, heaviest first."""
     if snap.curvilinear:
-        from ..curvilinear import CurvilinearGrid
-        i, j, fx, fy = CurvilinearGrid(snap.lon, snap.lat).locate_scalar(lat, lon)
+        from ..curvilinear import grid_of
+        i, j, fx, fy = grid_of(snap.lon, snap.lat).locate_scalar(lat, lon)
         corners = [(j, i, (1 - fx) * (1 - fy)), (j, i + 1, fx * (1 - fy)),
                    (j + 1, i, (1 - fx) * fy), (j + 1, i + 1, fx * fy)]
         return sorted([c for c in corners if c[2] > 1e-12], key=lambda c: -c[2])

@@ -41,9 +41,9 @@ def write_report(db, time: str | None, out: str, point=None, bench_points: int =
     lat, lon = point or figures.default_point(snap)
     nz, ny, nx = snap.u.shape
     if snap.curvilinear:
-        from ..curvilinear import CurvilinearGrid
+        from ..curvilinear import grid_of
         try:
-            CurvilinearGrid(snap.lon, snap.lat).locate_scalar(lat, lon)
+            grid_of(snap.lon, snap.lat).locate_scalar(lat, lon)
         except OutOfDomainError as exc:
             raise InvalidQueryError(f"--point {lat:.6g},{lon:.6g}: {exc} (snapshot "
                                     f"{snap.time})") from None

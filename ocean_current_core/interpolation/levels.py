@@ -155,20 +155,6 @@ class ColumnDepthAxes:
         k = self._correct(hh, col, near.copy())
         return k * self.ncol + col, hh - np.take(self._flat, col * (self.nseg + 1) + k), inside
 
-    def index_scalar(self, h: float, col: int) -> tuple[int, float] | None:
-        """``(row, dz)`` of one depth in column ``col``; None where the column lacks it."""
-        top, bottom = self._top_list[col], self._bottom_list[col]  # floats: no numpy per call
-        if not top - EDGE_TOL_M <= h <= bottom + EDGE_TOL_M:
-            return None
-        h = min(max(h, top), bottom)
-        ax = self._lists.get(col)
-        if ax is None:
-            if len(self._lists) > 50_000:
-                self._lists.clear()
-            ax = self._lists[col] = self.breaks[col].tolist()
-        k = min(max(bisect.bisect_left(ax, h) - 1, 0), self.nseg - 1)
-        return k * self.ncol + col, h - ax[k]
-
     def check_scalar(self, h: float) -> float:
         """``h`` on the surface or the deepest level where within the tolerance; raises above
         the surface or below every column's deepest level."""
@@ -390,8 +376,8 @@ def corner_weights(fx: np.ndarray, fy: np.ndarray) -> list[np.ndarray]:
 def corners_scalar(axes: ColumnDepthAxes, grid: Grid, i: int, j: int, fx: float, fy: float,
                    h: float) -> list[tuple[int, float, float] | None]:
     """Per corner of one point's cell: (row, dz, weight), None where the column lacks depth
-    ``h`` (:meth:`ColumnDepthAxes.index_scalar` for four columns, inlined: the vehicle's
-    per-call cost)."""
+    ``h``: the segment search of :meth:`ColumnDepthAxes.index` for four columns in plain
+    Python (the vehicle's per-call cost), each column's breakpoints cached as a list."""
     nx = grid.nx
     i1 = i + 1 if i + 1 < nx else i
     j1 = j + 1 if j + 1 < grid.ny else j

@@ -25,8 +25,8 @@ import netCDF4
 import numpy as np
 
 from ..errors import InputFileError
-from .netcdf import (EAST_STANDARD_NAMES, MAX_SPEED_M_S, NORTH_STANDARD_NAMES, _snapshot_times,
-                     OpenFile, velocity_factor)
+from .netcdf import (EAST_STANDARD_NAMES, LAT_UNITS, LON_UNITS, MAX_SPEED_M_S,
+                     NORTH_STANDARD_NAMES, OpenFile, _classify, _snapshot_times, velocity_factor)
 
 X_STANDARD_NAMES = ("x_sea_water_velocity", "sea_water_x_velocity")
 Y_STANDARD_NAMES = ("y_sea_water_velocity", "sea_water_y_velocity")
@@ -66,20 +66,19 @@ def _latlon_2d(ds: netCDF4.Dataset, var: netCDF4.Variable) -> tuple[str, str] | 
         v = ds.variables.get(n)
         if v is None or v.ndim != 2 or tuple(v.dimensions) != tuple(dims):
             continue
-        units, std = _attr(v, "units").lower(), _std(v)
-        if lat is None and (std == "latitude" or units.startswith("degree") and "n" in units
-                            and "e" not in units.replace("degree", "")):
+        units, std = _attr(v, "units").strip().lower(), _std(v)
+        if lat is None and (std == "latitude" or units in LAT_UNITS):
             lat = n
-        elif lon is None and (std == "longitude" or units.startswith("degree")):
+        elif lon is None and (std == "longitude" or units in LON_UNITS):
             lon = n
     return (lat, lon) if lat and lon else None
 
 
 def _degrees(var: Any) -> bool:
-    units = _attr(var, "units").lower().replace(" ", "")
-    return _std(var) in ("longitude", "latitude") or units in (
-        "degrees_east", "degree_east", "degree_e", "degrees_e", "degreee", "degreese",
-        "degrees_north", "degree_north", "degree_n", "degrees_n", "degreen", "degreesn")
+    """Whether a coordinate says it is a longitude or latitude in degrees (the regular
+    reader's rule: CF's spellings of the units, or the standard name)."""
+    return _std(var) in ("longitude", "latitude") or \
+        _attr(var, "units").strip().lower() in LON_UNITS | LAT_UNITS
 
 
 def is_cf_grid(ds: netCDF4.Dataset, u_name: str) -> bool:
@@ -229,20 +228,6 @@ def candidate(ds: netCDF4.Dataset, u_var: str | None) -> str | None:
     return None
 
 
-def _role(ds: netCDF4.Dataset, dim: str) -> str | None:
-    v = ds.variables.get(dim)
-    if v is None:
-        return None
-    std, axis, units = _std(v), _attr(v, "axis").upper(), _attr(v, "units").lower()
-    if std == "time" or axis == "T" or " since " in units or dim in ("time", "t", "ocean_time",
-                                                                     "time_counter"):
-        return "time"
-    if std in ("depth", "depth_below_geoid") or axis == "Z" or _attr(v, "positive") or \
-            dim in ("depth", "deptht", "depthu", "depthv", "lev", "z"):
-        return "depth"
-    return None
-
-
 def _crs(ds: netCDF4.Dataset, path: str, gm: netCDF4.Variable) -> Any:
     import pyproj
     attrs = {k: gm.getncattr(k) for k in gm.ncattrs()}
@@ -299,7 +284,8 @@ def open_cf_grid_file(ds: netCDF4.Dataset, path: str, *, u_var: str | None = Non
     y_dim, x_dim = uvar.dimensions[-2:]
     dims: dict[str, str | None] = {"x": x_dim, "y": y_dim, "time": None, "depth": None}
     for d in uvar.dimensions[:-2]:
-        role = _role(ds, d)
+        role = _classify(ds, d) if d in ds.variables else None  # the regular reader's rule
+        role = role if role in ("time", "depth") else None
         if role is None or dims[role] is not None:
             if len(ds.dimensions[d]) != 1:
                 raise InputFileError(f"{path}: dimension {d!r} of {u_name!r} is neither time "

@@ -436,14 +436,26 @@ def open_current_file(path: str, *, u_var: str | None = None, v_var: str | None 
         ds = netCDF4.Dataset(path, "r")
     except (OSError, RuntimeError, ValueError) as exc:
         raise InputFileError(f"{path}: not a readable NetCDF file ({exc})") from None
-    from .roms import is_model_file, open_model_file
     try:
-        model = is_model_file(ds, u_var)
-    except (OSError, RuntimeError, ValueError, KeyError) as exc:
+        return _open(ds, path, size, u_var, v_var, lon_var, lat_var, depth_var, time_var,
+                     time, units, grid, time_origin)
+    except InputFileError:
+        ds.close()
+        raise
+    except (OSError, RuntimeError, ValueError, KeyError, IndexError) as exc:
         ds.close()
         raise InputFileError(f"{path}: cannot read the file's layout ({exc})") from None
-    if model:
-        ds.close()
+
+
+def _open(ds: netCDF4.Dataset, path: str, size: int, u_var: str | None, v_var: str | None,
+          lon_var: str | None, lat_var: str | None, depth_var: str | None,
+          time_var: str | None, time: str | None, units: str | None, grid: str | None,
+          time_origin: str | None) -> Any:
+    """The reader that fits the open dataset: ROMS/CROCO native output, a projected or
+    curvilinear CF grid, or a regular one (the module docstring)."""
+    from .cf_grids import candidate, is_cf_grid, open_cf_grid_file
+    from .roms import is_model_file, open_model_file
+    if is_model_file(ds, u_var):
         given = [o for o, x in (("--lon-var", lon_var), ("--lat-var", lat_var),
                                 ("--depth-var", depth_var), ("--time-var", time_var),
                                 ("--time", time), ("--units", units)) if x]
@@ -451,33 +463,17 @@ def open_current_file(path: str, *, u_var: str | None = None, v_var: str | None 
             raise InputFileError(f"{path}: a ROMS/CROCO file: {', '.join(given)} do not apply "
                                  "(its grid, levels and units come from the file; a time "
                                  "without a date takes --time-origin)")
-        return open_model_file(path, grid=grid, time_origin=time_origin, u_var=u_var,
+        return open_model_file(ds, path, grid=grid, time_origin=time_origin, u_var=u_var,
                                v_var=v_var)
     if grid is not None or time_origin is not None:
-        ds.close()
         raise InputFileError(f"{path}: --grid and --time-origin are for ROMS/CROCO model "
                              "files; this is not one")
-    from .cf_grids import candidate, is_cf_grid, open_cf_grid_file
-    try:
-        name = candidate(ds, u_var)
-        if name is not None and not (lon_var or lat_var) and is_cf_grid(ds, name):
-            return open_cf_grid_file(ds, path, u_var=u_var, v_var=v_var, time_var=time_var,
-                                     time=time, units=units)
-    except InputFileError:
-        ds.close()
-        raise
-    except (OSError, RuntimeError, ValueError, KeyError, IndexError) as exc:
-        ds.close()
-        raise InputFileError(f"{path}: cannot read the file's layout ({exc})") from None
-    try:
-        return _describe(ds, path, size, u_var, v_var, lon_var, lat_var, depth_var, time_var,
-                         time, units)
-    except InputFileError:
-        ds.close()
-        raise
-    except (OSError, RuntimeError, ValueError, KeyError, IndexError) as exc:
-        ds.close()
-        raise InputFileError(f"{path}: cannot read the file's layout ({exc})") from None
+    name = candidate(ds, u_var)
+    if name is not None and not (lon_var or lat_var) and is_cf_grid(ds, name):
+        return open_cf_grid_file(ds, path, u_var=u_var, v_var=v_var, time_var=time_var,
+                                 time=time, units=units)
+    return _describe(ds, path, size, u_var, v_var, lon_var, lat_var, depth_var, time_var,
+                     time, units)
 
 
 def _explicit_axes(ds: netCDF4.Dataset, path: str, u_name: str, dims: tuple[str, ...],

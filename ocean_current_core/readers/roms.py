@@ -315,14 +315,12 @@ def _model_times(ds: netCDF4.Dataset, path: str, time_dim: str | None,
     return _decode_times(_Units(), values, path)  # type: ignore[arg-type]
 
 
-def open_model_file(path: str, *, grid: str | None = None, time_origin: str | None = None,
-                    u_var: str | None = None, v_var: str | None = None) -> ModelFile:
-    """Open and validate a ROMS/CROCO history file (and its ``grid`` file; see the module
-    docstring). Every refusal is one line naming the file."""
-    try:
-        ds = netCDF4.Dataset(path, "r")
-    except (OSError, RuntimeError, ValueError) as exc:
-        raise InputFileError(f"{path}: not a readable NetCDF file ({exc})") from None
+def open_model_file(ds: netCDF4.Dataset, path: str, *, grid: str | None = None,
+                    time_origin: str | None = None, u_var: str | None = None,
+                    v_var: str | None = None) -> ModelFile:
+    """Validate an open ROMS/CROCO history file (and its ``grid`` file; see the module
+    docstring); the caller closes ``ds`` when this raises. Every refusal is one line naming
+    the file."""
     grd = None
     try:
         if grid is not None:
@@ -333,20 +331,12 @@ def open_model_file(path: str, *, grid: str | None = None, time_origin: str | No
             except (OSError, RuntimeError, ValueError) as exc:
                 raise InputFileError(f"{path}: --grid {grid}: not a readable NetCDF file "
                                      f"({exc})") from None
-        out = _describe_model(ds, grd, path, grid, time_origin, u_var or "u", v_var or "v")
-        if grd is not None:
-            grd.close()
-        return out
-    except InputFileError:
-        ds.close()
-        if grd is not None:
-            grd.close()
-        raise
+        return _describe_model(ds, grd, path, grid, time_origin, u_var or "u", v_var or "v")
     except (OSError, RuntimeError, ValueError, KeyError, IndexError) as exc:
-        ds.close()
+        raise InputFileError(f"{path}: cannot read the model file's layout ({exc})") from None
+    finally:
         if grd is not None:
             grd.close()
-        raise InputFileError(f"{path}: cannot read the model file's layout ({exc})") from None
 
 
 def _describe_model(ds: netCDF4.Dataset, grd: netCDF4.Dataset | None, path: str,
@@ -390,15 +380,16 @@ def _describe_model(ds: netCDF4.Dataset, grd: netCDF4.Dataset | None, path: str,
         raise InputFileError(f"{path}: {u_name!r} and {v_name!r} differ in levels or time")
     mrho = _find2d(sources, "mask_rho", rho)
     mask_rho = (mrho[0] > 0.5) if mrho is not None else np.ones(rho, bool)
-    masks = []
+    masks, found_any = [], mrho is not None
     for name, shape, derive in (
             ("mask_u", ushape, lambda m: np.concatenate([m[:, :-1] & m[:, 1:], m[:, -1:]],
                                                         axis=1)[:, :ushape[1]]),
             ("mask_v", vshape, lambda m: np.concatenate([m[:-1] & m[1:], m[-1:]],
                                                         axis=0)[:vshape[0]])):
         got = _find2d(sources, name, shape)
+        found_any = found_any or got is not None
         masks.append(got[0] > 0.5 if got is not None else derive(mask_rho))
-    if mrho is None and all(_find2d(sources, n, None) is None for n in ("mask_u", "mask_v")):
+    if not found_any:
         say_once(f"nomask:{path}", f"{path}: no masks: validity from the values alone")
     hv = _find2d(sources, "h", rho)
     if hv is None:
