@@ -5,7 +5,7 @@ Locating a point: a lookup table of bins about half a cell in size over the grid
 holding the cell whose centre is nearest to the bin's centre (found once per grid with a
 KD-tree over the cells' centres, as unit vectors on the sphere), gives a first cell; the
 point's coordinates in that cell come from inverting the bilinear map of its four corners
-(Newton's method on ``x(fx, fy)``, as Parcels does on curvilinear grids, in degrees with
+(in closed form, the root of a quadratic, as Parcels does on curvilinear grids, in degrees with
 longitudes unwrapped around the grid's centre); where they fall outside [0, 1] the search walks
 to the cell they point to, a few steps at most. One point at a time (a vehicle) starts from the
 last cell found, one step at most, and from the table's guess when that fails. A point that no
@@ -19,6 +19,7 @@ bytes of their positions (every method and every snapshot of a model's series us
 from __future__ import annotations
 
 import hashlib
+import math
 import threading
 from collections import OrderedDict
 
@@ -27,10 +28,10 @@ from scipy.spatial import cKDTree
 
 from .errors import GridError, OutOfDomainError
 from .grid import EDGE_TOL_DEG, Grid, Location, RegularGrid, short
+from .memory import aligned_zeros
 
 _CELL_TOL = 1e-9        # fx, fy this far outside [0, 1] are still in the cell (then clipped)
 _WALK_STEPS = 6         # cells walked from a first guess before the guess is given up
-_NEWTON_STEPS = 8
 
 
 _BIN_LIMIT = 8_000_000  # bins of the first-guess table at most (4 bytes each)
@@ -85,6 +86,78 @@ def _guess_table(lon: np.ndarray, lat: np.ndarray, bounds: tuple[float, float, f
     return (w, s, dx, dy, nx_b, ny_b), cell.astype(np.int32).reshape(ny_b, nx_b)
 
 
+def _invert(coef: np.ndarray, sense: float, x: np.ndarray, y: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """The cell coordinates (fx, fy) of points in cells whose bilinear maps are ``coef``
+    (rows a..h, one a point), solved exactly: eliminating fx leaves ``A fy^2 + B fy + C = 0``,
+    whose two roots are the two points the (plane-filling, two-to-one) bilinear map sends to
+    the point, one on each side of the line where its Jacobian vanishes. The first root tried
+    is ``C / q`` (the stable form; the one that tends to the affine map's as the cell becomes
+    a parallelogram); where it is not in the cell, the other (``q / A``) where that one is;
+    where neither is (the point is outside), the one farther on the cell's side of that line
+    (where the Jacobian has the grid's turning sense ``sense``; a root on the line itself,
+    which rounding puts on either side, loses), so that the coordinates point to the cell that
+    holds the point."""
+    a, b, c, d = coef[:, 0], coef[:, 1], coef[:, 2], coef[:, 3]
+    e, f, g, h = coef[:, 4], coef[:, 5], coef[:, 6], coef[:, 7]
+    x, y = x - a, y - e  # relative to the cell's first corner: no rounding of the origin
+    qa = g * d - h * c
+    qb = g * b - f * c + h * x - d * y
+    qc = f * x - b * y
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        q = -0.5 * (qb + np.copysign(np.sqrt(np.maximum(qb * qb - 4.0 * qa * qc, 0.0)), qb))
+        fy = qc / q
+        fx = _fx_of(fy, x, y, b, c, d, f, g, h)
+        out = np.nonzero(~_inside(fx, fy))[0]
+        if out.size:
+            b, c, d, f, g, h = b[out], c[out], d[out], f[out], g[out], h[out]
+            fy2 = q[out] / qa[out]
+            fx2 = _fx_of(fy2, x[out], y[out], b, c, d, f, g, h)
+            side = (b * h - d * f) * (fx2 - fx[out]) + (d * g - c * h) * (fy2 - fy[out])
+            other = _inside(fx2, fy2) | (~(side * sense <= 0.0) & np.isfinite(fx2) &
+                                         np.isfinite(fy2))
+            fx[out[other]], fy[out[other]] = fx2[other], fy2[other]
+    return fx, fy
+
+
+def _fx_of(fy: np.ndarray, x: np.ndarray, y: np.ndarray, b: np.ndarray, c: np.ndarray,
+           d: np.ndarray, f: np.ndarray, g: np.ndarray, h: np.ndarray) -> np.ndarray:
+    den_x, den_y = b + d * fy, f + h * fy  # from the better-conditioned equation
+    by_x = np.abs(den_x) >= np.abs(den_y)
+    return np.where(by_x, (x - c * fy) / np.where(by_x, den_x, 1.0),
+                    (y - g * fy) / np.where(by_x, 1.0, den_y))
+
+
+def _invert_one(coef: list[float], sense: float, x: float, y: float) -> tuple[float, float]:
+    """:func:`_invert` for one point in plain Python."""
+    a, b, c, d, e, f, g, h = coef
+    x, y = x - a, y - e
+    qa = g * d - h * c
+    qb = g * b - f * c + h * x - d * y
+    qc = f * x - b * y
+    q = -0.5 * (qb + math.copysign(math.sqrt(max(qb * qb - 4.0 * qa * qc, 0.0)), qb))
+    roots = []
+    for fy in ((qc / q if q != 0.0 else math.nan), (q / qa if qa != 0.0 else math.nan)):
+        den_x, den_y = b + d * fy, f + h * fy
+        if abs(den_x) >= abs(den_y):
+            fx = (x - c * fy) / den_x if den_x != 0.0 else math.nan
+        else:
+            fx = (y - g * fy) / den_y if den_y != 0.0 else math.nan
+        if -_CELL_TOL <= fx <= 1 + _CELL_TOL and -_CELL_TOL <= fy <= 1 + _CELL_TOL:
+            return fx, fy
+        roots.append((fx, fy))
+    (fx, fy), (fx2, fy2) = roots
+    side = (b * h - d * f) * (fx2 - fx) + (d * g - c * h) * (fy2 - fy)
+    if not side * sense <= 0.0 and math.isfinite(fx2) and math.isfinite(fy2):
+        return fx2, fy2
+    return fx, fy
+
+
+def _inside(fx: np.ndarray, fy: np.ndarray) -> np.ndarray:
+    return (fx >= -_CELL_TOL) & (fx <= 1 + _CELL_TOL) & (fy >= -_CELL_TOL) & \
+        (fy <= 1 + _CELL_TOL)
+
+
 class CurvilinearGrid:
     """2-D ``lon``, ``lat`` of shape (ny, nx) (rows along j, columns along i), validated once:
     finite, at least 2 x 2 points, latitudes in -90..90, spanning under 360 degrees of
@@ -118,19 +191,20 @@ class CurvilinearGrid:
         y0, y1 = lat[:-1, :-1], lat[:-1, 1:]
         y2, y3 = lat[1:, :-1], lat[1:, 1:]
         # Each cell as x(fx, fy) = a + b fx + c fy + d fx fy (in degrees), for the inversion.
-        self._coef = np.stack([x0, x1 - x0, x2 - x0, x0 - x1 - x2 + x3,
-                               y0, y1 - y0, y2 - y0, y0 - y1 - y2 + y3], axis=-1
-                              ).reshape(-1, 8)
+        self._coef = aligned_zeros(((self.ny - 1) * (self.nx - 1), 8))
+        self._coef[:] = np.stack([x0, x1 - x0, x2 - x0, x0 - x1 - x2 + x3,
+                                  y0, y1 - y0, y2 - y0, y0 - y1 - y2 + y3], axis=-1
+                                 ).reshape(-1, 8)
         cross = (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
         cross2 = (x3 - x2) * (y3 - y1) - (x3 - x1) * (y3 - y2)
         sense = np.sign(np.concatenate([cross.ravel(), cross2.ravel()]))
         if np.any(sense == 0) or abs(sense.sum()) != sense.size:
             raise GridError("the 2-D longitudes and latitudes fold over or repeat a point "
                             "(a cell with corners in both turning senses or none)")
+        self._sense = float(sense[0])
         centres = _unit(0.25 * (y0 + y1 + y2 + y3), 0.25 * (x0 + x1 + x2 + x3))
         self._bin, self._table = _guess_table(lon, lat, self.bounds,
                                               cKDTree(centres.reshape(-1, 3)))
-        self._coef_rows = np.ascontiguousarray(self._coef.T)
         self._coef_list = self._coef.tolist()
         self._lon_list, self._lat_list = lon.tolist(), lat.tolist()
         self._last = (0, 0)
@@ -142,77 +216,83 @@ class CurvilinearGrid:
                 np.clip(((x - w) / dx).astype(np.intp), 0, nx_b - 1))
 
     def place_key(self, lat: np.ndarray, lon: np.ndarray) -> np.ndarray:
-        """A sort key of where points are: their first-guess bin, row by row."""
-        by, bx = self._bin_of(lat, self._x(lon))
-        return by.astype(np.int64) * self._table.shape[1] + bx
+        """A sort key of where points are: their tile of 32 x 32 first-guess bins (or larger
+        ones, so that the key fits 16 bits and sorts by radix), row by row."""
+        w, s, dx, dy, nx_b, ny_b = self._bin
+        side = 32
+        while -(-nx_b // side) * -(-ny_b // side) > 65535:
+            side *= 2
+        ntx = -(-nx_b // side)
+        ty = np.clip((lat - s) * (1.0 / (dy * side)), 0, -(-ny_b // side) - 1).astype(np.uint16)
+        tx = np.clip((self._x(lon) - w) * (1.0 / (dx * side)), 0, ntx - 1).astype(np.uint16)
+        return ty * np.uint16(ntx) + tx
 
     def _first_guess(self, lat: np.ndarray, x: np.ndarray) -> np.ndarray:
         return self._table[self._bin_of(lat, x)]
 
     # -- arrays -------------------------------------------------------------------------------
     def _x(self, lon: np.ndarray) -> np.ndarray:
+        """Longitudes within 180 degrees of the grid's centre (as they are where they are)."""
         c = self.centre_lon
-        return c + np.mod(lon - c + 180.0, 360.0) - 180.0
-
-    def _invert(self, cell: np.ndarray, x: np.ndarray, y: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray]:
-        a, b, c, d, e, f, g, h = np.take(self._coef_rows, cell, axis=1)  # 8 contiguous rows
-        fx = np.full(x.shape, 0.5)
-        fy = np.full(x.shape, 0.5)
-        x, y = x - a, y - e  # relative to the cell's first corner: no rounding of the origin
-        for _ in range(_NEWTON_STEPS):
-            rx = b * fx + c * fy + d * fx * fy - x
-            ry = f * fx + g * fy + h * fx * fy - y
-            j11, j12 = b + d * fy, c + d * fx
-            j21, j22 = f + h * fy, g + h * fx
-            det = j11 * j22 - j12 * j21
-            with np.errstate(divide="ignore", invalid="ignore"):
-                dx = (j22 * rx - j12 * ry) / det
-                dy = (j11 * ry - j21 * rx) / det
-            fx = fx - dx
-            fy = fy - dy
-            if not (np.abs(dx).max(initial=0.0) > 1e-15 or np.abs(dy).max(initial=0.0) > 1e-15):
-                break
-        return fx, fy
+        if lon.size and lon.min() >= c - 180.0 and lon.max() < c + 180.0:
+            return lon
+        return np.where((lon >= c - 180.0) & (lon < c + 180.0), lon,
+                        c + np.mod(lon - c + 180.0, 360.0) - 180.0)
 
     def locate(self, lat: np.ndarray, lon: np.ndarray) -> Location:
         """(i, j, fx, fy, ok) of arrays of points; ok False where no cell holds the point."""
         lat = np.asarray(lat, dtype=np.float64)
-        x = self._x(np.asarray(lon, dtype=np.float64))
+        lon = np.asarray(lon, dtype=np.float64)
         ncx = self.nx - 1
         if lat.size == 0:
             z = np.zeros(0, np.intp)
             return z, z.copy(), np.zeros(0), np.zeros(0), np.zeros(0, bool)
+        x = self._x(lon)
         with np.errstate(invalid="ignore"):
             cell = self._first_guess(lat, x)
-        ci, cj = cell % ncx, cell // ncx
-        ok = np.zeros(lat.shape, bool)
-        fx = np.zeros(lat.shape)
-        fy = np.zeros(lat.shape)
-        todo = np.arange(lat.size)
-        for _ in range(_WALK_STEPS + 1):
-            gx, gy = self._invert(cj[todo] * ncx + ci[todo], x[todo], lat[todo])
-            inside = (gx >= -_CELL_TOL) & (gx <= 1 + _CELL_TOL) & \
-                (gy >= -_CELL_TOL) & (gy <= 1 + _CELL_TOL)
+        fx, fy = _invert(np.take(self._coef, cell, axis=0), self._sense, x, lat)
+        ok = _inside(fx, fy)
+        if not ok.all():
+            self._walk_many(cell, x, lat, fx, fy, ok)
+            fx[~ok] = 0.0
+            fy[~ok] = 0.0
+        np.clip(fx, 0.0, 1.0, out=fx)
+        np.clip(fy, 0.0, 1.0, out=fy)
+        cell = cell.astype(np.intp, copy=False)
+        return cell % ncx, cell // ncx, fx, fy, ok
+
+    def _walk_many(self, cell: np.ndarray, x: np.ndarray, lat: np.ndarray, fx: np.ndarray,
+                   fy: np.ndarray, ok: np.ndarray) -> None:
+        """The points whose first cell does not hold them (``ok`` False), in place: a walk to
+        the cell their coordinates point to (exact on a uniform grid), at most 3 cells a step
+        and ``_WALK_STEPS`` steps."""
+        ncx = self.nx - 1
+        w, e, s, n = self.bounds
+        # Beyond the grid's box no cell holds a point: those are not walked.
+        todo = np.nonzero(~ok & (lat >= s - EDGE_TOL_DEG) & (lat <= n + EDGE_TOL_DEG) &
+                          (x >= w - EDGE_TOL_DEG) & (x <= e + EDGE_TOL_DEG))[0]
+        gx, gy = fx[todo], fy[todo]
+        for step in range(_WALK_STEPS + 1):
+            if step:
+                gx, gy = _invert(np.take(self._coef, cell[todo], axis=0), self._sense, x[todo],
+                                 lat[todo])
+            inside = _inside(gx, gy)
             found = todo[inside]
             ok[found] = True
             fx[found], fy[found] = gx[inside], gy[inside]
             rest = ~inside
             todo, gx, gy = todo[rest], gx[rest], gy[rest]
             if todo.size == 0:
-                break
-            # The cell coordinates outside [0, 1] say how many cells away the point is (exact
-            # on a uniform grid): jump there, at most 3 cells a step.
-            si = np.clip(np.floor(gx), -3, 3).astype(np.intp)
-            sj = np.clip(np.floor(gy), -3, 3).astype(np.intp)
-            ni = np.clip(ci[todo] + si, 0, ncx - 1)
-            nj = np.clip(cj[todo] + sj, 0, self.ny - 2)
-            moved = (ni != ci[todo]) | (nj != cj[todo])  # stuck at the edge: outside
+                return
+            ci, cj = cell[todo] % ncx, cell[todo] // ncx
+            si = np.clip(np.floor(np.nan_to_num(gx)), -3, 3).astype(np.intp)
+            sj = np.clip(np.floor(np.nan_to_num(gy)), -3, 3).astype(np.intp)
+            ni = np.clip(ci + si, 0, ncx - 1)
+            nj = np.clip(cj + sj, 0, self.ny - 2)
+            moved = (ni != ci) | (nj != cj)  # stuck at the edge: outside
             todo, ni, nj = todo[moved], ni[moved], nj[moved]
-            ci[todo], cj[todo] = ni, nj
-        np.clip(fx, 0.0, 1.0, out=fx)
-        np.clip(fy, 0.0, 1.0, out=fy)
-        return ci.astype(np.intp), cj.astype(np.intp), fx, fy, ok
+            gx, gy = gx[moved], gy[moved]
+            cell[todo] = nj * ncx + ni
 
     def east(self, i: np.ndarray) -> np.ndarray:
         """The column after each ``i`` along the grid's i axis (itself at the last)."""
@@ -245,32 +325,19 @@ class CurvilinearGrid:
         return code, [f"position {self.outside_text()}"] if (~ok).any() else []
 
     # -- one point ----------------------------------------------------------------------------
-    def _invert_scalar(self, cell: int, x: float, y: float) -> tuple[float, float]:
-        a, b, c, d, e, f, g, h = self._coef_list[cell]
-        fx = fy = 0.5
-        x, y = x - a, y - e
-        for _ in range(_NEWTON_STEPS):
-            rx = b * fx + c * fy + d * fx * fy - x
-            ry = f * fx + g * fy + h * fx * fy - y
-            j11, j12, j21, j22 = b + d * fy, c + d * fx, f + h * fy, g + h * fx
-            det = j11 * j22 - j12 * j21
-            dx = (j22 * rx - j12 * ry) / det
-            dy = (j11 * ry - j21 * rx) / det
-            fx -= dx
-            fy -= dy
-            if abs(dx) < 1e-15 and abs(dy) < 1e-15:
-                break
-        return fx, fy
-
     def _walk(self, i: int, j: int, x: float, y: float, steps: int = _WALK_STEPS
               ) -> tuple[int, int, float, float] | None:
         ncx, ncy = self.nx - 1, self.ny - 1
         for _ in range(steps + 1):
-            fx, fy = self._invert_scalar(j * ncx + i, x, y)
-            si = -1 if fx < -_CELL_TOL else (1 if fx > 1 + _CELL_TOL else 0)
-            sj = -1 if fy < -_CELL_TOL else (1 if fy > 1 + _CELL_TOL else 0)
-            if si == 0 and sj == 0:
+            fx, fy = _invert_one(self._coef_list[j * ncx + i], self._sense, x, y)
+            if fx != fx or fy != fy:  # no coordinates in this cell (degenerate there)
+                return None
+            in_x, in_y = -_CELL_TOL <= fx <= 1 + _CELL_TOL, -_CELL_TOL <= fy <= 1 + _CELL_TOL
+            if in_x and in_y:
                 return i, j, min(max(fx, 0.0), 1.0), min(max(fy, 0.0), 1.0)
+            # As the arrays' walk: to the cell the coordinates point to, 3 cells a step at most.
+            si = 0 if in_x else int(min(max(math.floor(max(min(fx, 4.0), -4.0)), -3), 3))
+            sj = 0 if in_y else int(min(max(math.floor(max(min(fy, 4.0), -4.0)), -3), 3))
             ni, nj = min(max(i + si, 0), ncx - 1), min(max(j + sj, 0), ncy - 1)
             if ni == i and nj == j:
                 return None
@@ -283,7 +350,7 @@ class CurvilinearGrid:
         if not -90.0 - EDGE_TOL_DEG <= lat <= 90.0 + EDGE_TOL_DEG:
             raise OutOfDomainError(f"latitude {short(lat)} is not a latitude")
         c = self.centre_lon
-        x = c + (lon - c + 180.0) % 360.0 - 180.0
+        x = lon if c - 180.0 <= lon < c + 180.0 else c + (lon - c + 180.0) % 360.0 - 180.0
         # A vehicle: its last cell, or the one its cell coordinates there point to.
         found = self._walk(*self._last, x, lat, 1)
         if found is None:  # moved far (or another caller): the table's guess

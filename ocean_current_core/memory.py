@@ -15,7 +15,17 @@ from collections import OrderedDict
 from collections.abc import Callable, Hashable
 from typing import Any
 
+import numpy as np
+
 DEFAULT_CACHE_MB = 512
+
+
+def aligned_zeros(shape: tuple[int, int], align: int = 64) -> np.ndarray:
+    """Zeros whose rows start on cache-line boundaries (a 64-byte row is then one line)."""
+    n = shape[0] * shape[1]
+    raw = np.zeros(n + align // 8)
+    offset = (-raw.ctypes.data % align) // 8
+    return raw[offset:offset + n].reshape(shape)
 
 
 class MemoryBudget:

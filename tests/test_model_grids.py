@@ -384,6 +384,105 @@ def test_curvilinear_search_finds_the_cell_or_says_outside():
         g.locate_scalar(59.0, 10.0)
 
 
+
+def test_tapered_cells_are_searched_on_their_own_side_of_the_bilinear_fold():
+    """A fan of cells, 0.2 wide at row 0 and 1.2 at row 1: in row 0 the bilinear map's second
+    point lies in reach (fy = -0.2), and the stable-form root is not the cell's for many
+    points (computed here); both the arrays' and the one-point search still find every point
+    (it lies at known grid coordinates: the fan is bilinear in them)."""
+    def pos(fi, fj):
+        return 10 + 0.01 * (fi - 10) * (0.2 + fj), 60 + 0.01 * fj
+    jj, ii = np.mgrid[0:12, 0:21].astype(float)
+    g = CurvilinearGrid(*pos(ii, jj))
+    rng = np.random.default_rng(3)
+    fi, fj = rng.uniform(0, 20, 20000), rng.uniform(0, 11, 20000)
+    lon, lat = pos(fi, fj)
+    ti, tj = np.floor(fi), np.floor(fj)
+    # The stable-form root C/q in each point's own cell, written out from the corners (the
+    # latitudes are linear in fj: only fy enters y, so A = gy d, B = gy b - d Y, C = -b Y).
+    x0, x1 = pos(ti, tj)[0], pos(ti + 1, tj)[0]
+    x2, x3 = pos(ti, tj + 1)[0], pos(ti + 1, tj + 1)[0]
+    b, d, gy = x1 - x0, x0 - x1 - x2 + x3, 0.01
+    Y = lat - pos(ti, tj)[1]
+    qb, qc = gy * b - d * Y, -b * Y
+    q = -0.5 * (qb + np.copysign(np.sqrt(np.maximum(qb * qb - 4 * gy * d * qc, 0)), qb))
+    assert np.mean(np.abs(qc / q - (fj - tj)) > 1e-6) > 0.02
+    i, j, fx, fy, ok = g.locate(lat, lon)
+    assert ok.all()
+    assert np.allclose(i + fx, fi, atol=1e-9) and np.allclose(j + fy, fj, atol=1e-9)
+    for p in range(2000):
+        got = g.locate_scalar(lat[p], lon[p])
+        assert got[0] + got[2] == pytest.approx(fi[p], abs=1e-9)
+        assert got[1] + got[3] == pytest.approx(fj[p], abs=1e-9)
+
+
+def test_batches_on_irregular_per_column_levels_match_each_columns_own_fit():
+    """Columns whose levels share no pattern (so that the first guess of a segment is often
+    wrong and the search must move), land columns and shallow ones, more points than a block
+    (the sorted path): each point against the four corner columns' own fits computed here
+    (numpy's interp, scipy's CubicSpline and PchipInterpolator), held above the top level,
+    nothing below the bottom, the weights renormalised."""
+    from scipy.interpolate import CubicSpline, PchipInterpolator
+    a = math.radians(25)
+    ny, nx, nz = 14, 17, 9
+    jj, ii = np.mgrid[0:ny, 0:nx].astype(float)
+
+    def pos(fi, fj):
+        x, y = fi * math.cos(a) - fj * math.sin(a), fi * math.sin(a) + fj * math.cos(a)
+        return 5 + 0.02 * x, 58 + 0.01 * y
+    lon, lat = pos(ii, jj)
+    rng = np.random.default_rng(11)
+    bottom = rng.uniform(15, 400, (ny, nx))
+    top = rng.uniform(0.3, 4.0, (ny, nx))
+    frac = np.cumsum(rng.uniform(0.05, 1.0, (nz - 1, ny, nx)) ** 3, axis=0)
+    frac = np.concatenate([np.zeros((1, ny, nx)), frac / frac[-1]])
+    depth = top + (bottom - top) * frac
+    u = np.sin(depth / 37.0) + 0.1 * ii
+    v = np.cos(depth / 53.0) - 0.05 * jj
+    land = rng.uniform(size=(ny, nx)) < 0.08
+    u[:, land] = np.nan
+    v[:, land] = np.nan
+    snap = Snapshot(T0, lon, lat, depth, u, v)
+    n = 20000
+    fi, fj = rng.uniform(0, nx - 1, n), rng.uniform(0, ny - 1, n)
+    qlon, qlat = pos(fi, fj)
+    h = rng.uniform(0.0, 420.0, n)
+    ti = np.minimum(np.floor(fi), nx - 2).astype(int)
+    tj = np.minimum(np.floor(fj), ny - 2).astype(int)
+    fits = {"trilinear": lambda z, y: (lambda t: np.interp(t, z, y)),
+            "spline": CubicSpline, "pchip": PchipInterpolator}
+    for method, fit in fits.items():
+        want = np.full((2, n), np.nan)
+        for p in range(n):
+            num, den = np.zeros(2), 0.0
+            for di, dj, w in ((0, 0, (1 - fi[p] + ti[p]) * (1 - fj[p] + tj[p])),
+                              (1, 0, (fi[p] - ti[p]) * (1 - fj[p] + tj[p])),
+                              (0, 1, (1 - fi[p] + ti[p]) * (fj[p] - tj[p])),
+                              (1, 1, (fi[p] - ti[p]) * (fj[p] - tj[p]))):
+                cj, ci = tj[p] + dj, ti[p] + di
+                z = depth[:, cj, ci]
+                if land[cj, ci] or h[p] > z[-1] or w <= 0:
+                    continue
+                at = max(h[p], z[0])  # held above the model's top level
+                num += w * np.array([float(fit(z, u[:, cj, ci])(at)),
+                                     float(fit(z, v[:, cj, ci])(at))])
+                den += w
+            if den > 0:
+                want[:, p] = num / den
+        it = Interpolator(snap, method)
+        got = it.velocity(qlat, qlon, h)
+        assert np.array_equal(np.isnan(got[0]), np.isnan(want[0])), method
+        assert np.nanmax(np.abs(got[0] - want[0])) < 1e-9, method
+        assert np.nanmax(np.abs(got[1] - want[1])) < 1e-9, method
+        for p in range(300):
+            try:
+                one = it.velocity_scalar(qlat[p], qlon[p], h[p])
+            except OutOfDomainError:
+                assert np.isnan(want[0, p]), (method, p)
+                continue
+            assert one[0] == pytest.approx(want[0, p], abs=1e-9), (method, p)
+            assert one[1] == pytest.approx(want[1, p], abs=1e-9), (method, p)
+
 # -- projected CF grids ------------------------------------------------------------------
 PS = {"grid_mapping_name": "polar_stereographic", "straight_vertical_longitude_from_pole": -45.0,
       "latitude_of_projection_origin": 90.0, "standard_parallel": 70.0, "false_easting": 0.0,

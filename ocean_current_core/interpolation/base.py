@@ -22,7 +22,7 @@ from ..grid import Grid, short
 from ..snapshot import Snapshot
 from .columns import ColumnCoefficients
 from .depth import EDGE_TOL_M, SharedDepthAxis
-from .levels import ColumnDepthAxes, ColumnRows, corner_columns, corner_weights, corners_scalar
+from .levels import ColumnDepthAxes, ColumnRows, corners_scalar
 from .methods import check_method
 
 _CHUNK = 16384  # points per vectorised block (keeps gathers in cache)
@@ -187,12 +187,7 @@ class Interpolator:
             i, j, fx, fy, ok = self.grid.locate(lat, lon)
             ok &= finite & self.depth.inside(h)
             if isinstance(self.depth, ColumnDepthAxes):
-                cols = corner_columns(self.grid, i, j)
-                first = self.depth.index(h, cols[0])
-                near = (first[0] - cols[0]) // self.depth.ncol
-                found = [first] + [self.depth.index_near(h, c, near) for c in cols[1:]]
-                return self._evaluate_columns(lat, lon, h, i, j, found,
-                                              corner_weights(fx, fy), ok)
+                return self._evaluate_columns(lat, lon, h, i, j, fx, fy, ok)
             k, dz, h = self.depth.index(h, ok)
         base = (k * self.ny + j) * self.nx + i
         base[~ok] = 0
@@ -204,12 +199,10 @@ class Interpolator:
         raise NotImplementedError
 
     def _evaluate_columns(self, lat: np.ndarray, lon: np.ndarray, h: np.ndarray,
-                          i: np.ndarray, j: np.ndarray,
-                          found: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
-                          weights: list[np.ndarray], ok: np.ndarray
-                          ) -> tuple[np.ndarray, np.ndarray]:
-        """Per-column depth axes: for each corner its own (row, depth below the segment's
-        top, whether the column has the depth), and its bilinear weight."""
+                          i: np.ndarray, j: np.ndarray, fx: np.ndarray, fy: np.ndarray,
+                          ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per-column depth axes: each corner column of the cells (i, j) at depth ``h`` in its
+        own levels (:mod:`.levels`), the corners weighed by (fx, fy)."""
         raise NotImplementedError
 
     def _evaluate_columns_scalar(self, lat: float, lon: float, depth: float, i: int, j: int,

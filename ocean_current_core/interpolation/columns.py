@@ -157,11 +157,3 @@ class ColumnCoefficients:
         return res
 
 
-def aligned_zeros(shape: tuple[int, int], align: int = 64) -> np.ndarray:
-    """Zeros whose rows start on cache-line boundaries (a 64-byte row is then one line)."""
-    n = shape[0] * shape[1]
-    raw = np.zeros(n + align // 8)
-    offset = (-raw.ctypes.data % align) // 8
-    return raw[offset:offset + n].reshape(shape)
-
-

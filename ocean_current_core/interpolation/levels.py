@@ -28,6 +28,8 @@ from .columns import NEWTON_LINEAR_ABOVE_M, NEWTON_LINEAR_BELOW_M
 from .depth import EDGE_TOL_M
 
 _SOLVE_CHUNK = 4096  # columns per batched spline solve
+_GUESS_BINS = 4096
+_GUESS_CLASSES = 32
 
 
 def column_breaks(depth: np.ndarray, method: str, held: bool
@@ -70,24 +72,50 @@ class ColumnDepthAxes:
         self._top_list, self._bottom_list = self.top.tolist(), self.bottom.tolist()
         self._guess_table(empty)
 
+    @property
+    def nbytes(self) -> int:
+        """Bytes held: the breakpoints, the per-column arrays and lists (a list's float about
+        32 bytes), the guess table."""
+        arrays = (self.breaks, self.top, self.bottom, self._top0, self._inv_span,
+                  self._class_base, self._guess)
+        lists = len(self._top_list) + len(self._bottom_list) + \
+            sum(len(x) for x in self._lists.values())
+        return int(sum(a.nbytes for a in arrays)) + 32 * lists
+
     def inside(self, h: np.ndarray) -> np.ndarray:
         """Depths within the deepest column's range (each column is checked per corner)."""
         return (h >= -EDGE_TOL_M) & (h <= self.max + EDGE_TOL_M)
 
     def _guess_table(self, empty: np.ndarray) -> None:
         """A first guess of the segment from the depth's fraction of its column's range: the
-        columns' typical breakpoint fractions (their median), tabulated in 1024 steps."""
+        typical breakpoint fractions (their median) of the columns of about the same range
+        (s-levels stretch with depth: a column's fractions follow from its range), tabulated
+        in 1024 steps for each of ``_GUESS_CLASSES`` classes of range."""
         span = self.breaks[:, -1] - self.breaks[:, 0]
         ok = ~empty & (span > 0)
+        self._top0 = np.ascontiguousarray(self.breaks[:, 0])
+        self._inv_span = np.where(ok, 1.0 / np.where(ok, span, 1.0), 0.0)
+        self._class_base = np.zeros(self.ncol, np.intp)
         if not ok.any():
-            self._guess = None
+            self._guess = np.zeros(_GUESS_BINS, np.intp)
             return
         frac = (self.breaks[ok] - self.breaks[ok, :1]) / span[ok, None]
-        typical = np.median(frac, axis=0)
-        t = (np.arange(1024) + 0.5) / 1024
-        self._guess = np.clip(np.searchsorted(typical, t, side="left") - 1, 0,
-                              self.nseg - 1).astype(np.intp)
-        self._span = np.where(ok, span, 1.0)
+        edges = np.quantile(span[ok], np.linspace(0.0, 1.0, _GUESS_CLASSES + 1)[1:-1])
+        cls = np.searchsorted(edges, span[ok])
+        t = (np.arange(_GUESS_BINS) + 0.5) / _GUESS_BINS
+        table = np.zeros((_GUESS_CLASSES, _GUESS_BINS), np.intp)
+        for c in np.unique(cls):
+            typical = np.median(frac[cls == c], axis=0)
+            table[c] = np.clip(np.searchsorted(typical, t, side="left") - 1, 0, self.nseg - 1)
+        self._guess = table.ravel()
+        self._class_base[ok] = cls * _GUESS_BINS
+
+    def guess(self, h: np.ndarray, col: np.ndarray) -> np.ndarray:
+        """The first guess of the segments of depths ``h`` in columns ``col`` (right for most
+        points; :meth:`correct` makes it right)."""
+        t = (h - self._top0[col]) * self._inv_span[col]
+        return self._guess[self._class_base[col] +
+                           np.clip((t * _GUESS_BINS).astype(np.intp), 0, _GUESS_BINS - 1)]
 
     def _binary(self, hh: np.ndarray, col: np.ndarray) -> np.ndarray:
         nb = self.nseg + 1
@@ -102,30 +130,35 @@ class ColumnDepthAxes:
             hi = np.where(less, hi, mid)
         return np.clip(lo - 1, 0, self.nseg - 1)
 
-    def _correct(self, hh: np.ndarray, col: np.ndarray, k: np.ndarray) -> np.ndarray:
+    def correct(self, hh: np.ndarray, col: np.ndarray, k: np.ndarray) -> np.ndarray:
         """Segment ``k`` where it holds ``hh`` (most points: a neighbouring column's segment, or
-        the table's guess, is right), moved a step or two where not; the binary search for
-        the points still not there."""
+        the guess, is right), moved where not (:meth:`move`). ``hh`` may lie beyond the
+        column's range: segment 0 holds what is above it, the last what is below."""
+        nb = self.nseg + 1
+        flat = self._flat
+        start = col * nb
+        lo_ok = (k == 0) | (np.take(flat, start + k) < hh)
+        hi_ok = (k == self.nseg - 1) | (np.take(flat, start + k + 1) >= hh)
+        bad = np.nonzero(~(lo_ok & hi_ok))[0]
+        if bad.size:
+            k[bad] = self.move(hh[bad], col[bad], k[bad])
+        return k
+
+    def move(self, hh: np.ndarray, col: np.ndarray, k: np.ndarray) -> np.ndarray:
+        """The segments holding ``hh`` from segments ``k`` that do not: a step or two, then
+        the binary search for the points still not there."""
         nb = self.nseg + 1
         last = self.nseg - 1
         flat = self._flat
-
-        def wrong(kk: np.ndarray, start: np.ndarray, h: np.ndarray) -> np.ndarray:
-            lo_ok = (kk == 0) | (np.take(flat, start + kk) < h)
-            hi_ok = (kk == last) | (np.take(flat, start + kk + 1) >= h)
-            return ~(lo_ok & hi_ok)
-        bad = np.nonzero(wrong(k, col * nb, hh))[0]
-        if bad.size == 0:
-            return k
-        kb, hb, cb = k[bad], hh[bad], col[bad]
-        start = cb * nb
+        start = col * nb
+        k = k.copy()
         for _ in range(2):
-            kb += (np.take(flat, start + kb + 1) < hb) & (kb < last)
-            kb -= (np.take(flat, start + kb) >= hb) & (kb > 0)
-        still = wrong(kb, start, hb)
+            k += (np.take(flat, start + k + 1) < hh) & (k < last)
+            k -= (np.take(flat, start + k) >= hh) & (k > 0)
+        still = ~(((k == 0) | (np.take(flat, start + k) < hh)) &
+                  ((k == last) | (np.take(flat, start + k + 1) >= hh)))
         if still.any():
-            kb[still] = self._binary(hb[still], cb[still])
-        k[bad] = kb
+            k[still] = self._binary(hh[still], col[still])
         return k
 
     def _clipped(self, h: np.ndarray, col: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -139,12 +172,7 @@ class ColumnDepthAxes:
         (``k * ncol + col``), the depth below the segment's top, and whether the column has the
         depth (to the tolerance; then on its range)."""
         hh, inside = self._clipped(h, col)
-        if self._guess is None:
-            k = self._binary(hh, col)
-        else:
-            t = (hh - self.breaks.ravel()[col * (self.nseg + 1)]) / self._span[col]
-            k = self._correct(hh, col, self._guess[np.clip((t * 1024).astype(np.intp), 0,
-                                                           1023)])
+        k = self.correct(hh, col, self.guess(hh, col))
         return k * self.ncol + col, hh - np.take(self._flat, col * (self.nseg + 1) + k), inside
 
     def index_near(self, h: np.ndarray, col: np.ndarray, near: np.ndarray
@@ -152,7 +180,7 @@ class ColumnDepthAxes:
         """:meth:`index`, starting from segment ``near`` (a neighbouring column's: its levels
         are alike, so a step or two finds the segment)."""
         hh, inside = self._clipped(h, col)
-        k = self._correct(hh, col, near.copy())
+        k = self.correct(hh, col, near.copy())
         return k * self.ncol + col, hh - np.take(self._flat, col * (self.nseg + 1) + k), inside
 
     def check_scalar(self, h: float) -> float:
@@ -365,6 +393,16 @@ def corner_columns(grid: Grid, i: np.ndarray, j: np.ndarray) -> list[np.ndarray]
     i1, j1 = grid.east(i), np.minimum(j + 1, grid.ny - 1)
     nx = grid.nx
     return [j * nx + i, j * nx + i1, j1 * nx + i, j1 * nx + i1]
+
+
+def corner_segments(axes: ColumnDepthAxes, grid: Grid, i: np.ndarray, j: np.ndarray,
+                    h: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Per corner of the points' cells (corner_columns' order): :meth:`ColumnDepthAxes.index`,
+    the first corner's segment the start of the others' search."""
+    cols = corner_columns(grid, i, j)
+    first = axes.index(h, cols[0])
+    near = (first[0] - cols[0]) // axes.ncol
+    return [first] + [axes.index_near(h, c, near) for c in cols[1:]]
 
 
 def corner_weights(fx: np.ndarray, fy: np.ndarray) -> list[np.ndarray]:

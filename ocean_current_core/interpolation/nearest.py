@@ -11,6 +11,7 @@ from ..errors import OutOfDomainError
 from ..grid import Grid, short
 from ..snapshot import Snapshot
 from .base import Interpolator
+from .levels import ColumnDepthAxes, corner_segments
 
 
 class NearestInterpolator(Interpolator):
@@ -25,7 +26,8 @@ class NearestInterpolator(Interpolator):
     @property
     def nbytes(self) -> int:
         """Bytes of the precomputed tables."""
-        return int(self.rows.nbytes)
+        axes = self.depth.nbytes if isinstance(self.depth, ColumnDepthAxes) else 0
+        return int(self.rows.nbytes) + axes
 
     def _evaluate(self, lat: np.ndarray, lon: np.ndarray, h: np.ndarray, i: np.ndarray,
                   j: np.ndarray, fx: np.ndarray, fy: np.ndarray, base: np.ndarray,
@@ -37,12 +39,12 @@ class NearestInterpolator(Interpolator):
                              [every] * 4, ok)
 
     def _evaluate_columns(self, lat: np.ndarray, lon: np.ndarray, h: np.ndarray,
-                          i: np.ndarray, j: np.ndarray,
-                          found: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
-                          weights: list[np.ndarray], ok: np.ndarray
-                          ) -> tuple[np.ndarray, np.ndarray]:
+                          i: np.ndarray, j: np.ndarray, fx: np.ndarray, fy: np.ndarray,
+                          ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         # A column without the depth is left out; the bilinear weights do not matter to the
         # nearest column (all four corners are candidates, as on z-levels).
+        assert isinstance(self.depth, ColumnDepthAxes)
+        found = corner_segments(self.depth, self.grid, i, j, h)
         return self._nearest(lat, lon, h, i, j, [np.where(ok, f[0], 0) for f in found],
                              [f[2] for f in found], ok)
 

@@ -8,9 +8,11 @@ import numpy as np
 
 from ..errors import OutOfDomainError
 from ..grid import Grid, short
+from ..memory import aligned_zeros
 from ..snapshot import Snapshot
 from .base import Interpolator
-from .columns import aligned_zeros
+from .depth import EDGE_TOL_M
+from .levels import ColumnDepthAxes
 
 
 class TableInterpolator(Interpolator):
@@ -27,11 +29,19 @@ class TableInterpolator(Interpolator):
         keep = np.r_[0:order, 4:4 + order]
         zeroed = np.where(self.valid[:, None], rows[:, keep], 0.0)
         weight = self.valid.astype(np.float64)
-        if self.per_column:  # corners differ in segment: no pairing (see _evaluate_columns)
-            self.rows = np.ascontiguousarray(zeroed)
-            self._pairs, self._wpairs = self.rows, weight
-            self._valid_bytes = self.valid.tobytes()  # one byte a row: indexed as a plain int
-            del rows, zeroed
+        if self.per_column:
+            # Corners differ in segment: no pairing. Each row carries what a corner needs, in
+            # one or two cache lines: its segment's top and bottom breakpoints (to check the
+            # segment and clip the depth without reading the column's levels), its validity,
+            # and the coefficients: [a, b, valid, u c0.., v c0..].
+            assert isinstance(self.depth, ColumnDepthAxes)
+            breaks = self.depth.breaks
+            self._seg = aligned_zeros((zeroed.shape[0], 8 if order == 2 else 12))
+            self._seg[:, 0] = breaks[:, :-1].T.ravel()
+            self._seg[:, 1] = breaks[:, 1:].T.ravel()
+            self._seg[:, 2] = weight
+            self._seg[:, 3:3 + 2 * order] = zeroed
+            del rows, zeroed, self.valid
             self.columns.rows = None  # type: ignore[assignment]
             return
         # Corners (i, j) and its east neighbour side by side: row b of ``_pairs`` holds row b
@@ -56,6 +66,8 @@ class TableInterpolator(Interpolator):
     @property
     def nbytes(self) -> int:
         """Bytes of the precomputed tables."""
+        if isinstance(self.depth, ColumnDepthAxes):
+            return int(self._seg.nbytes) + self.depth.nbytes
         return int(self._pairs.nbytes + self._wpairs.nbytes)
 
     def _evaluate(self, lat: np.ndarray, lon: np.ndarray, h: np.ndarray, i: np.ndarray,
@@ -94,50 +106,75 @@ class TableInterpolator(Interpolator):
         return u, v
 
     def _evaluate_columns(self, lat: np.ndarray, lon: np.ndarray, h: np.ndarray,
-                          i: np.ndarray, j: np.ndarray,
-                          found: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
-                          weights: list[np.ndarray], ok: np.ndarray
-                          ) -> tuple[np.ndarray, np.ndarray]:
+                          i: np.ndarray, j: np.ndarray, fx: np.ndarray, fy: np.ndarray,
+                          ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # Corner by corner, each from the previous corner's segment (neighbouring columns'
+        # levels are alike: right for nearly every point), the first from the depth axes'
+        # guess; a row's own breakpoints say whether its segment holds the depth.
+        axes = self.depth
+        assert isinstance(axes, ColumnDepthAxes)
         order = self.order
-        n = h.size
-        num = np.zeros((n, 2))
-        den = np.zeros(n)
-        for pair in ((0, 1), (2, 3)):
-            part_num = np.zeros((n, 2))
-            part_den = np.zeros(n)
-            for q in pair:
-                row = np.where(ok, found[q][0], 0)
-                w = weights[q] * found[q][2] * np.take(self._wpairs, row)
-                r = np.take(self.rows, row, axis=0).reshape(n, 2, order)
-                dz = found[q][1][:, None]
-                c = r[..., order - 1]
-                for o in range(order - 2, -1, -1):
-                    c = r[..., o] + dz * c
-                part_num += w[:, None] * c
-                part_den += w
-            num += part_num
-            den += part_den
+        nx = self.nx
+        c0 = j * nx + i
+        east = self.grid.east(i) - i
+        north = np.where(j < self.ny - 1, nx, 0)
+        gx, gy = 1.0 - fx, 1.0 - fy
+        k = axes.guess(h, c0)
+        num_u, num_v, den = np.zeros(h.size), np.zeros(h.size), np.zeros(h.size)
+        for col, wb in ((c0, gx * gy), (c0 + east, fx * gy), (c0 + north, gx * fy),
+                        (c0 + north + east, fx * fy)):
+            r, k = self._corner_rows(h, col, k)
+            a, b = r[:, 0].copy(), r[:, 1].copy()
+            # The column has the depth (to the tolerance) where its segment's bounds do:
+            # only the first and last segments can fail, where h is above or below them.
+            w = np.where((h >= a - EDGE_TOL_M) & (h <= b + EDGE_TOL_M), wb * r[:, 2], 0.0)
+            dz = np.minimum(np.maximum(h, a), b) - a
+            cu, cv = r[:, 2 + order], r[:, 2 + 2 * order]
+            for o in range(order - 2, -1, -1):
+                cu = r[:, 3 + o] + dz * cu
+                cv = r[:, 3 + order + o] + dz * cv
+            num_u += w * cu
+            num_v += w * cv
+            den += w
         valid = ok & (den > 0.0)
         with np.errstate(invalid="ignore", divide="ignore"):
-            u = np.where(valid, num[:, 0] / den, np.nan)
-            v = np.where(valid, num[:, 1] / den, np.nan)
+            u = np.where(valid, num_u / den, np.nan)
+            v = np.where(valid, num_v / den, np.nan)
         return u, v
+
+    def _corner_rows(self, h: np.ndarray, col: np.ndarray, k: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """The rows of segment ``k`` of columns ``col``, moved to the segment holding ``h``
+        where ``k``'s does not (segment 0 holds what is above a column, the last what is
+        below it), and the segments."""
+        axes = self.depth
+        assert isinstance(axes, ColumnDepthAxes)
+        ncol, last = axes.ncol, axes.nseg - 1
+        r = np.take(self._seg, k * ncol + col, axis=0)
+        bad = np.nonzero(~(((k == 0) | (r[:, 0] < h)) & ((k == last) | (r[:, 1] >= h))))[0]
+        if bad.size:
+            k = k.copy()
+            k[bad] = kb = axes.move(h[bad], col[bad], k[bad])
+            r[bad] = np.take(self._seg, kb * ncol + col[bad], axis=0)
+        return r, k
 
     def _evaluate_columns_scalar(self, lat: float, lon: float, depth: float, i: int, j: int,
                                  corners: list[tuple[int, float, float] | None]
                                  ) -> tuple[float, float]:
         num_u = num_v = den = 0.0
         order = self.order
-        valid = self._valid_bytes
+        seg = self._seg
         for corner in corners:
-            if corner is None or corner[2] <= 0.0 or not valid[corner[0]]:
+            if corner is None or corner[2] <= 0.0:
                 continue
             row, dz, w = corner
-            r = self.rows[row].tolist()
-            cu, cv = r[order - 1], r[2 * order - 1]
+            r = seg[row].tolist()
+            if r[2] == 0.0:  # no data in this segment
+                continue
+            cu, cv = r[2 + order], r[2 + 2 * order]
             for o in range(order - 2, -1, -1):
-                cu = r[o] + dz * cu
-                cv = r[order + o] + dz * cv
+                cu = r[3 + o] + dz * cu
+                cv = r[3 + order + o] + dz * cv
             num_u += w * cu
             num_v += w * cv
             den += w
