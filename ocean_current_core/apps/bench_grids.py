@@ -7,8 +7,8 @@ node's and the library's path), the snapshot in memory, u and v both computed:
 * precompute: building the method's table (per-column fits) for the whole snapshot;
 * one point, a vehicle: 2000 consecutive points along a track that moves about 50 m per call
   (the curvilinear search starts from the last cell), median and p99 in microseconds;
-* one point, random: 200 points anywhere in the water (the curvilinear search asks its
-  KD-tree each time), median;
+* one point, random: 200 points anywhere in the water (the curvilinear search starts from
+  its first-guess table each time), median;
 * batch: 10 000 and 1 000 000 random water points per call (median of 5 and of 2), points/s.
 
 Grids: the embedded default dataset (regular, 101 x 123 x 35 z-levels: the README's other
