@@ -9,7 +9,8 @@ node's and the library's path), the snapshot in memory, u and v both computed:
   (the curvilinear search starts from the last cell), median and p99 in microseconds;
 * one point, random: 200 points anywhere in the water (the curvilinear search starts from
   its first-guess table each time), median;
-* batch: 10 000 and 1 000 000 random water points per call (median of 5 and of 2), points/s.
+* batch: 10 000 and 1 000 000 random water points per call (median of 25 and of 3),
+  points/s.
 
 Grids: the embedded default dataset (regular, 101 x 123 x 35 z-levels: the README's other
 figures), a synthetic regular 500 x 500 x 35 z-level grid and a synthetic 500 x 500 x 35
@@ -176,7 +177,7 @@ def bench_snapshot(snap: Snapshot, name: str, batch_sizes=(10_000, 1_000_000)) -
         for n in batch_sizes:
             pts = water_points(field, snap, n, 5)
             field.velocity(*pts, m)
-            reps = 5 if n <= 100_000 else 2
+            reps = 25 if n <= 100_000 else 3  # a 10^4 call lasts ms: many, against noise
             spent = []
             for _ in range(reps):
                 t0 = time.perf_counter()
