@@ -722,6 +722,18 @@ def test_the_model_grid_benchmark_runs_on_the_nordic_grid_and_a_synthetic_one(re
     db.close()
 
 
+def test_the_like_for_like_benchmark_alternates_both_grids_and_gives_every_ratio():
+    from ocean_current_core.apps.bench_grids import interleaved, interleaved_table, synthetic
+    rows = interleaved(synthetic(40, curvilinear=False), synthetic(40, curvilinear=True),
+                       batch_sizes=(500, 3000), reps=(3, 2))
+    assert [(r["method"], r["points"], r["calls"]) for r in rows] == \
+        [("trilinear", 500, 3), ("trilinear", 3000, 2), ("spline", 500, 3), ("spline", 3000, 2)]
+    for r in rows:
+        assert r["ratio"] == pytest.approx(r["regular_points_per_s"] /
+                                           r["curvilinear_points_per_s"])
+    assert interleaved_table(rows).count("\n") == len(rows) + 1
+
+
 def test_a_z_level_snapshot_not_held_above_is_invalid_above_its_shallowest_level():
     lon, lat = np.linspace(10, 11, 4), np.linspace(60, 61, 3)
     depth = np.array([100.0, 200.0, 300.0])

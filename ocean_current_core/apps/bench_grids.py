@@ -10,7 +10,9 @@ node's and the library's path), the snapshot in memory, u and v both computed:
 * one point, random: 200 points anywhere in the water (the curvilinear search starts from
   its first-guess table each time), median;
 * batch: 10 000 and 1 000 000 random water points per call (median of 25 and of 3),
-  points/s.
+  points/s;
+* like for like: the synthetic regular and curvilinear grids' batches, their calls alternating
+  (61 calls of 10 000 points and 5 of 1 000 000 each), the ratio of the medians.
 
 Grids: the embedded default dataset (regular, 101 x 123 x 35 z-levels: the README's other
 figures), a synthetic regular 500 x 500 x 35 z-level grid and a synthetic 500 x 500 x 35
@@ -188,6 +190,39 @@ def bench_snapshot(snap: Snapshot, name: str, batch_sizes=(10_000, 1_000_000)) -
     return result
 
 
+def interleaved(regular: Snapshot, curvilinear: Snapshot, batch_sizes=(10_000, 1_000_000),
+                reps=(61, 5)) -> list[dict]:
+    """Like for like: the same batches on two grids, their calls alternating (so that the
+    VM's slow spells fall on both), the ratio of the medians; per method and batch size."""
+    fields = [current_field(_InMemory(s), s.time) for s in (regular, curvilinear)]
+    out = []
+    for m in METHODS_TIMED:
+        for n, count in zip(batch_sizes, reps):
+            pts = [water_points(f, s, n, 5) for f, s in zip(fields, (regular, curvilinear))]
+            spent: list[list[float]] = [[], []]
+            for f, q in zip(fields, pts):
+                f.velocity(*q, m)
+            for _ in range(count):
+                for k in (0, 1):
+                    t0 = time.perf_counter()
+                    fields[k].velocity(*pts[k], m)
+                    spent[k].append(time.perf_counter() - t0)
+            a, b = statistics.median(spent[0]), statistics.median(spent[1])
+            out.append({"method": m, "points": n, "calls": count, "regular_points_per_s": n / a,
+                        "curvilinear_points_per_s": n / b, "ratio": b / a})
+    return out
+
+
+def interleaved_table(rows: list[dict]) -> str:
+    lines = ["| method | batch | calls | regular M pts/s | curvilinear M pts/s | ratio |",
+             "|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['method']} | {r['points']} | {r['calls']} | "
+                     f"{r['regular_points_per_s'] / 1e6:.2f} | "
+                     f"{r['curvilinear_points_per_s'] / 1e6:.2f} | {r['ratio']:.2f}x |")
+    return "\n".join(lines)
+
+
 def opendrift(python: str, path: str) -> dict | None:
     """OpenDrift's figures from its own venv (None where it is not given)."""
     script = os.path.join(os.path.dirname(__file__), "..", "..", "scripts", "opendrift_bench.py")
@@ -244,16 +279,21 @@ def main(argv: list[str] | None = None) -> int:
                 db.ingest([nordic])
                 results.append(bench_snapshot(db.snapshot(), "Nordic-4km ROMS (curvilinear, "
                                               "s-levels)", batch_sizes=(10_000, 1_000_000)))
+    pair = []
     for curvi in (False, True):
         snap = synthetic(a.size, curvilinear=curvi)
         kind = "curvilinear s-level" if curvi else "regular z-level"
         results.append(bench_snapshot(snap, f"synthetic {kind}"))
-        del snap
+        pair.append(snap)
         print(table(results[-1:], None), flush=True)
+    like = interleaved(*pair)
+    del pair
+    print(f"like for like ({a.size} x {a.size} x 35, calls alternating):", flush=True)
+    print(interleaved_table(like), flush=True)
     od = opendrift(a.opendrift_python, nordic) if a.opendrift_python and \
         os.path.exists(nordic) else None
     os.makedirs(a.out, exist_ok=True)
-    doc = {"machine": _machine(), "results": results, "opendrift": od}
+    doc = {"machine": _machine(), "results": results, "opendrift": od, "interleaved": like}
     with open(os.path.join(a.out, "bench_grids.json"), "w") as fh:
         json.dump(doc, fh, indent=2)
     print(table(results, od))
