@@ -90,7 +90,8 @@ class ColumnDepthAxes:
         """A first guess of the segment from the depth's fraction of its column's range: the
         typical breakpoint fractions (their median) of the columns of about the same range
         (s-levels stretch with depth: a column's fractions follow from its range), tabulated
-        in 1024 steps for each of ``_GUESS_CLASSES`` classes of range."""
+        in ``_GUESS_BINS`` steps for each of ``_GUESS_CLASSES`` classes of range (quantiles of
+        the columns' ranges)."""
         span = self.breaks[:, -1] - self.breaks[:, 0]
         ok = ~empty & (span > 0)
         self._top0 = np.ascontiguousarray(self.breaks[:, 0])
@@ -403,12 +404,6 @@ def corner_segments(axes: ColumnDepthAxes, grid: Grid, i: np.ndarray, j: np.ndar
     first = axes.index(h, cols[0])
     near = (first[0] - cols[0]) // axes.ncol
     return [first] + [axes.index_near(h, c, near) for c in cols[1:]]
-
-
-def corner_weights(fx: np.ndarray, fy: np.ndarray) -> list[np.ndarray]:
-    """The bilinear weights of the four corners, in corner_columns' order."""
-    gx, gy = 1.0 - fx, 1.0 - fy
-    return [gx * gy, fx * gy, gx * fy, fx * fy]
 
 
 def corners_scalar(axes: ColumnDepthAxes, grid: Grid, i: int, j: int, fx: float, fy: float,
