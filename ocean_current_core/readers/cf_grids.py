@@ -139,21 +139,10 @@ def _directions(lat: np.ndarray, lon0: np.ndarray, lat0: np.ndarray, lon1: np.nd
 class GridFile(OpenFile):
     """A validated CF file on a projected or curvilinear grid (a CurrentFile's interface)."""
 
-    path: str
-    u_name: str
-    v_name: str
-    u_units: str
-    v_units: str
-    lon: np.ndarray
-    lat: np.ndarray
     depth: np.ndarray
-    times: list[str]
-    attributes: dict[str, str]
-    size_bytes: int
     mapping: str
     grid_relative: bool
     axes_en: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # x east/north, y east/north
-    _ds: netCDF4.Dataset = field(repr=False)
     _dims: dict[str, str | None] = field(default_factory=dict)
     _flip: bool = False
     _factors: tuple[float, float] = (1.0, 1.0)

@@ -98,13 +98,22 @@ class AxisInfo:
     units: str = ""
 
 
+@dataclass
 class OpenFile:
-    """What every validated file shares: its name, synthetic flag and digest, and closing it
-    (``path``, ``attributes`` and the open dataset ``_ds`` come from the dataclass)."""
+    """What every validated file shares: its name, components, horizontal positions, times and
+    attributes, synthetic flag and digest, and closing it (the subclasses' fields follow)."""
 
     path: str
+    u_name: str
+    v_name: str
+    u_units: str
+    v_units: str
+    lon: np.ndarray
+    lat: np.ndarray
+    times: list[str]
     attributes: dict[str, str]
-    _ds: netCDF4.Dataset
+    size_bytes: int
+    _ds: netCDF4.Dataset = field(repr=False)
 
     @property
     def name(self) -> str:
@@ -138,19 +147,8 @@ class OpenFile:
 class CurrentFile(OpenFile):
     """A validated gridded current file; ``read_step(i)`` gives the data of time step ``i``."""
 
-    path: str
-    u_name: str
-    v_name: str
-    u_units: str
-    v_units: str
-    lon: np.ndarray
-    lat: np.ndarray
     depth: np.ndarray
-    times: list[str]
     axes: dict[str, AxisInfo]
-    attributes: dict[str, str]
-    size_bytes: int
-    _ds: netCDF4.Dataset = field(repr=False)
     _u_factor: float = 1.0
     _v_factor: float = 1.0
     _dims: tuple[str, ...] = ()

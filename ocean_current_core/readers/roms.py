@@ -30,7 +30,7 @@ turned into east/north currents at rho points with each column's own level depth
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import netCDF4
@@ -126,19 +126,10 @@ def angle_from_positions(lon: np.ndarray, lat: np.ndarray) -> np.ndarray:
 @dataclass
 class ModelFile(OpenFile):
     """A validated ROMS/CROCO history file (with its grid file); ``read_step(i)`` gives east
-    and north at rho points, ``step_depth(i)`` each column's level depths."""
+    and north at rho points, ``step_depth(i)`` each column's level depths; ``lon``/``lat`` are
+    (eta_rho, xi_rho)."""
 
-    path: str
     grid_path: str | None
-    u_name: str
-    v_name: str
-    u_units: str
-    v_units: str
-    lon: np.ndarray          # (eta_rho, xi_rho)
-    lat: np.ndarray
-    times: list[str]
-    attributes: dict[str, str]
-    size_bytes: int
     held_above: bool
     vtransform: int
     hc: float
@@ -150,7 +141,6 @@ class ModelFile(OpenFile):
     mask_v: np.ndarray
     mask_rho: np.ndarray
     time_dim: str | None
-    _ds: netCDF4.Dataset = field(repr=False)
     _factors: tuple[float, float] = (1.0, 1.0)
 
     @property
