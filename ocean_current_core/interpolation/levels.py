@@ -94,7 +94,7 @@ class ColumnDepthAxes:
         the columns' ranges)."""
         span = self.breaks[:, -1] - self.breaks[:, 0]
         ok = ~empty & (span > 0)
-        self._top0 = np.ascontiguousarray(self.breaks[:, 0])
+        self._top0 = np.ascontiguousarray(self.breaks[:, 0])  # a copy: 4x faster to gather
         self._inv_span = np.where(ok, 1.0 / np.where(ok, span, 1.0), 0.0)
         self._class_base = np.zeros(self.ncol, np.intp)
         if not ok.any():
