@@ -22,6 +22,7 @@ import numpy as np
 
 from ..errors import InputFileError, TimeSelectionError
 from ..times import iso, parse_iso
+from .classic import check_length
 
 EAST_STANDARD_NAMES = ("eastward_sea_water_velocity",)
 NORTH_STANDARD_NAMES = ("northward_sea_water_velocity",)
@@ -72,9 +73,18 @@ def velocity_factor(units: str, where: str) -> float:
     """The factor that turns ``units`` into m/s; an unknown unit is an error, never a guess."""
     key = " ".join(units.strip().lower().split())
     if key not in VELOCITY_UNITS:
-        known = "m s-1, m/s, cm/s, cm/sec, mm/s"
-        raise InputFileError(f"{where}: unknown velocity unit {units!r} (known: {known})")
+        raise InputFileError(f"{where}: unknown velocity unit {units!r} (known, case and "
+                             f"spacing aside: {known_velocity_units()}; or give --units)")
     return VELOCITY_UNITS[key]
+
+
+def known_velocity_units() -> str:
+    """Every spelling :data:`VELOCITY_UNITS` accepts, grouped by its factor to m/s."""
+    groups: dict[float, list[str]] = {}
+    for name, factor in VELOCITY_UNITS.items():
+        groups.setdefault(factor, []).append(name)
+    return "; ".join(f"{', '.join(names)} (x {factor:g} to m/s)"
+                     for factor, names in sorted(groups.items(), reverse=True))
 
 
 def sha256_of(path: str) -> str:
@@ -430,6 +440,9 @@ def open_current_file(path: str, *, u_var: str | None = None, v_var: str | None 
     if not os.path.isfile(path):
         raise InputFileError(f"{path}: not a regular file")
     size = os.path.getsize(path)
+    short = check_length(path)  # netCDF-C reads a cut NetCDF-3 file's missing values as zeros
+    if short is not None:
+        raise InputFileError(short)
     try:
         ds = netCDF4.Dataset(path, "r")
     except (OSError, RuntimeError, ValueError) as exc:

@@ -38,6 +38,7 @@ import numpy as np
 
 from ..errors import InputFileError
 from ..notes import say_once
+from .classic import check_length
 from .netcdf import MAX_SPEED_M_S, OpenFile, _decode_times, velocity_factor
 
 MODEL_DIMS = {"xi_u", "eta_u", "xi_v", "eta_v"}
@@ -316,6 +317,9 @@ def open_model_file(ds: netCDF4.Dataset, path: str, *, grid: str | None = None,
         if grid is not None:
             if not os.path.isfile(grid):
                 raise InputFileError(f"{path}: --grid {grid}: no such file")
+            short = check_length(grid)
+            if short is not None:
+                raise InputFileError(f"{path}: --grid {short}")
             try:
                 grd = netCDF4.Dataset(grid, "r")
             except (OSError, RuntimeError, ValueError) as exc:
