@@ -115,6 +115,21 @@ def cmd_ingest(a: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_inspect(a: argparse.Namespace) -> int:
+    from .inspect import format_text, inspect_files
+
+    opts = {k: getattr(a, k) for k in ("u_var", "v_var", "lon_var", "lat_var", "depth_var",
+                                       "time_var", "time", "units", "grid", "time_origin")}
+    records = inspect_files(a.files, **opts)
+    print(json.dumps(records, indent=2) if a.json else format_text(records))
+    refused = [r for r in records if not r["taken"]]
+    if refused:
+        print(f"{PROG}: error: {len(refused)} of {len(records)} file(s) would be refused; "
+              f"first: {refused[0]['refused']}", file=sys.stderr)
+        return 2
+    return 0
+
+
 def _ingest_archive(a: argparse.Namespace, opts: dict, new: bool) -> int:
     import shutil
 
@@ -419,6 +434,14 @@ def build_parser() -> argparse.ArgumentParser:
                    "before any is written)")
     _add_reader_options(s)
     s.set_defaults(func=cmd_ingest)
+
+    s = sub.add_parser("inspect", help="what ingest would take from NetCDF files (reader, "
+                       "components, axes, grid, levels, times, validity) or why it would "
+                       "refuse them; writes nothing")
+    s.add_argument("files", nargs="+", metavar="FILE", help="NetCDF files (required)")
+    _add_json(s)
+    _add_reader_options(s)
+    s.set_defaults(func=cmd_inspect)
 
     s = sub.add_parser("months", help="list the snapshots")
     _add_db(s)
