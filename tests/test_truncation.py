@@ -380,7 +380,12 @@ def test_cli_ingest_of_a_cut_file_exits_2_in_one_line_and_writes_nothing(real, t
         "file is incomplete: download or copy it again"]
     assert sorted(os.listdir(tmp_path)) == ["CUT.cdf"]  # no database, no archive
     # An existing store is left byte for byte as it was (in this process: the same main()).
+    import logging
+
     from ocean_current_core.apps.cli import main
+    log = logging.getLogger("ocean_current")  # its note handler: bound to this test's stderr
+    for h in [h for h in log.handlers if getattr(h, "_ocean_current", False)]:
+        log.removeHandler(h)
     assert main(["ingest", "--quiet", "--db", str(db), *fmt,
                  real("GLORYS_NA_20120101.nc")]) == 0
     before = tree_digest(str(db))
