@@ -394,3 +394,24 @@ def test_cli_ingest_of_a_cut_file_exits_2_in_one_line_and_writes_nothing(real, t
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and err[0].startswith(f"ocean-current: error: {bad}: truncated: ")
     assert tree_digest(str(db)) == before
+
+
+def test_a_header_larger_than_the_first_block_and_a_name_past_the_end(tmp_path):
+    """The header is read on past its first 64 KiB when it is longer; a length in it that
+    points past the file's end is a cut header, found without reading the whole file."""
+    path = write_file(tmp_path / "big.nc", "NETCDF3_64BIT_OFFSET", "records")
+    with netCDF4.Dataset(path, "a") as ds:
+        ds.history = "x" * 150_000
+    header = read_header(path)
+    assert header.header_bytes > 150_000 and check_length(path) is None
+    data = open(path, "rb").read()
+    with pytest.raises(InputFileError, match=r"cut\.nc: truncated NetCDF-3 file \(100000 "
+                       r"bytes\): the header ends inside the values of attribute 'history'"):
+        open_current_file(cut(data, 100_000, tmp_path / "cut.nc"))
+    odd = bytearray(data[:40_000])
+    odd[16:20] = (2 ** 30).to_bytes(4, "big")  # the first dimension's name: 1 GiB long
+    open(tmp_path / "odd.nc", "wb").write(odd)
+    with pytest.raises(InputFileError, match=r"odd\.nc: truncated NetCDF-3 file \(40000 "
+                       r"bytes\): the header ends inside a dimension's name \(it needs bytes "
+                       r"20\.\.1073741844\)"):
+        open_current_file(str(tmp_path / "odd.nc"))

@@ -46,9 +46,10 @@ STREAMING = {4: 0xFFFFFFFF, 8: 0xFFFFFFFFFFFFFFFF}
 class HeaderError(ValueError):
     """A NetCDF-3 header that cannot be read: it ends early (``cut``) or is malformed."""
 
-    def __init__(self, message: str, cut: bool = False) -> None:
+    def __init__(self, message: str, cut: bool = False, needed: int = 0) -> None:
         super().__init__(message)
         self.cut = cut
+        self.needed = needed  # for a cut header: the bytes it needs at least
 
 
 @dataclass(frozen=True)
@@ -140,8 +141,8 @@ class _Cursor:
 
     def take(self, n: int, what: str) -> bytes:
         if n < 0 or self.pos + n > len(self.data):
-            raise HeaderError(f"the header ends inside {what} (byte {self.pos}, "
-                              f"{n} more needed, {len(self.data)} in the file)", cut=True)
+            raise HeaderError(f"the header ends inside {what} (it needs bytes {self.pos}.."
+                              f"{self.pos + n})", cut=True, needed=self.pos + max(n, 0))
         out = self.data[self.pos:self.pos + n]
         self.pos += n
         return out
@@ -196,16 +197,16 @@ def is_classic(path: str) -> bool:
 
 def read_header(path: str) -> Header:
     """Parse the header of a NetCDF-3 file; :class:`HeaderError` when it cannot be read."""
+    size = os.path.getsize(path)
     with open(path, "rb") as fh:
         data = fh.read(1 << 16)
         while True:  # headers are usually small; read on while a large one is cut by the block
             try:
                 return parse_header(data)
             except HeaderError as exc:
-                more = fh.read(max(len(data), 1 << 16))
-                if not exc.cut or not more:
-                    raise
-                data += more
+                if not exc.cut or len(data) >= size or exc.needed > size:
+                    raise  # malformed, or what it needs is past the file's end
+                data += fh.read(max(exc.needed - len(data), len(data)))
 
 
 def parse_header(data: bytes) -> Header:
@@ -264,7 +265,8 @@ def check_length(path: str) -> str | None:
         header = read_header(path)
     except HeaderError as exc:
         if exc.cut:
-            return f"{path}: truncated NetCDF-3 file ({length} bytes): {exc}"
+            return (f"{path}: truncated NetCDF-3 file ({length} bytes): {exc}; the file is "
+                    "incomplete: download or copy it again")
         return f"{path}: not a readable NetCDF-3 header ({exc})"
     kind = VERSIONS[header.version]
     again = "the file is incomplete: download or copy it again"
