@@ -162,3 +162,18 @@ def bracket(times: Sequence[str], epochs: Sequence[float], instant: str,
     index = {t: k for k, t in enumerate(times)}
     a, b = parts[0][1], parts[-1][1]
     return (a, epochs[index[a]]), (b, epochs[index[b]])
+
+
+def resolve_to_remove(times: Sequence[str], time: str, where: str) -> str:
+    """The one snapshot of ``times`` that ``time`` names, for removal: as
+    :func:`resolve_snapshot`, but a time not there is refused naming how many snapshots there
+    are, their range, and (up to 12) which."""
+    kind, key = classify(time)
+    found = [t for t in times if t == key] if kind == "instant" else \
+        [t for t in times if t.startswith(key)]
+    if not found:
+        held = f"it holds {len(times)} snapshot(s), {times[0]} .. {times[-1]}: " \
+            f"{_shown(times)}" if times else "it holds no snapshot"
+        raise TimeSelectionError(f"{where}: no snapshot at {time!r} to delete; {held}; "
+                                 "nothing changed")
+    return resolve_snapshot(times, time, where)

@@ -88,6 +88,7 @@ def cmd_ingest(a: argparse.Namespace) -> int:
 
     opts = {k: getattr(a, k) for k in ("u_var", "v_var", "lon_var", "lat_var", "depth_var",
                                        "time_var", "time", "units", "grid", "time_origin")}
+    _refuse_url(a.db, "ingest into")
     if not os.path.isdir(a.db):
         check_database_path(a.db)
     new = not os.path.exists(a.db)
@@ -116,21 +117,81 @@ def cmd_ingest(a: argparse.Namespace) -> int:
 
 
 def _ingest_archive(a: argparse.Namespace, opts: dict, new: bool) -> int:
-    import shutil
-
     from ..archive import ZarrArchive
 
     if a.tile < 1:
         raise_usage(f"--tile must be at least 1 (got {a.tile})")
-    try:
-        written = ZarrArchive.ingest(a.db, a.files, replace=a.replace, tile=a.tile,
-                                     progress=None if a.quiet else _progress, **opts)
-    except BaseException:
-        if new and os.path.isdir(a.db):  # a failed first ingest leaves no archive behind
-            shutil.rmtree(a.db)
-        raise
+    # A failed first ingest leaves no archive behind: the writer removes what it made, under
+    # the writer lock (not here: another writer may have made the archive meanwhile).
+    written = ZarrArchive.ingest(a.db, a.files, replace=a.replace, tile=a.tile,
+                                 progress=None if a.quiet else _progress,
+                                 lock_wait=_lock_wait(a), **opts)
     print(f"ingested {len(a.files)} file(s) into the archive {a.db}: {len(written)} "
           "snapshot(s)")
+    return 0
+
+
+def _refuse_url(path: str, what: str) -> None:
+    if path.startswith(("http://", "https://")) or "://" in path:
+        raise_usage(f"--db {path}: a database or archive over HTTP is read-only; cannot "
+                    f"{what} it (give a local path)")
+
+
+def _lock_wait(a: argparse.Namespace) -> float:
+    wait = getattr(a, "lock_wait", None)
+    if wait is None:
+        from ..archive.lock import DEFAULT_WAIT_S
+        return DEFAULT_WAIT_S
+    if not (math.isfinite(wait) and wait >= 0):
+        raise_usage(f"--lock-wait must be a number of seconds, 0 or more (got {wait})")
+    return float(wait)
+
+
+def _writable_store(a: argparse.Namespace, what: str):
+    """The store at --db for a data-management command: an archive (by content) or the SQLite
+    database (it must exist)."""
+    from ..archive import is_archive
+    from ..sources import _ours
+
+    _refuse_url(a.db, what)
+    if is_archive(a.db):
+        if not _ours(a.db):
+            raise_usage(f"--db {a.db}: a published Zarr store, read-only here; cannot {what} it")
+        return "archive"
+    if os.path.isdir(a.db):
+        raise_usage(f"--db {a.db}: a directory that is not a Zarr archive (no zarr.json)")
+    return "sqlite"
+
+
+def cmd_delete(a: argparse.Namespace) -> int:
+    from ..archive import ZarrArchive
+    from ..store import CurrentDatabase
+
+    if _writable_store(a, "delete from") == "archive":
+        removed = ZarrArchive.delete(a.db, a.time, lock_wait=_lock_wait(a))
+        print(f"deleted snapshot {removed} from the archive {a.db} (its space is given back "
+              f"by 'ocean-current compact --db {a.db}')")
+        return 0
+    with CurrentDatabase(a.db) as db:
+        removed = db.delete(a.time)
+    print(f"deleted snapshot {removed} from {a.db} (its space is given back by "
+          f"'ocean-current compact --db {a.db}')")
+    return 0
+
+
+def cmd_compact(a: argparse.Namespace) -> int:
+    from ..archive import ZarrArchive
+    from ..store import CurrentDatabase
+
+    if _writable_store(a, "compact") == "archive":
+        r = ZarrArchive.compact(a.db, lock_wait=_lock_wait(a))
+        what = f"{r['slots_dropped']} dead slot(s) dropped" if r["slots_dropped"] else \
+            "nothing to drop, already compact"
+    else:
+        with CurrentDatabase(a.db) as db:
+            r = db.compact()
+        what = f"VACUUM, {r['free_pages']} free page(s) before"
+    print(f"compacted {a.db}: {what}; {r['bytes_before']} -> {r['bytes_after']} bytes")
     return 0
 
 
@@ -360,8 +421,17 @@ def cmd_report(a: argparse.Namespace) -> int:
     return 0
 
 
-def _add_db(s: argparse.ArgumentParser, what: str = "the current database") -> None:
-    s.add_argument("--db", required=True, metavar="DB", help=f"{what} (SQLite file; required)")
+def _add_db(s: argparse.ArgumentParser, what: str = "the current database",
+            kinds: str = "an SQLite file, a Zarr archive directory, or an http(s):// URL of "
+            "an archive") -> None:
+    s.add_argument("--db", required=True, metavar="DB", help=f"{what} ({kinds}; required)")
+
+
+def _add_lock_wait(s: argparse.ArgumentParser) -> None:
+    from ..archive.lock import DEFAULT_WAIT_S
+    s.add_argument("--lock-wait", type=float, metavar="S", help="on an archive: seconds to "
+                   "wait for another writer's lock before refusing (default: "
+                   f"{DEFAULT_WAIT_S:g})")
 
 
 def _add_box(s: argparse.ArgumentParser) -> None:
@@ -404,7 +474,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("ingest", help="ingest gridded u/v NetCDF files into the database")
-    _add_db(s, "the database or Zarr archive to write (created if missing)")
+    _add_db(s, "the database or Zarr archive to write (created if missing)",
+            "an SQLite file or a local Zarr archive directory")
+    _add_lock_wait(s)
     s.add_argument("--replace", action="store_true",
                    help="replace snapshots already there (default: refuse them)")
     s.add_argument("--quiet", action="store_true",
@@ -429,6 +501,22 @@ def build_parser() -> argparse.ArgumentParser:
     _add_db(s)
     _add_json(s)
     s.set_defaults(func=cmd_info)
+
+    s = sub.add_parser("delete", help="remove one snapshot (atomically) from the database or "
+                       "archive")
+    _add_db(s, "the database or Zarr archive", "an SQLite file or a local Zarr archive "
+            "directory")
+    s.add_argument("--time", required=True, help="the snapshot (ISO 8601, or a YYYY-MM-DD or "
+                   "YYYY-MM that names one snapshot; required)")
+    _add_lock_wait(s)
+    s.set_defaults(func=cmd_delete)
+
+    s = sub.add_parser("compact", help="give back the space of deleted and replaced "
+                       "snapshots (archive: their slots' chunks; SQLite: VACUUM)")
+    _add_db(s, "the database or Zarr archive", "an SQLite file or a local Zarr archive "
+            "directory")
+    _add_lock_wait(s)
+    s.set_defaults(func=cmd_compact)
 
     s = sub.add_parser("bench-ingest", help="benchmark ingest and snapshot load")
     s.add_argument("--snapshots", type=_count, default=24,

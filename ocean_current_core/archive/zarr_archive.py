@@ -16,8 +16,19 @@ The time dimension is append-only: a new or replaced snapshot is written into a 
 only then does the snapshot map point at it. The commit point is the consolidated metadata in
 the root ``zarr.json`` (replaced with one atomic rename by zarr's local store): readers open
 through it, so they see the archive as it was before a write or as it is after, never half a
-snapshot; a killed ingest leaves the archive as it was (its extra chunks are unreferenced). A
-replaced snapshot's old slot stays on disk until the archive is compacted (not done here).
+snapshot; a killed ingest leaves the archive as it was (its extra chunks are unreferenced).
+
+Writers (ingest, delete, compact) take the archive's writer lock (``lock``: ``<archive>.lock``
+beside it) before they read the committed state, so there is one writer at a time and none
+loses another's snapshots; a new slot is always past every slot ever committed (the committed
+shape of ``u``), so a slot's chunks, once committed, are never written again. Deleting a
+snapshot is one commit of the root (its slot's chunks stay); a replaced or deleted snapshot's
+slot is *dead* and its chunks stay on disk until :meth:`ZarrArchive.compact`, which commits
+first (the root's ``compactions`` count goes up) and only then removes the dead slots' chunks.
+A reader that opened before keeps its snapshot map; after each read it checks (a ``stat`` of
+the root) whether the root changed, and if a compaction has since dropped the slot it read, it
+refuses with one line instead of answering from chunks that are gone (live slots are never
+moved, so every other read stays right).
 """
 
 from __future__ import annotations
@@ -30,6 +41,7 @@ from typing import Any, cast
 import numpy as np
 
 from ..errors import DatabaseError, InputFileError, SnapshotExistsError, TimeSelectionError
+from .lock import DEFAULT_WAIT_S, writer_lock
 from ..memory import MemoryBudget, default_budget
 from ..readers import CurrentFile, open_current_files
 from ..snapshot import Region, Snapshot
@@ -75,6 +87,9 @@ class ZarrArchive:
         self.remote = "://" in self.path
         if not self.remote and not is_archive(self.path):
             raise DatabaseError(f"{self.path}: not a Zarr archive (no zarr.json)")
+        # The root's identity, taken BEFORE the root is read: a commit after it is then seen
+        # as a change by :meth:`_check_slot`, never missed.
+        self._root_seen = None if self.remote else self._root_stat()
         try:
             # zarr's own types are exact JSON unions; what this module reads is checked here.
             self._group: Any = cast(Any, _open(self.path, "r"))
@@ -94,6 +109,7 @@ class ZarrArchive:
                                 f"{attrs['format_version']} is newer than this software's "
                                 f"{FORMAT_VERSION}; upgrade ocean_current to read it")
         self._map: dict[str, int] = {t: int(s) for t, s in attrs.get("snapshots", {}).items()}
+        self._compactions = int(attrs.get("compactions", 0))
         # Another archive written at the same path has another id: nothing cached from this
         # one is taken for it (archives from before the id: None, the slot alone).
         self._id = attrs.get("archive_id")
@@ -138,8 +154,63 @@ class ZarrArchive:
             raise TimeSelectionError(f"no snapshot {time} in {self.path}")
         if self.columns:
             depth = np.asarray(self._group["level_depth"][self._map[time]], dtype=np.float64)
+            self._check_slot(time, self._map[time])
             return GridAxes(self._axes.lon, self._axes.lat, depth)
         return self._axes
+
+    def _root_stat(self) -> tuple[int, ...]:
+        try:
+            st = os.stat(os.path.join(self.path, "zarr.json"))
+        except OSError as exc:
+            raise DatabaseError(f"{self.path}: the archive's root zarr.json is gone "
+                                f"({exc.strerror or exc})") from None
+        return (st.st_dev, st.st_ino, st.st_mtime_ns, st.st_size)
+
+    def _root_attrs(self) -> dict[str, Any]:
+        import json
+        try:
+            if self.remote:
+                import fsspec
+                with fsspec.open(self.path.rstrip("/") + "/zarr.json", "rb") as fh:
+                    return dict(json.load(fh).get("attributes", {}))
+            with open(os.path.join(self.path, "zarr.json")) as fh:
+                return dict(json.load(fh).get("attributes", {}))
+        except Exception as exc:  # a root gone or half-served: nothing read is trusted
+            raise DatabaseError(f"{self.path}: cannot read the archive's root zarr.json "
+                                f"({type(exc).__name__}: {exc})") from None
+
+    def _check_slot(self, time: str, slot: int) -> None:
+        """After ``slot``'s chunks have been read: refuse them if a compaction committed since
+        this archive was opened has dropped that slot (its chunks may be gone, read as the
+        fill value). A root unchanged since it was last seen (local: one ``stat``) means
+        nothing was dropped; a changed root is read again."""
+        seen = None
+        if not self.remote:
+            seen = self._root_stat()
+            if seen == self._root_seen:
+                return
+        attrs = self._root_attrs()
+        if int(attrs.get("compactions", 0)) == self._compactions:
+            if seen is not None:
+                self._root_seen = seen  # appended to, or a snapshot deleted: nothing dropped
+            return
+        if slot in {int(x) for x in attrs.get("snapshots", {}).values()}:
+            return  # still live: its chunks were not touched
+        raise DatabaseError(f"{self.path}: snapshot {time} was replaced or deleted and the "
+                            f"archive compacted since it was opened (slot {slot} dropped); "
+                            "open the archive again")
+
+    def _has_empty_chunk(self, u: np.ndarray, region: Region) -> bool:
+        """Whether a chunk of the region read holds no finite value (a chunk removed by a
+        compaction reads as all fill; over HTTP only such reads are checked)."""
+        ty, tx = (int(x) for x in self.tile)
+        for j in range(region.j0 - region.j0 % ty, region.j1, ty):
+            for i in range(region.i0 - region.i0 % tx, region.i1, tx):
+                block = u[:, max(j, region.j0) - region.j0:min(j + ty, region.j1) - region.j0,
+                          max(i, region.i0) - region.i0:min(i + tx, region.i1) - region.i0]
+                if block.size and not np.isfinite(block).any():
+                    return True
+        return False
 
     def read_region(self, time: str, region: Region) -> Snapshot:
         """The columns of ``region`` of snapshot ``time``: only the chunks they lie in are
@@ -160,6 +231,10 @@ class ZarrArchive:
             except (OSError, ValueError, RuntimeError) as exc:  # codecs raise RuntimeError
                 raise DatabaseError(f"{self.path}: cannot read snapshot {time}: a chunk is "
                                     f"damaged or missing ({exc})") from None
+            depth = np.asarray(self._group["level_depth"][slot, :, rows, cols],
+                               dtype=np.float64) if self.columns else ax.depth
+            if not self.remote or self._has_empty_chunk(u, region):
+                self._check_slot(time, slot)
             bad = ~(np.isfinite(u) & np.isfinite(v))
             u[bad] = np.nan
             v[bad] = np.nan
@@ -168,8 +243,6 @@ class ZarrArchive:
                 lon, lat = ax.lon[rows, cols], ax.lat[rows, cols]
             else:
                 lon, lat = ax.lon[cols], ax.lat[rows]
-            depth = np.asarray(self._group["level_depth"][slot, :, rows, cols],
-                               dtype=np.float64) if self.columns else ax.depth
             snap = Snapshot(time=time, lon=lon, lat=lat, depth=depth,
                             u=u, v=v, source=self._source_of(time), snapshot_id=slot,
                             region=None if whole else region, held_above=self.held_above)
@@ -249,16 +322,156 @@ class ZarrArchive:
     @staticmethod
     def ingest(path: str, paths: Sequence[str], *, replace: bool = False,
                tile: int = DEFAULT_TILE, progress: Callable[[str], None] | None = None,
-               **reader_options: Any) -> list[str]:
+               lock_wait: float = DEFAULT_WAIT_S, **reader_options: Any) -> list[str]:
         """Write NetCDF files into the archive at ``path`` (created if missing). Every file is
-        validated first (the same readers and rules as the SQLite store); a time already there
-        is refused without ``replace``. Returns the times written."""
+        validated first (the same readers and rules as the SQLite store); then the writer lock
+        is taken (waiting at most ``lock_wait`` seconds for another writer) and a time already
+        there is refused without ``replace``. Returns the times written."""
+        _refuse_remote(path, "write to")
         files = open_current_files(paths, **reader_options)
         try:
-            return _write(path, files, replace, tile, progress)
+            with writer_lock(path, lock_wait):
+                return _write(path, files, replace, tile, progress)
         finally:
             for f in files:
                 f.close()
+
+    @staticmethod
+    def delete(path: str, time: str, *, lock_wait: float = DEFAULT_WAIT_S) -> str:
+        """Remove snapshot ``time`` (a full timestamp, or a day or month naming one snapshot)
+        from the archive at ``path``: one commit of the root under the writer lock, so readers
+        see it there or gone, never half. Its slot's chunks stay until :meth:`compact`.
+        Returns the time removed; a time not there is refused naming what is."""
+        _refuse_remote(path, "delete from")
+        if not is_archive(path):
+            raise DatabaseError(f"{path}: not a Zarr archive (no zarr.json)")
+        with writer_lock(path, lock_wait):
+            doc = _root(path)
+            attrs = doc["attributes"]
+            snapshots = dict(attrs.get("snapshots", {}))
+            key = _times.resolve_to_remove(sorted(snapshots), time, path)
+            del snapshots[key]
+            cells = dict(attrs.get("valid_cells", {}))
+            cells.pop(key, None)
+            sources = []
+            for s in attrs.get("catalog", {}).get("sources", []):
+                s = dict(s, times=[t for t in s.get("times", []) if t != key])
+                if s["times"]:  # a source none of whose snapshots is left goes
+                    sources.append(s)
+            attrs.update(snapshots=snapshots, valid_cells=cells,
+                         catalog=dict(attrs.get("catalog", {}), sources=sources))
+            _replace_root(path, doc)
+        return key
+
+    @staticmethod
+    def compact(path: str, *, lock_wait: float = DEFAULT_WAIT_S) -> dict[str, int]:
+        """Remove the chunks of every slot no snapshot maps to (replaced, deleted, or left by
+        a killed write), so the archive takes what its live snapshots need. Under the writer
+        lock; the root is committed first (its ``compactions`` count one up, so readers that
+        opened before know to check the slot they read), and only then are chunks removed;
+        live slots are never moved. Returns the slots dropped and the sizes in bytes before
+        and after."""
+        import json
+        import shutil
+
+        _refuse_remote(path, "compact")
+        if not is_archive(path):
+            raise DatabaseError(f"{path}: not a Zarr archive (no zarr.json)")
+        with writer_lock(path, lock_wait):
+            before = _tree_bytes(path)
+            doc = _root(path)
+            live = {int(x) for x in doc["attributes"].get("snapshots", {}).values()}
+            dead = {name: sorted(int(e) for e in os.listdir(os.path.join(path, name, "c"))
+                                 if e.isdigit() and int(e) not in live)
+                    for name in ARRAYS if os.path.isdir(os.path.join(path, name, "c"))}
+            slots = set().union(*dead.values()) if dead else set()
+            if slots:
+                doc["attributes"]["compactions"] = int(
+                    doc["attributes"].get("compactions", 0)) + 1
+                _replace_root(path, doc)  # first: readers then check before trusting a read
+                for name, found in dead.items():
+                    for slot in found:
+                        shutil.rmtree(os.path.join(path, name, "c", str(slot)))
+            # A killed writer's resized array metadata and temporary files go too: the tree
+            # is then what the root says.
+            for name, meta in doc.get("consolidated_metadata", {}).get("metadata", {}).items():
+                own = os.path.join(path, name, "zarr.json")
+                if name in ARRAYS and os.path.isfile(own):
+                    with open(own) as fh:
+                        same = json.load(fh) == meta
+                    if not same:
+                        _write_aside(own, meta)
+            for folder in (path, *(os.path.join(path, name) for name in ARRAYS)):
+                for entry in os.listdir(folder) if os.path.isdir(folder) else ():
+                    if entry.endswith(".partial"):
+                        os.remove(os.path.join(folder, entry))
+            return {"slots_dropped": len(slots), "live": len(live), "bytes_before": before,
+                    "bytes_after": _tree_bytes(path)}
+
+
+def _refuse_remote(path: str, what: str) -> None:
+    if "://" in path:
+        raise DatabaseError(f"{path}: an archive over HTTP is read-only; cannot {what} it "
+                            "(write to a local archive and serve that)")
+
+
+def _tree_bytes(path: str) -> int:
+    return sum(os.path.getsize(os.path.join(d, f)) for d, _, fs in os.walk(path) for f in fs)
+
+
+def _root(path: str) -> dict[str, Any]:
+    """The committed root document (attributes and consolidated metadata), checked to be
+    this project's archive."""
+    import json
+    try:
+        with open(os.path.join(path, "zarr.json")) as fh:
+            doc = json.load(fh)
+    except (OSError, ValueError) as exc:
+        raise DatabaseError(f"{path}: not a readable Zarr archive ({exc})") from None
+    if doc.get("attributes", {}).get("format") != FORMAT:
+        raise DatabaseError(f"{path}: a Zarr store, but not an ocean current archive")
+    if int(doc["attributes"].get("format_version", 0)) > FORMAT_VERSION:
+        raise DatabaseError(f"{path}: archive format version "
+                            f"{doc['attributes']['format_version']} is newer than this "
+                            f"software's {FORMAT_VERSION}; upgrade ocean_current to write it")
+    return dict(doc)
+
+
+def _first_free_slot(path: str) -> int:
+    """The first slot past every slot ever committed: the committed shape of ``u`` (which
+    never shrinks), or past the highest mapped slot; 0 for a new archive. Slots beyond it are
+    leftovers of a killed write, referenced by nothing, and are overwritten."""
+    import json
+    try:
+        with open(os.path.join(path, "zarr.json")) as fh:
+            doc = json.load(fh)
+    except (OSError, ValueError):
+        return 0
+    mapped = doc.get("attributes", {}).get("snapshots", {})
+    shape = doc.get("consolidated_metadata", {}).get("metadata", {}).get("u", {}).get(
+        "shape", [0])
+    return max(int(shape[0]), max((int(x) for x in mapped.values()), default=-1) + 1)
+
+
+def _write_aside(target: str, doc: dict[str, Any]) -> None:
+    """``doc`` as JSON at ``target``: written aside, synced, renamed into place (the
+    temporary file is removed however this ends, a Ctrl-C included)."""
+    import json
+    tmp = f"{target}.{os.getpid()}.partial"
+    try:
+        with open(tmp, "w") as fh:
+            json.dump(doc, fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, target)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def _replace_root(path: str, doc: dict[str, Any]) -> None:
+    """The commit point, for a change of the attributes only (the arrays as committed)."""
+    _write_aside(os.path.join(path, "zarr.json"), doc)
 
 
 def _write(path: str, files: list[CurrentFile], replace: bool, tile: int,
@@ -266,29 +479,26 @@ def _write(path: str, files: list[CurrentFile], replace: bool, tile: int,
     """Write, or leave the archive as it was: on any failure (a read-only filesystem, a full
     disk, a bad file found late) the chunks of the new slots are removed and the arrays'
     own metadata restored, so the archive is byte for byte what it was; a new one is removed."""
-    import json
     import shutil
 
-    existed = os.path.exists(path)
+    # Called under the writer lock: what is read here is what no other writer changes.
+    existed = is_archive(path)
+    was_dir = os.path.isdir(path)  # an empty directory given as a new archive stays
     saved: dict[str, bytes] = {}
-    first_slot = 0
-    if is_archive(path):
+    first_slot = _first_free_slot(path) if existed else 0
+    if existed:
         for name in ARRAYS:
             meta = os.path.join(path, name, "zarr.json")
             if os.path.isfile(meta):
                 with open(meta, "rb") as fh:
                     saved[meta] = fh.read()
-        try:
-            with open(os.path.join(path, "zarr.json")) as fh:
-                committed = json.load(fh).get("attributes", {}).get("snapshots", {})
-            first_slot = max(committed.values(), default=-1) + 1
-        except (OSError, ValueError):
-            pass
     try:
-        return _write_unsafe(path, files, replace, tile, progress)
+        return _write_unsafe(path, files, replace, tile, progress, first_slot)
     except BaseException as exc:
         if not existed:
             shutil.rmtree(path, ignore_errors=True)
+            if was_dir:
+                os.makedirs(path, exist_ok=True)
         else:
             _roll_back(path, saved, first_slot)
         if isinstance(exc, OSError):
@@ -325,7 +535,7 @@ def _roll_back(path: str, saved: dict[str, bytes], first_slot: int) -> None:
 
 
 def _write_unsafe(path: str, files: list[CurrentFile], replace: bool, tile: int,
-                  progress: Callable[[str], None] | None) -> list[str]:
+                  progress: Callable[[str], None] | None, first_slot: int) -> list[str]:
     import zarr
 
     new = not is_archive(path)
@@ -394,9 +604,9 @@ def _write_unsafe(path: str, files: list[CurrentFile], replace: bool, tile: int,
                                           f"{path}; use --replace to replace it")
     u_arr, v_arr = group["u"], group["v"]
     d_arr = group["level_depth"] if columns else None
-    # Recover from a killed write: the committed slots are those the map names; anything
-    # beyond the highest is an unreferenced leftover and is overwritten.
-    slot = max(snapshots.values(), default=-1) + 1
+    # Past every slot ever committed (a reader that opened before may still read a deleted
+    # or replaced snapshot's slot); a killed write's leftovers beyond it are overwritten.
+    slot = first_slot
     written = []
     sources = list(attrs["catalog"]["sources"])
     for f in files:
@@ -456,9 +666,4 @@ def _commit(path: str, attrs: dict[str, Any]) -> None:
     doc["attributes"] = attrs
     doc["consolidated_metadata"] = {"kind": "inline", "must_understand": False,
                                     "metadata": arrays}
-    tmp = f"{root}.{os.getpid()}.partial"
-    with open(tmp, "w") as fh:
-        json.dump(doc, fh)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, root)
+    _write_aside(root, doc)

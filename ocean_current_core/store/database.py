@@ -31,7 +31,7 @@ from ..notes import say_once
 from ..snapshot import Region, Snapshot
 from ..source import GridAxes
 from .. import times as _times
-from . import catalog, ingest as _ingest, schema
+from . import catalog, ingest as _ingest, maintenance, schema
 from .blobs import decode
 from .ingest import IngestResult
 from .schema import APPLICATION_ID, SCHEMA_VERSION
@@ -170,6 +170,18 @@ class CurrentDatabase:
         finally:
             for f in files:
                 f.close()
+
+    @_sql_errors("delete the snapshot")
+    def delete(self, time: str) -> str:
+        """Remove snapshot ``time`` in one transaction (see :func:`maintenance.delete_snapshot`);
+        a time not there is refused, naming what is, before anything is opened for writing."""
+        _times.resolve_to_remove(self.times(), time, self.path)
+        return maintenance.delete_snapshot(self._writer(), self.path, time)
+
+    @_sql_errors("compact the database")
+    def compact(self) -> dict[str, int]:
+        """Give back the space of deleted and replaced snapshots (``VACUUM``)."""
+        return maintenance.vacuum(self._writer(), self.path)
 
     # ------------------------------------------------------------------ catalog
     @_sql_errors("list the snapshots")
