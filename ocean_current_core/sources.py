@@ -13,6 +13,7 @@ from .archive.zarr_archive import FORMAT
 from .errors import DatabaseError
 from .memory import MemoryBudget
 from .store import CurrentDatabase
+from .store.schema import SQLITE_MAGIC
 
 Source = CurrentDatabase | ZarrArchive | ArcoArchive
 
@@ -25,6 +26,30 @@ def _ours(path: str) -> bool:
         return False
 
 
+def _what_is_served(url: str) -> str | None:
+    """What a URL that opened as no Zarr store serves, for the message (its first bytes, by
+    one ranged GET); None when the server cannot be reached (the caller's message stands)."""
+    import urllib.error
+    import urllib.request
+
+    request = urllib.request.Request(url, headers={"Range": "bytes=0-15"})
+    try:
+        with urllib.request.urlopen(request, timeout=10) as response:  # noqa: S310 (http(s))
+            head = response.read(16)
+            kind = response.headers.get("Content-Type", "?")
+    except urllib.error.HTTPError as exc:
+        return (f"not a Zarr archive: the server answers HTTP {exc.code} there and has no "
+                "zarr.json or .zmetadata under it")
+    except (OSError, ValueError):
+        return None
+    if head.startswith(SQLITE_MAGIC[:15]):
+        return ("an SQLite database served over HTTP; SQLite databases are read from a local "
+                "path only (download it, or ingest its files into a Zarr archive and serve "
+                "that)")
+    return (f"not a Zarr archive: no zarr.json or .zmetadata under it (the URL serves "
+            f"{kind}, starting {head[:8]!r})")
+
+
 def open_source(path: str, *, budget: MemoryBudget | None = None) -> Source:
     """The store at ``path`` (or ``http(s)://`` URL), for reading, by content: the project's
     archive (``zarr.json`` with its format attribute), another Zarr store (a published one:
@@ -34,7 +59,10 @@ def open_source(path: str, *, budget: MemoryBudget | None = None) -> Source:
             return ZarrArchive(path, budget=budget)
         except DatabaseError as exc:
             if "not an ocean current archive" not in str(exc):
-                raise
+                what = _what_is_served(path)
+                if what is None:
+                    raise
+                raise DatabaseError(f"{path}: {what}") from None
         return ArcoArchive(path, budget=budget)
     if is_archive(path):
         if _ours(path):

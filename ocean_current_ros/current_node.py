@@ -73,8 +73,8 @@ def pose_qos() -> QoSProfile:
 _DBL, _INT = ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_INTEGER
 # The node's parameters: (name, default, description, descriptor options).
 PARAMETERS = (
-    ("database", "", "SQLite current database; empty: the embedded default (synthetic "
-     "CORA grid)", {}),
+    ("database", "", "SQLite file, Zarr archive directory or http(s):// archive URL; empty: "
+     "the embedded default (synthetic CORA grid)", {}),
     ("time", "", "snapshot time (ISO 8601, YYYY-MM-DD or YYYY-MM); empty: the first "
      "snapshot; with time_interpolation linear any instant between the first and last",
      {}),
