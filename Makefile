@@ -14,7 +14,7 @@ export RMW_IMPLEMENTATION := rmw_fastrtps_cpp
 export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: all venv msgs data demo test typecheck bench bench-ingest bench-ros bench-big bench-grids report lint clean fuzz soak faults reliability
+.PHONY: all venv msgs data demo test typecheck bench bench-ingest bench-ros bench-big bench-grids report lint clean fuzz soak faults reliability archive-race
 
 all: demo
 
@@ -97,6 +97,14 @@ faults: venv data
 	  scripts/isolated.sh $(PY) -m pytest -q -s -p no:cacheprovider --timeout=3000 tests/test_faults.py
 
 reliability: fuzz soak faults
+
+# Concurrent archive writers (issue 20): ARCHIVE_PAIRS pairs each of ingest vs ingest, create vs
+# create and replace vs ingest, two real processes a pair; figures in out/reliability/.
+ARCHIVE_PAIRS ?= 50
+archive-race: venv
+	rm -f out/reliability/archive_race.json
+	OCEAN_CURRENT_ARCHIVE_PAIRS=$(ARCHIVE_PAIRS) \
+	  $(PY) -m pytest -q -s -p no:cacheprovider --timeout=3000 tests/test_archive_writers.py
 
 report: venv data
 	$(VENV)/bin/ocean-current report --db $(DATA_DB) --out out/report
