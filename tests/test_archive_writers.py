@@ -58,15 +58,16 @@ def digest(u, v) -> str:
     return h.hexdigest()
 
 
-def file_digests(path) -> dict[str, str]:
-    """Each snapshot's checksum, read from the source file with netCDF4 directly."""
+def file_digests(path, cols: int | None = None) -> dict[str, str]:
+    """Each snapshot's checksum (of its first ``cols`` columns: all by default), read from
+    the source file with netCDF4 directly."""
     out = {}
     with netCDF4.Dataset(path) as ds:
         times = netCDF4.num2date(ds["time"][:], ds["time"].units, only_use_cftime_datetimes=True)
         for k, t in enumerate(times):
             key = f"{t.year:04d}-{t.month:02d}-{t.day:02d}T00:00:00Z"
-            out[key] = digest(np.ma.filled(ds["u"][k].astype("f8"), np.nan),
-                              np.ma.filled(ds["v"][k].astype("f8"), np.nan))
+            out[key] = digest(np.ma.filled(ds["u"][k, :, :, :cols].astype("f8"), np.nan),
+                              np.ma.filled(ds["v"][k, :, :, :cols].astype("f8"), np.nan))
     return out
 
 

@@ -5,9 +5,10 @@ it, so that it exists before the archive does: two writers creating a new archiv
 take the same lock, and a failed first ingest can remove the archive it made without removing
 the lock another writer waits on. It is taken before the committed state is read and released
 when the writer ends (the kernel releases it when the process dies, however it dies, so a
-killed writer never leaves a lock held: its file stays, unlocked, until the next writer). The holder removes the file before it lets go (so
-none is left beside the archive) and a waiter checks that the file it locked is still the one
-at the path (see :func:`writer_lock`); it holds the holder's pid and host, for messages.
+killed writer never leaves a lock held: its file stays, unlocked, until the next writer). The
+holder removes the file before it lets go (so none is left beside the archive) and a waiter
+checks that the file it locked is still the one at the path (see :func:`writer_lock`); it
+holds the holder's pid and host, for messages.
 
 A second writer waits for the lock a bounded time (``wait_s``, default
 :data:`DEFAULT_WAIT_S`), then writes on top of what the first committed (both snapshots are
@@ -97,7 +98,7 @@ def writer_lock(path: str, wait_s: float = DEFAULT_WAIT_S) -> Iterator[None]:
                 os.close(fd)
                 raise DatabaseError(f"{path}: another writer ({holder}) has held its lock "
                                     f"{where} for the {wait_s:g} s waited; nothing written "
-                                    "(wait longer with --lock-wait, or stop it)")
+                                    "(wait longer with --lock-wait, or stop it)") from None
             os.close(fd)
             time.sleep(min(pause, left))
             pause = min(2 * pause, 0.2)

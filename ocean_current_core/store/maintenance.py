@@ -27,7 +27,8 @@ def delete_snapshot(conn: sqlite3.Connection, path: str, time: str) -> str:
                      "(SELECT DISTINCT source_id FROM snapshot)")
         conn.execute("COMMIT")
     except BaseException:
-        conn.execute("ROLLBACK")
+        if conn.in_transaction:  # not after the COMMIT (a Ctrl-C just after it: done)
+            conn.execute("ROLLBACK")
         raise
     return key
 
