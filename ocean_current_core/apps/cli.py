@@ -73,6 +73,18 @@ def _add_reader_options(p: argparse.ArgumentParser) -> None:
                    "coordinate (default: the file's own times; refused when it has them)")
     g.add_argument("--units", help="velocity unit, overriding the variables' units attribute "
                    "(default: the attribute)")
+    g.add_argument("--u-file", action="append", metavar="F", help="a file holding the eastward "
+                   "component, paired with the --v-file given with it (repeatable, in order; "
+                   "default: files holding one component each are paired by grid, levels and "
+                   "times)")
+    g.add_argument("--v-file", action="append", metavar="G", help="the file holding the "
+                   "northward component that goes with the --u-file before it")
+    g.add_argument("--time-source", choices=("axis", "date"), help="where a HYCOM time axis "
+                   "(MT) and its Date variable disagree: which one gives the times (default: "
+                   "refused when they disagree by more than a second)")
+    g.add_argument("--crs", help="the CRS of a projected grid, over what the file says: an "
+                   "EPSG code, PROJ string or WKT (default: the file's grid_mapping, its earth "
+                   "figure completed from crs_wkt or a proj4 attribute)")
     g = p.add_argument_group("ROMS/CROCO native output (C-grid, s-levels)")
     g.add_argument("--grid", help="the model's grid file, where the history file lacks the "
                    "positions, masks, angle or h (CROCO); it must describe the same grid "
@@ -87,7 +99,10 @@ def cmd_ingest(a: argparse.Namespace) -> int:
     from ..store import CurrentDatabase, check_database_path
 
     opts = {k: getattr(a, k) for k in ("u_var", "v_var", "lon_var", "lat_var", "depth_var",
-                                       "time_var", "time", "units", "grid", "time_origin")}
+                                       "time_var", "time", "units", "grid", "time_origin",
+                                       "u_file", "v_file", "time_source", "crs")}
+    if not a.files and not a.u_file:
+        raise_usage("give the files to ingest (FILE ..., or --u-file F --v-file G)")
     if not os.path.isdir(a.db):
         check_database_path(a.db)
     new = not os.path.exists(a.db)
@@ -129,7 +144,8 @@ def _ingest_archive(a: argparse.Namespace, opts: dict, new: bool) -> int:
         if new and os.path.isdir(a.db):  # a failed first ingest leaves no archive behind
             shutil.rmtree(a.db)
         raise
-    print(f"ingested {len(a.files)} file(s) into the archive {a.db}: {len(written)} "
+    print(f"ingested {len(a.files) + 2 * len(a.u_file or [])} file(s) into the archive "
+          f"{a.db}: {len(written)} "
           "snapshot(s)")
     return 0
 
@@ -415,8 +431,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--tile", type=int, default=64,
                    help="archive tiles: columns per tile along lat and lon, every level "
                    "(default: 64)")
-    s.add_argument("files", nargs="+", metavar="FILE", help="NetCDF files (all are validated "
-                   "before any is written)")
+    s.add_argument("files", nargs="*", metavar="FILE", help="NetCDF files (all are validated "
+                   "before any is written; files holding one component each are paired)")
     _add_reader_options(s)
     s.set_defaults(func=cmd_ingest)
 

@@ -218,6 +218,7 @@ class ZarrArchive:
                 grid["layout"] = "curvilinear"
             if self.columns:
                 grid["vertical"] = "s-levels"
+            grid.update({k: s[k] for k in RECORDED_GRID_KEYS if k in s and k != "crs"})
             sources.append({"name": s["name"], "sha256": s["sha256"], "size_bytes": 0,
                             "ingested_at": "", "variables": s["variables"],
                             "units": s["units"], "synthetic": bool(s.get("synthetic")),
@@ -298,6 +299,7 @@ def _write(path: str, files: list[CurrentFile], replace: bool, tile: int,
 
 
 ARRAYS = ("u", "v", "level_depth")  # the arrays with a slot dimension
+RECORDED_GRID_KEYS = ("crs", "crs_source", "crs_given", "component_files")
 
 
 def _roll_back(path: str, saved: dict[str, bytes], first_slot: int) -> None:
@@ -429,7 +431,9 @@ def _write_unsafe(path: str, files: list[CurrentFile], replace: bool, tile: int,
         sources = [s for s in sources if not set(s["times"]) <= set(f.times)] + [{
             "name": f.name, "path": f.path, "sha256": f.sha256(), "times": list(f.times),
             "variables": [f.u_name, f.v_name], "units": [f.u_units, f.v_units],
-            "synthetic": f.synthetic, "attributes": f.attributes}]
+            "synthetic": f.synthetic, "attributes": f.attributes,
+            # the CRS of a projected grid (WKT, where it came from, --crs), a pair's two files
+            **{k: v for k, v in f.grid_description().items() if k in RECORDED_GRID_KEYS}}]
     attrs["snapshots"] = snapshots
     attrs["valid_cells"] = cells
     attrs["catalog"] = {"sources": sources}

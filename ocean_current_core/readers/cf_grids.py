@@ -147,10 +147,12 @@ class GridFile(OpenFile):
     _flip: bool = False
     _factors: tuple[float, float] = (1.0, 1.0)
     held_above: bool = True
+    crs_record: dict[str, str] = field(default_factory=dict)  # crs (WKT), crs_source, crs_given
 
     def grid_description(self) -> dict:
-        """JSON-able summary of the grid, for the catalog."""
-        return {"layout": "curvilinear", "mapping": self.mapping,
+        """JSON-able summary of the grid, for the catalog (with the CRS as WKT, where it came
+        from, and the ``--crs`` given, on a projected grid)."""
+        return {"layout": "curvilinear", "mapping": self.mapping, **self.crs_record,
                 "grid_relative_components": self.grid_relative,
                 "lon": {"n": int(self.lon.shape[1]), "min": float(self.lon.min()),
                         "max": float(self.lon.max())},
@@ -217,18 +219,178 @@ def candidate(ds: netCDF4.Dataset, u_var: str | None) -> str | None:
     return None
 
 
-def _crs(ds: netCDF4.Dataset, path: str, gm: netCDF4.Variable) -> Any:
-    import pyproj
+# Where a file can say its CRS besides the CF grid-mapping attributes: WKT (CF 1.7 ``crs_wkt``,
+# GDAL's ``spatial_ref``) on the grid-mapping variable, a PROJ string on the grid-mapping
+# variable, the data variable or the file (MET Norway, ROMS tools).
+WKT_ATTRS = ("crs_wkt", "spatial_ref")
+PROJ4_ATTRS = ("proj4", "proj4_string", "proj4text")
+# CF attributes that give the earth figure; without any, pyproj takes WGS84.
+FIGURE_ATTRS = ("earth_radius", "semi_major_axis", "semi_minor_axis", "inverse_flattening",
+                "reference_ellipsoid_name", "horizontal_datum_name")
+# Two statements of the grid's projection agree when they put every grid point within this
+# fraction of a cell of each other (equivalent definitions agree to well under a metre).
+CRS_AGREEMENT_CELLS = 0.01
+
+
+@dataclass
+class _Said:
+    """One statement of the grid's CRS: where the file (or the user) says it, and what."""
+
+    where: str
+    text: str
+    crs: Any
+
+
+def _cf_attrs(gm: netCDF4.Variable) -> dict[str, Any]:
     attrs = {k: gm.getncattr(k) for k in gm.ncattrs()}
-    attrs = {k: (v.item() if hasattr(v, "item") and np.size(v) == 1 else
-                 (list(np.ravel(v)) if hasattr(v, "shape") else v)) for k, v in attrs.items()}
+    return {k: (v.item() if hasattr(v, "item") and np.size(v) == 1 else
+                (list(np.ravel(v)) if hasattr(v, "shape") else v)) for k, v in attrs.items()}
+
+
+def _has_figure(attrs: dict[str, Any]) -> bool:
+    named = str(attrs.get("geographic_crs_name", "")).strip().lower()
+    return any(k in attrs for k in FIGURE_ATTRS) or named not in ("", "unknown", "undefined")
+
+
+def _first_line(exc: Exception) -> str:
+    return (str(exc).splitlines() or [type(exc).__name__])[0]
+
+
+def _proj_text(crs: Any) -> str:
+    """A CRS as a PROJ string, for messages (WKT would not fit on one line)."""
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            return " ".join(x for x in str(crs.to_proj4()).split() if x not in
+                            ("+no_defs", "+type=crs"))
+        except Exception:  # a CRS with no PROJ string form
+            return str(crs.name)
+
+
+def _parse_crs(path: str, where: str, text: str) -> Any:
+    """A CRS from any pyproj input (EPSG code, PROJ string, WKT); a bound CRS (``+towgs84``)
+    is taken as the CRS it is bound from (positions are on its own datum)."""
+    import pyproj
     try:
-        return pyproj.CRS.from_cf(attrs)
+        crs = pyproj.CRS.from_user_input(text)
+    except Exception as exc:  # pyproj raises several kinds for what it cannot read
+        raise InputFileError(f"{path}: {where} {text[:120]!r} is not a CRS pyproj reads "
+                             f"({_first_line(exc)})") from None
+    if crs.is_bound and crs.source_crs is not None:
+        crs = crs.source_crs
+    if not (crs.is_projected or crs.is_geographic):
+        raise InputFileError(f"{path}: {where} {text[:120]!r} is a {crs.type_name}, not a "
+                             "projected or geographic CRS")
+    return crs
+
+
+def _other_statements(ds: netCDF4.Dataset, path: str, var: netCDF4.Variable,
+                      gm: netCDF4.Variable | None) -> list[_Said]:
+    """The CRS as the file says it besides the CF attributes: WKT on the grid-mapping
+    variable, PROJ strings on it, on the data variable or global."""
+    found: list[_Said] = []
+    places: list[tuple[str, Any, tuple[str, ...]]] = []
+    if gm is not None:
+        places.append((f"of {gm.name!r}", gm, WKT_ATTRS + PROJ4_ATTRS))
+    places += [(f"of {var.name!r}", var, PROJ4_ATTRS), ("(global)", ds, PROJ4_ATTRS)]
+    for label, holder, keys in places:
+        for key in keys:
+            text = _attr(holder, key)
+            if text:
+                where = f"{key} {label}"
+                crs = _parse_crs(path, where, text)
+                found.append(_Said(where, text if key in PROJ4_ATTRS else _proj_text(crs), crs))
+    return found
+
+
+def _cf_statement(ds: netCDF4.Dataset, path: str, gm: netCDF4.Variable,
+                  others: list[_Said]) -> tuple[_Said | None, str]:
+    """The CRS from the CF attributes, its earth figure completed from the first other
+    statement where they give none; and how the figure was taken. None (with the reason)
+    when the attributes are no CRS pyproj knows."""
+    import pyproj
+    attrs = {k: v for k, v in _cf_attrs(gm).items() if k not in WKT_ATTRS + PROJ4_ATTRS}
+    name = _attr(gm, "grid_mapping_name") or "no grid_mapping_name"
+    figure = "given"
+    if not _has_figure(attrs):
+        source = next((o for o in others if o.crs.ellipsoid is not None), None)
+        if source is not None:
+            e = source.crs.ellipsoid
+            attrs["semi_major_axis"] = float(e.semi_major_metre)
+            attrs["semi_minor_axis"] = float(e.semi_minor_metre)
+            figure = f"from {source.where}"
+        else:
+            figure = "not given: WGS84 taken"
+    try:
+        crs = pyproj.CRS.from_cf(attrs)
     except Exception as exc:  # pyproj raises several kinds for an unknown or incomplete one
-        raise InputFileError(f"{path}: grid_mapping {gm.name!r} "
-                             f"({_attr(gm, 'grid_mapping_name') or 'no grid_mapping_name'}) is "
-                             f"not a projection pyproj knows ({str(exc).splitlines()[0]})"
-                             ) from None
+        return None, (f"grid_mapping {gm.name!r} ({name}) is not a projection pyproj knows "
+                      f"({_first_line(exc)})")
+    return _Said(f"the grid_mapping {gm.name!r} attributes", _proj_text(crs), crs), figure
+
+
+def _grid_crs(ds: netCDF4.Dataset, path: str, var: netCDF4.Variable,
+              gm: netCDF4.Variable | None, option: str | None, projected: bool
+              ) -> tuple[_Said, list[_Said], str] | None:
+    """The grid's CRS, the other statements of it that must agree with it, and where its earth
+    figure came from: ``--crs`` over everything; else the CF grid-mapping attributes (their
+    figure completed from a WKT or PROJ statement where they give none); else (no CF mapping
+    pyproj knows) the file's WKT or PROJ statement. None: the file states no projection (and
+    ``projected``, its axes being projection coordinates, does not let a PROJ string on the
+    variable or the file stand for one)."""
+    if option is not None:
+        crs = _parse_crs(path, "--crs", option)
+        return _Said("--crs", option, crs), [], "from --crs"
+    if gm is None and not projected:
+        return None
+    others = _other_statements(ds, path, var, gm)
+    cf, how = _cf_statement(ds, path, gm, others) if gm is not None else (None, "")
+    if cf is not None:
+        return cf, others, how
+    if others:
+        return others[0], others[1:], f"from {others[0].where}"
+    if gm is not None:
+        raise InputFileError(f"{path}: {how}; give the projection with --crs")
+    return None
+
+
+def _geodetic(crs: Any) -> Any:
+    """The longitude/latitude a CRS's coordinates are of: for a rotated pole (a derived
+    geographic CRS, its own geodetic CRS) the unrotated one it derives from."""
+    return crs.source_crs if crs.is_derived and crs.source_crs is not None else \
+        crs.geodetic_crs
+
+
+def _lonlat(crs: Any, X: np.ndarray, Y: np.ndarray, angular: bool) -> tuple[np.ndarray,
+                                                                            np.ndarray]:
+    """Positions (degrees) of grid coordinates X/Y (metres; degrees when angular) by ``crs``
+    (whose axes may be in another length unit: km, feet)."""
+    import pyproj
+    scale = 1.0 if angular else float(crs.axis_info[0].unit_conversion_factor or 1.0)
+    t = pyproj.Transformer.from_crs(crs, _geodetic(crs), always_xy=True)
+    return t.transform(X / scale, Y / scale)
+
+
+def _check_agreement(path: str, a: _Said, b: _Said, X: np.ndarray, Y: np.ndarray,
+                     angular: bool, cell_m: float) -> None:
+    """Two statements of the CRS must put the grid's points at the same places (within
+    CRS_AGREEMENT_CELLS of a cell), else the file is refused naming both."""
+    step = (max(1, X.shape[0] // 8), max(1, X.shape[1] // 8))
+    xs = np.concatenate([X[::step[0], ::step[1]].ravel(), X[[0, 0, -1, -1], [0, -1, 0, -1]]])
+    ys = np.concatenate([Y[::step[0], ::step[1]].ravel(), Y[[0, 0, -1, -1], [0, -1, 0, -1]]])
+    with np.errstate(invalid="ignore"):
+        lon1, lat1 = _lonlat(a.crs, xs, ys, angular)
+        lon2, lat2 = _lonlat(b.crs, xs, ys, angular)
+    off = haversine_m(np.asarray(lat1), np.asarray(lon1), np.asarray(lat2), np.asarray(lon2))
+    tol = CRS_AGREEMENT_CELLS * cell_m
+    if not np.all(np.isfinite(off)) or float(np.max(off)) > tol:
+        k = int(np.argmax(np.where(np.isfinite(off), off, np.inf)))
+        apart = "cannot be compared (a point outside one of them)" if not np.isfinite(off[k]) \
+            else f"put grid point x={xs[k]:.6g}, y={ys[k]:.6g} {off[k] / 1000:.3g} km apart"
+        raise InputFileError(
+            f"{path}: {a.where} ({a.text}) and {b.where} ({b.text}) disagree: they {apart} "
+            f"(more than {tol:.3g} m); correct the file or choose the projection with --crs")
 
 
 def _axis_values(ds: netCDF4.Dataset, path: str, dim: str, angular: bool) -> np.ndarray:
@@ -250,8 +412,11 @@ def _axis_values(ds: netCDF4.Dataset, path: str, dim: str, angular: bool) -> np.
 
 def open_cf_grid_file(ds: netCDF4.Dataset, path: str, *, u_var: str | None = None,
                       v_var: str | None = None, time_var: str | None = None,
-                      time: str | None = None, units: str | None = None) -> GridFile:
-    """Validate an open CF dataset on a projected or curvilinear grid (module docstring)."""
+                      time: str | None = None, units: str | None = None,
+                      crs: str | None = None, size: int | None = None) -> GridFile:
+    """Validate an open CF dataset on a projected or curvilinear grid (module docstring).
+    ``crs`` (any pyproj input) is the grid's CRS whatever the file says; ``size`` the file's
+    length in bytes (default: that of ``path``)."""
     from ..curvilinear import CurvilinearGrid
     from ..errors import GridError
     u_name = _pick(ds, path, u_var, EAST_STANDARD_NAMES, "eastward", "--u-var")
@@ -287,26 +452,36 @@ def open_cf_grid_file(ds: netCDF4.Dataset, path: str, *, u_var: str | None = Non
     if pos is not None:
         file_lat = np.ma.filled(np.ma.asarray(ds.variables[pos[0]][:]).astype(float), np.nan)
         file_lon = np.ma.filled(np.ma.asarray(ds.variables[pos[1]][:]).astype(float), np.nan)
-    if gm is None and any(_std(ds.variables[d]) in PROJECTED_AXES for d in (x_dim, y_dim)
-                          if d in ds.variables):
+    projected_axes = any(_std(ds.variables[d]) in PROJECTED_AXES for d in (x_dim, y_dim)
+                         if d in ds.variables)
+    stated = _grid_crs(ds, path, uvar, gm, crs, projected_axes or crs is not None)
+    if stated is None and projected_axes:
         raise InputFileError(f"{path}: {x_dim!r}/{y_dim!r} are projection coordinates but "
-                             f"{u_name!r} names no grid_mapping saying which projection")
-    if gm is not None:
-        crs = _crs(ds, path, gm)
+                             f"{u_name!r} names no grid_mapping saying which projection; give "
+                             "it with --crs (an EPSG code, PROJ string or WKT)")
+    crs_record: dict[str, str] = {}
+    if stated is not None:
+        said, checks, figure = stated
         import pyproj
         # Rotated-pole coordinates are angles (degrees), the others lengths (m, km).
-        angular = _attr(gm, "grid_mapping_name").lower() == "rotated_latitude_longitude" or \
-            (x_dim in ds.variables and _std(ds.variables[x_dim]) == "grid_longitude")
+        angular = bool(said.crs.is_geographic) or (gm is not None and crs is None and (
+            _attr(gm, "grid_mapping_name").lower() == "rotated_latitude_longitude" or
+            (x_dim in ds.variables and _std(ds.variables[x_dim]) == "grid_longitude")))
+        if crs is not None and not angular:
+            for d in (x_dim, y_dim):
+                if d in ds.variables and _degrees(ds.variables[d]):
+                    raise InputFileError(f"{path}: --crs {crs!r} is a projection, but {d!r} "
+                                         f"is in degrees ({_attr(ds.variables[d], 'units')}), "
+                                         "not a projection coordinate (m or km)")
         xs, ys = _axis_values(ds, path, x_dim, angular), _axis_values(ds, path, y_dim, angular)
         X, Y = np.meshgrid(xs, ys)
-        # The longitude/latitude the projection is of: for a rotated pole (a derived
-        # geographic CRS, its own geodetic CRS) the unrotated one it derives from.
-        target = crs.source_crs if crs.is_derived and crs.source_crs is not None else \
-            crs.geodetic_crs
-        to_geo = pyproj.Transformer.from_crs(crs, target, always_xy=True)
-        plon, plat = to_geo.transform(X, Y)
         step = float(np.median(np.abs(np.concatenate([np.diff(xs), np.diff(ys)]))))
         cell_m = step * (111_195.0 if angular else 1.0)
+        for other in checks:
+            _check_agreement(path, said, other, X, Y, angular, cell_m)
+        plon, plat = _lonlat(said.crs, X, Y, angular)
+        by = f"--crs {crs!r}" if crs is not None else repr(gm.name) if gm is not None else \
+            said.where
         if file_lat is not None:
             off = haversine_m(file_lat, file_lon, plat, plon)  # type: ignore[arg-type]
             if not np.all(np.isfinite(off)) or np.nanmax(off) > cell_m:
@@ -314,10 +489,10 @@ def open_cf_grid_file(ds: netCDF4.Dataset, path: str, *, u_var: str | None = Non
                                                                np.inf))), off.shape)
                 raise InputFileError(
                     f"{path}: {pos[0]}/{pos[1]} and the projection of {x_dim}/{y_dim} by "  # type: ignore[index]
-                    f"{gm.name!r} disagree at point {tuple(int(x) for x in k)}: "
+                    f"{by} disagree at point {tuple(int(x) for x in k)}: "
                     f"({file_lat[k]:.5f}, {file_lon[k]:.5f}) against ({plat[k]:.5f}, "  # type: ignore[index]
                     f"{plon[k]:.5f}), {off[k] / 1000:.3g} km apart, more than a cell "
-                    f"({cell_m / 1000:.3g} km)")
+                    f"({cell_m / 1000:.3g} km); the projection's earth figure: {figure}")
             lat, lon = file_lat, np.asarray(file_lon)
         else:
             lat, lon = plat, plon
@@ -325,14 +500,23 @@ def open_cf_grid_file(ds: netCDF4.Dataset, path: str, *, u_var: str | None = Non
         # A rotated pole turns the sphere: its axes are at right angles on a sphere, so their
         # directions are taken on one (on the ellipsoid they would be 3e-4 rad askew).
         geod = pyproj.Geod(a=6371229.0, b=6371229.0) if angular else \
-            (crs.get_geod() or pyproj.Geod(ellps="WGS84"))
+            (said.crs.get_geod() or pyproj.Geod(ellps="WGS84"))
         azimuths = []
         for dx, dy in ((eps, 0.0), (0.0, eps)):  # the images of small steps along x and y
-            lon1, lat1 = to_geo.transform(X + dx, Y + dy)
+            lon1, lat1 = _lonlat(said.crs, X + dx, Y + dy, angular)
             azimuths.append(np.radians(geod.inv(plon, plat, lon1, lat1)[0]))
         xe, xn = np.sin(azimuths[0]), np.cos(azimuths[0])
         ye, yn = np.sin(azimuths[1]), np.cos(azimuths[1])
-        mapping = f"{gm.name}: {_attr(gm, 'grid_mapping_name')}"
+        if crs is not None:
+            mapping = f"--crs {crs}"
+        elif gm is not None and said.where.startswith("the grid_mapping"):
+            mapping = f"{gm.name}: {_attr(gm, 'grid_mapping_name')}" + \
+                ("" if figure == "given" else f" (earth figure {figure})")
+        else:
+            mapping = said.where
+        crs_record = {"crs": said.crs.to_wkt(), "crs_source": mapping}
+        if crs is not None:
+            crs_record["crs_given"] = crs
     else:
         if file_lat is None:
             raise InputFileError(f"{path}: no 2-D latitude/longitude for {u_name!r}")
@@ -371,5 +555,6 @@ def open_cf_grid_file(ds: netCDF4.Dataset, path: str, *, u_var: str | None = Non
                     u_units=unit_names[0], v_units=unit_names[1], lon=np.asarray(lon),
                     lat=np.asarray(lat), depth=depth, times=times,
                     attributes={k: str(ds.getncattr(k))[:2000] for k in ds.ncattrs()},
-                    size_bytes=os.path.getsize(path), mapping=mapping, grid_relative=rel[0],
-                    axes_en=(xe, xn, ye, yn), _ds=ds, _dims=dims, _flip=flip, _factors=factors)
+                    size_bytes=os.path.getsize(path) if size is None else size, mapping=mapping,
+                    grid_relative=rel[0], axes_en=(xe, xn, ye, yn), _ds=ds, _dims=dims,
+                    _flip=flip, _factors=factors, crs_record=crs_record)

@@ -416,14 +416,17 @@ def open_current_file(path: str, *, u_var: str | None = None, v_var: str | None 
                       lon_var: str | None = None, lat_var: str | None = None,
                       depth_var: str | None = None, time_var: str | None = None,
                       time: str | None = None, units: str | None = None,
-                      grid: str | None = None, time_origin: str | None = None) -> Any:
+                      grid: str | None = None, time_origin: str | None = None,
+                      crs: str | None = None, time_source: str | None = None) -> Any:
     """Open and validate a gridded u/v NetCDF file (see the module docstring), or ROMS/CROCO
     native output (:mod:`.roms`: a :class:`~.roms.ModelFile`).
 
     ``time`` sets the snapshot time of a file with no time coordinate (or overrides the time of
     a single-step file); ``units`` overrides the velocity variables' ``units`` attribute.
     ``grid`` (a model's grid file) and ``time_origin`` (the date a model's time counts from,
-    where its units name none) are for ROMS/CROCO files only.
+    where its units name none) are for ROMS/CROCO files only. ``crs`` (any pyproj input) is the
+    CRS of a projected grid, over what the file says. ``time_source`` (``axis`` or ``date``)
+    chooses between a time axis and a HYCOM ``Date`` variable that disagree.
     """
     if not os.path.exists(path):
         raise InputFileError(f"{path}: no such file")
@@ -435,8 +438,9 @@ def open_current_file(path: str, *, u_var: str | None = None, v_var: str | None 
     except (OSError, RuntimeError, ValueError) as exc:
         raise InputFileError(f"{path}: not a readable NetCDF file ({exc})") from None
     try:
-        return _open(ds, path, size, u_var, v_var, lon_var, lat_var, depth_var, time_var,
-                     time, units, grid, time_origin)
+        return _dated(_open(ds, path, size, u_var, v_var, lon_var, lat_var, depth_var,
+                            time_var, time, units, grid, time_origin, crs=crs), path,
+                      time_source)
     except InputFileError:
         ds.close()
         raise
@@ -448,7 +452,7 @@ def open_current_file(path: str, *, u_var: str | None = None, v_var: str | None 
 def _open(ds: netCDF4.Dataset, path: str, size: int, u_var: str | None, v_var: str | None,
           lon_var: str | None, lat_var: str | None, depth_var: str | None,
           time_var: str | None, time: str | None, units: str | None, grid: str | None,
-          time_origin: str | None) -> Any:
+          time_origin: str | None, *, crs: str | None = None) -> Any:
     """The reader that fits the open dataset: ROMS/CROCO native output, a projected or
     curvilinear CF grid, or a regular one (the module docstring)."""
     from .cf_grids import candidate, is_cf_grid, open_cf_grid_file
@@ -456,7 +460,7 @@ def _open(ds: netCDF4.Dataset, path: str, size: int, u_var: str | None, v_var: s
     if is_model_file(ds, u_var):
         given = [o for o, x in (("--lon-var", lon_var), ("--lat-var", lat_var),
                                 ("--depth-var", depth_var), ("--time-var", time_var),
-                                ("--time", time), ("--units", units)) if x]
+                                ("--time", time), ("--units", units), ("--crs", crs)) if x]
         if given:
             raise InputFileError(f"{path}: a ROMS/CROCO file: {', '.join(given)} do not apply "
                                  "(its grid, levels and units come from the file; a time "
@@ -467,9 +471,16 @@ def _open(ds: netCDF4.Dataset, path: str, size: int, u_var: str | None, v_var: s
         raise InputFileError(f"{path}: --grid and --time-origin are for ROMS/CROCO model "
                              "files; this is not one")
     name = candidate(ds, u_var)
-    if name is not None and not (lon_var or lat_var) and is_cf_grid(ds, name):
+    if name is not None and not (lon_var or lat_var) and (crs is not None or
+                                                          is_cf_grid(ds, name)):
         return open_cf_grid_file(ds, path, u_var=u_var, v_var=v_var, time_var=time_var,
-                                 time=time, units=units)
+                                 time=time, units=units, crs=crs, size=size)
+    if crs is not None:
+        raise InputFileError(
+            f"{path}: --crs is for projected grids (x/y coordinates in m or km): "
+            + ("not with --lon-var/--lat-var, which map a longitude/latitude grid"
+               if lon_var or lat_var else "no component with a CF standard name "
+               "(eastward_ or x_sea_water_velocity) to read on one; name it with --u-var"))
     return _describe(ds, path, size, u_var, v_var, lon_var, lat_var, depth_var, time_var,
                      time, units)
 
@@ -737,19 +748,447 @@ def _snapshot_times(ds: netCDF4.Dataset, path: str, roles: dict[str, tuple[str, 
     return own
 
 
+# -- HYCOM's Date variable beside the time axis --------------------------------------------
+# HYCOM archive files (archv2ncdf2d/3z) carry ``Date`` (units "day as %Y%m%d.%f": YYYYMMDD and
+# the fraction of the day) beside their ``MT`` axis. The two say the same thing twice: they
+# must agree within DATE_TOLERANCE_S, or the user chooses one (``time_source``).
+TIME_SOURCES = ("axis", "date")
+DATE_TOLERANCE_S = 1.0
+
+
+def _time_dim(f: Any) -> str | None:
+    """The time dimension of an opened file, whichever reader opened it."""
+    axes = getattr(f, "axes", None)
+    if isinstance(axes, dict):
+        return axes["time"].dim if "time" in axes else None
+    dims = getattr(f, "_dims", None)
+    if isinstance(dims, dict):
+        return dims.get("time")
+    return getattr(f, "time_dim", None)
+
+
+def _date_variable(ds: Any, tdim: str | None, steps: int) -> Any:
+    """The file's ``Date`` (by name or by its units) along the time dimension, or None."""
+    for name, var in ds.variables.items():
+        units = " ".join(_attr(var, "units").lower().split())
+        if name == tdim or (name != "Date" and not units.startswith("day as %y%m%d")):
+            continue
+        if (tdim is not None and var.dimensions == (tdim,)) or (var.ndim == 0 and steps == 1):
+            return var
+    return None
+
+
+def _decode_date(var: Any, path: str) -> tuple[np.ndarray, list[float]]:
+    """A ``Date`` variable's values and their instants (seconds since 1970)."""
+    values = np.ma.filled(np.ma.asarray(var[...]).astype(np.float64), np.nan).ravel()
+    out = []
+    for k, x in enumerate(values):
+        try:
+            if not np.isfinite(x):
+                raise ValueError(x)
+            day = int(np.floor(x))
+            start = _dt.datetime(day // 10000, day // 100 % 100, day % 100,
+                                 tzinfo=_dt.timezone.utc)
+        except (ValueError, OverflowError):
+            raise InputFileError(f"{path}: {var.name!r} value {x!r} at index {k} is not a date "
+                                 "YYYYMMDD.f (day and fraction of the day)") from None
+        out.append(float(start.timestamp() + (x - day) * 86400.0))
+    return values, out
+
+
+def _dated(f: Any, path: str, time_source: str | None) -> Any:
+    """Check a file's times against its HYCOM ``Date`` variable, or take the one the user
+    chose (``time_source``: ``axis`` or ``date``); refused when they disagree and none is
+    chosen, naming both values."""
+    from ..times import epoch_seconds, iso_from_epoch
+    if time_source is not None and time_source not in TIME_SOURCES:
+        raise InputFileError(f"{path}: --time-source {time_source!r}: expected one of "
+                             f"{', '.join(TIME_SOURCES)}")
+    tdim = _time_dim(f)
+    var = _date_variable(f._ds, tdim, len(f.times))
+    if var is None:
+        if time_source is not None:
+            raise InputFileError(f"{path}: --time-source {time_source}: the file has no Date "
+                                 "variable (YYYYMMDD.f, as HYCOM writes beside its time axis) "
+                                 "to choose between")
+        return f
+    raw, dates = _decode_date(var, path)
+    if len(dates) != len(f.times):
+        raise InputFileError(f"{path}: {var.name!r} has {len(dates)} values for "
+                             f"{len(f.times)} time steps")
+    axis = np.array([epoch_seconds(t) for t in f.times])
+    off = np.abs(axis - np.array(dates))
+    k = int(np.argmax(off))
+    if time_source is None and off[k] > DATE_TOLERANCE_S:
+        tvar = f._ds.variables.get(getattr(getattr(f, "axes", {}).get("time"), "variable", None)
+                                   or tdim or "")
+        said = f" ({float(np.ravel(tvar[...])[k]):.6g} {_attr(tvar, 'units')})" \
+            if tvar is not None else ""
+        raise InputFileError(
+            f"{path}: the time axis {tvar.name if tvar is not None else 'time'!r} says "
+            f"{f.times[k]}{said} but {var.name!r} says {iso_from_epoch(round(dates[k]))} "
+            f"({raw[k]:.6f}) at step {k}, {off[k]:.6g} s apart; choose one with "
+            "--time-source axis or --time-source date")
+    if time_source == "date":
+        times = [iso_from_epoch(round(x)) for x in dates]
+        if len(set(times)) != len(times):
+            raise InputFileError(f"{path}: {var.name!r} repeats time steps "
+                                 f"({', '.join(times)})")
+        f.times = times
+    return f
+
+
+# -- components from two files -------------------------------------------------------------
+# HYCOM (water_u/water_v downloads, archv _3zu/_3zv files) and per-variable CMEMS downloads
+# (uo, vo) hold one component a file. Two such files are one snapshot source when they share
+# their grid, levels and times exactly (checked, not assumed).
+ROLE_WORDS = {"time": "time axis", "depth": "depth levels", "lon": "longitudes",
+              "lat": "latitudes"}
+
+
+def _components(ds: netCDF4.Dataset, u_var: str | None, v_var: str | None
+                ) -> tuple[str | None, str | None]:
+    """The eastward (or grid-x) and northward (or grid-y) components a file holds, by the
+    readers' rules: the names given, then standard names, then product names."""
+    from .cf_grids import X_STANDARD_NAMES, Y_STANDARD_NAMES
+
+    def find(explicit: str | None, stds: tuple[str, ...], names: tuple[str, ...]) -> str | None:
+        if explicit:
+            return explicit if explicit in ds.variables else None
+        for std in stds:
+            for n, v in ds.variables.items():
+                if _attr(v, "standard_name").strip().lower() == std and v.ndim >= 2:
+                    return n
+        return next((n for n in names if n in ds.variables and ds.variables[n].ndim >= 2),
+                    None)
+    return (find(u_var, EAST_STANDARD_NAMES + X_STANDARD_NAMES, EAST_NAMES),
+            find(v_var, NORTH_STANDARD_NAMES + Y_STANDARD_NAMES, NORTH_NAMES))
+
+
+def _dataset(path: str) -> netCDF4.Dataset:
+    """Open one of a pair's files (the single-file reader's checks and messages)."""
+    if not os.path.exists(path):
+        raise InputFileError(f"{path}: no such file")
+    if not os.path.isfile(path):
+        raise InputFileError(f"{path}: not a regular file")
+    try:
+        return netCDF4.Dataset(path, "r")
+    except (OSError, RuntimeError, ValueError) as exc:
+        raise InputFileError(f"{path}: not a readable NetCDF file ({exc})") from None
+
+
+def _values(var: Any) -> np.ndarray:
+    a = np.ma.asarray(var[...])
+    return np.ma.filled(a.astype(np.float64), np.nan) if a.dtype.kind in "fiu" else \
+        np.asarray(np.ma.filled(a))
+
+
+def _shown(var: Any, values: np.ndarray, k: int, path: str) -> str:
+    """Value ``k`` of a coordinate for a message: a time decoded, else the number."""
+    x = values.ravel()[k]
+    text = f"{x:.10g}" if values.dtype.kind == "f" else repr(x)
+    if " since " in _attr(var, "units"):
+        try:
+            return f"{_decode_times(var, np.array([x]), path)[0]} ({text})"
+        except InputFileError:
+            pass
+    return text
+
+
+def _pair_difference(u_path: str, u_ds: netCDF4.Dataset, east: str, v_path: str,
+                     v_ds: netCDF4.Dataset, north: str) -> str | None:
+    """What keeps two one-component files from being one source (their dimensions, grid,
+    levels, times, grid mapping), or None when they share them exactly."""
+    uvar, vvar = u_ds.variables[east], v_ds.variables[north]
+    un, vn = os.path.basename(u_path), os.path.basename(v_path)
+    if uvar.dimensions != vvar.dimensions:
+        return f"they are on different dimensions ({uvar.dimensions} and {vvar.dimensions})"
+    dims = uvar.dimensions
+    for d in dims:
+        nu, nv = len(u_ds.dimensions[d]), len(v_ds.dimensions[d])
+        if nu != nv:
+            role = _classify(u_ds, d) if d in u_ds.variables else None
+            return (f"their {ROLE_WORDS.get(role or '', 'dimension')} {d!r} differ in size: "
+                    f"{nu} in {un}, {nv} in {vn}")
+    names = set(dims)
+    mappings: set[str] = set()
+    for var in (uvar, vvar):
+        names |= set(_attr(var, "coordinates").split())
+        mappings |= set(_attr(var, "grid_mapping").split(":")[0].split()[:1])
+    names |= mappings
+    for ds in (u_ds, v_ds):
+        names |= {n for n, v in ds.variables.items() if v.ndim == 0 and n in TIME_NAMES}
+        tdims = [d for d in dims if d in ds.variables and _classify(ds, d) == "time"]
+        names |= {n for n, v in ds.variables.items() if n == "Date" and
+                  (v.ndim == 0 or v.dimensions == tuple(tdims[:1]))}
+    for n in sorted(names):
+        a, b = u_ds.variables.get(n), v_ds.variables.get(n)
+        if a is None and b is None:
+            continue
+        if a is None or b is None:
+            return f"{n!r} is in {un if b is None else vn} only"
+        role = _classify(u_ds, n) if n in dims else None
+        what = f"their {ROLE_WORDS[role]} {n!r}" if role in ROLE_WORDS else f"their {n!r}"
+        if a.dimensions != b.dimensions:
+            return f"{what} is on {a.dimensions} in {un} and {b.dimensions} in {vn}"
+        for key in sorted(set(a.ncattrs()) | set(b.ncattrs())):
+            if key in ("units", "calendar", "positive") or n in mappings:
+                x, y = _attr(a, key), _attr(b, key)
+                if x != y:
+                    return f"{what} has {key} {x!r} in {un} and {y!r} in {vn}"
+        va, vb = _values(a), _values(b)
+        if va.shape != vb.shape:
+            return f"{what} has shape {va.shape} in {un} and {vb.shape} in {vn}"
+        same = va == vb if va.dtype.kind != "f" else (va == vb) | (np.isnan(va) & np.isnan(vb))
+        if not np.all(same):
+            k = int(np.argmin(np.ravel(same)))
+            return (f"{what} differs: at index {k} {_shown(a, va, k, u_path)} in {un}, "
+                    f"{_shown(b, vb, k, v_path)} in {vn}")
+    return None
+
+
+class _PairedDataset:
+    """What a reader sees of two files holding one component each: the first file's dataset
+    (its coordinates, attributes, the eastward component) with the second file's component
+    added, read from the second file when it is read."""
+
+    def __init__(self, first: netCDF4.Dataset, second: netCDF4.Dataset, name: str) -> None:
+        self._first, self._second = first, second
+        self.variables = {**first.variables, name: second.variables[name]}
+        self.dimensions = first.dimensions
+
+    def ncattrs(self) -> list[str]:
+        return list(self._first.ncattrs())
+
+    def getncattr(self, key: str) -> Any:
+        return self._first.getncattr(key)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._first, name)
+
+    def close(self) -> None:
+        for ds in (self._first, self._second):
+            try:
+                ds.close()
+            except (RuntimeError, OSError):
+                pass
+
+
+class PairedFile:
+    """A validated source whose eastward component is in one file and northward in another:
+    to the stores an ordinary file (its snapshots ordinary snapshots); its catalog entry names
+    both files (``name``, ``path``, ``sha256`` joined with "+", ``component_files``)."""
+
+    def __init__(self, inner: Any, u_path: str, v_path: str) -> None:
+        self._inner = inner
+        self.u_path, self.v_path = os.path.abspath(u_path), os.path.abspath(v_path)
+        inner.path = f"{self.u_path} + {self.v_path}"
+        self.size_bytes = os.path.getsize(self.u_path) + os.path.getsize(self.v_path)
+        self._digests: tuple[str, str] | None = None
+
+    @property
+    def name(self) -> str:
+        """Both files' base names."""
+        return f"{os.path.basename(self.u_path)} + {os.path.basename(self.v_path)}"
+
+    def _sha(self) -> tuple[str, str]:
+        if self._digests is None:
+            self._digests = (sha256_of(self.u_path), sha256_of(self.v_path))
+        return self._digests
+
+    def sha256(self) -> str:
+        """Both files' SHA-256, joined with "+"."""
+        return "+".join(self._sha())
+
+    def grid_description(self) -> dict:
+        """The reader's grid description, with the two files and their digests."""
+        su, sv = self._sha()
+        return {**self._inner.grid_description(), "component_files": {
+            "u": {"path": self.u_path, "variable": self._inner.u_name, "sha256": su},
+            "v": {"path": self.v_path, "variable": self._inner.v_name, "sha256": sv}}}
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._inner, name)
+
+    def close(self) -> None:
+        """Close both files."""
+        self._inner.close()
+
+    def __enter__(self) -> PairedFile:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def open_paired_files(u_path: str, v_path: str, *, u_var: str | None = None,
+                      v_var: str | None = None, lon_var: str | None = None,
+                      lat_var: str | None = None, depth_var: str | None = None,
+                      time_var: str | None = None, time: str | None = None,
+                      units: str | None = None, grid: str | None = None,
+                      time_origin: str | None = None, crs: str | None = None,
+                      time_source: str | None = None) -> PairedFile:
+    """Open the eastward component from ``u_path`` and the northward from ``v_path`` as one
+    source: each file must hold that one component only, and both must share dimensions,
+    grid, levels, times (and HYCOM ``Date``) exactly; refused naming what differs. The other
+    options are :func:`open_current_file`'s."""
+    from .roms import is_model_file
+    label = f"{u_path} + {v_path}"
+    u_ds = _dataset(u_path)
+    try:
+        v_ds = _dataset(v_path)
+    except InputFileError:
+        u_ds.close()
+        raise
+    try:
+        east, u_north = _components(u_ds, u_var, v_var)
+        v_east, north = _components(v_ds, u_var, v_var)
+        for path, have, lack, what in ((u_path, east, u_north, "eastward"),
+                                       (v_path, north, v_east, "northward")):
+            if have is None:
+                raise InputFileError(f"{path}: no {what} velocity component to pair (no "
+                                     f"standard_name or product name for it"
+                                     f"{', nor --u-var/--v-var' if u_var or v_var else ''})")
+            if lack is not None:
+                raise InputFileError(f"{path}: holds both components ({have!r} and {lack!r}); "
+                                     "only files holding one component each are paired: give "
+                                     "it as an ordinary FILE")
+        assert east is not None and north is not None
+        if north in u_ds.variables:
+            raise InputFileError(f"{label}: both files have a variable {north!r}; cannot add "
+                                 f"{v_path}'s to {u_path}")
+        differs = _pair_difference(u_path, u_ds, east, v_path, v_ds, north)
+        if differs is not None:
+            raise InputFileError(f"{label}: cannot pair {east!r} with {north!r}: {differs}")
+        view: Any = _PairedDataset(u_ds, v_ds, north)  # a Dataset to the readers
+        if is_model_file(view, east):
+            raise InputFileError(f"{label}: ROMS/CROCO components from two files are not "
+                                 "supported (their history file holds both)")
+        size = os.path.getsize(u_path) + os.path.getsize(v_path)
+        inner = _dated(_open(view, label, size, east, north, lon_var, lat_var, depth_var,
+                             time_var, time, units, grid, time_origin, crs=crs), label,
+                       time_source)
+        return PairedFile(inner, u_path, v_path)
+    except BaseException as exc:
+        for ds in (u_ds, v_ds):
+            try:
+                ds.close()
+            except (RuntimeError, OSError):
+                pass
+        if isinstance(exc, (OSError, RuntimeError, ValueError, KeyError, IndexError)):
+            raise InputFileError(f"{label}: cannot read the files' layout ({exc})") from None
+        raise
+
+
+def _one_component(path: str, u_var: str | None, v_var: str | None
+                   ) -> tuple[str, str] | None:
+    """("u" or "v", the variable) for a file holding exactly one component; None otherwise
+    (both, none, or not readable: the single-file reader says why)."""
+    try:
+        with netCDF4.Dataset(path, "r") as ds:
+            east, north = _components(ds, u_var, v_var)
+    except (OSError, RuntimeError, ValueError):
+        return None
+    if (east is None) == (north is None):
+        return None
+    return ("u", str(east)) if east is not None else ("v", str(north))
+
+
+def _plan(paths: Sequence[str], u_var: str | None, v_var: str | None
+          ) -> tuple[list[tuple[str, ...]], set[str]]:
+    """The sources the files make: each file alone, and each file holding only the eastward
+    component with the one file holding only the northward that shares its grid, levels
+    and times (refused when that is not one file). Also the one-component files left alone."""
+    kinds = {p: _one_component(p, u_var, v_var) for p in paths}
+    east = [p for p in paths if kinds[p] and kinds[p][0] == "u"]  # type: ignore[index]
+    north = [p for p in paths if kinds[p] and kinds[p][0] == "v"]  # type: ignore[index]
+    if not east or not north:
+        return [(p,) for p in paths], set(east + north)
+    opened: dict[str, netCDF4.Dataset] = {}
+    try:
+        for p in east + north:
+            opened[p] = netCDF4.Dataset(p, "r")
+        fits: dict[str, list[str]] = {}
+        differences: dict[tuple[str, str], str] = {}
+        for e in east:
+            fits[e] = []
+            for n in north:
+                d = _pair_difference(e, opened[e], kinds[e][1], n, opened[n],  # type: ignore[index]
+                                     kinds[n][1])  # type: ignore[index]
+                if d is None:
+                    fits[e].append(n)
+                else:
+                    differences[(e, n)] = d
+    finally:
+        for ds in opened.values():
+            ds.close()
+    partner: dict[str, str] = {}
+    for e in east:
+        if len(fits[e]) > 1:
+            raise InputFileError(f"{e}: holds only the eastward component and could pair with "
+                                 f"{', '.join(fits[e])} (same grid, levels and times); name the "
+                                 "pairs with --u-file F --v-file G")
+        if not fits[e]:
+            if len(north) == 1:
+                n = north[0]
+                raise InputFileError(f"{e} + {n}: cannot pair {kinds[e][1]!r} with "  # type: ignore[index]
+                                     f"{kinds[n][1]!r}: {differences[(e, n)]}")  # type: ignore[index]
+            raise InputFileError(
+                f"{e}: holds only the eastward component {kinds[e][1]!r} and none of the "  # type: ignore[index]
+                f"files holding a northward one shares its grid, levels and times ("
+                + "; ".join(f"{os.path.basename(n)}: {differences[(e, n)]}" for n in north)
+                + "); name the pairs with --u-file F --v-file G")
+        partner[e] = fits[e][0]
+    for n in north:
+        takers = [e for e in east if partner.get(e) == n]
+        if len(takers) > 1:
+            raise InputFileError(f"{n}: holds only the northward component and could pair with "
+                                 f"{', '.join(takers)} (same grid, levels and times); name the "
+                                 "pairs with --u-file F --v-file G")
+        if not takers:
+            raise InputFileError(
+                f"{n}: holds only the northward component {kinds[n][1]!r} and no file holding "  # type: ignore[index]
+                "an eastward one is left that shares its grid, levels and times; name the "
+                "pairs with --u-file F --v-file G")
+    groups: list[tuple[str, ...]] = [(p, partner[p]) if p in partner else (p,) for p in paths
+                                     if p not in north]
+    return groups, set()
+
+
 def open_current_files(paths: Sequence[str], **options: Any) -> list[CurrentFile]:
     """Open and validate every file (see :func:`open_current_file`), refusing a snapshot time
-    that two of them hold; on any error every file opened so far is closed again."""
-    files: list[CurrentFile] = []
+    that two of them hold. Files that hold one velocity component each are paired
+    (:func:`open_paired_files`) when they share grid, levels and times; ``u_file`` and
+    ``v_file`` (equal lists) name pairs explicitly. On any error every file opened so far is
+    closed again."""
+    u_files = list(options.pop("u_file", None) or [])
+    v_files = list(options.pop("v_file", None) or [])
+    if len(u_files) != len(v_files):
+        raise InputFileError(f"--u-file given {len(u_files)} time(s) but --v-file "
+                             f"{len(v_files)}: give them in pairs (--u-file F --v-file G)")
+    twice = [p for p in u_files + v_files if p in paths]
+    if twice:
+        raise InputFileError(f"{twice[0]}: given both as a FILE and with --u-file/--v-file")
+    groups, alone = _plan(paths, options.get("u_var"), options.get("v_var"))
+    groups += list(zip(u_files, v_files))
+    files: list[Any] = []  # CurrentFile, GridFile, ModelFile, PairedFile: one interface
     try:
         seen: dict[str, str] = {}
-        for p in paths:
-            f = open_current_file(p, **options)
+        for group in groups:
+            try:
+                f = open_current_file(group[0], **options) if len(group) == 1 else \
+                    open_paired_files(group[0], group[1], **options)
+            except InputFileError as exc:
+                if group[0] in alone and "velocity component" in str(exc):
+                    raise InputFileError(f"{exc}; or give the file holding the other component "
+                                         "with it (or as --u-file F --v-file G)") from None
+                raise
             files.append(f)
+            label = " + ".join(group)
             for t in f.times:
                 if t in seen:
-                    raise InputFileError(f"{p}: snapshot {t} is also in {seen[t]}")
-                seen[t] = p
+                    raise InputFileError(f"{label}: snapshot {t} is also in {seen[t]}")
+                seen[t] = label
     except BaseException:
         for f in files:
             f.close()

@@ -41,8 +41,9 @@ def info(conn: sqlite3.Connection, path: str) -> dict:
             "ingested_at": row[4], "variables": [row[5], row[6]],
             "units": [row[7], row[8]], "synthetic": bool(row[10]),
             "snapshots": row[11],
-            "grid": {k: grid[k] for k in ("lon", "lat", "depth", "layout", "vertical")
-                     if k in grid},
+            "grid": {k: grid[k] for k in ("lon", "lat", "depth", "layout", "vertical",
+                                          "mapping", "crs_source", "crs_given",
+                                          "component_files") if k in grid},
         })
     snap = c.execute("SELECT count(*), min(time), max(time), sum(valid_cells) "
                      "FROM snapshot").fetchone()
