@@ -822,7 +822,7 @@ def _dated(f: Any, path: str, time_source: str | None) -> Any:
     if time_source is None and off[k] > DATE_TOLERANCE_S:
         tvar = f._ds.variables.get(getattr(getattr(f, "axes", {}).get("time"), "variable", None)
                                    or tdim or "")
-        said = f" ({float(np.ravel(tvar[...])[k]):.6g} {_attr(tvar, 'units')})" \
+        said = f" ({float(np.ravel(tvar[...])[k]):.10g} {_attr(tvar, 'units')})" \
             if tvar is not None else ""
         raise InputFileError(
             f"{path}: the time axis {tvar.name if tvar is not None else 'time'!r} says "
@@ -842,7 +842,7 @@ def _dated(f: Any, path: str, time_source: str | None) -> Any:
 # HYCOM (water_u/water_v downloads, archv _3zu/_3zv files) and per-variable CMEMS downloads
 # (uo, vo) hold one component a file. Two such files are one snapshot source when they share
 # their grid, levels and times exactly (checked, not assumed).
-ROLE_WORDS = {"time": "time axis", "depth": "depth levels", "lon": "longitudes",
+ROLE_WORDS = {"time": "times", "depth": "depth levels", "lon": "longitudes",
               "lat": "latitudes"}
 
 
@@ -908,8 +908,8 @@ def _pair_difference(u_path: str, u_ds: netCDF4.Dataset, east: str, v_path: str,
         nu, nv = len(u_ds.dimensions[d]), len(v_ds.dimensions[d])
         if nu != nv:
             role = _classify(u_ds, d) if d in u_ds.variables else None
-            return (f"their {ROLE_WORDS.get(role or '', 'dimension')} {d!r} differ in size: "
-                    f"{nu} in {un}, {nv} in {vn}")
+            return (f"their {ROLE_WORDS.get(role or '', 'dimension')} {d!r} differ in "
+                    f"number: {nu} in {un}, {nv} in {vn}")
     names = set(dims)
     mappings: set[str] = set()
     for var in (uvar, vvar):
@@ -918,31 +918,36 @@ def _pair_difference(u_path: str, u_ds: netCDF4.Dataset, east: str, v_path: str,
     names |= mappings
     for ds in (u_ds, v_ds):
         names |= {n for n, v in ds.variables.items() if v.ndim == 0 and n in TIME_NAMES}
+        # coordinates by their attributes (HYCOM's Latitude(Y), Longitude(X)), and Date
+        names |= {n for n, v in ds.variables.items() if n not in (east, north) and
+                  0 < v.ndim <= 2 and set(v.dimensions) <= set(dims) and
+                  _classify(ds, n) is not None}
         tdims = [d for d in dims if d in ds.variables and _classify(ds, d) == "time"]
         names |= {n for n, v in ds.variables.items() if n == "Date" and
                   (v.ndim == 0 or v.dimensions == tuple(tdims[:1]))}
-    for n in sorted(names):
+    for n in [d for d in dims if d in names] + sorted(names - set(dims)):
         a, b = u_ds.variables.get(n), v_ds.variables.get(n)
         if a is None and b is None:
             continue
         if a is None or b is None:
             return f"{n!r} is in {un if b is None else vn} only"
-        role = _classify(u_ds, n) if n in dims else None
-        what = f"their {ROLE_WORDS[role]} {n!r}" if role in ROLE_WORDS else f"their {n!r}"
+        role = _classify(u_ds, n)
+        what = f"their {ROLE_WORDS[role]} {n!r}" if role in ROLE_WORDS else \
+            f"their {n!r} {'attributes' if n in mappings else 'values'}"
         if a.dimensions != b.dimensions:
-            return f"{what} is on {a.dimensions} in {un} and {b.dimensions} in {vn}"
+            return f"{what} are on {a.dimensions} in {un} and {b.dimensions} in {vn}"
         for key in sorted(set(a.ncattrs()) | set(b.ncattrs())):
             if key in ("units", "calendar", "positive") or n in mappings:
                 x, y = _attr(a, key), _attr(b, key)
                 if x != y:
-                    return f"{what} has {key} {x!r} in {un} and {y!r} in {vn}"
+                    return f"{what} differ: {key} {x!r} in {un}, {y!r} in {vn}"
         va, vb = _values(a), _values(b)
         if va.shape != vb.shape:
-            return f"{what} has shape {va.shape} in {un} and {vb.shape} in {vn}"
+            return f"{what} differ: shape {va.shape} in {un}, {vb.shape} in {vn}"
         same = va == vb if va.dtype.kind != "f" else (va == vb) | (np.isnan(va) & np.isnan(vb))
         if not np.all(same):
             k = int(np.argmin(np.ravel(same)))
-            return (f"{what} differs: at index {k} {_shown(a, va, k, u_path)} in {un}, "
+            return (f"{what} differ: at index {k} {_shown(a, va, k, u_path)} in {un}, "
                     f"{_shown(b, vb, k, v_path)} in {vn}")
     return None
 
