@@ -1103,23 +1103,23 @@ def _plan(paths: Sequence[str], u_var: str | None, v_var: str | None
           ) -> tuple[list[tuple[str, ...]], set[str]]:
     """The sources the files make: each file alone, and each file holding only the eastward
     component with the one file holding only the northward that shares its grid, levels
-    and times (refused when that is not one file). Also the one-component files left alone."""
-    kinds = {p: _one_component(p, u_var, v_var) for p in paths}
-    east = [p for p in paths if kinds[p] and kinds[p][0] == "u"]  # type: ignore[index]
-    north = [p for p in paths if kinds[p] and kinds[p][0] == "v"]  # type: ignore[index]
+    and times (refused when that is not one file). Also the one-component files left alone
+    (no file of the other kind was given)."""
+    kinds = {p: k for p in paths if (k := _one_component(p, u_var, v_var)) is not None}
+    east = [p for p in paths if p in kinds and kinds[p][0] == "u"]
+    north = [p for p in paths if p in kinds and kinds[p][0] == "v"]
     if not east or not north:
-        return [(p,) for p in paths], set(east + north)
+        return [(p,) for p in paths], set(kinds)
+    var = {p: kinds[p][1] for p in kinds}
     opened: dict[str, netCDF4.Dataset] = {}
+    fits: dict[str, list[str]] = {e: [] for e in east}
+    differences: dict[tuple[str, str], str] = {}
     try:
         for p in east + north:
             opened[p] = netCDF4.Dataset(p, "r")
-        fits: dict[str, list[str]] = {}
-        differences: dict[tuple[str, str], str] = {}
         for e in east:
-            fits[e] = []
             for n in north:
-                d = _pair_difference(e, opened[e], kinds[e][1], n, opened[n],  # type: ignore[index]
-                                     kinds[n][1])  # type: ignore[index]
+                d = _pair_difference(e, opened[e], var[e], n, opened[n], var[n])
                 if d is None:
                     fits[e].append(n)
                 else:
@@ -1127,34 +1127,34 @@ def _plan(paths: Sequence[str], u_var: str | None, v_var: str | None
     finally:
         for ds in opened.values():
             ds.close()
+    by_hand = "name the pairs with --u-file F --v-file G"
     partner: dict[str, str] = {}
     for e in east:
         if len(fits[e]) > 1:
             raise InputFileError(f"{e}: holds only the eastward component and could pair with "
-                                 f"{', '.join(fits[e])} (same grid, levels and times); name the "
-                                 "pairs with --u-file F --v-file G")
+                                 f"{', '.join(fits[e])} (same grid, levels and times); "
+                                 f"{by_hand}")
+        if not fits[e] and len(north) == 1:
+            n = north[0]
+            raise InputFileError(f"{e} + {n}: cannot pair {var[e]!r} with {var[n]!r}: "
+                                 f"{differences[(e, n)]}")
         if not fits[e]:
-            if len(north) == 1:
-                n = north[0]
-                raise InputFileError(f"{e} + {n}: cannot pair {kinds[e][1]!r} with "  # type: ignore[index]
-                                     f"{kinds[n][1]!r}: {differences[(e, n)]}")  # type: ignore[index]
             raise InputFileError(
-                f"{e}: holds only the eastward component {kinds[e][1]!r} and none of the "  # type: ignore[index]
-                f"files holding a northward one shares its grid, levels and times ("
+                f"{e}: holds only the eastward component {var[e]!r} and none of the files "
+                "holding a northward one shares its grid, levels and times ("
                 + "; ".join(f"{os.path.basename(n)}: {differences[(e, n)]}" for n in north)
-                + "); name the pairs with --u-file F --v-file G")
+                + f"); {by_hand}")
         partner[e] = fits[e][0]
     for n in north:
         takers = [e for e in east if partner.get(e) == n]
         if len(takers) > 1:
             raise InputFileError(f"{n}: holds only the northward component and could pair with "
-                                 f"{', '.join(takers)} (same grid, levels and times); name the "
-                                 "pairs with --u-file F --v-file G")
+                                 f"{', '.join(takers)} (same grid, levels and times); "
+                                 f"{by_hand}")
         if not takers:
-            raise InputFileError(
-                f"{n}: holds only the northward component {kinds[n][1]!r} and no file holding "  # type: ignore[index]
-                "an eastward one is left that shares its grid, levels and times; name the "
-                "pairs with --u-file F --v-file G")
+            raise InputFileError(f"{n}: holds only the northward component {var[n]!r} and no "
+                                 "file holding an eastward one is left that shares its grid, "
+                                 f"levels and times; {by_hand}")
     groups: list[tuple[str, ...]] = [(p, partner[p]) if p in partner else (p,) for p in paths
                                      if p not in north]
     return groups, set()
