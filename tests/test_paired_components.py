@@ -412,3 +412,18 @@ def test_explicit_pairs_are_checked(tmp_path, real):
     one_line(run("ingest", "--db", str(tmp_path / "n.db"), v_path),
              r"e_3zv\.nc: no eastward velocity component .*or give the file holding the other "
              "component with it")
+
+
+def test_a_whole_day_date_is_compared_by_its_day(tmp_path):
+    path, _ = archv_file(tmp_path / "i_3zu.nc", "u")
+    with netCDF4.Dataset(path, "a") as ds:  # Date as an integer day: 06:00 is on that day
+        ds.renameVariable("Date", "Date_f")
+        ds["Date_f"].units = "1"
+        d = ds.createVariable("Date", "i4", ("MT",))
+        d.units = "day as %Y%m%d.%f"
+        d[:] = [20200301, 20200302]
+    v_path = copy_without(path, tmp_path / "i_3zv.nc", drop=("u",), add={"v": ("u", (
+        np.zeros((2, 3, 4, 5), np.float32), {"standard_name": "northward_sea_water_velocity"}))})
+    files = open_current_files([path, v_path])
+    assert files[0].times == ["2020-03-01T06:00:00Z", "2020-03-02T06:00:00Z"]
+    files[0].close()

@@ -817,6 +817,8 @@ def _dated(f: Any, path: str, time_source: str | None) -> Any:
         raise InputFileError(f"{path}: {var.name!r} has {len(dates)} values for "
                              f"{len(f.times)} time steps")
     axis = np.array([epoch_seconds(t) for t in f.times])
+    if var.dtype.kind in "iu":  # whole days (YYYYMMDD): the day is what is said twice
+        axis = np.floor(axis / 86400.0) * 86400.0
     off = np.abs(axis - np.array(dates))
     k = int(np.argmax(off))
     if time_source is None and off[k] > DATE_TOLERANCE_S:
