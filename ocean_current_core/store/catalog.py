@@ -42,8 +42,8 @@ def info(conn: sqlite3.Connection, path: str) -> dict:
             "units": [row[7], row[8]], "synthetic": bool(row[10]),
             "snapshots": row[11],
             "grid": {k: grid[k] for k in ("lon", "lat", "depth", "layout", "vertical",
-                                          "mapping", "crs_source", "crs_given",
-                                          "component_files") if k in grid},
+                                          "crs_source", "crs_given", "component_files")
+                     if k in grid},
         })
     snap = c.execute("SELECT count(*), min(time), max(time), sum(valid_cells) "
                      "FROM snapshot").fetchone()
