@@ -21,6 +21,11 @@ class DatabaseError(OceanCurrentError):
     """The SQLite database is not ours, is too new, or cannot be used."""
 
 
+class GridMismatchError(InputFileError):
+    """A file on another grid than the store's (or than the other files of one ingest): one
+    store holds one horizontal grid and one depth convention; names both grids."""
+
+
 class SnapshotExistsError(DatabaseError):
     """A snapshot with that time is already in the database (use ``--replace``)."""
 

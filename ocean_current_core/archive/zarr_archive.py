@@ -34,6 +34,7 @@ from ..memory import MemoryBudget, default_budget
 from ..readers import CurrentFile, open_current_files
 from ..snapshot import Region, Snapshot
 from ..source import GridAxes
+from ..store.grids import GridSignature, HeldGrid, check_ingest, file_grids, s_coordinate_of
 from .. import times as _times
 
 FORMAT = "ocean_current_archive"
@@ -255,10 +256,50 @@ class ZarrArchive:
         is refused without ``replace``. Returns the times written."""
         files = open_current_files(paths, **reader_options)
         try:
+            if is_archive(path):  # one grid per archive (``store.grids``)
+                group = _open(path, "r")
+                held = [archive_grid(group, dict(group.attrs))]
+                if check_ingest(file_grids(files), held, path, replace):
+                    return _regrid(path, files, tile, progress)
             return _write(path, files, replace, tile, progress)
         finally:
             for f in files:
                 f.close()
+
+
+def archive_grid(group: Any, attrs: dict[str, Any]) -> HeldGrid:
+    """The one grid an archive holds (for ``store.grids``): its axes, levels and times."""
+    columns = attrs.get("levels") == "columns"
+    lon, lat, depth = (np.asarray(group[n][:], dtype=np.float64) for n in ("lon", "lat", "depth"))
+    names = [str(s.get("name", "?")) for s in attrs.get("catalog", {}).get("sources", [])]
+    name = names[0] if len(names) == 1 else \
+        f"{names[0]} and {len(names) - 1} more file(s)" if names else "no file"
+    grid = GridSignature(lon, lat, "columns" if columns else "shared", int(group["u"].shape[1]),
+                         None if columns else depth, bool(attrs.get("held_above", True)),
+                         attrs.get("s_coordinate"))
+    return HeldGrid(name, grid, tuple(attrs.get("snapshots", {})))
+
+
+def _regrid(path: str, files: list[CurrentFile], tile: int,
+            progress: Callable[[str], None] | None) -> list[str]:
+    """Every snapshot replaced by files on another grid: a new archive is written beside
+    the old one and put in its place (two renames), so that the archive is the old one or
+    the new one, never a mix; a failure before the swap leaves the old one as it was."""
+    import shutil
+
+    tmp = f"{path}.regrid-{os.getpid()}"
+    old = f"{path}.old-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    written = _write(tmp, files, False, tile, progress)  # a failed new archive is removed
+    os.rename(path, old)
+    try:
+        os.rename(tmp, path)
+    except BaseException:
+        os.rename(old, path)
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    shutil.rmtree(old, ignore_errors=True)
+    return written
 
 
 def _write(path: str, files: list[CurrentFile], replace: bool, tile: int,
@@ -360,6 +401,9 @@ def _write_unsafe(path: str, files: list[CurrentFile], replace: bool, tile: int,
                                  "levels": "columns" if columns else "shared",
                                  "held_above": bool(getattr(first, "held_above", True)),
                                  "snapshots": {}, "catalog": {"sources": []}}
+        s_coordinate = s_coordinate_of(first)
+        if s_coordinate is not None:
+            attrs["s_coordinate"] = s_coordinate
         _commit(path, attrs)  # an empty archive, readable, before any data is written
         group = _open(path, "r+")
     else:
@@ -367,26 +411,14 @@ def _write_unsafe(path: str, files: list[CurrentFile], replace: bool, tile: int,
         attrs = dict(group.attrs)
         if attrs.get("format") != FORMAT:
             raise DatabaseError(f"{path}: a Zarr store, but not an ocean current archive")
-    axes = [np.asarray(group[n][:]) for n in ("lon", "lat", "depth")]
     snapshots = dict(attrs["snapshots"])
     cells = dict(attrs.get("valid_cells", {}))
     columns = attrs.get("levels") == "columns"
+    # One grid per archive: the same rule, and the same function, as the SQLite store's.
+    held = [] if new else [archive_grid(group, attrs)]
+    if check_ingest(file_grids(files), held, path, replace):
+        raise DatabaseError(f"{path}: its snapshots changed during the ingest; run it again")
     for f in files:
-        depth = f.step_depth(0)
-        if (depth.ndim == 3) != columns or bool(getattr(f, "held_above", True)) != \
-                bool(attrs.get("held_above", True)):
-            raise InputFileError(f"{f.path}: its levels are not the archive's ("
-                                 f"{'s-levels' if depth.ndim == 3 else 'z-levels'}, the "
-                                 f"archive has {'s-levels' if columns else 'z-levels'}"
-                                 ", or another top level)")
-        for got, want, name in zip((f.lon, f.lat, depth), axes, ("lon", "lat", "depth")):
-            if columns and name == "depth":
-                if got.shape != want.shape:
-                    raise InputFileError(f"{f.path}: its levels are not the archive's")
-                continue
-            if got.shape != want.shape or not np.array_equal(got, want):
-                raise InputFileError(f"{f.path}: its {name} axis is not the archive's "
-                                     f"({got.size} values, the archive has {want.size})")
         if not replace:
             there = [t for t in f.times if t in snapshots]
             if there:

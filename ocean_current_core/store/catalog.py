@@ -27,7 +27,8 @@ def months(conn: sqlite3.Connection) -> list[dict]:
 
 
 def info(conn: sqlite3.Connection, path: str) -> dict:
-    """Sources, grid, depth range and row counts."""
+    """Sources, grid, ranges and row counts: ``depth_range_m`` the depths that hold valid
+    data, ``level_range_m`` the grid's levels (deeper where the bottom levels are masked)."""
     c = conn
     sources = []
     for row in c.execute(
@@ -54,13 +55,20 @@ def info(conn: sqlite3.Connection, path: str) -> dict:
             a = np.frombuffer(blob, dtype="<f8")
             lo, hi = ranges.get(name, [math.inf, -math.inf])
             ranges[name] = [min(lo, float(a.min())), max(hi, float(a.max()))]
+    # The depths of the valid cells (the deepest level of a profile whose bottom levels are
+    # masked is not a depth with data): two seeks per snapshot on the (snapshot_id, depth)
+    # index, no scan.
+    valid = c.execute("SELECT min((SELECT min(depth) FROM current WHERE snapshot_id = s.id)), "
+                      "max((SELECT max(depth) FROM current WHERE snapshot_id = s.id)) "
+                      "FROM snapshot s").fetchone()
     version = c.execute("SELECT max(version) FROM schema_version").fetchone()[0]
     empty = [None, None]
     return {
         "database": path, "schema_version": version, "size_bytes": os.path.getsize(path),
         "snapshots": snap[0], "first": snap[1], "last": snap[2],
         "rows": snap[3] or 0, "valid_cells": snap[3] or 0,
-        "depth_range_m": ranges.get("depth", empty), "lon_range": ranges.get("lon", empty),
+        "depth_range_m": list(valid) if valid[0] is not None else empty,
+        "level_range_m": ranges.get("depth", empty), "lon_range": ranges.get("lon", empty),
         "lat_range": ranges.get("lat", empty), "sources": sources,
     }
 

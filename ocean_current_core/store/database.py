@@ -159,14 +159,23 @@ class CurrentDatabase:
                **reader_options: Any) -> list[IngestResult]:
         """Ingest NetCDF files, one transaction per file.
 
-        Every file is opened and validated (variables, units, axes, times, duplicates) before
-        any is written. An existing snapshot is refused unless ``replace`` is true; then it is
-        replaced atomically. ``reader_options`` go to :func:`open_current_file`.
+        Every file is opened and validated (variables, units, axes, times, duplicates, the
+        database's one grid: ``store.grids``) before any is written. An existing snapshot is
+        refused unless ``replace`` is true; then it is replaced atomically; a file on another
+        grid is refused unless the files replace every snapshot (then in one transaction).
+        ``reader_options`` go to :func:`open_current_file`.
         """
         files = _ingest.open_all(self._conn, self.path, paths, replace, reader_options)
         try:
+            # One grid per database (``grids``): checked before anything is written, and
+            # again inside each write transaction.
+            grids = _ingest.grids_of(files)
+            regrid = _ingest.check_grids(self._conn, self.path, grids, replace)
             conn = self._writer()
-            return [_ingest.write_file(conn, self.path, f, replace, progress) for f in files]
+            if regrid:  # every snapshot replaced by another grid's: all files at once
+                return _ingest.write_files(conn, self.path, files, replace, progress, grids)
+            return [_ingest.write_file(conn, self.path, f, replace, progress, g)
+                    for f, g in zip(files, grids)]
         finally:
             for f in files:
                 f.close()
