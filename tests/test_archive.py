@@ -106,7 +106,8 @@ def test_repeated_times_are_refused_and_replacement_gets_a_new_slot(tmp_path):
     assert np.all(arc.snapshot().u[np.isfinite(arc.snapshot().u)] == 0.5)
     assert [s["name"] for s in arc.info()["sources"]] == ["b.nc"]
     other = write_grid(tmp_path / "o.nc", lon=[1.0, 2.0], times=(40.0,))
-    with pytest.raises(InputFileError, match="its lon axis is not the archive's"):
+    with pytest.raises(InputFileError, match=r"o\.nc: not on the grid of .*r\.zarr \(2 x 3 "
+                                             r"against 4 x 3 columns x rows\)"):
         ZarrArchive.ingest(path, [str(other)])
     (tmp_path / "plain").mkdir()
     (tmp_path / "plain" / "x.txt").write_text("x")

@@ -231,8 +231,8 @@ def _dump(db_path) -> list:
 
 def test_a_killed_ingest_leaves_the_database_as_it_was(tmp_path):
     db_path = tmp_path / "c.db"
-    with CurrentDatabase(db_path, create=True) as db:
-        db.ingest([month_file(tmp_path, "a.nc", (0.0,))])
+    with CurrentDatabase(db_path, create=True) as db:  # one grid per database: big.nc's
+        db.ingest([month_file(tmp_path, "a.nc", (0.0,), shape=(30, 60, 80))])
     before = _dump(db_path)
     big = month_file(tmp_path, "big.nc", tuple(float(d) for d in range(100, 112)),
                      shape=(30, 60, 80))
