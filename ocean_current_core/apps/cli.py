@@ -167,11 +167,19 @@ def cmd_info(a: argparse.Namespace) -> int:
     print(f"rows            {info['rows']}")
     if info["rows"]:
         # Rounded inwards: a bound typed back as printed is inside the data.
+        of = info.get("depth_range_of", "levels")
         for label, key, unit in (("longitude", "lon_range", "deg E"),
                                  ("latitude", "lat_range", "deg N"),
-                                 ("depth", "depth_range_m", "m")):
+                                 ("depth", "depth_range_m",
+                                  "m (shallowest .. deepest valid level)" if of == "valid cells"
+                                  else "m (the grid's levels)")):
             lo, hi = info[key]
             print(f"{label:<16}{_inward(lo, True)} .. {_inward(hi, False)} {unit}")
+        levels = info.get("level_range_m")
+        if of == "valid cells" and levels and levels[1] is not None and \
+                levels[1] > info["depth_range_m"][1]:
+            print(f"{'levels':<16}{_inward(levels[0], True)} .. {_inward(levels[1], False)} m "
+                  "(the grid's; the deeper ones hold no valid data)")
     for s in info["sources"]:
         g = s["grid"]
         tag = "  SYNTHETIC" if s["synthetic"] else ""

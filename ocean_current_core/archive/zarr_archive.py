@@ -100,6 +100,7 @@ class ZarrArchive:
         self._id = attrs.get("archive_id")
         self._catalog = attrs.get("catalog", {"sources": []})
         self._cells: dict[str, int] = dict(attrs.get("valid_cells", {}))
+        self._depths: dict[str, list[float]] = dict(attrs.get("valid_depth_m", {}))
         self.tile = tuple(self._group["u"].chunks[2:4])
         self._axes = GridAxes(*(np.asarray(self._group[n][:], dtype=np.float64)
                                 for n in ("lon", "lat", "depth")))
@@ -234,8 +235,19 @@ class ZarrArchive:
                 "last": times[-1] if times else None, "rows": cells, "valid_cells": cells,
                 "lon_range": [ax.bounds[2], ax.bounds[3]],
                 "lat_range": [ax.bounds[0], ax.bounds[1]],
-                "depth_range_m": [float(np.min(ax.depth)), float(np.max(ax.depth))],
+                "depth_range_m": self._valid_depth_range()[0],
+                "depth_range_of": self._valid_depth_range()[1],
+                "level_range_m": [float(np.min(ax.depth)), float(np.max(ax.depth))],
                 "sources": sources}
+
+    def _valid_depth_range(self) -> tuple[list[float], str]:
+        """The depths of the valid cells (recorded at ingest) and 'valid cells'; for an archive
+        written before they were recorded, the levels' and 'levels'."""
+        found = [d for t, d in self._depths.items() if t in self._map]
+        if len(found) < len(self._map) or not found:
+            ax = self._axes
+            return [float(np.min(ax.depth)), float(np.max(ax.depth))], "levels"
+        return [min(d[0] for d in found), max(d[1] for d in found)], "valid cells"
 
     def close(self) -> None:
         """Nothing to close (kept for the source's context-manager use)."""
@@ -413,6 +425,7 @@ def _write_unsafe(path: str, files: list[CurrentFile], replace: bool, tile: int,
             raise DatabaseError(f"{path}: a Zarr store, but not an ocean current archive")
     snapshots = dict(attrs["snapshots"])
     cells = dict(attrs.get("valid_cells", {}))
+    depths = dict(attrs.get("valid_depth_m", {}))
     columns = attrs.get("levels") == "columns"
     # One grid per archive: the same rule, and the same function, as the SQLite store's.
     held = [] if new else [archive_grid(group, attrs)]
@@ -454,6 +467,7 @@ def _write_unsafe(path: str, files: list[CurrentFile], replace: bool, tile: int,
                         d_arr[block] = dd[:, j0:j0 + ty, i0:i0 + tx]
             snapshots[t] = slot
             cells[t] = int(np.isfinite(uu).sum())
+            depths[t] = _valid_depths(uu, dd if dd is not None else f.step_depth(k))
             written.append(t)
             slot += 1
             if progress:
@@ -464,9 +478,17 @@ def _write_unsafe(path: str, files: list[CurrentFile], replace: bool, tile: int,
             "synthetic": f.synthetic, "attributes": f.attributes}]
     attrs["snapshots"] = snapshots
     attrs["valid_cells"] = cells
+    attrs["valid_depth_m"] = {t: d for t, d in depths.items() if t in snapshots}
     attrs["catalog"] = {"sources": sources}
     _commit(path, attrs)
     return written
+
+
+def _valid_depths(u: np.ndarray, depth: np.ndarray) -> list[float]:
+    """[shallowest, deepest] depth (m) of the valid cells of one snapshot."""
+    valid = np.isfinite(u)
+    d = depth[valid] if depth.ndim == 3 else depth[valid.any(axis=(1, 2))]
+    return [float(d.min()), float(d.max())]
 
 
 def _commit(path: str, attrs: dict[str, Any]) -> None:

@@ -68,6 +68,7 @@ def info(conn: sqlite3.Connection, path: str) -> dict:
         "snapshots": snap[0], "first": snap[1], "last": snap[2],
         "rows": snap[3] or 0, "valid_cells": snap[3] or 0,
         "depth_range_m": list(valid) if valid[0] is not None else empty,
+        "depth_range_of": "valid cells",
         "level_range_m": ranges.get("depth", empty), "lon_range": ranges.get("lon", empty),
         "lat_range": ranges.get("lat", empty), "sources": sources,
     }
