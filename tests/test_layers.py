@@ -21,7 +21,7 @@ LAYERS = [
     {"readers"},                                             # NetCDF in
     {"store", "archive", "sources"},                         # SQLite, Zarr, opening
     {"interpolation"},                                       # the methods
-    {"field", "tiles", "prefetch"},                          # the field, time, tiles
+    {"field", "tiles", "prefetch", "layered"},               # the field, time, tiles
     {"floatsim"},                                            # the float's dynamics
     {"batch"},                                               # batch and ensembles (dask)
     {"apps"},                                                # the applications

@@ -39,6 +39,9 @@ def cmd_batch(a: argparse.Namespace) -> int:
         raise InvalidQueryError(f"--task-points must be at least 1 (got {a.task_points})")
     origin = (a.origin_lat, a.origin_lon) if a.origin_lat is not None else None
     points = read_points(a.points, origin, a.geodesy)
+    dbs = getattr(a, "dbs", [a.db])
+    if len(dbs) > 1:
+        return _batch_layered(a, dbs, points)
     engine = _engine(a)  # checks --workers/--scheduler before any work
     bar = Progress("batch", points.size, quiet=a.quiet)
     with open_source(a.db) as src, engine:
@@ -58,6 +61,48 @@ def cmd_batch(a: argparse.Namespace) -> int:
     if n and bad == n:
         first = result.reason(0)
         print(f"{PROG}: every point is invalid; first: {first}", file=sys.stderr)
+        return 3
+    if n == 0:
+        print(f"{PROG}: note: {a.points} has no points; the output has none", file=sys.stderr)
+    return 0
+
+
+def _batch_layered(a: argparse.Namespace, dbs: list[str], points) -> int:
+    """``batch --db A --db B ...``: the first source with a value at a point answers; the
+    output's ``source`` column says which."""
+    from contextlib import ExitStack
+
+    from ..batch import Progress, write_results
+    from ..batch.layered import run_layered_batch
+    from ..layered import check_distinct
+    from ..sources import open_source
+
+    check_distinct(dbs)
+    if "source" in points.table.column_names:
+        raise InvalidQueryError(f"{a.points}: has a column 'source', which the output of "
+                                "several --db writes: rename it")
+    engine = _engine(a)
+    bar = Progress("batch", points.size, quiet=a.quiet)
+    with ExitStack() as stack:
+        sources = [stack.enter_context(open_source(p)) for p in dbs]
+        stack.enter_context(engine)
+        result, index = run_layered_batch(sources, points, a.method, a.time,
+                                          a.time_interpolation, engine=engine,
+                                          task_points=a.task_points, progress=bar,
+                                          where=a.points)
+        bar.close()
+        names = [s.name for s in sources]
+    meta = {"source": " | ".join(names), "method": a.method, "time": a.time or "",
+            "time_interpolation": a.time_interpolation, "tasks": result.stats["tasks"],
+            "engine": "dask.distributed" if engine.distributed else "single process"}
+    write_results(a.out, points, result.u, result.v, result.reason_code, result.reason_texts,
+                  meta, source=(index, names))
+    n, bad = points.size, result.stats["invalid"]
+    per = ", ".join(f"{s['answered']} from {s['source']}" for s in result.stats["per_source"])
+    print(f"wrote {a.out}: {n} point(s), {n - bad} valid ({per}), {bad} invalid; "
+          f"{result.stats['tasks']} task(s)")
+    if n and bad == n:
+        print(f"{PROG}: every point is invalid; first: {result.reason(0)}", file=sys.stderr)
         return 3
     if n == 0:
         print(f"{PROG}: note: {a.points} has no points; the output has none", file=sys.stderr)

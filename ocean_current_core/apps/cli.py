@@ -139,7 +139,30 @@ def _source(path: str):
     return open_source(path)
 
 
+def _each_db(a: argparse.Namespace, command) -> int:
+    """A listing command on each of several stores in turn (JSON: a list, one per store)."""
+    import contextlib
+    import io
+
+    outputs = []
+    for path in a.dbs:
+        one = argparse.Namespace(**{**vars(a), "db": path, "dbs": [path]})
+        buf = io.StringIO()
+        with contextlib.redirect_stdout(buf):
+            command(one)
+        outputs.append(buf.getvalue())
+    if a.json:
+        print(json.dumps([json.loads(o) for o in outputs], indent=2))
+    else:
+        for k, (path, o) in enumerate(zip(a.dbs, outputs)):
+            print(f"--db {path} (source {k + 1} of {len(a.dbs)})")
+            print(o, end="")
+    return 0
+
+
 def cmd_months(a: argparse.Namespace) -> int:
+    if len(getattr(a, "dbs", [a.db])) > 1:
+        return _each_db(a, cmd_months)
     with _source(a.db) as db:
         months = db.months()
     if a.json:
@@ -156,6 +179,8 @@ def cmd_months(a: argparse.Namespace) -> int:
 
 
 def cmd_info(a: argparse.Namespace) -> int:
+    if len(getattr(a, "dbs", [a.db])) > 1:
+        return _each_db(a, cmd_info)
     with _source(a.db) as db:
         info = db.info()
     if a.json:
@@ -192,10 +217,40 @@ def cmd_info(a: argparse.Namespace) -> int:
     return 0
 
 
+class _Sources:
+    """Several open stores, closed together."""
+
+    def __init__(self, paths: list[str]) -> None:
+        self.items: list = []
+        try:
+            for p in paths:
+                self.items.append(_source(p))
+        except BaseException:
+            self.close()
+            raise
+
+    def close(self) -> None:
+        for s in self.items:
+            s.close()
+
+
 def _field(a):
     from ..sources import is_tiled
     from ..tiles import tiled_field
 
+    dbs = getattr(a, "dbs", [a.db])
+    if len(dbs) > 1:  # several products on purpose: the first with valid data answers
+        from ..layered import check_distinct, layered_field
+        check_distinct(dbs)
+        sources = _Sources(dbs)
+        try:
+            layered = layered_field(sources.items, a.time,
+                                    time_interpolation=a.time_interpolation)
+            layered.prepare(a.method)
+        except BaseException:
+            sources.close()
+            raise
+        return sources, layered
     db = _source(a.db)
     if is_tiled(db):  # an archive: read and precompute only the tiles the points need
         field = tiled_field(db, a.time, time_interpolation=a.time_interpolation,
@@ -241,9 +296,10 @@ def cmd_query(a: argparse.Namespace) -> int:
         for r in records:
             where = f"{_num(r['lat'])} N {_num(r['lon'])} E {r['depth']:.6g} m"
             if r["valid"]:
+                origin = f", from {r['source']}" if len(getattr(a, "dbs", ())) > 1 else ""
                 print(f"{where}  u {r['u']:+.4f} v {r['v']:+.4f} m/s  speed {r['speed']:.4f} "
                       f"m/s  towards {r['direction_deg']:.1f} deg  ({r['method']}, "
-                      f"{r['time']})")
+                      f"{r['time']}{origin})")
             else:
                 print(f"{where}  invalid: {r['reason']}")
     db.close()
@@ -368,8 +424,16 @@ def cmd_report(a: argparse.Namespace) -> int:
     return 0
 
 
-def _add_db(s: argparse.ArgumentParser, what: str = "the current database") -> None:
-    s.add_argument("--db", required=True, metavar="DB", help=f"{what} (SQLite file; required)")
+# The commands that read several stores at once (--db A --db B: in priority order).
+SEVERAL_DBS = ("query", "batch", "info", "months")
+
+
+def _add_db(s: argparse.ArgumentParser, what: str = "the current database",
+            several: bool = False) -> None:
+    more = "; give --db again for more stores, in priority order: the first with valid " \
+        "data at a point answers" if several else ""
+    s.add_argument("--db", required=True, metavar="DB", action="append",
+                   help=f"{what} (an SQLite file, a Zarr archive or its URL; required{more})")
 
 
 def _add_box(s: argparse.ArgumentParser) -> None:
@@ -395,7 +459,7 @@ def _add_json(s: argparse.ArgumentParser) -> None:
 
 
 def _add_time_options(s: argparse.ArgumentParser) -> None:
-    _add_db(s)
+    _add_db(s, several=True)
     s.add_argument("--time", help="snapshot (ISO 8601, YYYY-MM-DD or YYYY-MM), or with "
                    "--time-interpolation linear any instant; default: the first snapshot")
     s.add_argument("--time-interpolation", choices=("none", "linear"), default="none",
@@ -429,12 +493,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_ingest)
 
     s = sub.add_parser("months", help="list the snapshots")
-    _add_db(s)
+    _add_db(s, several=True)
     _add_json(s)
     s.set_defaults(func=cmd_months)
 
     s = sub.add_parser("info", help="sources, grid, depth range, row counts")
-    _add_db(s)
+    _add_db(s, several=True)
     _add_json(s)
     s.set_defaults(func=cmd_info)
 
@@ -600,11 +664,25 @@ def _notes_to_stderr() -> None:
         log.propagate = False
 
 
+def _one_or_several_dbs(args: argparse.Namespace) -> None:
+    """``--db`` as given: ``args.dbs`` all of them, ``args.db`` the first; more than one is
+    refused by a command that reads one store."""
+    dbs = getattr(args, "db", None)
+    if not isinstance(dbs, list):
+        return
+    if len(dbs) > 1 and args.command not in SEVERAL_DBS:
+        raise_usage(f"{args.command} reads one store: --db is given {len(dbs)} times "
+                    f"({', '.join(dbs)}); several stores are read together by "
+                    f"{', '.join(SEVERAL_DBS)}")
+    args.dbs, args.db = dbs, dbs[0]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     _notes_to_stderr()
     try:
+        _one_or_several_dbs(args)
         return int(args.func(args) or 0)
     except OceanCurrentError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)

@@ -24,17 +24,36 @@ def record(u: float, v: float, method: str, time: str, **where) -> dict:
     return rec
 
 
+def source_name(field) -> str | None:
+    """The name (path or URL) of the store a one-source field reads."""
+    holder = getattr(field, "tables", None) or getattr(field, "tiles", None)
+    return getattr(getattr(holder, "source", None), "name", None)
+
+
 def query_point(field, lat: float, lon: float, depth: float, method: str) -> dict:
     """One point; an invalid one gets ``valid: false`` and its reason in ``reason``. Only a
-    fault of the point is an invalid point: a damaged database or a bad method is an error."""
+    fault of the point is an invalid point: a damaged database or a bad method is an error.
+    ``source`` names the store that answered (of several: the first with a value there) and
+    ``time`` its snapshot or instant; None where the point is invalid."""
+    layered = hasattr(field, "velocity_from")
     try:
-        u, v = field.velocity(lat, lon, depth, method)
+        if layered:
+            u, v, k = field.velocity_from(lat, lon, depth, method)
+        else:
+            u, v = field.velocity(lat, lon, depth, method)
     except (OutOfDomainError, InvalidQueryError, GeodesyError) as exc:
         rec = record(float("nan"), float("nan"), method, field.time, lat=lat, lon=lon,
                      depth=depth)
         rec["reason"] = str(exc)
+        rec["source"] = None
         return rec
-    return record(u, v, method, field.time, lat=lat, lon=lon, depth=depth)
+    if layered:
+        rec = record(u, v, method, field.times[k], lat=lat, lon=lon, depth=depth)
+        rec["source"] = field.names[k]
+        return rec
+    rec = record(u, v, method, field.time, lat=lat, lon=lon, depth=depth)
+    rec["source"] = source_name(field)
+    return rec
 
 
 def read_points(path: str, origin: tuple[float, float] | None, geodesy: str):

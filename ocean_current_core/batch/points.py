@@ -160,10 +160,13 @@ def read_points(path: str, origin: tuple[float, float] | None = None,
 
 def write_results(path: str, points: Points, u: np.ndarray, v: np.ndarray,
                   reason_code: np.ndarray, reason_texts: list[str],
-                  metadata: dict[str, str]) -> None:
+                  metadata: dict[str, str],
+                  source: tuple[np.ndarray, list[str]] | None = None) -> None:
     """The output table (see the module docstring), written to a temporary file beside
     ``path`` and renamed, so that a failed run leaves no partial output. ``reason_code`` is an
-    index into ``reason_texts`` per point (-1 where valid)."""
+    index into ``reason_texts`` per point (-1 where valid); ``source`` (several sources: the
+    index of the one that answered each point, -1 none, and their names) adds a ``source``
+    column, null where invalid."""
     import pyarrow as pa
     import pyarrow.csv as pacsv
     import pyarrow.parquet as pq
@@ -184,6 +187,12 @@ def write_results(path: str, points: Points, u: np.ndarray, v: np.ndarray,
     table = table.append_column("v", pa.array(v, pa.float64(), mask=~valid))
     table = table.append_column("valid", pa.array(valid, pa.bool_()))
     table = table.append_column("reason", reason)
+    if source is not None:
+        index, names = source
+        column = pa.DictionaryArray.from_arrays(
+            pa.array(index.astype(np.int32), mask=index < 0), pa.array(names, pa.string()))
+        table = table.append_column("source", column.cast(pa.string()) if fmt == "csv"
+                                    else column)
     table = table.replace_schema_metadata({f"ocean_current.{k}": str(x)
                                            for k, x in metadata.items()})
     tmp = f"{path}.partial-{os.getpid()}"
