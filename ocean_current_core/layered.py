@@ -82,21 +82,20 @@ class LayeredField:
                 return u, v, k
             reasons += [f"{name}: skipped: {why}" for name, why in self.skipped]
             raise OutOfDomainError(f"no source has a value there ({'; '.join(reasons)})")
-        la, lo, z = query_arrays(lat, lon, depth)
-        u = np.full(la.shape, np.nan)
-        v = np.full(la.shape, np.nan)
-        src = np.full(la.shape, -1, dtype=np.int16)
-        left = np.ones(la.shape, dtype=bool)
+        qa, qo, qz = query_arrays(lat, lon, depth)
+        u_out = np.full(qa.shape, np.nan)
+        v_out = np.full(qa.shape, np.nan)
+        src = np.full(qa.shape, -1, dtype=np.int16)
+        left = np.ones(qa.shape, dtype=np.bool_)
         for k, f in enumerate(self.fields):
             if not left.any():
                 break
-            a, b = f.velocity(la[left], lo[left], z[left], method)
+            a, b = f.velocity(qa[left], qo[left], qz[left], method)
             ok = np.isfinite(a) & np.isfinite(b)
-            where = np.nonzero(left)
-            hit = tuple(w[ok] for w in where)
-            u[hit], v[hit], src[hit] = a[ok], b[ok], k
+            hit = tuple(w[ok] for w in np.nonzero(left))
+            u_out[hit], v_out[hit], src[hit] = a[ok], b[ok], k
             left[hit] = False
-        return u, v, src
+        return u_out, v_out, src
 
     def source_of(self, index: int) -> str | None:
         """The name of source ``index`` (None for -1)."""

@@ -45,7 +45,7 @@ from ocean_current_msgs.srv import QueryCurrent, QueryCurrentBatch
 
 from .conversions import (batch_arrays, check_point, current_to_twist, fail, fill_batch_response,
                           fill_point_response, pose_to_offset)
-from .serving import RUNTIME, Serving, Settings, build, follow_database
+from .serving import RUNTIME, Serving, Settings, build, follow_database, sources_status
 
 NODE_NAME = "ocean_current"
 STREAM_NODE_NAME = "ocean_current_stream"
@@ -55,8 +55,10 @@ OUTSIDE = (OutOfDomainError, InvalidQueryError, GeodesyError, TimeSelectionError
 
 
 def _descriptor(text: str, *, read_only: bool = False, low=None, high=None,
-                kind=ParameterType.PARAMETER_STRING) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=text, read_only=read_only, type=kind)
+                kind=ParameterType.PARAMETER_STRING, dynamic: bool = False
+                ) -> ParameterDescriptor:
+    d = ParameterDescriptor(description=text, read_only=read_only, type=kind,
+                            dynamic_typing=dynamic)
     if low is not None and kind == ParameterType.PARAMETER_INTEGER:
         d.integer_range = [IntegerRange(from_value=low, to_value=high, step=1)]
     elif low is not None:
@@ -73,8 +75,11 @@ def pose_qos() -> QoSProfile:
 _DBL, _INT = ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_INTEGER
 # The node's parameters: (name, default, description, descriptor options).
 PARAMETERS = (
-    ("database", "", "SQLite current database; empty: the embedded default (synthetic "
-     "CORA grid)", {}),
+    # A string (one store) or a string array (several, in priority order): rclpy takes both
+    # only with dynamic typing; anything else is refused by Settings.check.
+    ("database", "", "current store: an SQLite file, a Zarr archive or its URL; or a list "
+     "of them in priority order (the first with valid data at a point answers); empty: the "
+     "embedded default (synthetic CORA grid)", {"dynamic": True}),
     ("time", "", "snapshot time (ISO 8601, YYYY-MM-DD or YYYY-MM); empty: the first "
      "snapshot; with time_interpolation linear any instant between the first and last",
      {}),
@@ -274,7 +279,8 @@ class OceanCurrentNode(Node):
                 "poses_tile_not_ready": self.poses_tile_not_ready,
                 "cache": serving.budget.stats(), "tiles": serving.tile_stats(),
                 "prefetch": serving.prefetch.stats() if serving.prefetch else None,
-                "reloads": self.reloads, "database_fault": self.database_fault}
+                "reloads": self.reloads, "database_fault": self.database_fault,
+                "sources": sources_status(serving)}
 
     # -- services -----------------------------------------------------------------------------
     def _on_query(self, request, response):

@@ -16,6 +16,7 @@ from ocean_current_core.prefetch import Prefetcher
 from ocean_current_core.tiles import TiledField
 from ocean_current_core.geodesy import GEODESY_MODELS, offset_to_geographic
 from ocean_current_core.interpolation import METHODS
+from ocean_current_core.layered import LayeredField, check_distinct, layered_field
 from ocean_current_core.memory import MemoryBudget
 from ocean_current_core.sources import is_tiled, open_source
 from ocean_current_core.tiles import tiled_field, time_varying
@@ -32,7 +33,7 @@ RUNTIME = ("database", "time", "method", "time_interpolation", "follow_stamp",
 class Settings:
     """The node's run-time parameters, validated together."""
 
-    database: str
+    database: str | list[str] | tuple[str, ...]  # one store, or several in priority order
     time: str
     method: str
     time_interpolation: str
@@ -67,6 +68,86 @@ class Settings:
             raise ConfigError(f"tile_wait_s {self.tile_wait_s} is not in 0..10 s")
         if not 0.0 <= self.prefetch_lead_m <= 1e6:
             raise ConfigError(f"prefetch_lead_m {self.prefetch_lead_m} is not in 0..1e6 m")
+        if len(database_paths(self.database)) > 1 and self.follow_stamp:
+            raise ConfigError("follow_stamp works on one database; with a list each store "
+                              "answers at `time` (its own snapshot or blend)")
+
+
+def database_paths(value: object) -> list[str]:
+    """The ``database`` parameter as paths: a string (one store; '' the embedded default) or
+    a list of strings (several stores, in priority order: the first with valid data at a
+    point answers)."""
+    if isinstance(value, str):
+        return [value] if value else []
+    if isinstance(value, (list, tuple)) and all(isinstance(p, str) for p in value):
+        if any(not p.strip() for p in value):
+            raise ConfigError(f"database {list(value)!r}: an empty name in the list; give "
+                              "each store's path or URL")
+        check_distinct(list(value))
+        return list(value)
+    raise ConfigError(f"database {value!r} is neither a path nor a list of paths")
+
+
+class Layers:
+    """Several open stores served together (``database`` a list): closed together."""
+
+    def __init__(self, paths: list[str], budget: MemoryBudget) -> None:
+        self.path = tuple(paths)
+        self.sources: list = []
+        try:
+            for p in paths:
+                self.sources.append(open_source(p, budget=budget))
+        except BaseException:
+            self.close()
+            raise
+
+    def times(self) -> list[list[str]]:
+        """Each store's snapshot times."""
+        return [s.times() for s in self.sources]
+
+    def close(self) -> None:
+        for s in self.sources:
+            s.close()
+
+
+def check_layers(serving: Serving) -> tuple[str, str]:
+    """:meth:`Serving.check` of several stores: each file's identity and snapshots."""
+    layers = serving.db
+    assert isinstance(layers, Layers) and isinstance(serving.field, LayeredField)
+    for k, path in enumerate(layers.path):
+        try:
+            if "://" not in path and file_identity(path) != serving.identity[k]:
+                return "changed", f"{path} was replaced by another file"
+        except OSError as exc:
+            return "fault", f"{path}: the database cannot be read ({exc}); serving what was loaded"
+    try:
+        for f in serving.field.fields:
+            for _, t, token in f.parts:
+                source = f.tables.source if hasattr(f, "tables") else f.tiles.source
+                if source.change_token(t) != token:
+                    return "changed", f"snapshot {t} was replaced in {source.name}"
+        if layers.times() != serving.times:
+            return "changed", "the snapshots of " + ", ".join(layers.path) + " changed"
+    except OceanCurrentError as exc:
+        return "fault", f"{exc}; serving what was loaded"
+    return "ok", ""
+
+
+def sources_status(serving: Serving) -> list[dict]:
+    """Which stores answer: each with its time and, with several, how many scalar answers
+    (poses and point queries) it gave; with one, every answer is its (``answered`` None)."""
+    field = serving.field
+    if not isinstance(field, LayeredField):
+        return [{"database": serving.settings.database, "time": field.time, "answered": None}]
+    counts = dict.fromkeys(field.names, 0)
+    for f in (field, *serving._fields.values()):
+        if isinstance(f, LayeredField):
+            for name, n in zip(f.names, f.answered):
+                counts[name] += n
+    times = dict(zip(field.names, field.times))
+    return [{"database": p, "time": times.get(p), "answered": counts.get(p, 0),
+             "skipped": next((why for n, why in field.skipped if n == p), None)}
+            for p in serving.db.path]
 
 
 def file_identity(path: str) -> tuple[int, int] | None:
@@ -86,17 +167,21 @@ class Serving:
     def __init__(self, settings: Settings, previous: Serving | None = None,
                  reopen: bool = False) -> None:
         settings.check()
-        path = settings.database or ensure_default_database()
+        paths = database_paths(settings.database)
+        path: str | tuple[str, ...] = tuple(paths) if len(paths) > 1 else \
+            paths[0] if paths else ensure_default_database()
         same_budget = previous is not None and previous.settings.cache_mb == settings.cache_mb
         self.budget = previous.budget if same_budget else \
             MemoryBudget(settings.cache_mb * 2 ** 20)
         if previous is not None and previous.db.path == path and same_budget and not reopen:
             self.db = previous.db
             self.identity = previous.identity
-        else:
-            self.db = open_source(path, budget=self.budget)  # names a missing database
+        else:  # names a missing database
+            self.db = Layers(paths, self.budget) if isinstance(path, tuple) else \
+                open_source(path, budget=self.budget)
             try:
-                self.identity = file_identity(path)
+                self.identity = tuple(file_identity(p) for p in path) if isinstance(
+                    path, tuple) else file_identity(path)
             except OSError:  # gone again already: check() will say so
                 self.identity = None
         try:
@@ -124,7 +209,7 @@ class Serving:
         self.last_pose: tuple[float, float, float] | None = None  # east, north, stamp
         self.last_tile: tuple[int, int] | None = None
         self.last_ahead: tuple[float, float] | None = None  # where the last look-ahead was
-        self._fields: dict[str, CurrentField | TiledField] = {}
+        self._fields: dict[str, CurrentField | TiledField | LayeredField] = {}
         self._users = 0
         self._retired = False
         self._closed = False
@@ -136,6 +221,8 @@ class Serving:
         a new serving to switch to it) or ``("fault", why)`` (the file gone or unreadable:
         keep serving what is loaded, and say so)."""
         path = self.settings.database
+        if isinstance(self.db, Layers):
+            return check_layers(self)
         if "://" not in path:
             try:
                 now = file_identity(path)
@@ -159,16 +246,19 @@ class Serving:
             return "fault", f"{exc}; serving what was loaded"
         return "ok", ""
 
-    def _field(self, time: str | None) -> CurrentField | TiledField:
+    def _field(self, time: str | None) -> CurrentField | TiledField | LayeredField:
         """The field at ``time``: whole on the SQLite store, tile by tile on an archive (its
         chunks' tiles), so that a global archive is served in the memory budget."""
         mode = self.settings.time_interpolation
+        if isinstance(self.db, Layers):  # several stores: the first with a value answers
+            return layered_field(self.db.sources, time, time_interpolation=mode,
+                                 budget=self.budget)
         if is_tiled(self.db):
             return tiled_field(self.db, time, time_interpolation=mode,
                                tile=self.db.tile, budget=self.budget)  # type: ignore[union-attr]
         return current_field(self.db, time, time_interpolation=mode, budget=self.budget)
 
-    def field_for(self, time: str) -> CurrentField | TiledField:
+    def field_for(self, time: str) -> CurrentField | TiledField | LayeredField:
         """The field of a service request's ``time`` ('' is the node's)."""
         if not time:
             return self.field
