@@ -199,7 +199,8 @@ def test_a_damaged_version_1_database_is_not_upgraded(small_db, tmp_path):
     c.close()
     flip(small_db, blob_offset(small_db, u), 64)
     before = sha(small_db)
-    one_line_error(cli("ingest", "--db", small_db, month_file(tmp_path, "b.nc", (31.0,))),
+    one_line_error(cli("ingest", "--db", small_db, month_file(tmp_path, "b.nc", (31.0,),
+                                                              shape=(3, 5, 6))),
                    "is damaged .*the upgrade to schema version 3 is not made")
     assert sha(small_db) == before
 
