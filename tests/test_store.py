@@ -136,7 +136,8 @@ def _bad_inputs(tmp_path):
         ("non-monotonic", [str(write_grid(tmp_path / "nm.nc", lat=[1.0, 3.0, 2.0],
                                           times=(100.0,)))], r"nm\.nc: axis 'lat' is not"),
         ("all-invalid", [str(write_grid(tmp_path / "nan.nc", u=allnan, v=allnan,
-                                        times=(100.0,)))], r"nan\.nc: every velocity"),
+                                        lat=40.0 + 0.5 * np.arange(3), times=(100.0,)))],
+         r"nan\.nc: every velocity"),
         ("existing", [month_file(tmp_path, "again.nc", (0.0,))],
          r"again\.nc: snapshot 2000-01-01T00:00:00Z is already in"),
         ("second-of-two-bad", [month_file(tmp_path, "fine.nc", (200.0,)),
@@ -230,8 +231,8 @@ def _dump(db_path) -> list:
 
 def test_a_killed_ingest_leaves_the_database_as_it_was(tmp_path):
     db_path = tmp_path / "c.db"
-    with CurrentDatabase(db_path, create=True) as db:
-        db.ingest([month_file(tmp_path, "a.nc", (0.0,))])
+    with CurrentDatabase(db_path, create=True) as db:  # one grid per database: big.nc's
+        db.ingest([month_file(tmp_path, "a.nc", (0.0,), shape=(30, 60, 80))])
     before = _dump(db_path)
     big = month_file(tmp_path, "big.nc", tuple(float(d) for d in range(100, 112)),
                      shape=(30, 60, 80))

@@ -46,6 +46,7 @@ from ..memory import MemoryBudget, default_budget
 from ..readers import CurrentFile, open_current_files
 from ..snapshot import Region, Snapshot
 from ..source import GridAxes
+from ..store.grids import GridSignature, HeldGrid, check_ingest, file_grids, s_coordinate_of
 from .. import times as _times
 
 FORMAT = "ocean_current_archive"
@@ -115,6 +116,7 @@ class ZarrArchive:
         self._id = attrs.get("archive_id")
         self._catalog = attrs.get("catalog", {"sources": []})
         self._cells: dict[str, int] = dict(attrs.get("valid_cells", {}))
+        self._depths: dict[str, list[float]] = dict(attrs.get("valid_depth_m", {}))
         self.tile = tuple(self._group["u"].chunks[2:4])
         self._axes = GridAxes(*(np.asarray(self._group[n][:], dtype=np.float64)
                                 for n in ("lon", "lat", "depth")))
@@ -307,8 +309,19 @@ class ZarrArchive:
                 "last": times[-1] if times else None, "rows": cells, "valid_cells": cells,
                 "lon_range": [ax.bounds[2], ax.bounds[3]],
                 "lat_range": [ax.bounds[0], ax.bounds[1]],
-                "depth_range_m": [float(np.min(ax.depth)), float(np.max(ax.depth))],
+                "depth_range_m": self._valid_depth_range()[0],
+                "depth_range_of": self._valid_depth_range()[1],
+                "level_range_m": [float(np.min(ax.depth)), float(np.max(ax.depth))],
                 "sources": sources}
+
+    def _valid_depth_range(self) -> tuple[list[float], str]:
+        """The depths of the valid cells (recorded at ingest) and 'valid cells'; for an archive
+        written before they were recorded, the levels' and 'levels'."""
+        found = [d for t, d in self._depths.items() if t in self._map]
+        if len(found) < len(self._map) or not found:
+            ax = self._axes
+            return [float(np.min(ax.depth)), float(np.max(ax.depth))], "levels"
+        return [min(d[0] for d in found), max(d[1] for d in found)], "valid cells"
 
     def close(self) -> None:
         """Nothing to close (kept for the source's context-manager use)."""
@@ -331,7 +344,12 @@ class ZarrArchive:
         _refuse_remote(path, "write to")
         files = open_current_files(paths, **reader_options)
         try:
-            with writer_lock(path, lock_wait):
+            with writer_lock(path, lock_wait):  # before the committed state is read
+                if is_archive(path):  # one grid per archive (``store.grids``)
+                    group = _open(path, "r")
+                    held = [archive_grid(group, dict(group.attrs))]
+                    if check_ingest(file_grids(files), held, path, replace):
+                        return _regrid(path, files, tile, progress)
                 return _write(path, files, replace, tile, progress)
         finally:
             for f in files:
@@ -475,6 +493,41 @@ def _replace_root(path: str, doc: dict[str, Any]) -> None:
     _write_aside(os.path.join(path, "zarr.json"), doc)
 
 
+def archive_grid(group: Any, attrs: dict[str, Any]) -> HeldGrid:
+    """The one grid an archive holds (for ``store.grids``): its axes, levels and times."""
+    columns = attrs.get("levels") == "columns"
+    lon, lat, depth = (np.asarray(group[n][:], dtype=np.float64) for n in ("lon", "lat", "depth"))
+    names = [str(s.get("name", "?")) for s in attrs.get("catalog", {}).get("sources", [])]
+    name = names[0] if len(names) == 1 else \
+        f"{names[0]} and {len(names) - 1} more file(s)" if names else "no file"
+    grid = GridSignature(lon, lat, "columns" if columns else "shared", int(group["u"].shape[1]),
+                         None if columns else depth, bool(attrs.get("held_above", True)),
+                         attrs.get("s_coordinate"))
+    return HeldGrid(name, grid, tuple(attrs.get("snapshots", {})))
+
+
+def _regrid(path: str, files: list[CurrentFile], tile: int,
+            progress: Callable[[str], None] | None) -> list[str]:
+    """Every snapshot replaced by files on another grid: a new archive is written beside
+    the old one and put in its place (two renames), so that the archive is the old one or
+    the new one, never a mix; a failure before the swap leaves the old one as it was."""
+    import shutil
+
+    tmp = f"{path}.regrid-{os.getpid()}"
+    old = f"{path}.old-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    written = _write(tmp, files, False, tile, progress)  # a failed new archive is removed
+    os.rename(path, old)
+    try:
+        os.rename(tmp, path)
+    except BaseException:
+        os.rename(old, path)
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    shutil.rmtree(old, ignore_errors=True)
+    return written
+
+
 def _write(path: str, files: list[CurrentFile], replace: bool, tile: int,
            progress: Callable[[str], None] | None) -> list[str]:
     """Write, or leave the archive as it was: on any failure (a read-only filesystem, a full
@@ -572,6 +625,9 @@ def _write_unsafe(path: str, files: list[CurrentFile], replace: bool, tile: int,
                                  "levels": "columns" if columns else "shared",
                                  "held_above": bool(getattr(first, "held_above", True)),
                                  "snapshots": {}, "catalog": {"sources": []}}
+        s_coordinate = s_coordinate_of(first)
+        if s_coordinate is not None:
+            attrs["s_coordinate"] = s_coordinate
         _commit(path, attrs)  # an empty archive, readable, before any data is written
         group = _open(path, "r+")
     else:
@@ -579,26 +635,15 @@ def _write_unsafe(path: str, files: list[CurrentFile], replace: bool, tile: int,
         attrs = dict(group.attrs)
         if attrs.get("format") != FORMAT:
             raise DatabaseError(f"{path}: a Zarr store, but not an ocean current archive")
-    axes = [np.asarray(group[n][:]) for n in ("lon", "lat", "depth")]
     snapshots = dict(attrs["snapshots"])
     cells = dict(attrs.get("valid_cells", {}))
+    depths = dict(attrs.get("valid_depth_m", {}))
     columns = attrs.get("levels") == "columns"
+    # One grid per archive: the same rule, and the same function, as the SQLite store's.
+    held = [] if new else [archive_grid(group, attrs)]
+    if check_ingest(file_grids(files), held, path, replace):
+        raise DatabaseError(f"{path}: its snapshots changed during the ingest; run it again")
     for f in files:
-        depth = f.step_depth(0)
-        if (depth.ndim == 3) != columns or bool(getattr(f, "held_above", True)) != \
-                bool(attrs.get("held_above", True)):
-            raise InputFileError(f"{f.path}: its levels are not the archive's ("
-                                 f"{'s-levels' if depth.ndim == 3 else 'z-levels'}, the "
-                                 f"archive has {'s-levels' if columns else 'z-levels'}"
-                                 ", or another top level)")
-        for got, want, name in zip((f.lon, f.lat, depth), axes, ("lon", "lat", "depth")):
-            if columns and name == "depth":
-                if got.shape != want.shape:
-                    raise InputFileError(f"{f.path}: its levels are not the archive's")
-                continue
-            if got.shape != want.shape or not np.array_equal(got, want):
-                raise InputFileError(f"{f.path}: its {name} axis is not the archive's "
-                                     f"({got.size} values, the archive has {want.size})")
         if not replace:
             there = [t for t in f.times if t in snapshots]
             if there:
@@ -634,6 +679,7 @@ def _write_unsafe(path: str, files: list[CurrentFile], replace: bool, tile: int,
                         d_arr[block] = dd[:, j0:j0 + ty, i0:i0 + tx]
             snapshots[t] = slot
             cells[t] = int(np.isfinite(uu).sum())
+            depths[t] = _valid_depths(uu, dd if dd is not None else f.step_depth(k))
             written.append(t)
             slot += 1
             if progress:
@@ -646,9 +692,17 @@ def _write_unsafe(path: str, files: list[CurrentFile], replace: bool, tile: int,
             **{k: v for k, v in f.grid_description().items() if k in RECORDED_GRID_KEYS}}]
     attrs["snapshots"] = snapshots
     attrs["valid_cells"] = cells
+    attrs["valid_depth_m"] = {t: d for t, d in depths.items() if t in snapshots}
     attrs["catalog"] = {"sources": sources}
     _commit(path, attrs)
     return written
+
+
+def _valid_depths(u: np.ndarray, depth: np.ndarray) -> list[float]:
+    """[shallowest, deepest] depth (m) of the valid cells of one snapshot."""
+    valid = np.isfinite(u)
+    d = depth[valid] if depth.ndim == 3 else depth[valid.any(axis=(1, 2))]
+    return [float(d.min()), float(d.max())]
 
 
 def _commit(path: str, attrs: dict[str, Any]) -> None:
