@@ -663,7 +663,7 @@ def test_validate_and_report_work_on_a_curvilinear_s_level_database(real, tmp_pa
             assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
             assert "31x21x35" in proc.stdout, proc.stdout
             if command == "info":
-                assert "(lon x lat x depth, curvilinear, s-levels)" in proc.stdout
+                assert "(i x j x level, curvilinear, s-levels)" in proc.stdout
     rep = tmp_path / "rep"
     proc = subprocess.run([*CLI, "report", "--db", str(db), "--out", str(rep),
                            "--float-cycles", "1"], capture_output=True, text=True, cwd=ROOT,

@@ -70,6 +70,7 @@ def cmd_ensemble(a: argparse.Namespace, methods: list[str]) -> int:
     from ..batch import Progress, run_ensemble
     from ..floatsim import check_dt, load_parameters
     from ..sources import open_source
+    from .positions import position
 
     if len(methods) != 1:
         raise InvalidQueryError(f"--ensemble runs one method: --methods names {len(methods)} "
@@ -97,7 +98,7 @@ def cmd_ensemble(a: argparse.Namespace, methods: list[str]) -> int:
         if c["members"]:
             print(f"  cycle {c['cycle']}: {c['members']:5d} members, rms "
                   f"{c['rms_distance_m']:10.1f} m, max {c['max_distance_m']:10.1f} m from the "
-                  f"centroid {c['centroid_lat']:.5f} N {c['centroid_lon']:.5f} E")
+                  f"centroid {position(c['centroid_lat'], c['centroid_lon'])}")
         else:
             print(f"  cycle {c['cycle']}: no member completed it")
     print(f"wrote {a.out}: ensemble.parquet, ensemble_summary.json")

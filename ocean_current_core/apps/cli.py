@@ -16,13 +16,6 @@ from ..field import current_field
 PROG = "ocean-current"
 
 
-def _num(x: float, decimals: int = 5) -> str:
-    """A number for a person: fixed decimals, or short scientific form when it is huge."""
-    if not math.isfinite(x) or abs(x) >= 1e7:
-        return f"{x:.6g}"
-    return f"{x:.{decimals}f}"
-
-
 def _count(text: str) -> int:
     """An argparse type: a whole number of at least 1 (a count of zero does nothing)."""
     try:
@@ -140,8 +133,12 @@ def _source(path: str):
 
 
 def cmd_months(a: argparse.Namespace) -> int:
+    from .positions import axes_label
+
     with _source(a.db) as db:
         months = db.months()
+        grids = {s["name"]: s.get("grid") for s in db.info()["sources"]} if months and \
+            not a.json else {}
     if a.json:
         print(json.dumps(months, indent=2))
     else:
@@ -151,7 +148,7 @@ def cmd_months(a: argparse.Namespace) -> int:
             tag = "  [synthetic]" if m["synthetic"] else ""
             nz, ny, nx = m["shape"]
             print(f"{m['time']}  {m['valid_cells']:>9} cells  grid {nx}x{ny}x{nz} "
-                  f"(lon x lat x depth)  {m['source']}{tag}")
+                  f"({axes_label(grids.get(m['source']))})  {m['source']}{tag}")
     return 0
 
 
@@ -161,25 +158,28 @@ def cmd_info(a: argparse.Namespace) -> int:
     if a.json:
         print(json.dumps(info, indent=2))
         return 0
+    from .positions import axes_label
     print(f"database        {info['database']} ({info['size_bytes'] / 1e6:.1f} MB, "
           f"schema {info['schema_version']})")
     print(f"snapshots       {info['snapshots']}  ({info['first']} .. {info['last']})")
     print(f"rows            {info['rows']}")
     if info["rows"]:
         # Rounded inwards: a bound typed back as printed is inside the data.
-        for label, key, unit in (("longitude", "lon_range", "deg E"),
-                                 ("latitude", "lat_range", "deg N"),
-                                 ("depth", "depth_range_m", "m")):
+        from .positions import labelled
+        for label, key, axis in (("longitude", "lon_range", "lon"),
+                                 ("latitude", "lat_range", "lat"), ("depth", "depth_range_m", "")):
             lo, hi = info[key]
-            print(f"{label:<16}{_inward(lo, True)} .. {_inward(hi, False)} {unit}")
+            if axis:  # 35.87 S, 139 W: the hemisphere, not a sign
+                print(f"{label:<16}{labelled(_inward(lo, True), axis)} .. "
+                      f"{labelled(_inward(hi, False), axis)}")
+            else:
+                print(f"{label:<16}{_inward(lo, True)} .. {_inward(hi, False)} m")
     for s in info["sources"]:
         g = s["grid"]
         tag = "  SYNTHETIC" if s["synthetic"] else ""
         print(f"source          {s['name']}{tag}: {s['snapshots']} snapshot(s), "
               f"{'/'.join(s['variables'])} [{'/'.join(s['units'])}], grid "
-              f"{g['lon']['n']}x{g['lat']['n']}x{g['depth']['n']} (lon x lat x depth"
-              f"{', ' + g['layout'] if 'layout' in g else ''}"
-              f"{', ' + g['vertical'] if 'vertical' in g else ''}), "
+              f"{g['lon']['n']}x{g['lat']['n']}x{g['depth']['n']} ({axes_label(g)}), "
               f"sha256 {s['sha256'][:12]}")
     return 0
 
@@ -201,6 +201,7 @@ def _field(a):
 def cmd_query(a: argparse.Namespace) -> int:
     from ..geodesy import offset_to_geographic
     from ..interpolation import check_method
+    from .positions import position
     from .query import query_point, read_points
 
     check_method(a.method)
@@ -231,7 +232,7 @@ def cmd_query(a: argparse.Namespace) -> int:
         print(json.dumps(records if a.points else records[0], indent=2))
     else:
         for r in records:
-            where = f"{_num(r['lat'])} N {_num(r['lon'])} E {r['depth']:.6g} m"
+            where = f"{position(r['lat'], r['lon'])} {r['depth']:.6g} m"
             if r["valid"]:
                 print(f"{where}  u {r['u']:+.4f} v {r['v']:+.4f} m/s  speed {r['speed']:.4f} "
                       f"m/s  towards {r['direction_deg']:.1f} deg  ({r['method']}, "
@@ -299,6 +300,7 @@ def cmd_float(a: argparse.Namespace) -> int:
     from ..floatsim import check_dt, load_parameters
     from ..interpolation import METHODS
     from .float_run import run_float
+    from .positions import position
 
     if a.ensemble is not None:
         from .batch_cmd import cmd_ensemble
@@ -320,7 +322,7 @@ def cmd_float(a: argparse.Namespace) -> int:
     unfinished = []
     for m, e in s["methods"].items():
         last = e["cycle_ends"][-1] if e["cycle_ends"] else None
-        where = f"ends at {last[2]:.5f} N {last[3]:.5f} E after {last[1] / 3600:.2f} h" \
+        where = f"ends at {position(last[2], last[3])} after {last[1] / 3600:.2f} h" \
             if last else "no cycle completed"
         print(f"{m:10s} {where}{'; ' + e['stopped'] if e['stopped'] else ''}")
         if e["stopped"] or len(e["cycle_ends"]) < a.cycles:
@@ -357,6 +359,12 @@ def cmd_report(a: argparse.Namespace) -> int:
     print(f"report written to {r['index']} ({len(r['figures'])} figures, {r['seconds']:.0f} s)")
     for what in r["left_out"]:
         print(f"  left out or incomplete: {what}")
+    if r["incomplete_floats"]:  # the report is there, but its floats did not run: not a success
+        names = ", ".join(m for m, _ in r["incomplete_floats"])
+        print(f"{PROG}: {len(r['incomplete_floats'])} of the report's float(s) did not complete "
+              f"{a.float_cycles} cycle(s) ({names}); first: {r['incomplete_floats'][0][1]}",
+              file=sys.stderr)
+        return 3
     return 0
 
 

@@ -7,7 +7,9 @@ import os
 
 import numpy as np
 
+from ..errors import InvalidQueryError
 from ..interpolation import METHODS, Interpolator
+from .positions import position
 from .validation import direction_deg
 
 OUTSIDE_COLOR = "#c9d6e3"  # map background: outside the data grid
@@ -64,18 +66,55 @@ def _finish(fig, path: str, attribution: str) -> str:
     return path
 
 
-def default_point(snap) -> tuple[float, float]:
-    """A deep data column (at least 80 % of the most valid levels) with the strongest surface
-    current: at a grid node, so that every method's profile there is the column's own and the
-    data dots are the data the methods interpolate."""
-    depth_count = np.isfinite(snap.u).sum(axis=0)
-    deep = depth_count >= max(1, int(0.8 * depth_count.max()))
-    top = np.where(np.isfinite(snap.u[0]), np.hypot(snap.u[0], snap.v[0]), -1.0)
-    top = np.where(deep, top, -1.0)
-    j, i = np.unravel_index(int(np.argmax(top)), top.shape)
+def surface_valid(snap) -> np.ndarray:
+    """(ny, nx) booleans: where the current at 0 m is known at the column's node (the
+    shallowest level's value held up to the surface where the data allow it: z-levels and a
+    model's top s-level; not on a file that kept only deeper levels, as the CROCO one)."""
+    nz, ny, nx = snap.u.shape
     if snap.curvilinear:
-        return float(snap.lat[j, i]), float(snap.lon[j, i])
-    return float(snap.lat[j]), float(snap.lon[i])
+        lat, lon = snap.lat.ravel(), snap.lon.ravel()
+    else:
+        lon2, lat2 = np.meshgrid(snap.lon, snap.lat)
+        lat, lon = lat2.ravel(), lon2.ravel()
+    u, v = Interpolator(snap, "trilinear").velocity(lat, lon, np.zeros(lat.size))
+    return (np.isfinite(u) & np.isfinite(v)).reshape(ny, nx)
+
+
+def default_point(snap, surface: np.ndarray | None = None) -> tuple[float, float]:
+    """The report's point when none is given: a water column inside the grid (at least one
+    column in from every edge, along each axis with three columns or more), with the most
+    valid levels (the deepest water on z-levels), nearest the grid's middle (in grid indices)
+    among those. Preferred, in this order: inside, current known at the surface (where the
+    float starts; ``surface``: :func:`surface_valid`, computed when not given), the most valid
+    levels, its eight neighbours as deep (the float's first steps and the profile's cell stay
+    in full columns), nearest the middle. At a grid node, so that every method's profile there
+    is the column's own and the data dots are the data the methods interpolate."""
+    nz, ny, nx = snap.u.shape
+    count = (np.isfinite(snap.u) & np.isfinite(snap.v)).sum(axis=0)
+    if not count.any():
+        raise InvalidQueryError(f"snapshot {snap.time} has no valid data column: nothing to "
+                                "report on")
+    if surface is None:
+        surface = surface_valid(snap)
+    j, i = np.mgrid[0:ny, 0:nx]
+    inside = np.ones((ny, nx), bool)
+    if ny >= 3:
+        inside &= (j >= 1) & (j <= ny - 2)
+    if nx >= 3:
+        inside &= (i >= 1) & (i <= nx - 2)
+    water = count > 0
+    # Each neighbour as deep as the column (a missing neighbour, beyond the edge, is not).
+    padded = np.pad(count, 1, constant_values=-1)
+    full = np.ones((ny, nx), bool)
+    for dj in (-1, 0, 1):
+        for di in (-1, 0, 1):
+            full &= padded[1 + dj:1 + dj + ny, 1 + di:1 + di + nx] >= count
+    middle = ((j - 0.5 * (ny - 1)) ** 2 + (i - 0.5 * (nx - 1)) ** 2).astype(float)
+    # Lexicographic preference, the first key the most important (lexsort: last key first).
+    keys = (middle, ~full, -count, ~(surface & water), ~(inside & water), ~water)
+    best = int(np.lexsort(tuple(k.ravel() for k in keys))[0])
+    jb, ib = divmod(best, nx)
+    return column_position(snap, jb, ib)
 
 
 def column_position(snap, j: int, i: int) -> tuple[float, float]:
@@ -118,10 +157,46 @@ STYLES = {"nearest": dict(ls="-", lw=1.0, drawstyle="steps-mid"),
 MARKERS = ("o", "s", "^", "D")
 
 
+def direction_line(direction: np.ndarray, z: np.ndarray, edges: bool = True
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """A direction profile (degrees in 0..360 against depth) as a line that does not cross the
+    axis where the direction turns through north: broken (NaN) where two neighbours are more
+    than 180 degrees apart, and with ``edges``, run out to 360 (or 0) at the depth where it
+    turns through north and back in from 0 (or 360)."""
+    d = np.asarray(direction, dtype=float)
+    z = np.asarray(z, dtype=float)
+    jumps = np.nonzero(np.abs(np.diff(d)) > 180.0)[0]
+    if jumps.size == 0:
+        return d, z
+    xs, zs, start = [], [], 0
+    for k in jumps:
+        xs.append(d[start:k + 1])
+        zs.append(z[start:k + 1])
+        up = d[k + 1] < d[k]  # 350 -> 10: through 360 (north), upwards
+        far = d[k + 1] + 360.0 if up else d[k + 1] - 360.0
+        edge = 360.0 if up else 0.0
+        zc = z[k] + (edge - d[k]) / (far - d[k]) * (z[k + 1] - z[k])
+        if edges:
+            xs.append(np.array([edge, np.nan, 360.0 - edge]))
+            zs.append(np.array([zc, np.nan, zc]))
+        else:
+            xs.append(np.array([np.nan]))
+            zs.append(np.array([np.nan]))
+        start = k + 1
+    xs.append(d[start:])
+    zs.append(z[start:])
+    return np.concatenate(xs), np.concatenate(zs)
+
+
 def profile_figure(snap, lat: float, lon: float, path: str, attribution: str,
                    max_depth: float = 4000.0) -> str:
     """Speed and direction over 0..max_depth at one point: the data of the columns the point's
     value comes from, and the five methods (the paper's Figures 12-13)."""
+    return _finish(profile_axes(snap, lat, lon, max_depth), path, attribution)
+
+
+def profile_axes(snap, lat: float, lon: float, max_depth: float = 4000.0):
+    """The figure of :func:`profile_figure`, not yet written (matplotlib ``Figure``)."""
     plt = _plt()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=FIGSIZE, sharey=True)
     cols = surrounding_columns(snap, lat, lon)
@@ -133,13 +208,15 @@ def profile_figure(snap, lat: float, lon: float, path: str, attribution: str,
         it = Interpolator(snap, m)
         u, v = it.velocity(np.full(z.size, lat), np.full(z.size, lon), z)
         a1.plot(np.hypot(u, v), z, color=COLORS[m], label=m, **STYLES[m])
-        a2.plot(direction_deg(u, v), z, color=COLORS[m], label=m, **STYLES[m])
+        # A line through north is broken there, not drawn across the axis from 360 to 0.
+        a2.plot(*direction_line(direction_deg(u, v), z, edges=m != "nearest"),
+                color=COLORS[m], label=m, **STYLES[m])
     for n, (j, i, w) in enumerate(cols):
         cu, cv = snap.u[:, j, i], snap.v[:, j, i]
         cz = column_depths(snap, j, i)  # on s-levels the column's own level depths
         ok = np.isfinite(cu) & (cz <= zmax)
         clat, clon = column_position(snap, j, i)
-        where = f"{clat:.3f} N, {clon:.3f} E"
+        where = position(clat, clon, 3, ", ")
         label = (f"data at this column ({where})" if len(cols) == 1 else
                  f"data, column {where} (bilinear weight {w:.2f})")
         mk = MARKERS[n % len(MARKERS)]
@@ -157,10 +234,10 @@ def profile_figure(snap, lat: float, lon: float, path: str, attribution: str,
     a1.legend(fontsize=8, loc="lower right")
     note = ("" if len(cols) == 1 else "; nearest takes, at each depth, the closest of these "
             "columns with data there")
-    fig.suptitle(f"Vertical profile at {lat:.3f} N, {lon:.3f} E, {snap.time}: data and the "
-                 f"five interpolation methods{note}", fontsize=11)
+    fig.suptitle(f"Vertical profile at {position(lat, lon, 3, ', ')}, {snap.time}: data and "
+                 f"the five interpolation methods{note}", fontsize=11)
     fig.tight_layout(rect=(0, 0.03, 1, 0.96))
-    return _finish(fig, path, attribution)
+    return fig
 
 
 def quiver_figure(snap, depth_index: int, lat: float, lon: float, path: str, attribution: str,
@@ -232,7 +309,11 @@ def quiver_figure(snap, depth_index: int, lat: float, lon: float, path: str, att
         ax.set_xlabel("longitude (degrees east)")
         if res is None:
             ax.set_ylabel("latitude (degrees north)")
-        ax.set_aspect(1.0 / max(np.cos(np.radians(lat)), 0.2), adjustable="datalim")
+        # The zoomed panels keep their limits (the box takes the aspect); the grid's panel
+        # its box (the limits take it). Either way round matplotlib would log "Ignoring fixed
+        # limits" on stderr.
+        ax.set_aspect(1.0 / max(np.cos(np.radians(lat)), 0.2),
+                      adjustable="datalim" if res is None else "box")
     fig.colorbar(q, ax=axes, orientation="horizontal", fraction=0.05, pad=0.12,
                  label="current speed (m/s), arrows scaled per panel; white: water, grey: "
                        "land or below the seabed, blue-grey: outside the data grid")
@@ -320,7 +401,8 @@ def float_plots(trajectories: dict, out: str, attribution: str) -> list[str]:
     ax.set_xlabel("longitude (degrees east)", labelpad=12)
     ax.set_ylabel("latitude (degrees north)", labelpad=12)
     ax.set_zlabel("elevation (m, 0 = surface)")
-    ax.legend(fontsize=8)
+    if ax.get_legend_handles_labels()[0]:  # no float took a step: nothing to name
+        ax.legend(fontsize=8)
     ax.set_title("Profiling-float trajectories, one per interpolation method")
     paths.append(_finish(fig, os.path.join(out, "float_3d.png"), attribution))
     fig, ax = plt.subplots(figsize=FIGSIZE)

@@ -16,6 +16,7 @@ from ..floatsim import FloatParameters
 from .float_run import run_float
 from ..errors import InvalidQueryError, OutOfDomainError
 from ..interpolation import EDGE_TOL_DEG, METHODS
+from .positions import axes_label, position
 from .validation import public, validate_snapshot
 
 
@@ -38,7 +39,8 @@ def write_report(db, time: str | None, out: str, point=None, bench_points: int =
     t_start = _time.perf_counter()
     snap = snapshot if snapshot is not None else db.snapshot(time)
     attribution = figures.attribution_for(db)
-    lat, lon = point or figures.default_point(snap)
+    starts = figures.surface_valid(snap)  # where a float can start: the current at 0 m known
+    lat, lon = point or figures.default_point(snap, starts)
     nz, ny, nx = snap.u.shape
     if snap.curvilinear:
         from ..curvilinear import grid_of
@@ -66,7 +68,7 @@ def write_report(db, time: str | None, out: str, point=None, bench_points: int =
             f"the data of the {len(cols)} surrounding columns the point's value comes from "
             "(dots, with their bilinear weights)")
     made.append(("profile.png", "Vertical profiles of speed and direction at "
-                 f"{lat:.3f} N, {lon:.3f} E: {dots} and the five methods (the paper's Figures "
+                 f"{position(lat, lon, 3)}: {dots} and the five methods (the paper's Figures "
                  "12-13; line styles keep coinciding methods visible). Above the shallowest "
                  "level each method holds that level's value; below the seabed nothing is drawn.",
                  figures.profile_figure(snap, lat, lon, os.path.join(out, "profile.png"),
@@ -118,24 +120,36 @@ def write_report(db, time: str | None, out: str, point=None, bench_points: int =
     params = FloatParameters()
     fl = {"separations": [], "effective_mass_kg": params.effective_mass(),
           "parameter_notes": params.check()}
+    incomplete: list[tuple[str, str]] = []
     if nx < 2 or ny < 2:
         left_out.append("float: a single data column, which the float leaves with its first "
                         "step")
+    elif not starts.any():
+        left_out.append("float: no column of the snapshot has a current at the surface (0 m), "
+                        "where a float starts (the shallowest level kept is not the model's "
+                        "top level, so nothing is known above it)")
     else:
         say(f"[5/6] profiling float, {float_cycles} cycles x {len(METHODS)} methods")
         fl = run_float(db, snap.time, (lat, lon), float_cycles, METHODS, out, params,
                        time_interpolation="none", progress=say)
-        deepest = max(e["deepest_target_m"] for e in fl["methods"].values())
-        made.append(("float_3d.png", "Profiling-float trajectories in 3-D, one per method "
-                     "(the paper's Figure 27): descent, drift at the dive depth ("
-                     + fl["dive_depth_rule"] + f"; at most {deepest:.1f} m here), ascent, "
-                     "surface.",
-                     os.path.join(out, "float_3d.png")))
         for m, e in fl["methods"].items():
-            if e["stopped"]:
-                left_out.append(f"float ({m}): {e['stopped']}")
-        made.append(("float_plan.png", "The same trajectories in plan view; dots mark the "
-                     "surfacing at the end of each cycle.", os.path.join(out, "float_plan.png")))
+            if e["stopped"] or len(e["cycle_ends"]) < float_cycles:
+                incomplete.append((m, e["stopped"] or f"{len(e['cycle_ends'])} of "
+                                   f"{float_cycles} cycle(s) completed"))
+                left_out.append(f"float ({m}): {incomplete[-1][1]}")
+        if all(e["points"] == 0 for e in fl["methods"].values()):
+            # Not one step: no trajectory to draw, and no dive depth to quote.
+            left_out.append(f"float figures: no float started at {position(lat, lon, 3)}")
+        else:
+            deepest = max(e["deepest_target_m"] for e in fl["methods"].values())
+            made.append(("float_3d.png", "Profiling-float trajectories in 3-D, one per method "
+                         "(the paper's Figure 27): descent, drift at the dive depth ("
+                         + fl["dive_depth_rule"] + f"; at most {deepest:.1f} m here), ascent, "
+                         "surface.",
+                         os.path.join(out, "float_3d.png")))
+            made.append(("float_plan.png", "The same trajectories in plan view; dots mark the "
+                         "surfacing at the end of each cycle.",
+                         os.path.join(out, "float_plan.png")))
     say("[6/6] index.html")
     vrows = []
     for m, e in val["methods"].items():
@@ -160,6 +174,10 @@ def write_report(db, time: str | None, out: str, point=None, bench_points: int =
     figs = "".join(
         f"<figure><a href='{name}'><img src='{name}' alt='{html.escape(name)}'></a>"
         f"<figcaption>{html.escape(cap)}</figcaption></figure>" for name, cap, _ in made)
+    grid_kind = {"layout": "curvilinear" if snap.curvilinear else "regular",
+                 "vertical": "s-levels" if snap.column_depths else "z-levels"}
+    point_note = "" if point else (" (the default: a water column inside the grid with the most "
+                                   "valid levels, nearest its middle)")
     page = f"""<!doctype html><html><head><meta charset="utf-8">
 <title>Ocean current report: {html.escape(snap.source)} {snap.time}</title>
 <style>body{{font-family:sans-serif;max-width:1250px;margin:auto}}img{{max-width:100%}}
@@ -168,8 +186,7 @@ text-align:right}}figcaption{{color:#333;margin-bottom:2em}}</style></head><body
 <h1>Ocean current report</h1>
 <p>Database <code>{html.escape(db.path)}</code>, snapshot {snap.time} from
 <code>{html.escape(snap.source)}</code>, grid {nx} x {ny} x
-{nz} (lon x lat x depth{", curvilinear" if snap.curvilinear else ""}{", s-levels" if
-snap.column_depths else ""}), point {lat:.3f} N {lon:.3f} E.</p>
+{nz} ({axes_label(grid_kind)}), point {position(lat, lon, 3)}{point_note}.</p>
 <p><b>Attribution:</b> {html.escape(attribution)}</p>
 {figs}
 {"".join(f"<p><b>Left out or incomplete:</b> {html.escape(x)}</p>" for x in left_out)}
@@ -187,4 +204,5 @@ than {val['direction_min_speed_m_s']} m/s).</p>
     with open(os.path.join(out, "index.html"), "w") as fh:
         fh.write(page)
     return {"out": out, "figures": [p for _, _, p in made], "index": os.path.join(out,
-            "index.html"), "seconds": _time.perf_counter() - t_start, "left_out": left_out}
+            "index.html"), "seconds": _time.perf_counter() - t_start, "left_out": left_out,
+            "point": (lat, lon), "incomplete_floats": incomplete}
