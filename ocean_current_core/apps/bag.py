@@ -103,7 +103,9 @@ def plot(path: str, out_png: str) -> str:
 def main(a) -> int:
     s = summarise(a.bag)
     if a.plot:
-        plot(a.bag, a.plot)
+        from .outputs import staged_file
+        with staged_file(a.plot, "--plot") as tmp:  # written aside, renamed
+            plot(a.bag, tmp)
         s["plot"] = a.plot
     if a.json:
         print(json.dumps(s, indent=2))

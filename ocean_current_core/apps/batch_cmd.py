@@ -83,9 +83,10 @@ def cmd_ensemble(a: argparse.Namespace, methods: list[str]) -> int:
     params = load_parameters(a.config)
     engine = _engine(a)
     bar = Progress("ensemble", a.ensemble)
-    with open_source(a.db) as src, engine:
+    from .outputs import staged_dir
+    with open_source(a.db) as src, engine, staged_dir(a.out) as stage:  # aside, renamed
         s = run_ensemble(src, a.time, (a.origin_lat, a.origin_lon), a.ensemble, a.spread_m,
-                         a.cycles, methods[0], a.out, params, dt=a.dt,
+                         a.cycles, methods[0], stage, params, dt=a.dt,
                          time_interpolation=a.time_interpolation, geodesy=a.geodesy,
                          seed=seed, engine=engine, progress=bar)
     bar.close()

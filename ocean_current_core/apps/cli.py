@@ -288,7 +288,9 @@ def cmd_validate(a: argparse.Namespace) -> int:
     result = validate_snapshot(snap, methods,
                                progress=None if a.json else _progress)
     if a.out:
-        write_outputs(result, a.out)
+        from .outputs import staged_dir
+        with staged_dir(a.out) as stage:  # written aside, renamed: never half there
+            write_outputs(result, stage)
     if a.json:
         print(json.dumps(public(result), indent=2))
     else:
@@ -312,8 +314,9 @@ def cmd_float(a: argparse.Namespace) -> int:
     methods = _methods(a.methods, "--methods") if a.methods else list(METHODS)
     check_dt(a.dt)
     params = load_parameters(a.config)
-    with _source(a.db) as db:
-        s = run_float(db, a.time, (a.origin_lat, a.origin_lon), a.cycles, methods, a.out,
+    from .outputs import staged_dir
+    with _source(a.db) as db, staged_dir(a.out) as stage:  # written aside, renamed
+        s = run_float(db, a.time, (a.origin_lat, a.origin_lon), a.cycles, methods, stage,
                       params, dt=a.dt, time_interpolation=a.time_interpolation,
                       geodesy=a.geodesy, progress=_progress)
     for note in s["parameter_notes"]:
@@ -351,12 +354,15 @@ def cmd_report(a: argparse.Namespace) -> int:
         except ValueError:
             raise_usage(f"--point {a.point!r}: expected LAT,LON in degrees")
         point = (lat, lon)
+    from .outputs import staged_dir
     from .regions import load
     with _source(a.db) as db:
         snap = load(db, a.time, a.box, a.cache_mb * 2 ** 20)
-        r = write_report(db, a.time, a.out, point, bench_points=a.bench_points,
-                         float_cycles=a.float_cycles, progress=_progress, snapshot=snap)
-    print(f"report written to {r['index']} ({len(r['figures'])} figures, {r['seconds']:.0f} s)")
+        with staged_dir(a.out) as stage:  # written aside, renamed: never half a report
+            r = write_report(db, a.time, stage, point, bench_points=a.bench_points,
+                             float_cycles=a.float_cycles, progress=_progress, snapshot=snap)
+    index = os.path.join(a.out, "index.html")
+    print(f"report written to {index} ({len(r['figures'])} figures, {r['seconds']:.0f} s)")
     for what in r["left_out"]:
         print(f"  left out or incomplete: {what}")
     if r["incomplete_floats"]:  # the report is there, but its floats did not run: not a success
@@ -601,15 +607,18 @@ def _notes_to_stderr() -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    _notes_to_stderr()
     try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        _notes_to_stderr()
         return int(args.func(args) or 0)
     except OceanCurrentError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return exc.exit_code
     except KeyboardInterrupt:
+        # Ctrl-C: what was being written was written aside and is gone (outputs), or rolled
+        # back (stores); one line, and the shell's status for SIGINT.
+        print(f"{PROG}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:
         return 0
