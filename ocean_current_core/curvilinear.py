@@ -312,17 +312,52 @@ class CurvilinearGrid:
         return [(la[j][i], lo[j][i]), (la[j][i + 1], lo[j][i + 1]),
                 (la[j + 1][i], lo[j + 1][i]), (la[j + 1][i + 1], lo[j + 1][i + 1])]
 
-    def outside_text(self) -> str:
-        """Why a point is outside (without the point's own value)."""
+    def _box_text(self) -> str:
         w, e, s, n = self.bounds
-        return (f"outside the data's curvilinear grid ({self.ny} x {self.nx} points within "
-                f"longitude {w:.6g}..{e:.6g}, latitude {s:.6g}..{n:.6g})")
+        return f"longitude {w:.6g}..{e:.6g}, latitude {s:.6g}..{n:.6g}"
+
+    def _in_box(self, lat: np.ndarray, x: np.ndarray) -> np.ndarray:
+        w, e, s, n = self.bounds
+        return (lat >= s - EDGE_TOL_DEG) & (lat <= n + EDGE_TOL_DEG) & \
+            (x >= w - EDGE_TOL_DEG) & (x <= e + EDGE_TOL_DEG)
+
+    def outside_text(self, in_box: bool = False) -> str:
+        """Why a point is outside (without the point's own value): beyond the grid's lon/lat
+        box, or (``in_box``) inside the box, which a curvilinear grid does not fill, but in
+        none of its cells."""
+        if in_box:
+            return (f"outside the data's curvilinear grid: its lon/lat box ({self._box_text()})"
+                    f" contains the point, but none of its {self.ny - 1} x {self.nx - 1} cells "
+                    "does")
+        return (f"outside the data's curvilinear grid ({self.ny} x {self.nx} points; beyond "
+                f"their lon/lat box, {self._box_text()})")
+
+    def edge_distance(self, lat: float, lon: float) -> tuple[float, float, float]:
+        """(metres, lat, lon) of the grid's edge point nearest to a point outside the grid
+        (great circle on the paper's sphere): how far the point is from the data."""
+        from .geodesy import great_circle_distance
+
+        la, lo = self.lat, self.lon
+        ring_lat = np.concatenate([la[0], la[:, -1], la[-1], la[:, 0]])
+        ring_lon = np.concatenate([lo[0], lo[:, -1], lo[-1], lo[:, 0]])
+        d = great_circle_distance(lat, lon, ring_lat, ring_lon)
+        k = int(np.argmin(d))
+        return float(d[k]), float(ring_lat[k]), float(ring_lon[k])
 
     def outside_reasons(self, lat: np.ndarray, lon: np.ndarray) -> tuple[np.ndarray, list[str]]:
-        """Why each point is outside the grid: index into the reasons, -1 where inside."""
+        """Why each point is outside the grid: index into the reasons (0 beyond the grid's
+        lon/lat box, 1 inside the box but in no cell), -1 where inside."""
         ok = self.locate(lat, lon)[4]
-        code = np.where(ok, -1, 0).astype(np.int16)
-        return code, [f"position {self.outside_text()}"] if (~ok).any() else []
+        in_box = self._in_box(np.asarray(lat, dtype=np.float64),
+                              self._x(np.asarray(lon, dtype=np.float64)))
+        if ok.all():
+            return np.full(ok.shape, -1, dtype=np.int16), []
+        texts, code = [], np.full(ok.shape, -1, dtype=np.int16)
+        for where, boxed in ((~ok & ~in_box, False), (~ok & in_box, True)):
+            if where.any():  # only the reasons some point has
+                code[where] = len(texts)
+                texts.append(f"position {self.outside_text(boxed)}")
+        return code, texts
 
     # -- one point ----------------------------------------------------------------------------
     def _walk(self, i: int, j: int, x: float, y: float, steps: int = _WALK_STEPS
@@ -360,7 +395,12 @@ class CurvilinearGrid:
             ncx = self.nx - 1
             found = self._walk(cell % ncx, cell // ncx, x, lat)
         if found is None:
-            raise OutOfDomainError(f"position ({short(lat)}, {short(lon)}) is "
-                                   f"{self.outside_text()}")
+            in_box = bool(self._in_box(np.float64(lat), np.float64(x)))
+            text = self.outside_text(in_box)
+            if in_box:  # how far from the data (on the error path only: every edge point)
+                d, elat, elon = self.edge_distance(lat, lon)
+                text += (f"; the nearest of the grid's edge points, ({elat:.6g}, {elon:.6g}), "
+                         f"is {d / 1e3:.3g} km away")
+            raise OutOfDomainError(f"position ({short(lat)}, {short(lon)}) is {text}")
         self._last = (found[0], found[1])
         return found

@@ -365,7 +365,8 @@ def test_every_point_invalid_exits_3_and_east_north_are_offsets(tmp_path):
     r = cli("batch", "--db", DB, "--points", pts, "--out", tmp_path / "r.csv",
             "--origin-lat", 20, "--origin-lon", 130)
     assert r.returncode == 3, r.stderr
-    assert "every point is invalid; first: depth below the deepest level 5500.0 m" in r.stderr
+    assert "every point is invalid (2 of 2); first: depth below the deepest level 5500.0 m" \
+        in r.stderr
     t, _, _ = read_result(tmp_path / "r.csv")
     assert t.column_names[:5] == ["east", "north", "depth", "lat", "lon"]
     assert t["lat"][0].as_py() == 20.0 and t["lon"][1].as_py() > 130.0

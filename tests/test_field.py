@@ -119,7 +119,9 @@ def test_cli_query(default_db_path, tmp_path):
     csv.write_text("lat,lon,depth\n30.2,131.3,55\n31,132,100\n30,100,5\n")
     p = run("query", "--db", default_db_path, "--points", str(csv), "--json")
     recs = json.loads(p.stdout)
-    assert p.returncode == 3 and [r["valid"] for r in recs] == [True, True, False]
+    # Some points answered: exit 0, the invalid ones counted on stderr (batch's rule too).
+    assert p.returncode == 0 and [r["valid"] for r in recs] == [True, True, False]
+    assert "note: 1 of 3 point(s) invalid, 2 answered; first: " in p.stderr
     p = run("query", "--db", default_db_path, "--lat", "30", "--lon", "131", "--depth", "5",
             "--method", "magic")
     assert p.returncode == 2 and "unknown interpolation method 'magic'" in p.stderr

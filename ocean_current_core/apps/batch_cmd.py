@@ -7,6 +7,8 @@ import argparse
 import os
 import sys
 
+import numpy as np
+
 from ..errors import InvalidQueryError
 
 PROG = "ocean-current"
@@ -23,7 +25,8 @@ def _same_file(a: str, b: str) -> bool:
 
 
 def cmd_batch(a: argparse.Namespace) -> int:
-    """Read the points, run the batch, write the results; exit 3 when no point is valid."""
+    """Read the points, run the batch, write the results; exit 3 when no point is valid (the
+    invalid points counted on stderr when some are)."""
     from ..batch import Progress, read_points, run_batch, write_results
     from ..batch.points import table_format
     from ..interpolation import check_method
@@ -45,7 +48,15 @@ def cmd_batch(a: argparse.Namespace) -> int:
         result = run_batch(src, points, a.method, a.time, a.time_interpolation, engine=engine,
                            task_points=a.task_points, progress=bar, where=a.points)
         bar.close()
-        meta = {"source": src.name, "method": a.method, "time": a.time or "",
+        if points.times is None or points.size == 0:
+            # The snapshot used (the first, when --time is left out), or the instant blended
+            # and its two snapshots: what the answers are for, never ''.
+            from ..field import field_parts
+            parts, used = field_parts(src, a.time, a.time_interpolation)
+            snapshots = ",".join(t for _, t in parts)
+        else:
+            used = snapshots = "per point (the points' time column)"
+        meta = {"source": src.name, "method": a.method, "time": used, "snapshots": snapshots,
                 "time_interpolation": a.time_interpolation, "tasks": result.stats["tasks"],
                 "engine": "dask.distributed" if engine.distributed else "single process"}
     write_results(a.out, points, result.u, result.v, result.reason_code, result.reason_texts,
@@ -55,13 +66,12 @@ def cmd_batch(a: argparse.Namespace) -> int:
         (f"the cluster at {a.scheduler}" if a.scheduler else "this process")
     print(f"wrote {a.out}: {n} point(s), {n - bad} valid, {bad} invalid; "
           f"{result.stats['tasks']} task(s) on {where}")
-    if n and bad == n:
-        first = result.reason(0)
-        print(f"{PROG}: every point is invalid; first: {first}", file=sys.stderr)
-        return 3
     if n == 0:
         print(f"{PROG}: note: {a.points} has no points; the output has none", file=sys.stderr)
-    return 0
+        return 0
+    from .cli import invalid_points_status  # query's rule: 3 only when no point was answered
+    first = result.reason(int(np.argmax(~result.valid))) if bad else None
+    return invalid_points_status(n, bad, first)
 
 
 def cmd_ensemble(a: argparse.Namespace, methods: list[str]) -> int:
@@ -83,12 +93,15 @@ def cmd_ensemble(a: argparse.Namespace, methods: list[str]) -> int:
     params = load_parameters(a.config)
     engine = _engine(a)
     bar = Progress("ensemble", a.ensemble)
+    from .float_run import float_start
     from .outputs import staged_dir
-    with open_source(a.db) as src, engine, staged_dir(a.out) as stage:  # aside, renamed
-        s = run_ensemble(src, a.time, (a.origin_lat, a.origin_lon), a.ensemble, a.spread_m,
-                         a.cycles, methods[0], stage, params, dt=a.dt,
-                         time_interpolation=a.time_interpolation, geodesy=a.geodesy,
-                         seed=seed, engine=engine, progress=bar)
+    with open_source(a.db) as src:
+        float_start(src, a.time, a.time_interpolation)  # a start outside the data: refused
+        with engine, staged_dir(a.out) as stage:  # written aside, renamed
+            s = run_ensemble(src, a.time, (a.origin_lat, a.origin_lon), a.ensemble,
+                             a.spread_m, a.cycles, methods[0], stage, params, dt=a.dt,
+                             time_interpolation=a.time_interpolation, geodesy=a.geodesy,
+                             seed=seed, engine=engine, progress=bar)
     bar.close()
     print(f"ensemble of {a.ensemble} ({methods[0]}, spread {a.spread_m:g} m, seed {seed}) on "
           f"{s['engine']} with {s['workers']} worker(s)")

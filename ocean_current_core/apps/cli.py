@@ -241,11 +241,20 @@ def cmd_query(a: argparse.Namespace) -> int:
                 print(f"{where}  invalid: {r['reason']}")
     db.close()
     invalid = [r for r in records if not r["valid"]]
-    if invalid:
-        first = invalid[0]
-        print(f"{PROG}: {len(invalid)} of {len(records)} point(s) invalid; first: "
-              f"{first['reason']}", file=sys.stderr)
+    return invalid_points_status(len(records), len(invalid),
+                                 invalid[0]["reason"] if invalid else None)
+
+
+def invalid_points_status(n: int, bad: int, first: str | None) -> int:
+    """The one rule of ``query`` and ``batch``: exit status 3 only when no point was answered
+    (the command did nothing useful); when some were, 0, with the count of the invalid ones
+    and the first one's reason on stderr (their rows say ``valid`` false and why)."""
+    if n and bad == n:
+        print(f"{PROG}: every point is invalid ({bad} of {n}); first: {first}", file=sys.stderr)
         return 3
+    if bad:
+        print(f"{PROG}: note: {bad} of {n} point(s) invalid, {n - bad} answered; first: "
+              f"{first}", file=sys.stderr)
     return 0
 
 

@@ -8,6 +8,7 @@ import json
 import os
 from dataclasses import asdict
 
+from ..errors import TimeSelectionError
 from ..field import iso_from_epoch
 from ..tiles import time_varying
 from ..floatsim import (BOTTOM_FRACTION, FloatParameters, Trajectory, check_dt,
@@ -29,17 +30,34 @@ def write_csv(traj: Trajectory, path: str, start_epoch: float) -> None:
                         f"{r[5]:.3f}", f"{r[6]:.6f}", f"{r[7]:.6f}", r[8]])
 
 
+def float_start(db, time: str | None, time_interpolation: str) -> str:
+    """The instant a float starts at: a snapshot (``time_interpolation`` "none"), or any
+    instant between the first and the last snapshot ("linear"). A start outside the snapshots
+    is refused in one line, before anything runs (nothing is extrapolated in time); a source
+    of one snapshot is a steady field, held at any instant."""
+    if time_interpolation == "none":
+        return db.resolve_time(time)
+    times = db.times()
+    start = resolve_instant(times, time)  # any instant between the snapshots
+    if len(times) > 1:
+        epoch = epoch_seconds(start)
+        if not epoch_seconds(times[0]) <= epoch <= epoch_seconds(times[-1]):
+            where = getattr(db, "path", "the data")
+            raise TimeSelectionError(f"--time {time}: the float would start at {start}, "
+                                     f"outside the snapshots of {where} ({times[0]} .. "
+                                     f"{times[-1]}); give a start within them (nothing is "
+                                     "extrapolated in time)")
+    return start
+
+
 def run_float(db, time: str | None, origin, cycles: int, methods, out: str,
               params: FloatParameters, dt: float = 2.0, time_interpolation: str = "linear",
               geodesy: str = "spherical", progress=None) -> dict:
     """The ``ocean-current float`` job: one trajectory per method, CSVs, plots, separations."""
 
     check_dt(dt)
+    start = float_start(db, time, time_interpolation)
     os.makedirs(out, exist_ok=True)
-    if time_interpolation != "none":
-        start = resolve_instant(db.times(), time)  # any instant between the snapshots
-    else:
-        start = db.resolve_time(time)
     current = time_varying(db, time_interpolation, start)
     start_epoch = epoch_seconds(start)
     trajectories = {}
