@@ -352,7 +352,8 @@ class CurvilinearGrid:
                               self._x(np.asarray(lon, dtype=np.float64)))
         if ok.all():
             return np.full(ok.shape, -1, dtype=np.int16), []
-        texts, code = [], np.full(ok.shape, -1, dtype=np.int16)
+        texts: list[str] = []
+        code = np.full(ok.shape, -1, dtype=np.int16)
         for where, boxed in ((~ok & ~in_box, False), (~ok & in_box, True)):
             if where.any():  # only the reasons some point has
                 code[where] = len(texts)
@@ -395,7 +396,8 @@ class CurvilinearGrid:
             ncx = self.nx - 1
             found = self._walk(cell % ncx, cell // ncx, x, lat)
         if found is None:
-            in_box = bool(self._in_box(np.float64(lat), np.float64(x)))
+            in_box = bool(self._in_box(np.array(lat, dtype=np.float64),
+                                       np.array(x, dtype=np.float64)))
             text = self.outside_text(in_box)
             if in_box:  # how far from the data (on the error path only: every edge point)
                 d, elat, elon = self.edge_distance(lat, lon)

@@ -560,8 +560,8 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("report", help="all figures, validation and timing tables, index.html")
     _add_db(s)
     s.add_argument("--time", help="snapshot; default: the first")
-    s.add_argument("--point", help="LAT,LON of the profile and the float (default: a deep "
-                   "data column with a strong surface current)")
+    s.add_argument("--point", help="LAT,LON of the profile and the float (default: a water "
+                   "column inside the grid with the most valid levels, nearest its middle)")
     s.add_argument("--out", default="report", help="output directory (default: report)")
     s.add_argument("--bench-points", type=_count, default=200_000,
                    help="batch size of the timing step (default: 200000)")
