@@ -173,8 +173,11 @@ def test_info_prints_bounds_rounded_inwards_and_they_are_inside(real, tmp_path):
     out = cli("info", "--db", db).stdout
     lon_line = next(x for x in out.splitlines() if x.startswith("longitude"))
     lat_line = next(x for x in out.splitlines() if x.startswith("latitude"))
-    lon0, lon1 = (float(x) for x in lon_line.split()[1:4:2])
-    lat0, lat1 = (float(x) for x in lat_line.split()[1:4:2])
+    def degrees(value: str, hemisphere: str) -> float:  # "14.625 W" (issue 20: no "-14.6 E")
+        assert hemisphere in "NSEW", hemisphere
+        return -float(value) if hemisphere in "SW" else float(value)
+    lon0, lon1 = (degrees(*p) for p in (lon_line.split()[1:3], lon_line.split()[4:6]))
+    lat0, lat1 = (degrees(*p) for p in (lat_line.split()[1:3], lat_line.split()[4:6]))
     with CurrentDatabase(db) as d:
         snap = d.snapshot()
         assert snap.lon[0] <= lon0 < lon1 <= snap.lon[-1]
