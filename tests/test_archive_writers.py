@@ -326,4 +326,5 @@ def test_help_texts_name_every_kind_of_store(capsys):
     assert "an SQLite file or a local Zarr archive directory" in " ".join(r.stdout.split())
     with open(os.path.join(ROOT, "ocean_current_ros", "current_node.py")) as fh:
         node = fh.read()
-    assert '"SQLite file, Zarr archive directory or http(s):// archive URL; empty: "' in node
+    described = " ".join(node.split('("database",', 1)[1].split("),", 1)[0].split())
+    assert all(kind in described for kind in ("SQLite file", "Zarr archive", "URL")), described

@@ -16,13 +16,6 @@ from ..field import current_field
 PROG = "ocean-current"
 
 
-def _num(x: float, decimals: int = 5) -> str:
-    """A number for a person: fixed decimals, or short scientific form when it is huge."""
-    if not math.isfinite(x) or abs(x) >= 1e7:
-        return f"{x:.6g}"
-    return f"{x:.{decimals}f}"
-
-
 def _count(text: str) -> int:
     """An argparse type: a whole number of at least 1 (a count of zero does nothing)."""
     try:
@@ -253,10 +246,14 @@ def _each_db(a: argparse.Namespace, command) -> int:
 
 
 def cmd_months(a: argparse.Namespace) -> int:
+    from .positions import axes_label
+
     if len(getattr(a, "dbs", [a.db])) > 1:
         return _each_db(a, cmd_months)
     with _source(a.db) as db:
         months = db.months()
+        grids = {s["name"]: s.get("grid") for s in db.info()["sources"]} if months and \
+            not a.json else {}
     if a.json:
         print(json.dumps(months, indent=2))
     else:
@@ -266,7 +263,7 @@ def cmd_months(a: argparse.Namespace) -> int:
             tag = "  [synthetic]" if m["synthetic"] else ""
             nz, ny, nx = m["shape"]
             print(f"{m['time']}  {m['valid_cells']:>9} cells  grid {nx}x{ny}x{nz} "
-                  f"(lon x lat x depth)  {m['source']}{tag}")
+                  f"({axes_label(grids.get(m['source']))})  {m['source']}{tag}")
     return 0
 
 
@@ -278,6 +275,7 @@ def cmd_info(a: argparse.Namespace) -> int:
     if a.json:
         print(json.dumps(info, indent=2))
         return 0
+    from .positions import axes_label, labelled
     print(f"database        {info['database']} ({info['size_bytes'] / 1e6:.1f} MB, "
           f"schema {info['schema_version']})")
     print(f"snapshots       {info['snapshots']}  ({info['first']} .. {info['last']})")
@@ -285,13 +283,16 @@ def cmd_info(a: argparse.Namespace) -> int:
     if info["rows"]:
         # Rounded inwards: a bound typed back as printed is inside the data.
         of = info.get("depth_range_of", "levels")
-        for label, key, unit in (("longitude", "lon_range", "deg E"),
-                                 ("latitude", "lat_range", "deg N"),
-                                 ("depth", "depth_range_m",
-                                  "m (shallowest .. deepest valid level)" if of == "valid cells"
-                                  else "m (the grid's levels)")):
+        for label, key, axis in (("longitude", "lon_range", "lon"),
+                                 ("latitude", "lat_range", "lat"), ("depth", "depth_range_m", "")):
             lo, hi = info[key]
-            print(f"{label:<16}{_inward(lo, True)} .. {_inward(hi, False)} {unit}")
+            if axis:  # 35.87 S, 139 W: the hemisphere, not a sign
+                print(f"{label:<16}{labelled(_inward(lo, True), axis)} .. "
+                      f"{labelled(_inward(hi, False), axis)}")
+            else:
+                unit = "m (shallowest .. deepest valid level)" if of == "valid cells" \
+                    else "m (the grid's levels)"
+                print(f"{label:<16}{_inward(lo, True)} .. {_inward(hi, False)} {unit}")
         levels = info.get("level_range_m")
         if of == "valid cells" and levels and levels[1] is not None and \
                 levels[1] > info["depth_range_m"][1]:
@@ -302,9 +303,7 @@ def cmd_info(a: argparse.Namespace) -> int:
         tag = "  SYNTHETIC" if s["synthetic"] else ""
         print(f"source          {s['name']}{tag}: {s['snapshots']} snapshot(s), "
               f"{'/'.join(s['variables'])} [{'/'.join(s['units'])}], grid "
-              f"{g['lon']['n']}x{g['lat']['n']}x{g['depth']['n']} (lon x lat x depth"
-              f"{', ' + g['layout'] if 'layout' in g else ''}"
-              f"{', ' + g['vertical'] if 'vertical' in g else ''}), "
+              f"{g['lon']['n']}x{g['lat']['n']}x{g['depth']['n']} ({axes_label(g)}), "
               f"sha256 {s['sha256'][:12]}")
     return 0
 
@@ -356,6 +355,7 @@ def _field(a):
 def cmd_query(a: argparse.Namespace) -> int:
     from ..geodesy import offset_to_geographic
     from ..interpolation import check_method
+    from .positions import position
     from .query import query_point, read_points
 
     check_method(a.method)
@@ -386,7 +386,7 @@ def cmd_query(a: argparse.Namespace) -> int:
         print(json.dumps(records if a.points else records[0], indent=2))
     else:
         for r in records:
-            where = f"{_num(r['lat'])} N {_num(r['lon'])} E {r['depth']:.6g} m"
+            where = f"{position(r['lat'], r['lon'])} {r['depth']:.6g} m"
             if r["valid"]:
                 origin = f", from {r['source']}" if len(getattr(a, "dbs", ())) > 1 else ""
                 print(f"{where}  u {r['u']:+.4f} v {r['v']:+.4f} m/s  speed {r['speed']:.4f} "
@@ -396,11 +396,20 @@ def cmd_query(a: argparse.Namespace) -> int:
                 print(f"{where}  invalid: {r['reason']}")
     db.close()
     invalid = [r for r in records if not r["valid"]]
-    if invalid:
-        first = invalid[0]
-        print(f"{PROG}: {len(invalid)} of {len(records)} point(s) invalid; first: "
-              f"{first['reason']}", file=sys.stderr)
+    return invalid_points_status(len(records), len(invalid),
+                                 invalid[0]["reason"] if invalid else None)
+
+
+def invalid_points_status(n: int, bad: int, first: str | None) -> int:
+    """The one rule of ``query`` and ``batch``: exit status 3 only when no point was answered
+    (the command did nothing useful); when some were, 0, with the count of the invalid ones
+    and the first one's reason on stderr (their rows say ``valid`` false and why)."""
+    if n and bad == n:
+        print(f"{PROG}: every point is invalid ({bad} of {n}); first: {first}", file=sys.stderr)
         return 3
+    if bad:
+        print(f"{PROG}: note: {bad} of {n} point(s) invalid, {n - bad} answered; first: "
+              f"{first}", file=sys.stderr)
     return 0
 
 
@@ -443,7 +452,9 @@ def cmd_validate(a: argparse.Namespace) -> int:
     result = validate_snapshot(snap, methods,
                                progress=None if a.json else _progress)
     if a.out:
-        write_outputs(result, a.out)
+        from .outputs import staged_dir
+        with staged_dir(a.out) as stage:  # written aside, renamed: never half there
+            write_outputs(result, stage)
     if a.json:
         print(json.dumps(public(result), indent=2))
     else:
@@ -455,6 +466,7 @@ def cmd_float(a: argparse.Namespace) -> int:
     from ..floatsim import check_dt, load_parameters
     from ..interpolation import METHODS
     from .float_run import run_float
+    from .positions import position
 
     if a.ensemble is not None:
         from .batch_cmd import cmd_ensemble
@@ -466,8 +478,9 @@ def cmd_float(a: argparse.Namespace) -> int:
     methods = _methods(a.methods, "--methods") if a.methods else list(METHODS)
     check_dt(a.dt)
     params = load_parameters(a.config)
-    with _source(a.db) as db:
-        s = run_float(db, a.time, (a.origin_lat, a.origin_lon), a.cycles, methods, a.out,
+    from .outputs import staged_dir
+    with _source(a.db) as db, staged_dir(a.out) as stage:  # written aside, renamed
+        s = run_float(db, a.time, (a.origin_lat, a.origin_lon), a.cycles, methods, stage,
                       params, dt=a.dt, time_interpolation=a.time_interpolation,
                       geodesy=a.geodesy, progress=_progress)
     for note in s["parameter_notes"]:
@@ -476,7 +489,7 @@ def cmd_float(a: argparse.Namespace) -> int:
     unfinished = []
     for m, e in s["methods"].items():
         last = e["cycle_ends"][-1] if e["cycle_ends"] else None
-        where = f"ends at {last[2]:.5f} N {last[3]:.5f} E after {last[1] / 3600:.2f} h" \
+        where = f"ends at {position(last[2], last[3])} after {last[1] / 3600:.2f} h" \
             if last else "no cycle completed"
         print(f"{m:10s} {where}{'; ' + e['stopped'] if e['stopped'] else ''}")
         if e["stopped"] or len(e["cycle_ends"]) < a.cycles:
@@ -505,14 +518,23 @@ def cmd_report(a: argparse.Namespace) -> int:
         except ValueError:
             raise_usage(f"--point {a.point!r}: expected LAT,LON in degrees")
         point = (lat, lon)
+    from .outputs import staged_dir
     from .regions import load
     with _source(a.db) as db:
         snap = load(db, a.time, a.box, a.cache_mb * 2 ** 20)
-        r = write_report(db, a.time, a.out, point, bench_points=a.bench_points,
-                         float_cycles=a.float_cycles, progress=_progress, snapshot=snap)
-    print(f"report written to {r['index']} ({len(r['figures'])} figures, {r['seconds']:.0f} s)")
+        with staged_dir(a.out) as stage:  # written aside, renamed: never half a report
+            r = write_report(db, a.time, stage, point, bench_points=a.bench_points,
+                             float_cycles=a.float_cycles, progress=_progress, snapshot=snap)
+    index = os.path.join(a.out, "index.html")
+    print(f"report written to {index} ({len(r['figures'])} figures, {r['seconds']:.0f} s)")
     for what in r["left_out"]:
         print(f"  left out or incomplete: {what}")
+    if r["incomplete_floats"]:  # the report is there, but its floats did not run: not a success
+        names = ", ".join(m for m, _ in r["incomplete_floats"])
+        print(f"{PROG}: {len(r['incomplete_floats'])} of the report's float(s) did not complete "
+              f"{a.float_cycles} cycle(s) ({names}); first: {r['incomplete_floats'][0][1]}",
+              file=sys.stderr)
+        return 3
     return 0
 
 
@@ -735,8 +757,8 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("report", help="all figures, validation and timing tables, index.html")
     _add_db(s)
     s.add_argument("--time", help="snapshot; default: the first")
-    s.add_argument("--point", help="LAT,LON of the profile and the float (default: a deep "
-                   "data column with a strong surface current)")
+    s.add_argument("--point", help="LAT,LON of the profile and the float (default: a water "
+                   "column inside the grid with the most valid levels, nearest its middle)")
     s.add_argument("--out", default="report", help="output directory (default: report)")
     s.add_argument("--bench-points", type=_count, default=200_000,
                    help="batch size of the timing step (default: 200000)")
@@ -804,16 +826,19 @@ def _one_or_several_dbs(args: argparse.Namespace) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    _notes_to_stderr()
     try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        _notes_to_stderr()
         _one_or_several_dbs(args)
         return int(args.func(args) or 0)
     except OceanCurrentError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return exc.exit_code
     except KeyboardInterrupt:
+        # Ctrl-C: what was being written was written aside and is gone (outputs), or rolled
+        # back (stores); one line, and the shell's status for SIGINT.
+        print(f"{PROG}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:
         return 0
