@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 
 from ocean_current_core import CurrentDatabase
 from ocean_current_core.errors import InputFileError
-from ocean_current_core.readers import open_current_file
+from ocean_current_core.readers import open_current_file, open_current_files
 from ocean_current_core.readers.classic import (HeaderError, check_length, parse_header,
                                                 read_header)
 
@@ -415,3 +415,40 @@ def test_a_header_larger_than_the_first_block_and_a_name_past_the_end(tmp_path):
                        r"bytes\): the header ends inside a dimension's name \(it needs bytes "
                        r"20\.\.1073741844\)"):
         open_current_file(str(tmp_path / "odd.nc"))
+
+
+def write_component(path, name: str, std: str) -> str:
+    """A classic file holding one velocity component (u or v of a pair), 2 time steps."""
+    with netCDF4.Dataset(path, "w", format="NETCDF3_CLASSIC") as ds:
+        for dim, n in (("time", 2), ("depth", 2), ("lat", 3), ("lon", 4)):
+            ds.createDimension(dim, n)
+        for axis, units, values in (("lon", "degrees_east", 10.0 + np.arange(4)),
+                                    ("lat", "degrees_north", 40.0 + np.arange(3)),
+                                    ("depth", "m", 5.0 + 10 * np.arange(2)),
+                                    ("time", "days since 2000-01-01", 1.0 + np.arange(2))):
+            var = ds.createVariable(axis, "f8", (axis,))
+            var.units = units
+            var[:] = values
+        var = ds.createVariable(name, "f4", ("time", "depth", "lat", "lon"))
+        var.standard_name = std
+        var.units = "m s-1"
+        var[:] = np.full((2, 2, 3, 4), 0.25 if name == "u" else -0.5, dtype=np.float32)
+    return str(path)
+
+
+@pytest.mark.parametrize("which", ["u", "v"])
+def test_a_cut_file_of_a_pair_is_refused_as_truncated(tmp_path, which):
+    """u and v in two files: the pair's files get the same length check as a single file
+    (a cut one is refused as truncated, not paired with zeros nor refused as unpaired)."""
+    u = write_component(tmp_path / "u.nc", "u", "eastward_sea_water_velocity")
+    v = write_component(tmp_path / "v.nc", "v", "northward_sea_water_velocity")
+    target = u if which == "u" else v
+    with open(target, "rb") as fh:
+        data = fh.read()
+    with open(target, "wb") as fh:
+        fh.write(data[:-40])
+    with pytest.raises(InputFileError, match=rf"{which}\.nc: truncated: \d+ bytes, but its "
+                                             r"classic \(CDF-1\) header requires \d+"):
+        open_current_files([u, v])
+    with pytest.raises(InputFileError, match=r"truncated"):
+        open_current_files([], u_file=[u], v_file=[v])

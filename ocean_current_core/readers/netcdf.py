@@ -438,18 +438,8 @@ def open_current_file(path: str, *, u_var: str | None = None, v_var: str | None 
     CRS of a projected grid, over what the file says. ``time_source`` (``axis`` or ``date``)
     chooses between a time axis and a HYCOM ``Date`` variable that disagree.
     """
-    if not os.path.exists(path):
-        raise InputFileError(f"{path}: no such file")
-    if not os.path.isfile(path):
-        raise InputFileError(f"{path}: not a regular file")
+    ds = _dataset(path)
     size = os.path.getsize(path)
-    short = check_length(path)  # netCDF-C reads a cut NetCDF-3 file's missing values as zeros
-    if short is not None:
-        raise InputFileError(short)
-    try:
-        ds = netCDF4.Dataset(path, "r")
-    except (OSError, RuntimeError, ValueError) as exc:
-        raise InputFileError(f"{path}: not a readable NetCDF file ({exc})") from None
     try:
         return _dated(_open(ds, path, size, u_var, v_var, lon_var, lat_var, depth_var,
                             time_var, time, units, grid, time_origin, crs=crs), path,
@@ -881,11 +871,15 @@ def _components(ds: netCDF4.Dataset, u_var: str | None, v_var: str | None
 
 
 def _dataset(path: str) -> netCDF4.Dataset:
-    """Open one of a pair's files (the single-file reader's checks and messages)."""
+    """Open a file read-only after the checks every reader makes first (there, a regular
+    file, not shorter than its header requires), with their one-line messages."""
     if not os.path.exists(path):
         raise InputFileError(f"{path}: no such file")
     if not os.path.isfile(path):
         raise InputFileError(f"{path}: not a regular file")
+    short = check_length(path)  # netCDF-C reads a cut NetCDF-3 file's missing values as zeros
+    if short is not None:
+        raise InputFileError(short)
     try:
         return netCDF4.Dataset(path, "r")
     except (OSError, RuntimeError, ValueError) as exc:
@@ -1189,6 +1183,10 @@ def open_current_files(paths: Sequence[str], **options: Any) -> list[CurrentFile
     twice = [p for p in u_files + v_files if p in paths]
     if twice:
         raise InputFileError(f"{twice[0]}: given both as a FILE and with --u-file/--v-file")
+    for path in [*paths, *u_files, *v_files]:  # a cut file is named as cut, not as unpaired
+        short = check_length(path) if os.path.isfile(path) else None
+        if short is not None:
+            raise InputFileError(short)
     groups, alone = _plan(paths, options.get("u_var"), options.get("v_var"))
     groups += list(zip(u_files, v_files))
     files: list[Any] = []  # CurrentFile, GridFile, ModelFile, PairedFile: one interface
