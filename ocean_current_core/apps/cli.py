@@ -8,6 +8,7 @@ import logging
 import math
 import os
 import sys
+from typing import Any
 from collections.abc import Sequence
 
 from ..errors import InvalidQueryError, OceanCurrentError
@@ -547,8 +548,18 @@ def _add_db(s: argparse.ArgumentParser, what: str = "the current database",
             "an archive", several: bool = False) -> None:
     more = "; give --db again for more stores, in priority order: the first with valid " \
         "data at a point answers" if several else ""
-    s.add_argument("--db", required=True, metavar="DB", action="append",
+    s.add_argument("--db", required=True, metavar="DB", action=_Stores,
                    help=f"{what} ({kinds}; required{more})")
+
+
+class _Stores(argparse.Action):
+    """``--db``, repeatable: ``dbs`` every store given, in order; ``db`` the first (so that a
+    command reading one store takes ``db`` as it always did)."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: Any, option_string: str | None = None) -> None:
+        namespace.dbs = [*(getattr(namespace, "dbs", None) or []), values]
+        setattr(namespace, self.dest, namespace.dbs[0])
 
 
 def _add_lock_wait(s: argparse.ArgumentParser) -> None:
@@ -813,16 +824,12 @@ def _notes_to_stderr() -> None:
 
 
 def _one_or_several_dbs(args: argparse.Namespace) -> None:
-    """``--db`` as given: ``args.dbs`` all of them, ``args.db`` the first; more than one is
-    refused by a command that reads one store."""
-    dbs = getattr(args, "db", None)
-    if not isinstance(dbs, list):
-        return
+    """More than one ``--db`` is refused by a command that reads one store."""
+    dbs = getattr(args, "dbs", None) or []
     if len(dbs) > 1 and args.command not in SEVERAL_DBS:
         raise_usage(f"{args.command} reads one store: --db is given {len(dbs)} times "
                     f"({', '.join(dbs)}); several stores are read together by "
                     f"{', '.join(SEVERAL_DBS)}")
-    args.dbs, args.db = dbs, dbs[0]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
