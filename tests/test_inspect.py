@@ -202,3 +202,147 @@ def test_inspect_writes_nothing(real, tmp_path):
         assert proc.returncode == 0, proc.stderr
     assert listing(tmp_path, data) == before
     assert os.listdir(work) == []
+
+
+# -- u and v in two files: paired as ingest pairs them ---------------------------------------
+def test_a_water_u_and_water_v_pair_is_one_source_naming_both_files(real, capsys, tmp_path):
+    from test_paired_components import hycom_pair
+    u_path, v_path, both, _, _ = hycom_pair(tmp_path, real)
+    rc, records, err = inspect_json(capsys, u_path, v_path)
+    assert rc == 0 and err == "", err
+    [record] = records
+    assert record["taken"] and "refused" not in record
+    assert record["file"] == f"{u_path} + {v_path}"
+    assert record["files"] == {"east": u_path, "north": v_path}
+    east, north = record["components"]["east"], record["components"]["north"]
+    assert (east["variable"], east["file"]) == ("water_u", u_path)
+    assert (north["variable"], north["file"]) == ("water_v", v_path)
+    assert record["reader_class"] == "CurrentFile"
+    # what ingest takes from the pair, and from the one file holding both
+    with CurrentDatabase(tmp_path / "c.db", create=True) as db:
+        [result] = db.ingest([u_path, v_path])
+    assert result.times == record["times"]["snapshots"]
+    assert result.rows == sum(s["valid_cells"] for s in record["validity"]["per_snapshot"])
+    rc, [whole], _ = inspect_json(capsys, both)
+    assert rc == 0 and whole["validity"] == record["validity"]
+    assert whole["times"] == record["times"] and whole["axes"] == record["axes"]
+    # beside a file holding the same time: the later source is refused, as ingest refuses it
+    rc, records, _ = inspect_json(capsys, u_path, v_path, both)
+    assert rc == 2 and records[0]["taken"] and not records[1]["taken"]
+    assert records[1]["refused"] == (f"{both}: snapshot {record['times']['first']} is also in "
+                                     f"{u_path} + {v_path}")
+    rc, records, _ = inspect_json(capsys, both, "--u-file", u_path, "--v-file", v_path)
+    assert rc == 2 and records[0]["taken"] and not records[1]["taken"]
+    assert records[1]["refused"] == (f"{u_path} + {v_path}: snapshot "
+                                     f"{record['times']['first']} is also in {both}")
+    rc, text, _ = run(capsys, "inspect", v_path, u_path)  # either order: the same pair
+    assert rc == 0
+    assert text.splitlines()[:2] == [f"{u_path} + {v_path}: would be taken",
+                                     f"  files       east from {u_path}; north from {v_path}"]
+
+
+def test_pairs_named_with_u_file_and_v_file(capsys, tmp_path):
+    from test_paired_components import archv_file
+    u1, _ = archv_file(tmp_path / "d1_3zu.nc", "u", days=(0.0,), seed=3)
+    other, _ = archv_file(tmp_path / "x1_3zu.nc", "u", days=(0.0,), seed=7)
+    v1, _ = archv_file(tmp_path / "d1_3zv.nc", "v", days=(0.0,), seed=5)
+    # two eastward files fit the one northward file: ingest refuses the lot; inspect says why
+    # on the file the refusal names and describes the others alone
+    rc, records, err = inspect_json(capsys, u1, other, v1)
+    assert rc == 2 and [r["file"] for r in records] == [u1, other, v1]
+    assert not any(r["taken"] for r in records)
+    assert records[2]["refused"] == (
+        f"{v1}: holds only the northward component and could pair with {u1}, {other} (same "
+        "grid, levels and times); name the pairs with --u-file F --v-file G")
+    assert err.splitlines() == [f"ocean-current: error: 3 of 3 file(s) would be refused; "
+                                f"first: {records[0]['refused']}"]
+    # by hand, as ingest takes them
+    rc, [record], err = inspect_json(capsys, "--u-file", other, "--v-file", v1)
+    assert rc == 0 and err == ""
+    assert record["taken"] and record["files"] == {"east": other, "north": v1}
+    assert record["components"]["east"]["file"] == other
+    assert record["components"]["north"]["file"] == v1
+    assert record["times"]["snapshots"] == ["2020-03-01T06:00:00Z"]
+    for args, message in (
+            ([u1, "--u-file", u1, "--v-file", v1],
+             f"{u1}: given both as a FILE and with --u-file/--v-file"),
+            (["--u-file", v1, "--v-file", u1], f"{v1}: no eastward velocity component to pair")):
+        rc, records, _ = inspect_json(capsys, *args)
+        assert rc == 2 and records[0]["refused"].startswith(message)
+    rc, out, err = run(capsys, "inspect", "--u-file", u1)
+    assert rc == 2 and out == "" and err.splitlines() == [
+        "ocean-current: error: --u-file given 1 time(s) but --v-file 0: give them in pairs "
+        "(--u-file F --v-file G)"]
+    rc, out, err = run(capsys, "inspect")
+    assert rc == 2 and out == "" and err.splitlines() == [
+        "ocean-current: error: give the files to inspect (FILE ..., or --u-file F --v-file G)"]
+
+
+def test_a_lone_one_component_file_keeps_its_refusal(real, capsys, tmp_path):
+    from test_paired_components import hycom_pair
+    _, v_path, _, _, _ = hycom_pair(tmp_path, real)
+    rc, [record], err = inspect_json(capsys, v_path)
+    assert rc == 2 and not record["taken"] and "files" not in record
+    assert record["refused"].startswith(f"{v_path}: no eastward velocity component")
+    assert record["refused"].endswith("; or give the file holding the other component with it "
+                                      "(or as --u-file F --v-file G)")
+    assert err.splitlines() == [f"ocean-current: error: 1 of 1 file(s) would be refused; first: "
+                                f"{record['refused']}"]
+    # beside a file holding both components it is still alone, and still refused
+    rc, records, _ = inspect_json(capsys, v_path, real("GLORYS_NA_20120101.nc"))
+    assert rc == 2 and [r["taken"] for r in records] == [False, True]
+    assert records[0]["refused"] == record["refused"]
+
+
+# -- every reader option ingest passes: --crs, --time-source ---------------------------------
+def test_crs_given_to_inspect_is_the_crs_it_reports(capsys, tmp_path):
+    from test_crs_from_file import PS_CF, PS_X, PS_Y, SPHERE
+    from test_crs_from_file import projected_file as crs_file
+    bare = crs_file(tmp_path / "bare.nc", PS_X, PS_Y, {}, mapping=False)
+    rc, [record], _ = inspect_json(capsys, bare)
+    assert rc == 2 and "names no grid_mapping saying which projection; give it with --crs" \
+        in record["refused"]
+    rc, [record], err = inspect_json(capsys, bare, "--crs", "EPSG:3413")
+    assert rc == 0, err
+    assert record["grid"]["type"] == "projected" and record["grid"]["crs"] == "--crs EPSG:3413"
+    assert record["catalog_grid"]["crs_given"] == "EPSG:3413"
+    # over what the file says, a PROJ string (no "EPSG:" in it): still a projected grid
+    said = crs_file(tmp_path / "said.nc", PS_X, PS_Y, PS_CF, latlon=SPHERE, proj4=SPHERE)
+    rc, text, _ = run(capsys, "inspect", said, "--crs", SPHERE)
+    assert rc == 0
+    assert f"  grid        projected; CRS --crs {SPHERE}; components " in text
+    rc, [record], _ = inspect_json(capsys, said)
+    assert record["grid"]["crs"].startswith("projection_stere: polar_stereographic")
+
+
+def test_time_source_given_to_inspect_chooses_the_times(capsys, tmp_path):
+    from test_paired_components import archv_file
+    # the second Date a day after its MT: refused unless told which one gives the times
+    u_path, _ = archv_file(tmp_path / "s_3zu.nc", "u", date_shift=(0.0, 1.0))
+    v_path, _ = archv_file(tmp_path / "s_3zv.nc", "v", date_shift=(0.0, 1.0))
+    rc, [record], _ = inspect_json(capsys, u_path, v_path)
+    assert rc == 2 and record["refused"].endswith(
+        "86400 s apart; choose one with --time-source axis or --time-source date")
+    rc, [axis], _ = inspect_json(capsys, u_path, v_path, "--time-source", "axis")
+    rc2, [date], _ = inspect_json(capsys, u_path, v_path, "--time-source", "date")
+    assert rc == rc2 == 0
+    assert axis["times"]["snapshots"] == ["2020-03-01T06:00:00Z", "2020-03-02T06:00:00Z"]
+    assert date["times"]["snapshots"] == ["2020-03-01T06:00:00Z", "2020-03-03T06:00:00Z"]
+
+
+def test_inspecting_a_pair_writes_nothing(real, tmp_path):
+    """A real process in an empty folder, the pair found and named by hand, text and JSON."""
+    from test_paired_components import hycom_pair
+    u_path, v_path, _, _, _ = hycom_pair(tmp_path, real)
+    work = tmp_path / "cwd"
+    work.mkdir()
+    data = os.path.dirname(u_path)
+    before = listing(tmp_path, data)
+    for args in ([u_path, v_path], ["--json", u_path, v_path],
+                 ["--u-file", u_path, "--v-file", v_path], [u_path]):
+        proc = subprocess.run([*CLI, "inspect", *args], capture_output=True, text=True,
+                              cwd=work, timeout=300, env={**os.environ, "PYTHONPATH": ROOT})
+        assert proc.returncode == (2 if args == [u_path] else 0), proc.stderr
+        assert "Traceback" not in proc.stderr
+    assert listing(tmp_path, data) == before
+    assert os.listdir(work) == []

@@ -94,13 +94,17 @@ def _add_reader_options(p: argparse.ArgumentParser) -> None:
                    "none, refused without it)")
 
 
+# The reader options of _add_reader_options, as the readers' keyword arguments: what ingest and
+# inspect both pass on (one list, so that inspect reads a file as ingest does).
+READER_OPTIONS = ("u_var", "v_var", "lon_var", "lat_var", "depth_var", "time_var", "time",
+                  "units", "grid", "time_origin", "u_file", "v_file", "time_source", "crs")
+
+
 def cmd_ingest(a: argparse.Namespace) -> int:
     from ..archive import is_archive
     from ..store import CurrentDatabase, check_database_path
 
-    opts = {k: getattr(a, k) for k in ("u_var", "v_var", "lon_var", "lat_var", "depth_var",
-                                       "time_var", "time", "units", "grid", "time_origin",
-                                       "u_file", "v_file", "time_source", "crs")}
+    opts = {k: getattr(a, k) for k in READER_OPTIONS}
     _refuse_url(a.db, "ingest into")
     if not a.files and not a.u_file:
         raise_usage("give the files to ingest (FILE ..., or --u-file F --v-file G)")
@@ -134,13 +138,15 @@ def cmd_ingest(a: argparse.Namespace) -> int:
 def cmd_inspect(a: argparse.Namespace) -> int:
     from .inspect import format_text, inspect_files
 
-    opts = {k: getattr(a, k) for k in ("u_var", "v_var", "lon_var", "lat_var", "depth_var",
-                                       "time_var", "time", "units", "grid", "time_origin")}
+    opts = {k: getattr(a, k) for k in READER_OPTIONS}
+    if not a.files and not a.u_file:
+        raise_usage("give the files to inspect (FILE ..., or --u-file F --v-file G)")
     records = inspect_files(a.files, **opts)
     print(json.dumps(records, indent=2) if a.json else format_text(records))
     refused = [r for r in records if not r["taken"]]
     if refused:
-        print(f"{PROG}: error: {len(refused)} of {len(records)} file(s) would be refused; "
+        what = "source(s)" if any("files" in r for r in records) else "file(s)"  # pairs
+        print(f"{PROG}: error: {len(refused)} of {len(records)} {what} would be refused; "
               f"first: {refused[0]['refused']}", file=sys.stderr)
         return 2
     return 0
@@ -597,7 +603,8 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("inspect", help="what ingest would take from NetCDF files (reader, "
                        "components, axes, grid, levels, times, validity) or why it would "
                        "refuse them; writes nothing")
-    s.add_argument("files", nargs="+", metavar="FILE", help="NetCDF files (required)")
+    s.add_argument("files", nargs="*", metavar="FILE", help="NetCDF files (files holding one "
+                   "component each are paired, as ingest pairs them)")
     _add_json(s)
     _add_reader_options(s)
     s.set_defaults(func=cmd_inspect)

@@ -1,13 +1,16 @@
 """``ocean-current inspect FILE...``: what ingest would take from each file, or why it would
 refuse it, without writing anything.
 
-Each file goes through the readers' own open-and-validate path (:func:`open_current_file`, the
-one ingest uses: the same reader choice, the same checks, the same one-line refusals) and then
-every time step is read as ingest reads it (``read_step``: units converted, invalid cells NaN,
-the speed check), so a file that inspect reports as taken is one that ingest takes, and a
-refusal is the one ingest would print. Files that are fine alone are then opened together
-(:func:`open_current_files`), which refuses a snapshot time that two of them hold, as ingest
-does. Nothing is written: the files are opened read-only and no store is touched.
+The files are planned into sources as ingest plans them (:func:`plan_sources`: files holding
+one velocity component each are paired by grid, levels and times, ``--u-file F --v-file G``
+pairs by hand), and each source goes through the readers' own open-and-validate path
+(:func:`open_source_files`, the one ingest uses: the same reader choice, the same checks, the
+same one-line refusals); then every time step is read as ingest reads it (``read_step``: units
+converted, invalid cells NaN, the speed check), so a source that inspect reports as taken is
+one that ingest takes, and a refusal is the one ingest would print. A pair is one record
+naming both files (which holds which component). Sources that are fine alone are then opened
+together (:func:`open_current_files`), which refuses a snapshot time that two of them hold, as
+ingest does. Nothing is written: the files are opened read-only and no store is touched.
 """
 
 from __future__ import annotations
@@ -19,7 +22,8 @@ import netCDF4
 import numpy as np
 
 from ..errors import InputFileError, OceanCurrentError
-from ..readers import open_current_file, open_current_files, velocity_factor
+from ..readers import (PairedFile, open_current_files, open_source_files, plan_sources,
+                       velocity_factor)
 
 READERS = {
     "CurrentFile": "regular CF (1-D longitude/latitude axes)",
@@ -96,7 +100,7 @@ def _grid(f: Any, kind: str) -> dict[str, Any]:
     if kind == "CurrentFile":
         return {"type": "regular longitude/latitude", "crs": "geographic (degrees)"}
     if kind == "GridFile":
-        return {"type": "projected" if ":" in f.mapping else "curvilinear",
+        return {"type": "projected" if f.crs_record else "curvilinear",
                 "crs": f.mapping, "components": "grid-relative (rotated to east/north)"
                 if f.grid_relative else "eastward/northward"}
     return {"type": "curvilinear C-grid", "crs": "none (lon_rho/lat_rho positions)",
@@ -105,14 +109,22 @@ def _grid(f: Any, kind: str) -> dict[str, Any]:
             "water_fraction_mask_rho": float(np.mean(f.mask_rho))}
 
 
-def describe(f: Any) -> dict[str, Any]:
+def describe(f: Any, u_path: str | None = None, v_path: str | None = None) -> dict[str, Any]:
     """What ingest takes from an opened, validated file, from its layout (nothing of the
-    velocity data read yet)."""
-    kind = type(f).__name__
-    facts = _variable_facts(f.path, [f.u_name, f.v_name])
+    velocity data read yet). For a :class:`PairedFile` each component also names its file
+    (``u_path``/``v_path`` as given, else the pair's own)."""
+    paired = isinstance(f, PairedFile)
+    kind = type(f.inner if paired else f).__name__
+    if paired:
+        files = {"east": u_path or f.u_path, "north": v_path or f.v_path}
+        facts = {**_variable_facts(files["east"], [f.u_name]),
+                 **_variable_facts(files["north"], [f.v_name])}
+    else:
+        facts = _variable_facts(f.path, [f.u_name, f.v_name])
     components = {}
     for role, name, units in (("east", f.u_name, f.u_units), ("north", f.v_name, f.v_units)):
-        components[role] = {"variable": name, "units": units,
+        components[role] = {"variable": name, **({"file": files[role]} if paired else {}),
+                            "units": units,
                             "factor_to_m_s": velocity_factor(units, f"{f.path}: {name!r}"),
                             **facts[name]}
     return {
@@ -144,27 +156,52 @@ def validity(f: Any) -> dict[str, Any]:
 
 
 def inspect_files(paths: Sequence[str], **options: Any) -> list[dict[str, Any]]:
-    """One record per file: ``taken`` with what ingest would take, or ``refused`` with the line
-    ingest would print. Nothing is written."""
+    """One record per source ingest would make of ``paths`` and the pairs ``u_file``/``v_file``
+    (a file, or two files holding one component each): ``taken`` with what ingest would take,
+    or ``refused`` with the line ingest would print. Nothing is written."""
+    u_file, v_file = options.pop("u_file", None), options.pop("v_file", None)
+    planned: tuple[tuple[str, ...], str] | None = None
+    try:
+        groups, alone = plan_sources(paths, options.get("u_var"), options.get("v_var"),
+                                     u_file, v_file)
+    except InputFileError as exc:
+        # ingest refuses the whole command here; inspect describes each file alone and
+        # reports the refusal on the file it names (a refusal naming none is the command's)
+        groups, alone = [(p,) for p in paths] + list(zip(u_file or [], v_file or [])), set()
+        message = str(exc)
+        named = [g for g in groups if message.startswith((f"{g[0]}:", f"{g[0]} + "))]
+        if not named:
+            raise
+        planned = (named[0], message)
     records: list[dict[str, Any]] = []
-    for path in paths:
-        record: dict[str, Any] = {"file": path, "taken": False}
+    for group in groups:
+        record: dict[str, Any] = {"file": " + ".join(group)}
+        if len(group) == 2:
+            record["files"] = {"east": group[0], "north": group[1]}
+        record["taken"] = False
         try:
-            with open_current_file(path, **options) as f:
-                record.update(describe(f))
+            with open_source_files(group, alone, **options) as f:
+                record.update(describe(f, *group) if len(group) == 2 else describe(f))
                 record["validity"] = validity(f)
             record["taken"] = True
         except OceanCurrentError as exc:
             record["refused"] = str(exc)
+        if planned is not None and group == planned[0]:
+            record["taken"], record["refused"] = False, planned[1]
         records.append(record)
-    taken = [r for r in records if r["taken"]]
-    if len(taken) > 1:  # together, as ingest opens them: a time two files hold is refused
+    taken = [(g, r) for g, r in zip(groups, records) if r["taken"]]
+    if len(taken) > 1:  # together, as ingest opens them: a time two sources hold is refused
+        explicit = list(zip(u_file or [], v_file or []))
+        together = [p for g, _ in taken if g not in explicit for p in g]
+        mine = [g for g, _ in taken if g in explicit]
         try:
-            for f in open_current_files([r["file"] for r in taken], **options):
+            for f in open_current_files(together, u_file=[g[0] for g in mine],
+                                        v_file=[g[1] for g in mine], **options):
                 f.close()
         except OceanCurrentError as exc:
             message = str(exc)
-            culprit = next((r for r in taken if message.startswith(f"{r['file']}:")), taken[-1])
+            culprit = next((r for _, r in taken if message.startswith(f"{r['file']}:")),
+                           taken[-1][1])
             culprit["taken"] = False
             culprit["refused"] = message
     return records
@@ -175,16 +212,18 @@ def _fmt(x: Any) -> str:
 
 
 def format_text(records: list[dict[str, Any]]) -> str:
-    """The records for a person: a block per file."""
+    """The records for a person: a block per source (a file, or a pair of files)."""
     lines: list[str] = []
     for r in records:
+        lines.append(f"{r['file']}: would be {'taken' if r['taken'] else 'REFUSED'}")
+        if "files" in r:
+            lines.append(f"  files       east from {r['files']['east']}; north from "
+                         f"{r['files']['north']}")
         if not r["taken"]:
-            lines += [f"{r['file']}: would be REFUSED", f"  refused     {r['refused']}"]
+            lines.append(f"  refused     {r['refused']}")
             if "reader" not in r:
                 lines.append("")
                 continue
-        else:
-            lines.append(f"{r['file']}: would be taken")
         lines.append(f"  reader      {r['reader']}")
         for role, c in r["components"].items():
             fill = ", ".join(f"{k} {v}" for k, v in c.items() if k in FILL_ATTRIBUTES)

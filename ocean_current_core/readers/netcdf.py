@@ -13,6 +13,7 @@ import hashlib
 import json
 import os
 from collections.abc import Sequence
+from collections.abc import Set as AbstractSet
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -1007,6 +1008,11 @@ class PairedFile:
         self._digests: tuple[str, str] | None = None
 
     @property
+    def inner(self) -> Any:
+        """The reader's own validated file (a CurrentFile or GridFile) the pair reads through."""
+        return self._inner
+
+    @property
     def name(self) -> str:
         """Both files' base names."""
         return f"{os.path.basename(self.u_path)} + {os.path.basename(self.v_path)}"
@@ -1114,8 +1120,8 @@ def _one_component(path: str, u_var: str | None, v_var: str | None
     return ("u", str(east)) if east is not None else ("v", str(north))
 
 
-def _plan(paths: Sequence[str], u_var: str | None, v_var: str | None
-          ) -> tuple[list[tuple[str, ...]], set[str]]:
+def _pair_by_content(paths: Sequence[str], u_var: str | None, v_var: str | None
+                     ) -> tuple[list[tuple[str, ...]], set[str]]:
     """The sources the files make: each file alone, and each file holding only the eastward
     component with the one file holding only the northward that shares its grid, levels
     and times (refused when that is not one file). Also the one-component files left alone
@@ -1175,34 +1181,54 @@ def _plan(paths: Sequence[str], u_var: str | None, v_var: str | None
     return groups, set()
 
 
-def open_current_files(paths: Sequence[str], **options: Any) -> list[CurrentFile]:
-    """Open and validate every file (see :func:`open_current_file`), refusing a snapshot time
-    that two of them hold. Files that hold one velocity component each are paired
-    (:func:`open_paired_files`) when they share grid, levels and times; ``u_file`` and
-    ``v_file`` (equal lists) name pairs explicitly. On any error every file opened so far is
-    closed again."""
-    u_files = list(options.pop("u_file", None) or [])
-    v_files = list(options.pop("v_file", None) or [])
+def plan_sources(paths: Sequence[str], u_var: str | None = None, v_var: str | None = None,
+                 u_file: Sequence[str] | None = None, v_file: Sequence[str] | None = None
+                 ) -> tuple[list[tuple[str, ...]], set[str]]:
+    """The sources ingest makes of ``paths`` and the explicit pairs ``u_file``/``v_file``
+    (equal lists, none of them also in ``paths``), in that order: a 1-tuple for a file read
+    alone, ``(eastward file, northward file)`` for a pair (files holding one component each
+    are paired when they share grid, levels and times exactly; refused when that is not one
+    file). Also the one-component files left alone (no file of the other kind was given).
+    Only the files' headers are read; nothing is validated beyond what pairing needs."""
+    u_files, v_files = list(u_file or []), list(v_file or [])
     if len(u_files) != len(v_files):
         raise InputFileError(f"--u-file given {len(u_files)} time(s) but --v-file "
                              f"{len(v_files)}: give them in pairs (--u-file F --v-file G)")
     twice = [p for p in u_files + v_files if p in paths]
     if twice:
         raise InputFileError(f"{twice[0]}: given both as a FILE and with --u-file/--v-file")
-    groups, alone = _plan(paths, options.get("u_var"), options.get("v_var"))
-    groups += list(zip(u_files, v_files))
+    groups, alone = _pair_by_content(paths, u_var, v_var)
+    return groups + list(zip(u_files, v_files)), alone
+
+
+def open_source_files(group: Sequence[str], alone: AbstractSet[str] = frozenset(),
+                      **options: Any) -> Any:
+    """Open and validate one source of :func:`plan_sources`: a file alone
+    (:func:`open_current_file`) or a pair (:func:`open_paired_files`). A file in ``alone``
+    refused for lacking a component is told that its partner could be given with it."""
+    try:
+        return open_current_file(group[0], **options) if len(group) == 1 else \
+            open_paired_files(group[0], group[1], **options)
+    except InputFileError as exc:
+        if group[0] in alone and "velocity component" in str(exc):
+            raise InputFileError(f"{exc}; or give the file holding the other component "
+                                 "with it (or as --u-file F --v-file G)") from None
+        raise
+
+
+def open_current_files(paths: Sequence[str], **options: Any) -> list[CurrentFile]:
+    """Open and validate every file (see :func:`open_current_file`), refusing a snapshot time
+    that two of them hold. Files that hold one velocity component each are paired
+    (:func:`open_paired_files`) when they share grid, levels and times; ``u_file`` and
+    ``v_file`` (equal lists) name pairs explicitly. On any error every file opened so far is
+    closed again."""
+    groups, alone = plan_sources(paths, options.get("u_var"), options.get("v_var"),
+                                 options.pop("u_file", None), options.pop("v_file", None))
     files: list[Any] = []  # CurrentFile, GridFile, ModelFile, PairedFile: one interface
     try:
         seen: dict[str, str] = {}
         for group in groups:
-            try:
-                f = open_current_file(group[0], **options) if len(group) == 1 else \
-                    open_paired_files(group[0], group[1], **options)
-            except InputFileError as exc:
-                if group[0] in alone and "velocity component" in str(exc):
-                    raise InputFileError(f"{exc}; or give the file holding the other component "
-                                         "with it (or as --u-file F --v-file G)") from None
-                raise
+            f = open_source_files(group, alone, **options)
             files.append(f)
             label = " + ".join(group)
             for t in f.times:
