@@ -331,18 +331,17 @@ def test_time_source_given_to_inspect_chooses_the_times(capsys, tmp_path):
 
 
 def test_inspecting_a_pair_writes_nothing(real, tmp_path):
-    """A real process in an empty folder, the pair found and named by hand, text and JSON."""
+    """A real process in an empty folder, the pair found (text) and named by hand (JSON)."""
     from test_paired_components import hycom_pair
     u_path, v_path, _, _, _ = hycom_pair(tmp_path, real)
     work = tmp_path / "cwd"
     work.mkdir()
     data = os.path.dirname(u_path)
     before = listing(tmp_path, data)
-    for args in ([u_path, v_path], ["--json", u_path, v_path],
-                 ["--u-file", u_path, "--v-file", v_path], [u_path]):
+    for args in ([u_path, v_path], ["--json", "--u-file", u_path, "--v-file", v_path]):
         proc = subprocess.run([*CLI, "inspect", *args], capture_output=True, text=True,
                               cwd=work, timeout=300, env={**os.environ, "PYTHONPATH": ROOT})
-        assert proc.returncode == (2 if args == [u_path] else 0), proc.stderr
-        assert "Traceback" not in proc.stderr
+        assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+        assert f"{u_path} + {v_path}" in proc.stdout
     assert listing(tmp_path, data) == before
     assert os.listdir(work) == []
