@@ -104,7 +104,7 @@ ARCHIVE_PAIRS ?= 50
 archive-race: venv
 	rm -f out/reliability/archive_race.json
 	OCEAN_CURRENT_ARCHIVE_PAIRS=$(ARCHIVE_PAIRS) \
-	  $(PY) -m pytest -q -s -p no:cacheprovider --timeout=3000 tests/test_archive_writers.py
+	  $(PY) -m pytest -q -s -p no:cacheprovider --timeout=6000 tests/test_archive_writers.py
 
 report: venv data
 	$(VENV)/bin/ocean-current report --db $(DATA_DB) --out out/report

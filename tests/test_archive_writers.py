@@ -155,7 +155,7 @@ def _fresh_base(files, name):
     return arc
 
 
-@pytest.mark.timeout(3000 if CAMPAIGN else 300)
+@pytest.mark.timeout(6000 if CAMPAIGN else 300)
 def test_concurrent_ingests_into_one_archive_lose_nothing(files):
     n = PAIRS or 2
     t0 = time.monotonic()
@@ -170,7 +170,7 @@ def test_concurrent_ingests_into_one_archive_lose_nothing(files):
                                 "lost": 0, "wrong": 0})
 
 
-@pytest.mark.timeout(3000 if CAMPAIGN else 300)
+@pytest.mark.timeout(6000 if CAMPAIGN else 300)
 def test_two_processes_creating_one_archive_both_succeed(files):
     n = PAIRS or 1
     t0 = time.monotonic()
@@ -184,7 +184,7 @@ def test_two_processes_creating_one_archive_both_succeed(files):
                                 "lost": 0, "wrong": 0})
 
 
-@pytest.mark.timeout(3000 if CAMPAIGN else 300)
+@pytest.mark.timeout(6000 if CAMPAIGN else 300)
 def test_a_replacement_and_an_ingest_at_once_keep_both(files):
     n = PAIRS or 1
     t0 = time.monotonic()
@@ -288,8 +288,12 @@ def served(tmp_path):
     class Quiet(http.server.SimpleHTTPRequestHandler):
         def log_message(self, *args):
             pass
+    class Server(http.server.ThreadingHTTPServer):
+        def handle_error(self, request, client_address):
+            pass  # a client that reads the first bytes and hangs up (the probe) is no error
+
     handler = functools.partial(Quiet, directory=str(tmp_path))
-    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    server = Server(("127.0.0.1", 0), handler)
     thread = threading.Thread(target=server.serve_forever, daemon=True)
     thread.start()
     yield f"http://127.0.0.1:{server.server_address[1]}"

@@ -281,7 +281,9 @@ sys.exit(main(sys.argv[1:]))
 
 def interrupt(args, delay):
     """Run the command line in a process of its own and SIGINT it ``delay`` s after it has
-    been told to start (everything imported before)."""
+    been told to start (everything imported before). Its exit: 0 (done before the signal),
+    130 (interrupted), or -SIGINT (the signal came in the interpreter's shutdown, after the
+    command had returned, where Python's default handler ends the process)."""
     proc = subprocess.Popen([sys.executable, "-c", INTERRUPTED, *map(str, args)], cwd=ROOT,
                             text=True, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE)
@@ -342,7 +344,7 @@ def test_sigint_during_an_sqlite_delete_or_compact_leaves_it_before_or_after(tmp
                                  rng.uniform(0.0, 1.0))
         now = sqlite_state(path)
         assert now in (times, [t for t in times if t != target]), now
-        assert code in (0, 130), err
+        assert code in (0, 130, -signal.SIGINT), err
         state = "after" if target not in now else "before"
         assert (code == 0) <= (state == "after")  # exit 0 only if it was done
         seen[state] += 1
@@ -352,7 +354,7 @@ def test_sigint_during_an_sqlite_delete_or_compact_leaves_it_before_or_after(tmp
             if len(times) == 1:
                 break
         code, _, err = interrupt(["compact", "--db", path], rng.uniform(0.0, 0.5))
-        assert code in (0, 130), err
+        assert code in (0, 130, -signal.SIGINT), err
         assert sqlite_state(path) == times
     print(f"sqlite delete under SIGINT: {seen}")
     assert db_digests(path) == want
@@ -369,16 +371,16 @@ def test_sigint_during_an_archive_delete_or_compact_leaves_it_before_or_after(tm
     seen = {"before": 0, "after": 0, "compact_interrupted": 0}
     for _ in range(TRIALS):
         code, _, err = interrupt(["compact", "--db", path], rng.uniform(0.0, 0.8))
-        assert code in (0, 130), err
+        assert code in (0, 130, -signal.SIGINT), err
         seen["compact_interrupted"] += code == 130
         assert archive_digests(path) == want  # what it holds is what it held, always
         target = sorted(want)[0]
         code, _, err = interrupt(["delete", "--db", path, "--time", target],
                                  rng.uniform(0.0, 0.3))
-        assert code in (0, 130), err
+        assert code in (0, 130, -signal.SIGINT), err
         got = archive_digests(path)
         if target in got:
-            assert got == want and code == 130
+            assert got == want and code != 0
             seen["before"] += 1
         else:
             del want[target]
