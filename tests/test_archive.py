@@ -5,6 +5,7 @@ commit point that a killed ingest cannot break."""
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import signal
 import subprocess
@@ -256,7 +257,10 @@ def test_the_commands_work_on_an_archive_as_on_the_database(tmp_path, default_db
     q = ("query", "--time", "2020-02", "--lat", 30.2, "--lon", 131.3, "--depth", 55, "--json")
     a = cli(q[0], "--db", arc, *q[1:])
     b = cli(q[0], "--db", default_db_path, *q[1:])
-    assert a.returncode == b.returncode == 0 and a.stdout == b.stdout
+    assert a.returncode == b.returncode == 0
+    ja, jb = json.loads(a.stdout), json.loads(b.stdout)
+    assert (ja.pop("source"), jb.pop("source")) == (str(arc), str(default_db_path))
+    assert ja == jb
     m = cli("months", "--db", arc)
     assert m.returncode == 0 and m.stdout.count("241774 cells") == 3
     i = cli("info", "--db", arc)

@@ -75,12 +75,39 @@ def test_hycom_file_without_northward_component_is_refused(tmp_path, real):
     assert db.times() == []
 
 
-def test_all_real_files_in_one_database(tmp_path, real):
-    db = CurrentDatabase(tmp_path / "all.db", create=True)
+def test_all_real_files_each_in_its_store_and_read_together(tmp_path, real):
+    # One grid per store (issue 20): the five products are five stores, read together in
+    # priority order (store.grids, layered); into one database they are refused.
+    from ocean_current_core.errors import GridMismatchError
+    from ocean_current_core.layered import layered_field
+
     names = [p.values[0] for p in REAL_FILES]
-    db.ingest([real(n) for n in names if n != "gt4d011.cdf"])
-    db.ingest([real("gt4d011.cdf")], u_var="U", v_var="V")
-    assert len(db.times()) == 9 + 1 + 1 + 5 + 25
-    gfdl = db.snapshot("1982-08-17")
+    with pytest.raises(GridMismatchError, match="given in the same ingest"):
+        CurrentDatabase(tmp_path / "all.db", create=True).ingest(
+            [real(n) for n in names if n != "gt4d011.cdf"])
+    dbs = []
+    for n in names:
+        db = CurrentDatabase(tmp_path / f"{n}.db", create=True)
+        db.ingest([real(n)], **({"u_var": "U", "v_var": "V"} if n == "gt4d011.cdf" else {}))
+        dbs.append(db)
+    assert sum(len(db.times()) for db in dbs) == 9 + 1 + 1 + 5 + 25
+    gfdl = dbs[names.index("gt4d011.cdf")].snapshot("1982-08-17")
     assert gfdl.lon.min() == pytest.approx(221.0 - 360.0)  # longitudes > 180 normalised
     assert np.nanmax(np.abs(gfdl.u)) < 2.0  # cm/sec converted to m/s
+    # Each store at its own first snapshot (no --time): nothing blended across them; a time
+    # outside a store's snapshots skips it (linear: nothing is extrapolated).
+    field = layered_field(dbs)
+    lat, lon, depth = np.array([48.0, 0.0, 60.0]), np.array([-3.0, 0.0, -5.0]), \
+        np.array([1.0, 10.0, 10.0])
+    u, v, k = field.velocity_from(lat, lon, depth)
+    assert np.all(k >= 0) and np.all(np.isfinite(u))
+    assert names[k[1]] == "cmems_glo12_profile_ship_uv.nc"
+    for j in range(3):
+        alone = layered_field([dbs[k[j]]])
+        assert u[j] == pytest.approx(alone.velocity(lat[j], lon[j], depth[j])[0], abs=1e-14)
+    assert [n for n, _ in layered_field(dbs, "2020-01-01T00:00:00Z",
+                                        time_interpolation="linear").skipped] == [
+        dbs[names.index(n)].path for n in ("cmems_glo12_anfc_daily_french_coast_uovo.nc",
+                                           "cmems_glo12_profile_ship_uv.nc", "gt4d011.cdf")]
+    for db in dbs:
+        db.close()
