@@ -5,10 +5,14 @@ A thin adapter: every number comes from ``ocean_current_core``. Run it with
 ``ros2 run ocean_current current_node --ros-args --params-file config/ocean_current.yaml``
 (or the ``current_node`` console script of a venv).
 
-Threads: two single-threaded executors, each in a thread of its own. The node ``ocean_current``
-holds the parameters (and their services), the query services and the status timer; the poses
-in and the currents out are on a small node of its own, ``ocean_current_stream``, in the same
-process and namespace (a global remap such as ``-r pose:=/vehicle/pose`` applies to both). So a
+Threads: two, each of its own. The node ``ocean_current`` holds the parameters (and their
+services), the query services and the status timer, spun by a single-threaded executor; the
+poses in and the currents out are on a small node of its own, ``ocean_current_stream``, in the
+same process and namespace (a global remap such as ``-r pose:=/vehicle/pose`` applies to both),
+whose pose subscription is served by a :class:`~ocean_current_ros.stream.TakeLoop` (no
+executor: one wait set reused, every waiting pose taken at each wake-up; an executor's
+dispatch cost grew with the backlog, and a 1 kHz stream behind by a few seconds never caught up
+again, issue 24: see ``stream.py``). So a
 parameter change, which builds the new serving state (the method's precompute: 0.1-0.5 s) and
 returns only when it is built and validated, never stops the poses being answered with the old
 state meanwhile; the swap is one reference assignment. Poses are answered one at a time, in
@@ -33,8 +37,10 @@ import threading
 
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.type_description_service import START_TYPE_DESCRIPTION_SERVICE_PARAM
 from std_msgs.msg import String
 
 from ocean_current_core.errors import (GeodesyError, InvalidQueryError, OceanCurrentError,
@@ -46,6 +52,7 @@ from ocean_current_msgs.srv import QueryCurrent, QueryCurrentBatch
 from .conversions import (batch_arrays, check_point, current_to_twist, fail, fill_batch_response,
                           fill_point_response, pose_to_offset)
 from .serving import RUNTIME, Serving, Settings, build, follow_database
+from .stream import TakeLoop
 
 NODE_NAME = "ocean_current"
 STREAM_NODE_NAME = "ocean_current_stream"
@@ -114,10 +121,15 @@ class PoseStream(Node):
 
     def __init__(self, owner: OceanCurrentNode, pose_topic: str, current_topic: str,
                  **kwargs) -> None:
-        super().__init__(STREAM_NODE_NAME, start_parameter_services=False, **kwargs)
+        # No executor spins this node (its subscription is taken by a TakeLoop), so it offers
+        # no service: neither parameters nor the type description.
+        super().__init__(STREAM_NODE_NAME, start_parameter_services=False,
+                         parameter_overrides=[Parameter(START_TYPE_DESCRIPTION_SERVICE_PARAM,
+                                                        value=False)], **kwargs)
         self.owner = owner
         self.pub = self.create_publisher(TwistStamped, current_topic, pose_qos())
-        self.create_subscription(PoseStamped, pose_topic, owner._on_pose, pose_qos())
+        self.poses = self.create_subscription(PoseStamped, pose_topic, owner._on_pose,
+                                              pose_qos())
 
 
 class OceanCurrentNode(Node):
@@ -313,22 +325,23 @@ class OceanCurrentNode(Node):
 
 
 class Runner:
-    """The node's two executors, each spinning in a thread of its own; ``close`` stops and
-    joins both (bounded). Waiting is on an event, never on ``Thread.join``: a join that Ctrl-C
-    interrupts can leave CPython believing a live thread has ended, and destroying the nodes
-    under a spinning executor aborts the process at exit."""
+    """The node's executor and its pose stream's take loop, each in a thread of its own;
+    ``close`` stops and joins both (bounded). Waiting is on an event, never on
+    ``Thread.join``: a join that Ctrl-C interrupts can leave CPython believing a live thread
+    has ended, and destroying the nodes under a spinning executor aborts the process at exit."""
 
     def __init__(self, node: OceanCurrentNode) -> None:
         self.executors = []
         self.threads = []
         self.stopped = threading.Event()
-        for n in (node, node.stream):
-            ex = SingleThreadedExecutor(context=n.context)
-            ex.add_node(n)
-            th = threading.Thread(target=self._spin, args=(ex,), name=f"spin {n.get_name()}")
-            th.start()
-            self.executors.append(ex)
-            self.threads.append(th)
+        ex = SingleThreadedExecutor(context=node.context)
+        ex.add_node(node)
+        th = threading.Thread(target=self._spin, args=(ex,), name=f"spin {node.get_name()}")
+        th.start()
+        self.executors.append(ex)
+        self.threads.append(th)
+        self.stream = TakeLoop(node.stream, node.stream.poses, node._on_pose,
+                               name=f"take {node.stream.get_name()}")
 
     def _spin(self, executor: SingleThreadedExecutor) -> None:
         try:
@@ -339,11 +352,13 @@ class Runner:
             self.stopped.set()
 
     def wait(self) -> None:
-        """Until either executor stops (shutdown, or a callback raised); Ctrl-C interrupts."""
-        while not self.stopped.wait(0.5):
+        """Until the executor or the take loop stops (shutdown, or a callback raised); Ctrl-C
+        interrupts."""
+        while not (self.stopped.wait(0.5) or self.stream.stopped.is_set()):
             pass
 
     def close(self, timeout: float = 10.0) -> None:
+        self.stream.close(timeout)
         for ex in self.executors:
             ex.shutdown(timeout_sec=timeout)
         for th in self.threads:

@@ -417,8 +417,11 @@ def test_the_prefetcher_loads_ahead_and_a_query_waits_only_so_long(both):
         lat, lon = float(arc.grid(t).lat[20]), float(arc.grid(t).lon[20])
         n = pre.ahead([t], [tok], "spline", lat, lon, 0.0, 0.0, 1.0, 0.0)
         assert n >= 1
+        # Wait for the state asserted (the tile loaded and counted), not for the queue to
+        # empty: the worker takes a tile off the queue before it has loaded it.
         end = time.monotonic() + 30
-        while pre.stats()["prefetch_queued"] and time.monotonic() < end:
+        while not (tiles.is_loaded(t, tok, "spline", 1, 2) and pre.stats()["prefetched"] >= 2) \
+                and time.monotonic() < end:
             time.sleep(0.05)
         assert tiles.is_loaded(t, tok, "spline", 1, 2)
         assert pre.stats()["prefetched"] >= 2 and pre.stats()["prefetch_failures"] == 0
