@@ -14,7 +14,7 @@ export RMW_IMPLEMENTATION := rmw_fastrtps_cpp
 export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: all venv msgs data demo test typecheck bench bench-ingest bench-ros bench-big bench-grids report lint clean fuzz soak faults reliability
+.PHONY: all venv msgs data demo test typecheck bench bench-ingest bench-ros bench-big bench-grids report lint clean fuzz soak soak-short soak-campaign faults reliability
 
 all: demo
 
@@ -78,7 +78,9 @@ bench-ros: venv data
 FUZZ_CASES ?= 10000
 FUZZ_REQUESTS ?= 3000
 FUZZ_NODE ?= 3000
-SOAK_S ?= 600
+SOAK_S ?= 190
+SOAK_RATE ?= 1000
+SOAK_RESULTS ?= out/soak-results.txt
 FAULT_REPEAT ?= 10
 
 fuzz: venv data
@@ -87,9 +89,21 @@ fuzz: venv data
 	  OCEAN_CURRENT_FUZZ_NODE=$(FUZZ_NODE) \
 	  scripts/isolated.sh $(PY) -m pytest -q -s -p no:cacheprovider --timeout=3000 tests/test_fuzz_netcdf.py tests/test_fuzz_requests.py
 
+# The soak (issue 24): the node and a client in two processes, 1 kHz poses, a parameter change
+# every 10 s, a point call every 500 poses; per-hop counts per second printed at the end.
 soak: venv data
-	OCEAN_CURRENT_SOAK_S=$(SOAK_S) OCEAN_CURRENT_SOAK_CHANGE_S=10 \
+	OCEAN_CURRENT_SOAK_S=$(SOAK_S) OCEAN_CURRENT_SOAK_RATE=$(SOAK_RATE) OCEAN_CURRENT_SOAK_CHANGE_S=10 \
+	  OCEAN_CURRENT_SOAK_POINT_EVERY=500 \
 	  scripts/isolated.sh $(PY) -m pytest -q -s -p no:cacheprovider --timeout=3000 tests/test_soak.py
+
+soak-short:
+	$(MAKE) soak SOAK_S=60
+
+# 20 soaks in a row, every second one beside a process keeping one core busy (about 75 min);
+# one summary line per run appended to $(SOAK_RESULTS).
+soak-campaign: venv data
+	mkdir -p $(dir $(SOAK_RESULTS))
+	PY=$(PY) SOAK_S=$(SOAK_S) SOAK_RATE=$(SOAK_RATE) scripts/isolated.sh scripts/soak_campaign.sh $(abspath $(SOAK_RESULTS)) 20
 
 faults: venv data
 	rm -f out/reliability/faults.json
