@@ -9,7 +9,7 @@ results=${1:?usage: soak_campaign.sh RESULTS [RUNS]}
 runs=${2:-20}
 py=${PY:-.venv/bin/python}
 cd "$(dirname "$0")/.."
-echo "# $(date -u +%FT%TZ) soak campaign: $runs runs of ${SOAK_S:-190} s at ${SOAK_RATE:-1000} Hz, $(nproc) cores, commit $(git rev-parse --short HEAD)" >> "$results"
+echo "# $(date -u +%FT%TZ) soak campaign: $runs runs of ${SOAK_S:-190} s at ${SOAK_RATE:-1000} Hz, $(nproc) cores, commit $(git rev-parse --short HEAD 2>/dev/null || echo "${SOAK_COMMIT:-unknown}")" >> "$results"
 passed=0
 for i in $(seq 1 "$runs"); do
   busy=""
