@@ -18,9 +18,9 @@ returns only when it is built and validated, never stops the poses being answere
 state meanwhile; the swap is one reference assignment. Poses are answered one at a time, in
 order. (rclpy's MultiThreadedExecutor with callback groups would do the same in one node, but
 it dispatched only about 180 callbacks a second here: a 1 kHz stream lost four poses in five.)
-The pose queue keeps the last 10 000 (KEEP_LAST, not KEEP_ALL: bounded memory, ~1 MB, if a
-subscriber stalls; 10 s at 1 kHz: with 1000, a 10-minute soak at 1 kHz with parameter changes
-and service calls lost 70 of 600 000 poses on this 2-core machine).
+The poses are taken off DDS at once (its history of the subscription: 1000) into the take
+loop's queue, which keeps the last 10 000 (10 s at 1 kHz; bounded memory, a few MB, if the
+node stalls; older ones dropped and counted as ``poses_dropped`` in ``~/status``).
 """
 
 from __future__ import annotations
@@ -31,8 +31,7 @@ import sys
 
 import rclpy
 from geometry_msgs.msg import PoseStamped, TwistStamped
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType, SetParametersResult)
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 import threading
 
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -43,8 +42,8 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.type_description_service import START_TYPE_DESCRIPTION_SERVICE_PARAM
 from std_msgs.msg import String
 
-from ocean_current_core.errors import (GeodesyError, InvalidQueryError, OceanCurrentError,
-                                       OutOfDomainError, TimeSelectionError)
+from ocean_current_core.errors import (ConfigError, GeodesyError, InvalidQueryError,
+                                       OceanCurrentError, OutOfDomainError, TimeSelectionError)
 from ocean_current_core.geodesy import offset_to_geographic
 from ocean_current_core.interpolation import METHODS
 from ocean_current_msgs.srv import QueryCurrent, QueryCurrentBatch
@@ -56,24 +55,69 @@ from .stream import TakeLoop
 
 NODE_NAME = "ocean_current"
 STREAM_NODE_NAME = "ocean_current_stream"
-POSE_QUEUE = 10000
+POSE_QUEUE = 10000      # poses taken off DDS and waiting to be answered, at most
+POSE_DDS_DEPTH = 1000   # DDS's own history of the pose subscription (kept short: see stream.py)
 # A pose for which no current is known: outside the data (in space or time), or not a point.
 OUTSIDE = (OutOfDomainError, InvalidQueryError, GeodesyError, TimeSelectionError)
 
 
 def _descriptor(text: str, *, read_only: bool = False, low=None, high=None,
                 kind=ParameterType.PARAMETER_STRING) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=text, read_only=read_only, type=kind)
-    if low is not None and kind == ParameterType.PARAMETER_INTEGER:
-        d.integer_range = [IntegerRange(from_value=low, to_value=high, step=1)]
-    elif low is not None:
-        d.floating_point_range = [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
-    return d
+    """The parameter's descriptor. Its type and range are checked by :func:`parameter_value`,
+    at start-up and at run time alike, not by rclpy (which refuses an integer for a double
+    and, at start-up, dies with a traceback on any bad value): so the descriptor is dynamically
+    typed and says the type and the range in words."""
+    words = _TYPE_WORDS.get(kind, "")
+    if low is not None:
+        words += f" in {low}..{high}"
+    return ParameterDescriptor(description=text, read_only=read_only, dynamic_typing=True,
+                               additional_constraints=words)
 
 
-def pose_qos() -> QoSProfile:
-    """The pose subscription's QoS (see the module docstring)."""
-    return QoSProfile(depth=POSE_QUEUE, history=HistoryPolicy.KEEP_LAST,
+# What each parameter type must hold (Python types), and how it is named in a message.
+_TYPES: dict[int, tuple[type, ...]] = {
+    ParameterType.PARAMETER_STRING: (str,), ParameterType.PARAMETER_DOUBLE: (float,),
+    ParameterType.PARAMETER_INTEGER: (int,), ParameterType.PARAMETER_BOOL: (bool,)}
+_TYPE_WORDS = {ParameterType.PARAMETER_STRING: "a string",
+               ParameterType.PARAMETER_DOUBLE: "a number (double)",
+               ParameterType.PARAMETER_INTEGER: "an integer",
+               ParameterType.PARAMETER_BOOL: "true or false"}
+
+
+def _what(value: object) -> str:
+    for t, words in ((bool, "true or false"), (int, "an integer"), (float, "a double"),
+                     (str, "a string")):
+        if isinstance(value, t):
+            return words
+    return f"a {type(value).__name__}"
+
+
+def parameter_value(name: str, value: object) -> object:
+    """``value`` as the node takes it for its parameter ``name``, or ConfigError naming the
+    parameter, the value and what it must be: an integer given for a double (as YAML files and
+    ``-p x:=67`` give it) is taken as the number; another type, or a value outside the
+    parameter's range, is refused. The one check of a parameter's type and range, for the
+    values given at start-up (``--ros-args -p``, ``--params-file``) and at run time."""
+    spec = _SPECS.get(name)
+    if spec is None:  # not one of ours (rclpy's own, e.g. use_sim_time)
+        return value
+    kind, low, high = spec
+    if kind == ParameterType.PARAMETER_DOUBLE and isinstance(value, int) and \
+            not isinstance(value, bool):
+        value = float(value)
+    types = _TYPES.get(kind)
+    if types is not None and (not isinstance(value, types) or
+                              (isinstance(value, bool) and bool not in types)):
+        raise ConfigError(f"parameter {name}: {value!r} is {_what(value)}; it must be "
+                          f"{_TYPE_WORDS[kind]}")
+    if low is not None and not low <= value <= high:  # type: ignore[operator]
+        raise ConfigError(f"parameter {name}: {value!r} is not in {low}..{high}")
+    return value
+
+
+def pose_qos(depth: int = POSE_QUEUE) -> QoSProfile:
+    """The stream's QoS (see the module docstring): reliable, the last ``depth`` kept."""
+    return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST,
                       reliability=ReliabilityPolicy.RELIABLE)
 
 
@@ -115,6 +159,10 @@ PARAMETERS = (
      "Simulator / DAVE: remap to /hydrodynamics/current_velocity)", {"read_only": True}),
 )
 
+# name -> (type, low, high), from the table above.
+_SPECS = {name: (extra.get("kind", ParameterType.PARAMETER_STRING), extra.get("low"),
+                 extra.get("high")) for name, _, _, extra in PARAMETERS}
+
 
 class PoseStream(Node):
     """The poses in and the currents out, answered with the owner's serving state."""
@@ -129,7 +177,7 @@ class PoseStream(Node):
         self.owner = owner
         self.pub = self.create_publisher(TwistStamped, current_topic, pose_qos())
         self.poses = self.create_subscription(PoseStamped, pose_topic, owner._on_pose,
-                                              pose_qos())
+                                              pose_qos(POSE_DDS_DEPTH))
 
 
 class OceanCurrentNode(Node):
@@ -142,12 +190,14 @@ class OceanCurrentNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         self._declare()
         self._serving = Serving(self._settings_from({}))
+        self.add_pre_set_parameters_callback(self._coerce_parameters)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.poses_received = 0
         self.currents_published = 0
         self.poses_outside = 0
         self.errors = 0
         self.poses_tile_not_ready = 0
+        self.pose_loop: TakeLoop | None = None  # set by Runner: the poses' queue and drops
         self.last_outside_reason = ""
         self.last_error = ""
         self.reloads = 0           # databases switched to after they changed under the node
@@ -155,8 +205,13 @@ class OceanCurrentNode(Node):
         pose_topic = self.get_parameter("pose_topic").value
         current_topic = self.get_parameter("current_topic").value
         self._status = self.create_publisher(String, "~/status", 10)
-        self.create_service(QueryCurrent, "query_current", self._on_query)
-        self.create_service(QueryCurrentBatch, "query_current_batch", self._on_query_batch)
+        # Requests wait while a parameter change is built (seconds on a loaded machine): kept
+        # 1000 deep, not rclpy's 10, so that a client calling twice a second loses none.
+        calls = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
+                           reliability=ReliabilityPolicy.RELIABLE)
+        self.create_service(QueryCurrent, "query_current", self._on_query, qos_profile=calls)
+        self.create_service(QueryCurrentBatch, "query_current_batch", self._on_query_batch,
+                            qos_profile=calls)
         self.create_timer(1.0, self._publish_status)
         extra = {k: v for k, v in kwargs.items() if k in ("context", "namespace")}
         self.stream = PoseStream(self, pose_topic, current_topic, **extra)
@@ -169,8 +224,25 @@ class OceanCurrentNode(Node):
             f"{self.resolve_topic_name(current_topic)}")
 
     def _declare(self) -> None:
+        """Declare the parameters with the values given at start-up (``--ros-args -p``,
+        ``--params-file``, ``parameter_overrides=``), each checked by
+        :func:`parameter_value`: a bad one raises ConfigError (one line, exit 2)."""
+        given = self._parameter_overrides  # rclpy's: what the command line and files give
         for name, default, text, extra in PARAMETERS:
-            self.declare_parameter(name, default, _descriptor(text, **extra))
+            value = parameter_value(name, given[name].value) if name in given else default
+            self.declare_parameter(name, value, _descriptor(text, **extra),
+                                   ignore_override=True)
+
+    @staticmethod
+    def _coerce_parameters(params: list[Parameter]) -> list[Parameter]:
+        """Before a change is checked: an integer given for a double taken as the number."""
+        out = []
+        for p in params:
+            kind = _SPECS.get(p.name, (None,))[0]
+            if kind == ParameterType.PARAMETER_DOUBLE and p.type_ == Parameter.Type.INTEGER:
+                p = Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+            out.append(p)
+        return out
 
     # -- parameters ---------------------------------------------------------------------------
     def _settings_from(self, changes: dict) -> Settings:
@@ -179,6 +251,12 @@ class OceanCurrentNode(Node):
         return Settings(**values)
 
     def _on_set_parameters(self, params) -> SetParametersResult:
+        try:
+            for p in params:
+                parameter_value(p.name, p.value)
+        except ConfigError as exc:
+            self.get_logger().warning(f"parameter change rejected: {exc}")
+            return SetParametersResult(successful=False, reason=str(exc))
         changes = {p.name: p.value for p in params if p.name in RUNTIME}
         if not changes:
             return SetParametersResult(successful=True)
@@ -278,7 +356,10 @@ class OceanCurrentNode(Node):
     def status(self) -> dict:
         """Counts, the serving time and method, and the memory budget's figures."""
         serving = self._serving
+        loop = self.pose_loop
         return {"poses_received": self.poses_received,
+                "poses_dropped": loop.dropped if loop else 0,
+                "poses_queued": loop.queued if loop else 0,
                 "currents_published": self.currents_published,
                 "poses_outside": self.poses_outside, "errors": self.errors,
                 "last_outside_reason": self.last_outside_reason, "last_error": self.last_error,
@@ -341,7 +422,8 @@ class Runner:
         self.executors.append(ex)
         self.threads.append(th)
         self.stream = TakeLoop(node.stream, node.stream.poses, node._on_pose,
-                               name=f"take {node.stream.get_name()}")
+                               name=f"take {node.stream.get_name()}", queue=POSE_QUEUE)
+        node.pose_loop = self.stream
 
     def _spin(self, executor: SingleThreadedExecutor) -> None:
         try:

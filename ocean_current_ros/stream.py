@@ -9,13 +9,15 @@ GC pause, a parameter change), each dispatch cost more (5.4 ms with 10 000 poses
 reliable writer alive, against 0.6 ms with none), so the backlog grew until the history was full
 and the oldest poses were dropped: four poses in five lost, never recovering while the stream
 went on. Here one wait set on the one subscription is reused, and at each wake-up every message
-waiting is taken and handled in order: 0.13 ms per message under the same load, so a backlog
-drains instead of growing.
+waiting is taken off DDS into a deque of the loop's own and then handled in order: 0.13 ms per
+message under the same load, and the same with a backlog, so a backlog drains instead of
+growing.
 """
 
 from __future__ import annotations
 
 import threading
+from collections import deque
 from collections.abc import Callable
 from typing import Any
 
@@ -26,46 +28,70 @@ from rclpy.subscription import Subscription
 
 class TakeLoop:
     """Takes the messages of ``subscription`` (of ``node``, which no executor spins) on a
-    thread of its own and calls ``callback`` with each, in the order received. ``stopped`` is
-    set when the loop has ended (``close``, or ``callback`` raised: the exception is re-raised
-    in the thread, so it is printed). Wakes at least every ``wake_s`` seconds to see whether it
-    is to stop."""
+    thread of its own and calls ``callback`` with each, in the order received.
+
+    Each round takes every message waiting in DDS's history into a queue of its own first, then
+    handles at most ``batch`` of them: so DDS's history stays short (its cost per message grows
+    with what it holds: taking one costs 0.54 ms with 10 000 held against 0.08 ms with a few),
+    and a backlog waits in a deque, at a constant cost per message. The queue keeps the newest
+    ``queue`` messages: older ones are dropped and counted (``dropped``), as KEEP_LAST would.
+    ``stopped`` is set when the loop has ended (``close``, or ``callback`` raised: the
+    exception is re-raised in the thread, so it is printed). Wakes at least every ``wake_s``
+    seconds to see whether it is to stop."""
 
     def __init__(self, node: Node, subscription: Subscription,
                  callback: Callable[[Any], None], name: str = "take loop",
-                 wake_s: float = 0.1) -> None:
+                 wake_s: float = 0.1, queue: int = 10000, batch: int = 100) -> None:
         self._node = node
         self._sub = subscription
         self._callback = callback
         self._wake_ns = int(wake_s * 1e9)
+        self.queue_max = queue
+        self._batch = batch
+        self._queue: deque[Any] = deque()
+        self.dropped = 0        # the oldest messages dropped from a full queue
+        self.most_queued = 0    # the longest the queue has been
         self._stop = threading.Event()
         self.stopped = threading.Event()
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
 
+    @property
+    def queued(self) -> int:
+        """Messages taken and waiting to be handled."""
+        return len(self._queue)
+
     def _run(self) -> None:
-        sub, context = self._sub, self._node.context
+        sub, context, queue = self._sub, self._node.context, self._queue
         try:
             with context.handle:
                 wait_set = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, context.handle)
             try:
                 while not self._stop.is_set():
                     with sub.handle:
-                        wait_set.clear_entities()
-                        wait_set.add_subscription(sub.handle)
-                        wait_set.wait(self._wake_ns)
-                        while not self._stop.is_set():
+                        if not queue:  # nothing in hand: wait for a message (or wake_s)
+                            wait_set.clear_entities()
+                            wait_set.add_subscription(sub.handle)
+                            wait_set.wait(self._wake_ns)
+                        for _ in range(100 * self.queue_max):  # bounded: all that is there
                             taken = sub.handle.take_message(sub.msg_type, sub.raw)
                             if taken is None:
                                 break
-                            self._callback(taken[0])
+                            queue.append(taken[0])
+                    self.most_queued = max(self.most_queued, len(queue))
+                    while len(queue) > self.queue_max:
+                        queue.popleft()
+                        self.dropped += 1
+                    for _ in range(min(self._batch, len(queue))):
+                        self._callback(queue.popleft())
             finally:
                 wait_set.destroy_when_not_in_use()
         finally:
             self.stopped.set()
 
     def close(self, timeout: float = 10.0) -> None:
-        """Stop after the message in hand (bounded: the wait wakes every ``wake_s``)."""
+        """Stop after the messages in hand are handled up to ``batch`` (bounded: the wait
+        wakes every ``wake_s``); what is still queued then is not handled."""
         self._stop.set()
         self._thread.join(timeout=timeout)
 

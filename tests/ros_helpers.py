@@ -16,6 +16,7 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 
 TIMEOUT = 20.0
+STARTUP = 120.0  # a node process coming up, on a loaded machine
 _domains = itertools.count()
 
 
@@ -134,15 +135,18 @@ def warm_up(client: Client, pub, got: list, status: list):
     import json
 
     from geometry_msgs.msg import PoseStamped
-    assert client.wait_for(lambda: pub.get_subscription_count() > 0)
+    # Bounded generously: on a loaded 2-core machine a node process takes 30 s and more to
+    # come up, and a short wait is a flaky test, not a finding.
+    assert client.wait_for(lambda: pub.get_subscription_count() > 0, timeout=STARTUP)
     msg = PoseStamped()
     msg.pose.position.z = -20.0
     msg.pose.orientation.w = 1.0
-    end = time.monotonic() + 20.0
+    end = time.monotonic() + STARTUP
     while not got and time.monotonic() < end:
         pub.publish(msg)
         time.sleep(0.05)
     assert got, "no current came back during the warm-up"
     assert client.wait_for(lambda: status and json.loads(status[-1].data)[
-        "currents_published"] == len(got) == json.loads(status[-1].data)["poses_received"])
+        "currents_published"] == len(got) == json.loads(status[-1].data)["poses_received"],
+        timeout=STARTUP)
     return msg, len(got)

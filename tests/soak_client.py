@@ -29,7 +29,7 @@ import time
 import rclpy
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
-from rcl_interfaces.srv import SetParameters
+from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -45,9 +45,9 @@ CYCLE = [dict(method="spline", time="2020-01", origin_latitude=29.0, origin_long
 WARM_SEC = 1  # the warm-up poses' stamp (seconds); the soak's poses carry the wall clock
 
 
-def stream_qos() -> QoSProfile:
-    """As the node's: reliable, the last 10 000 kept."""
-    return QoSProfile(depth=10000, history=HistoryPolicy.KEEP_LAST,
+def stream_qos(depth: int = 10000) -> QoSProfile:
+    """As the node's: reliable, the last ``depth`` kept."""
+    return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST,
                       reliability=ReliabilityPolicy.RELIABLE)
 
 
@@ -93,14 +93,16 @@ class SoakClient:
         self.started = False
         if a.pattern == "threads":
             self.currents_node = rclpy.create_node("soak_client_currents", context=self.ctx)
-            sub = self.currents_node.create_subscription(
-                TwistStamped, "/current_velocity", self._on_current, stream_qos())
+            sub = self.currents_node.create_subscription(  # DDS's history kept short
+                TwistStamped, "/current_velocity", self._on_current, stream_qos(1000))
             self.loop = TakeLoop(self.currents_node, sub, self._on_current)
         else:
             n.create_subscription(TwistStamped, "/current_velocity", self._on_current,
                                   stream_qos())
         n.create_subscription(String, "/ocean_current/status", self._on_status, 10)
-        self.setp = n.create_client(SetParameters, "/ocean_current/set_parameters")
+        # A change of several parameters at once: one build of the new state, not one each.
+        self.setp = n.create_client(SetParametersAtomically,
+                                    "/ocean_current/set_parameters_atomically")
         self.query = n.create_client(QueryCurrent, "/query_current")
         self.calls = {"changes": 0, "changes_ok": 0, "points": 0, "points_ok": 0}
         self.failures: list[str] = []
@@ -186,16 +188,15 @@ class SoakClient:
         self.k += 1
         values = CYCLE[self.k % len(CYCLE)]
         self.calls["changes"] += 1
-        f = self.setp.call_async(SetParameters.Request(
+        f = self.setp.call_async(SetParametersAtomically.Request(
             parameters=[parameter(a, b) for a, b in values.items()]))
 
         def done(f) -> None:
             r = f.result()
-            if r is not None and all(x.successful for x in r.results):
+            if r is not None and r.result.successful:
                 self.calls["changes_ok"] += 1
             else:
-                self.failures.append(f"change {values}: "
-                                     f"{[x.reason for x in r.results] if r else r}")
+                self.failures.append(f"change {values}: {r.result.reason if r else r}")
         f.add_done_callback(done)
 
     # -- the run --------------------------------------------------------------------------------
@@ -209,22 +210,22 @@ class SoakClient:
 
     def warm_up(self) -> None:
         """Poses until a current comes back, then until the node's counts say all arrived."""
-        if not self.setp.wait_for_service(timeout_sec=60):
-            raise SystemExit("soak_client: the node did not come up in 60 s")
-        if not self.wait_for(lambda: self.pub.get_subscription_count() > 0, 30):
+        if not self.setp.wait_for_service(timeout_sec=120):
+            raise SystemExit("soak_client: the node did not come up in 120 s")
+        if not self.wait_for(lambda: self.pub.get_subscription_count() > 0, 60):
             raise SystemExit("soak_client: the node's pose subscription never matched")
         m = PoseStamped()
         m.header.stamp.sec = WARM_SEC
         m.pose.position.z = -20.0
         m.pose.orientation.w = 1.0
-        end = time.monotonic() + 30
+        end = time.monotonic() + 60
         while not self.warm_currents and time.monotonic() < end:
             self.pub.publish(m)
             time.sleep(0.05)
         if not self.warm_currents:
             raise SystemExit("soak_client: no current came back during the warm-up")
         ok = self.wait_for(lambda: self.status is not None and self.status[
-            "currents_published"] == self.warm_currents == self.status["poses_received"], 30)
+            "currents_published"] == self.warm_currents == self.status["poses_received"], 60)
         if not ok:
             raise SystemExit(f"soak_client: warm-up counts never agreed: {self.status}")
         self.warm = self.warm_currents
@@ -268,6 +269,8 @@ class SoakClient:
             if now != last:
                 last, moved = now, time.monotonic()
             time.sleep(0.1)
+        self.wait_for(lambda: self.calls["points_ok"] + self.calls["changes_ok"] + len(
+            self.failures) >= self.calls["points"] + self.calls["changes"], self.a.drain_s)
         time.sleep(1.2)  # one more status, with the last counts
         st = self.status or {}
         return {"pattern": self.a.pattern, "rate_hz": self.a.rate, "seconds": self.a.seconds,
@@ -275,6 +278,8 @@ class SoakClient:
                 "node_received": st.get("poses_received", 0) - self.warm,
                 "node_published": st.get("currents_published", 0) - self.warm,
                 "node_outside": st.get("poses_outside", 0), "node_errors": st.get("errors", 0),
+                "node_dropped": st.get("poses_dropped", 0),
+                "client_dropped": self.loop.dropped if self.loop else 0,
                 "received": self.currents, **self.calls, "failures": self.failures[:10],
                 "per_second": {"sent": self.c.sent, "received": self.c.received,
                                "lag_ms_max": [round(x, 1) for x in self.c.lag_ms_max],

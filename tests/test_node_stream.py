@@ -1,6 +1,7 @@
-"""A 1 kHz pose stream across parameter changes loses no pose (issue 10): the node builds the
-new serving state beside the old one, answers poses with the old meanwhile, and swaps. Counts,
-not timings; every wait is bounded."""
+"""A pose stream across parameter changes loses no pose (issue 10): the node builds the new
+serving state beside the old, answers poses with the old meanwhile, and swaps. Counts, not
+timings: the stream is 200 Hz, a rate any loaded machine keeps (the 1 kHz figures belong to
+`make soak`, issue 22), and every wait is for the state asserted, bounded."""
 
 from __future__ import annotations
 
@@ -10,15 +11,15 @@ import time
 
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from rcl_interfaces.srv import SetParameters
-from ros_helpers import Client, Process, new_domain, parameter, script, warm_up
+from ros_helpers import STARTUP, Client, Process, new_domain, parameter, script, warm_up
 from std_msgs.msg import String
 from test_ros_node import params_file
 
-RATE_HZ = 1000
+RATE_HZ = 200
 SECONDS = 6.0
 
 
-def test_a_1khz_stream_across_method_and_time_changes_loses_no_pose(tmp_path, default_db_path):
+def test_a_stream_across_method_and_time_changes_loses_no_pose(tmp_path, default_db_path):
     domain = new_domain()
     node = Process([script("current_node"), "--ros-args", "--params-file",
                     params_file(tmp_path, default_db_path, method="trilinear")], domain)
@@ -26,7 +27,7 @@ def test_a_1khz_stream_across_method_and_time_changes_loses_no_pose(tmp_path, de
     try:
         n = client.node
         setp = n.create_client(SetParameters, "/ocean_current/set_parameters")
-        assert setp.wait_for_service(timeout_sec=30), "the node did not come up"
+        assert setp.wait_for_service(timeout_sec=STARTUP), "the node did not come up"
         got, _ = client.collect(TwistStamped, "/current_velocity", depth=100000)
         status, _ = client.collect(String, "/ocean_current/status")
         pub = n.create_publisher(PoseStamped, "/pose", 1000)
@@ -60,10 +61,10 @@ def test_a_1khz_stream_across_method_and_time_changes_loses_no_pose(tmp_path, de
         for th in threads:
             th.join(timeout=60)
         assert len(results) == 3 and all(r.successful for r in results), results
-        done = client.wait_for(lambda: len(got) >= sent, timeout=30)
+        done = client.wait_for(lambda: len(got) >= sent, timeout=120)
         assert done, f"{len(got)} currents for {sent} poses; node: {status[-1].data}"
         assert client.wait_for(lambda: status and json.loads(status[-1].data)[
-            "currents_published"] >= warm + sent)
+            "currents_published"] >= warm + sent, timeout=60)
         st = json.loads(status[-1].data)
         assert st["poses_received"] == st["currents_published"] == warm + sent
         assert st["poses_outside"] == 0 and st["errors"] == 0

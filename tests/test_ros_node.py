@@ -14,7 +14,7 @@ import yaml
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import GetParameters, SetParameters, SetParametersAtomically
-from ros_helpers import Client, Process, new_domain, parameter, script
+from ros_helpers import STARTUP, Client, Process, new_domain, parameter, script
 from std_msgs.msg import String
 
 from ocean_current_core import CurrentDatabase
@@ -56,7 +56,7 @@ class Rig:
                                           "/ocean_current/set_parameters_atomically")
         self.pose_pub = n.create_publisher(PoseStamped, "/pose", 100)
         self.status, _ = self.client.collect(String, "/ocean_current/status")
-        assert self.query.wait_for_service(timeout_sec=30), "the node did not come up"
+        assert self.query.wait_for_service(timeout_sec=STARTUP), "the node did not come up"
 
     def set(self, atomically=False, **values):
         req = (SetParametersAtomically if atomically else SetParameters).Request()

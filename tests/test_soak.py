@@ -100,6 +100,10 @@ def lost_at(result: dict) -> str:
                    (result["node_published"] - result["received"], "received")):
         if n:
             lost.append(f"{n} lost at {hop} ({HOP_NAMES[hop]})")
+    for n, where in ((result.get("node_dropped", 0), "the node's queue"),
+                     (result.get("client_dropped", 0), "the client's queue")):
+        if n:
+            lost.append(f"of which {n} dropped from {where}, full")
     return "; ".join(lost)
 
 
