@@ -63,8 +63,13 @@ def test_a_stream_across_method_and_time_changes_loses_no_pose(tmp_path, default
         assert len(results) == 3 and all(r.successful for r in results), results
         done = client.wait_for(lambda: len(got) >= sent, timeout=120)
         assert done, f"{len(got)} currents for {sent} poses; node: {status[-1].data}"
-        assert client.wait_for(lambda: status and json.loads(status[-1].data)[
-            "currents_published"] >= warm + sent, timeout=60)
+        # The state asserted, waited for itself: a status published while the last change was
+        # being built still says the method before it.
+        def final() -> bool:
+            st = json.loads(status[-1].data) if status else {}
+            return st.get("currents_published", 0) >= warm + sent and \
+                st.get("method") == "pchip"
+        assert client.wait_for(final, timeout=60), status[-1].data
         st = json.loads(status[-1].data)
         assert st["poses_received"] == st["currents_published"] == warm + sent
         assert st["poses_outside"] == 0 and st["errors"] == 0
