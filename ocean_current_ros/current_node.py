@@ -26,6 +26,7 @@ node stalls; older ones dropped and counted as ``poses_dropped`` in ``~/status``
 from __future__ import annotations
 
 import json
+import os
 import signal
 import sys
 
@@ -56,7 +57,7 @@ from .stream import TakeLoop
 NODE_NAME = "ocean_current"
 STREAM_NODE_NAME = "ocean_current_stream"
 POSE_QUEUE = 10000      # poses taken off DDS and waiting to be answered, at most
-POSE_DDS_DEPTH = 1000   # DDS's own history of the pose subscription (kept short: see stream.py)
+POSE_DDS_DEPTH = 1000   # DDS's own histories of the stream (kept short: see stream.py)
 # A pose for which no current is known: outside the data (in space or time), or not a point.
 OUTSIDE = (OutOfDomainError, InvalidQueryError, GeodesyError, TimeSelectionError)
 
@@ -175,7 +176,10 @@ class PoseStream(Node):
                          parameter_overrides=[Parameter(START_TYPE_DESCRIPTION_SERVICE_PARAM,
                                                         value=False)], **kwargs)
         self.owner = owner
-        self.pub = self.create_publisher(TwistStamped, current_topic, pose_qos())
+        # Kept 1000 deep, not 10 000: a reliable writer's publish slows with the unacknowledged
+        # samples it holds (a client that stops reading made single publishes block 2.4 s at
+        # 10 000, 0.14 s at 1000, with the GIL held: the whole node stalled; issue 24).
+        self.pub = self.create_publisher(TwistStamped, current_topic, pose_qos(POSE_DDS_DEPTH))
         self.poses = self.create_subscription(PoseStamped, pose_topic, owner._on_pose,
                                               pose_qos(POSE_DDS_DEPTH))
 
@@ -465,6 +469,10 @@ def main(args=None) -> int:
     # executors, destroys the nodes, and only then shuts the context down (rclpy's own signal
     # handler would shut the context down under the spinning executors).
     signal.signal(signal.SIGTERM, _terminate)
+    # Fast DDS publishes on its own thread: in the default synchronous mode a publish to a
+    # reader that has fallen behind costs 1.6 ms instead of 0.3 (12 000 currents to a stopped
+    # client: 19 s against 4.5 s), on the stream's thread (issue 24). A caller's choice stays.
+    os.environ.setdefault("RMW_FASTRTPS_PUBLICATION_MODE", "ASYNCHRONOUS")
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     code = 0

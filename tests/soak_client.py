@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import threading
 import time
@@ -83,7 +84,7 @@ class SoakClient:
         n = self.node
         self.loop = None
         self.currents_node = None
-        self.pub = n.create_publisher(PoseStamped, "/pose", stream_qos())
+        self.pub = n.create_publisher(PoseStamped, "/pose", stream_qos(1000))
         self.currents = 0
         self.warm_currents = 0
         self.status: dict | None = None
@@ -306,6 +307,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--pattern", choices=("threads", "timer"), default="threads")
     p.add_argument("--out", required=True)
     a = p.parse_args(argv)
+    if a.pattern == "threads":  # as the README tells a 1 kHz client (see current_node.main)
+        os.environ.setdefault("RMW_FASTRTPS_PUBLICATION_MODE", "ASYNCHRONOUS")
     client = SoakClient(a)
     try:
         result = client.run()
