@@ -62,8 +62,9 @@ POSE_DDS_DEPTH = 1000   # DDS's own histories of the stream (kept short: see str
 OUTSIDE = (OutOfDomainError, InvalidQueryError, GeodesyError, TimeSelectionError)
 
 
-def _descriptor(text: str, *, read_only: bool = False, low=None, high=None,
-                kind=ParameterType.PARAMETER_STRING) -> ParameterDescriptor:
+def _descriptor(text: str, *, read_only: bool = False, low: float | None = None,
+                high: float | None = None,
+                kind: int = ParameterType.PARAMETER_STRING) -> ParameterDescriptor:
     """The parameter's descriptor. Its type and range are checked by :func:`parameter_value`,
     at start-up and at run time alike, not by rclpy (which refuses an integer for a double
     and, at start-up, dies with a traceback on any bad value): so the descriptor is dynamically

@@ -62,10 +62,12 @@ class TakeLoop:
         return len(self._queue)
 
     def _run(self) -> None:
-        sub, context, queue = self._sub, self._node.context, self._queue
+        sub, queue = self._sub, self._queue
+        handle = self._node.context.handle
+        assert handle is not None, "the node's context is not initialised"
         try:
-            with context.handle:
-                wait_set = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, context.handle)
+            with handle:
+                wait_set = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, handle)
             try:
                 while not self._stop.is_set():
                     with sub.handle:
