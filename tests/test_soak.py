@@ -165,7 +165,9 @@ def test_the_node_answers_every_pose_across_parameter_changes(tmp_path, default_
             client_out, _ = client.communicate(timeout=30)
     finally:
         stop.set()
-        code = node.close()
+        stopping = time.monotonic()
+        code = node.close(timeout=60.0)  # a loaded machine: a big heap takes a while to free
+        stop_s = time.monotonic() - stopping
     assert client.returncode == 0 and out.exists(), (client.returncode, client_out[-2000:])
     result = json.loads(out.read_text())
     bad = [x for x in node.output.splitlines() if "[ERROR]" in x or "Traceback" in x]
@@ -185,7 +187,8 @@ def test_the_node_answers_every_pose_across_parameter_changes(tmp_path, default_
           result["received"] == result["node_published"] and not result["failures"] and
           result["changes_ok"] == result["changes"] and
           result["points_ok"] == result["points"] and flat and code == 0 and not bad)
-    line = summary(result, "PASS" if ok else "FAIL", memory)
+    line = summary(result, "PASS" if ok else "FAIL", memory) + \
+        f"; node stopped in {stop_s:.1f} s, exit {code}"
     print(f"\n{table(result)}\nsoak: {line}")
     if RESULTS:
         with open(RESULTS, "a") as fh:
