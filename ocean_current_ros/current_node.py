@@ -5,40 +5,46 @@ A thin adapter: every number comes from ``ocean_current_core``. Run it with
 ``ros2 run ocean_current current_node --ros-args --params-file config/ocean_current.yaml``
 (or the ``current_node`` console script of a venv).
 
-Threads: two single-threaded executors, each in a thread of its own. The node ``ocean_current``
-holds the parameters (and their services), the query services and the status timer; the poses
-in and the currents out are on a small node of its own, ``ocean_current_stream``, in the same
-process and namespace (a global remap such as ``-r pose:=/vehicle/pose`` applies to both). So a
+Threads: two, each of its own. The node ``ocean_current`` holds the parameters (and their
+services), the query services and the status timer, spun by a single-threaded executor; the
+poses in and the currents out are on a small node of its own, ``ocean_current_stream``, in the
+same process and namespace (a global remap such as ``-r pose:=/vehicle/pose`` applies to both),
+whose pose subscription is served by a :class:`~ocean_current_ros.stream.TakeLoop` (no
+executor: one wait set reused, every waiting pose taken at each wake-up; an executor's
+dispatch cost grew with the backlog, and a 1 kHz stream behind by a few seconds never caught up
+again, issue 24: see ``stream.py``). So a
 parameter change, which builds the new serving state (the method's precompute: 0.1-0.5 s) and
 returns only when it is built and validated, never stops the poses being answered with the old
 state meanwhile; the swap is one reference assignment. Poses are answered one at a time, in
 order. (rclpy's MultiThreadedExecutor with callback groups would do the same in one node, but
 it dispatched only about 180 callbacks a second here: a 1 kHz stream lost four poses in five.)
-The pose queue keeps the last 10 000 (KEEP_LAST, not KEEP_ALL: bounded memory, ~1 MB, if a
-subscriber stalls; 10 s at 1 kHz: with 1000, a 10-minute soak at 1 kHz with parameter changes
-and service calls lost 70 of 600 000 poses on this 2-core machine).
+The poses are taken off DDS at once (its history of the subscription: 1000) into the take
+loop's queue, which keeps the last 10 000 (10 s at 1 kHz; bounded memory, a few MB, if the
+node stalls; older ones dropped and counted as ``poses_dropped`` in ``~/status``).
 """
 
 from __future__ import annotations
 
 import json
+import os
 import signal
 import sys
 
 import rclpy
 from geometry_msgs.msg import PoseStamped, TwistStamped
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType, SetParametersResult)
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 import threading
 
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.type_description_service import START_TYPE_DESCRIPTION_SERVICE_PARAM
 from std_msgs.msg import String
 
-from ocean_current_core.errors import (GeodesyError, InvalidQueryError, OceanCurrentError,
-                                       OutOfDomainError, TimeSelectionError)
+from ocean_current_core.errors import (ConfigError, GeodesyError, InvalidQueryError,
+                                       OceanCurrentError, OutOfDomainError, TimeSelectionError)
 from ocean_current_core.geodesy import offset_to_geographic
 from ocean_current_core.interpolation import METHODS
 from ocean_current_msgs.srv import QueryCurrent, QueryCurrentBatch
@@ -46,29 +52,77 @@ from ocean_current_msgs.srv import QueryCurrent, QueryCurrentBatch
 from .conversions import (batch_arrays, check_point, current_to_twist, fail, fill_batch_response,
                           fill_point_response, pose_to_offset)
 from .serving import RUNTIME, Serving, Settings, build, follow_database, sources_status
+from .stream import TakeLoop
 
 NODE_NAME = "ocean_current"
 STREAM_NODE_NAME = "ocean_current_stream"
-POSE_QUEUE = 10000
+POSE_QUEUE = 10000      # poses taken off DDS and waiting to be answered, at most
+POSE_DDS_DEPTH = 1000   # DDS's own histories of the stream (kept short: see stream.py)
 # A pose for which no current is known: outside the data (in space or time), or not a point.
 OUTSIDE = (OutOfDomainError, InvalidQueryError, GeodesyError, TimeSelectionError)
 
 
-def _descriptor(text: str, *, read_only: bool = False, low=None, high=None,
-                kind=ParameterType.PARAMETER_STRING, dynamic: bool = False
-                ) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=text, read_only=read_only, type=kind,
-                            dynamic_typing=dynamic)
-    if low is not None and kind == ParameterType.PARAMETER_INTEGER:
-        d.integer_range = [IntegerRange(from_value=low, to_value=high, step=1)]
-    elif low is not None:
-        d.floating_point_range = [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
-    return d
+def _descriptor(text: str, *, read_only: bool = False, low: float | None = None,
+                high: float | None = None,
+                kind: int = ParameterType.PARAMETER_STRING) -> ParameterDescriptor:
+    """The parameter's descriptor. Its type and range are checked by :func:`parameter_value`,
+    at start-up and at run time alike, not by rclpy (which refuses an integer for a double
+    and, at start-up, dies with a traceback on any bad value): so the descriptor is dynamically
+    typed and says the type and the range in words."""
+    words = _TYPE_WORDS.get(kind, "")
+    if low is not None:
+        words += f" in {low}..{high}"
+    return ParameterDescriptor(description=text, read_only=read_only, dynamic_typing=True,
+                               additional_constraints=words)
 
 
-def pose_qos() -> QoSProfile:
-    """The pose subscription's QoS (see the module docstring)."""
-    return QoSProfile(depth=POSE_QUEUE, history=HistoryPolicy.KEEP_LAST,
+# What each parameter type must hold (Python types), and how it is named in a message.
+_TYPES: dict[int, tuple[type, ...]] = {
+    ParameterType.PARAMETER_STRING: (str,), ParameterType.PARAMETER_DOUBLE: (float,),
+    ParameterType.PARAMETER_INTEGER: (int,), ParameterType.PARAMETER_BOOL: (bool,),
+    # the database: one store (a string) or several (a list; its items checked by Settings)
+    ParameterType.PARAMETER_STRING_ARRAY: (str, list, tuple)}
+_TYPE_WORDS = {ParameterType.PARAMETER_STRING: "a string",
+               ParameterType.PARAMETER_DOUBLE: "a number (double)",
+               ParameterType.PARAMETER_INTEGER: "an integer",
+               ParameterType.PARAMETER_BOOL: "true or false",
+               ParameterType.PARAMETER_STRING_ARRAY: "a string or a list of strings"}
+
+
+def _what(value: object) -> str:
+    for t, words in ((bool, "true or false"), (int, "an integer"), (float, "a double"),
+                     (str, "a string")):
+        if isinstance(value, t):
+            return words
+    return f"a {type(value).__name__}"
+
+
+def parameter_value(name: str, value: object) -> object:
+    """``value`` as the node takes it for its parameter ``name``, or ConfigError naming the
+    parameter, the value and what it must be: an integer given for a double (as YAML files and
+    ``-p x:=67`` give it) is taken as the number; another type, or a value outside the
+    parameter's range, is refused. The one check of a parameter's type and range, for the
+    values given at start-up (``--ros-args -p``, ``--params-file``) and at run time."""
+    spec = _SPECS.get(name)
+    if spec is None:  # not one of ours (rclpy's own, e.g. use_sim_time)
+        return value
+    kind, low, high = spec
+    if kind == ParameterType.PARAMETER_DOUBLE and isinstance(value, int) and \
+            not isinstance(value, bool):
+        value = float(value)
+    types = _TYPES.get(kind)
+    if types is not None and (not isinstance(value, types) or
+                              (isinstance(value, bool) and bool not in types)):
+        raise ConfigError(f"parameter {name}: {value!r} is {_what(value)}; it must be "
+                          f"{_TYPE_WORDS[kind]}")
+    if low is not None and not low <= value <= high:  # type: ignore[operator]
+        raise ConfigError(f"parameter {name}: {value!r} is not in {low}..{high}")
+    return value
+
+
+def pose_qos(depth: int = POSE_QUEUE) -> QoSProfile:
+    """The stream's QoS (see the module docstring): reliable, the last ``depth`` kept."""
+    return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST,
                       reliability=ReliabilityPolicy.RELIABLE)
 
 
@@ -79,7 +133,7 @@ PARAMETERS = (
     # only with dynamic typing; anything else is refused by Settings.check.
     ("database", "", "current store: an SQLite file, a Zarr archive or its URL; or a list "
      "of them in priority order (the first with valid data at a point answers); empty: the "
-     "embedded default (synthetic CORA grid)", {"dynamic": True}),
+     "embedded default (synthetic CORA grid)", {"kind": ParameterType.PARAMETER_STRING_ARRAY}),
     ("time", "", "snapshot time (ISO 8601, YYYY-MM-DD or YYYY-MM); empty: the first "
      "snapshot; with time_interpolation linear any instant between the first and last",
      {}),
@@ -113,16 +167,28 @@ PARAMETERS = (
      "Simulator / DAVE: remap to /hydrodynamics/current_velocity)", {"read_only": True}),
 )
 
+# name -> (type, low, high), from the table above.
+_SPECS = {name: (extra.get("kind", ParameterType.PARAMETER_STRING), extra.get("low"),
+                 extra.get("high")) for name, _, _, extra in PARAMETERS}
+
 
 class PoseStream(Node):
     """The poses in and the currents out, answered with the owner's serving state."""
 
     def __init__(self, owner: OceanCurrentNode, pose_topic: str, current_topic: str,
                  **kwargs) -> None:
-        super().__init__(STREAM_NODE_NAME, start_parameter_services=False, **kwargs)
+        # No executor spins this node (its subscription is taken by a TakeLoop), so it offers
+        # no service: neither parameters nor the type description.
+        super().__init__(STREAM_NODE_NAME, start_parameter_services=False,
+                         parameter_overrides=[Parameter(START_TYPE_DESCRIPTION_SERVICE_PARAM,
+                                                        value=False)], **kwargs)
         self.owner = owner
-        self.pub = self.create_publisher(TwistStamped, current_topic, pose_qos())
-        self.create_subscription(PoseStamped, pose_topic, owner._on_pose, pose_qos())
+        # Kept 1000 deep, not 10 000: a reliable writer's publish slows with the unacknowledged
+        # samples it holds (a client that stops reading made single publishes block 2.4 s at
+        # 10 000, 0.14 s at 1000, with the GIL held: the whole node stalled; issue 24).
+        self.pub = self.create_publisher(TwistStamped, current_topic, pose_qos(POSE_DDS_DEPTH))
+        self.poses = self.create_subscription(PoseStamped, pose_topic, owner._on_pose,
+                                              pose_qos(POSE_DDS_DEPTH))
 
 
 class OceanCurrentNode(Node):
@@ -135,12 +201,14 @@ class OceanCurrentNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         self._declare()
         self._serving = Serving(self._settings_from({}))
+        self.add_pre_set_parameters_callback(self._coerce_parameters)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.poses_received = 0
         self.currents_published = 0
         self.poses_outside = 0
         self.errors = 0
         self.poses_tile_not_ready = 0
+        self.pose_loop: TakeLoop | None = None  # set by Runner: the poses' queue and drops
         self.last_outside_reason = ""
         self.last_error = ""
         self.reloads = 0           # databases switched to after they changed under the node
@@ -148,8 +216,13 @@ class OceanCurrentNode(Node):
         pose_topic = self.get_parameter("pose_topic").value
         current_topic = self.get_parameter("current_topic").value
         self._status = self.create_publisher(String, "~/status", 10)
-        self.create_service(QueryCurrent, "query_current", self._on_query)
-        self.create_service(QueryCurrentBatch, "query_current_batch", self._on_query_batch)
+        # Requests wait while a parameter change is built (seconds on a loaded machine): kept
+        # 1000 deep, not rclpy's 10, so that a client calling twice a second loses none.
+        calls = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
+                           reliability=ReliabilityPolicy.RELIABLE)
+        self.create_service(QueryCurrent, "query_current", self._on_query, qos_profile=calls)
+        self.create_service(QueryCurrentBatch, "query_current_batch", self._on_query_batch,
+                            qos_profile=calls)
         self.create_timer(1.0, self._publish_status)
         extra = {k: v for k, v in kwargs.items() if k in ("context", "namespace")}
         self.stream = PoseStream(self, pose_topic, current_topic, **extra)
@@ -162,8 +235,25 @@ class OceanCurrentNode(Node):
             f"{self.resolve_topic_name(current_topic)}")
 
     def _declare(self) -> None:
+        """Declare the parameters with the values given at start-up (``--ros-args -p``,
+        ``--params-file``, ``parameter_overrides=``), each checked by
+        :func:`parameter_value`: a bad one raises ConfigError (one line, exit 2)."""
+        given = self._parameter_overrides  # rclpy's: what the command line and files give
         for name, default, text, extra in PARAMETERS:
-            self.declare_parameter(name, default, _descriptor(text, **extra))
+            value = parameter_value(name, given[name].value) if name in given else default
+            self.declare_parameter(name, value, _descriptor(text, **extra),
+                                   ignore_override=True)
+
+    @staticmethod
+    def _coerce_parameters(params: list[Parameter]) -> list[Parameter]:
+        """Before a change is checked: an integer given for a double taken as the number."""
+        out = []
+        for p in params:
+            kind = _SPECS.get(p.name, (None,))[0]
+            if kind == ParameterType.PARAMETER_DOUBLE and p.type_ == Parameter.Type.INTEGER:
+                p = Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+            out.append(p)
+        return out
 
     # -- parameters ---------------------------------------------------------------------------
     def _settings_from(self, changes: dict) -> Settings:
@@ -172,6 +262,12 @@ class OceanCurrentNode(Node):
         return Settings(**values)
 
     def _on_set_parameters(self, params) -> SetParametersResult:
+        try:
+            for p in params:
+                parameter_value(p.name, p.value)
+        except ConfigError as exc:
+            self.get_logger().warning(f"parameter change rejected: {exc}")
+            return SetParametersResult(successful=False, reason=str(exc))
         changes = {p.name: p.value for p in params if p.name in RUNTIME}
         if not changes:
             return SetParametersResult(successful=True)
@@ -271,7 +367,10 @@ class OceanCurrentNode(Node):
     def status(self) -> dict:
         """Counts, the serving time and method, and the memory budget's figures."""
         serving = self._serving
+        loop = self.pose_loop
         return {"poses_received": self.poses_received,
+                "poses_dropped": loop.dropped if loop else 0,
+                "poses_queued": loop.queued if loop else 0,
                 "currents_published": self.currents_published,
                 "poses_outside": self.poses_outside, "errors": self.errors,
                 "last_outside_reason": self.last_outside_reason, "last_error": self.last_error,
@@ -319,22 +418,24 @@ class OceanCurrentNode(Node):
 
 
 class Runner:
-    """The node's two executors, each spinning in a thread of its own; ``close`` stops and
-    joins both (bounded). Waiting is on an event, never on ``Thread.join``: a join that Ctrl-C
-    interrupts can leave CPython believing a live thread has ended, and destroying the nodes
-    under a spinning executor aborts the process at exit."""
+    """The node's executor and its pose stream's take loop, each in a thread of its own;
+    ``close`` stops and joins both (bounded). Waiting is on an event, never on
+    ``Thread.join``: a join that Ctrl-C interrupts can leave CPython believing a live thread
+    has ended, and destroying the nodes under a spinning executor aborts the process at exit."""
 
     def __init__(self, node: OceanCurrentNode) -> None:
         self.executors = []
         self.threads = []
         self.stopped = threading.Event()
-        for n in (node, node.stream):
-            ex = SingleThreadedExecutor(context=n.context)
-            ex.add_node(n)
-            th = threading.Thread(target=self._spin, args=(ex,), name=f"spin {n.get_name()}")
-            th.start()
-            self.executors.append(ex)
-            self.threads.append(th)
+        ex = SingleThreadedExecutor(context=node.context)
+        ex.add_node(node)
+        th = threading.Thread(target=self._spin, args=(ex,), name=f"spin {node.get_name()}")
+        th.start()
+        self.executors.append(ex)
+        self.threads.append(th)
+        self.stream = TakeLoop(node.stream, node.stream.poses, node._on_pose,
+                               name=f"take {node.stream.get_name()}", queue=POSE_QUEUE)
+        node.pose_loop = self.stream
 
     def _spin(self, executor: SingleThreadedExecutor) -> None:
         try:
@@ -345,11 +446,13 @@ class Runner:
             self.stopped.set()
 
     def wait(self) -> None:
-        """Until either executor stops (shutdown, or a callback raised); Ctrl-C interrupts."""
-        while not self.stopped.wait(0.5):
+        """Until the executor or the take loop stops (shutdown, or a callback raised); Ctrl-C
+        interrupts."""
+        while not (self.stopped.wait(0.5) or self.stream.stopped.is_set()):
             pass
 
     def close(self, timeout: float = 10.0) -> None:
+        self.stream.close(timeout)
         for ex in self.executors:
             ex.shutdown(timeout_sec=timeout)
         for th in self.threads:
@@ -374,6 +477,10 @@ def main(args=None) -> int:
     # executors, destroys the nodes, and only then shuts the context down (rclpy's own signal
     # handler would shut the context down under the spinning executors).
     signal.signal(signal.SIGTERM, _terminate)
+    # Fast DDS publishes on its own thread: in the default synchronous mode a publish to a
+    # reader that has fallen behind costs 1.6 ms instead of 0.3 (12 000 currents to a stopped
+    # client: 19 s against 4.5 s), on the stream's thread (issue 24). A caller's choice stays.
+    os.environ.setdefault("RMW_FASTRTPS_PUBLICATION_MODE", "ASYNCHRONOUS")
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     code = 0
