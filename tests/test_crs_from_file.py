@@ -9,13 +9,12 @@ from __future__ import annotations
 import json
 import os
 import sqlite3
-import subprocess
-import sys
 
 import netCDF4
 import numpy as np
 import pyproj
 import pytest
+from cli_helpers import one_line, run_cli
 
 from ocean_current_core import CurrentDatabase
 from ocean_current_core.archive import ZarrArchive
@@ -25,7 +24,6 @@ from ocean_current_core.readers import open_current_file
 from ocean_current_core.readers.cf_grids import haversine_m
 from ocean_current_core.sources import open_source
 
-CLI = [sys.executable, "-m", "ocean_current_core.apps.cli"]
 # The field's answer at a point against the analytic one (m/s). The curvilinear search inverts
 # the bilinear map of a cell's corners in longitude/latitude, which differs from the
 # projection's inside the cell by second-order terms (~1e-6 m/s here); a position off by one
@@ -312,25 +310,12 @@ def test_crs_on_a_longitude_latitude_grid_is_refused(tmp_path):
         open_current_file(nameless, crs="EPSG:3413")
 
 
-def run(*args):
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        [os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
-         os.environ.get("PYTHONPATH", "")]))
-    return subprocess.run([*CLI, *args], capture_output=True, text=True, env=env, timeout=300)
-
-
-def one_line(proc, pattern):
-    import re
-    assert proc.returncode == 2, (proc.stdout, proc.stderr)
-    lines = [x for x in proc.stderr.splitlines() if x.strip()]
-    assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
-    assert re.search(pattern, lines[0]), lines[0]
 
 
 def test_crs_is_recorded_in_the_sqlite_catalog_and_the_zarr_attributes(tmp_path):
     path = projected_file(tmp_path / "bare.nc", PS_X, PS_Y, {}, mapping=False)
     db, zarr = str(tmp_path / "c.db"), str(tmp_path / "c.zarr")
-    proc = run("ingest", "--db", db, "--quiet", "--crs", SPHERE, path)  # the command line
+    proc = run_cli("ingest", "--db", db, "--quiet", "--crs", SPHERE, path)  # the command line
     assert proc.returncode == 0, proc.stderr
     ZarrArchive.ingest(zarr, [path], crs=SPHERE)
     with sqlite3.connect(db) as conn:
@@ -357,7 +342,7 @@ def test_crs_is_recorded_in_the_sqlite_catalog_and_the_zarr_attributes(tmp_path)
 def test_bad_crs_from_the_command_line_is_one_line_and_writes_nothing(tmp_path):
     path = projected_file(tmp_path / "bare.nc", PS_X, PS_Y, {}, mapping=False)
     db = tmp_path / "c.db"
-    one_line(run("ingest", "--db", str(db), "--crs", "EPSG:999999", path),
+    one_line(run_cli("ingest", "--db", str(db), "--crs", "EPSG:999999", path),
              r"bare\.nc: --crs 'EPSG:999999' is not a CRS pyproj reads")
     with pytest.raises(InputFileError, match=r"give it with --crs"):
         CurrentDatabase(db, create=True).ingest([path])

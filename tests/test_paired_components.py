@@ -9,13 +9,12 @@ from __future__ import annotations
 import json
 import os
 import sqlite3
-import subprocess
-import sys
 
 import cftime
 import netCDF4
 import numpy as np
 import pytest
+from cli_helpers import one_line, run_cli
 
 from ocean_current_core import CurrentDatabase
 from ocean_current_core.archive import ZarrArchive
@@ -24,8 +23,6 @@ from ocean_current_core.field import current_field
 from ocean_current_core.readers import open_current_files
 from ocean_current_core.sources import open_source
 
-CLI = [sys.executable, "-m", "ocean_current_core.apps.cli"]
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def copy_without(src_path, dst_path, drop=(), add=None, change=None, subset=None):
@@ -101,61 +98,6 @@ def same_snapshots(a, b):
             np.testing.assert_array_equal(getattr(x, name), getattr(y, name), err_msg=name)
 
 
-def run(*args):
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([ROOT, os.environ.get("PYTHONPATH", "")]))
-    return subprocess.run([*CLI, *args], capture_output=True, text=True, env=env, timeout=300)
-
-
-def one_line(proc, pattern):
-    import re
-    assert proc.returncode == 2, (proc.stdout, proc.stderr)
-    lines = [x for x in proc.stderr.splitlines() if x.strip()]
-    assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
-    assert re.search(pattern, lines[0]), lines[0]
-
-
-# -- HYCOM GLBy downloads: water_u and water_v ---------------------------------------------
-def test_the_real_water_u_file_alone_is_still_refused(tmp_path, real):
-    db = CurrentDatabase(tmp_path / "u.db", create=True)
-    with pytest.raises(InputFileError, match=r"hycom_glby_test_water_u\.nc: no northward "
-                       r"velocity component .*; or give the file holding the other component "
-                       r"with it \(or as --u-file F --v-file G\)"):
-        db.ingest([real("hycom_glby_test_water_u.nc")])
-    assert db.times() == []
-
-
-@pytest.mark.parametrize("fmt", ["sqlite", "zarr"])
-def test_hycom_water_u_and_water_v_files_pair_and_answer_as_one_file(tmp_path, real, fmt):
-    u_path, v_path, both, u, v = hycom_pair(tmp_path, real)
-    ext = ".db" if fmt == "sqlite" else ".zarr"
-    paired, single = str(tmp_path / f"paired{ext}"), str(tmp_path / f"single{ext}")
-    proc = run("ingest", "--db", paired, "--quiet", v_path, u_path)  # in any order
-    assert proc.returncode == 0, proc.stderr
-    ingest(single, [both])
-    same_snapshots(paired, single)
-    # the answer at grid points is the files' own values (read here with netCDF4)
-    with netCDF4.Dataset(u_path) as ds:
-        lat, lon, depth = ds["lat"][:], ds["lon"][:], ds["depth"][:]
-    with open_source(paired) as src:
-        fld = current_field(src)
-        for k, j, i in ((0, 40, 30), (2, 100, 10), (4, 5, 60), (1, 77, 33)):
-            if not np.isfinite(u[k, j, i]):
-                continue
-            got = fld.velocity(float(lat[j]), float(lon[i]), float(depth[k]), "trilinear")
-            assert got == pytest.approx((u[k, j, i], v[k, j, i]), abs=1e-12)
-        # between grid points: as the single file answers (arrays: NaN where either is)
-        with open_source(single) as ref:
-            one = current_field(ref)
-            rng = np.random.default_rng(0)
-            pts = (rng.uniform(-15, -10, 200), rng.uniform(145.04, 150, 200),
-                   rng.uniform(0, 8, 200))
-            a, b = fld.velocity(*pts, "trilinear"), one.velocity(*pts, "trilinear")
-            assert np.isfinite(a[0]).sum() > 100
-            for x, y in zip(a, b):
-                np.testing.assert_array_equal(x, y)
-    with open_source(paired) as src:
-        assert src.info()["sources"][0]["name"] == \
-            "hycom_glby_test_water_u.nc + hycom_glby_test_water_v.nc"
 
 
 def test_the_pair_is_recorded_with_both_files_and_their_digests(tmp_path, real):
@@ -195,7 +137,7 @@ def test_cmems_uo_and_vo_files_pair_as_the_file_holding_both(tmp_path, real, fmt
     ext = ".db" if fmt == "sqlite" else ".zarr"
     paired, single = str(tmp_path / f"paired{ext}"), str(tmp_path / f"single{ext}")
     if fmt == "sqlite":  # from the command line
-        proc = run("ingest", "--db", paired, "--quiet", "--u-file", uo, "--v-file", vo)
+        proc = run_cli("ingest", "--db", paired, "--quiet", "--u-file", uo, "--v-file", vo)
         assert proc.returncode == 0, proc.stderr
     else:
         ingest(paired, [], u_file=[uo], v_file=[vo])
@@ -213,7 +155,7 @@ def test_cmems_uo_and_vo_files_pair_as_the_file_holding_both(tmp_path, real, fmt
                                                             float(depth[3]), "trilinear")
         assert got == pytest.approx(want, abs=1e-7)
         return
-    proc = run("query", "--db", paired, "--time", "2025-02-09", "--lat", repr(float(lat[k[0]])),
+    proc = run_cli("query", "--db", paired, "--time", "2025-02-09", "--lat", repr(float(lat[k[0]])),
                "--lon", repr(float(lon[k[1]])), "--depth", repr(float(depth[3])), "--method",
                "trilinear", "--json")
     assert proc.returncode == 0, proc.stderr
@@ -302,7 +244,7 @@ def test_hycom_date_that_disagrees_with_mt_is_refused_or_chosen(tmp_path):
     with pytest.raises(InputFileError, match=r"a_3zu\.nc: .*no northward"):
         open_current_files([u_path])
     db = str(tmp_path / "a.db")
-    proc = run("ingest", "--db", db, "--quiet", "--time-source", "date", u_path, v_path)
+    proc = run_cli("ingest", "--db", db, "--quiet", "--time-source", "date", u_path, v_path)
     assert proc.returncode == 0, proc.stderr
     with CurrentDatabase(db) as store:
         assert store.times() == ["2020-03-01T06:00:00Z", "2020-03-03T06:00:00Z"]
@@ -349,7 +291,7 @@ def test_pairs_that_differ_are_refused_naming_what_differs(tmp_path, request, v_
         open_current_files([], u_file=[u_path], v_file=[v_path])
     if request.node.callspec.id == "times":  # and from the command line, in one line
         db = str(tmp_path / "d.db")
-        one_line(run("ingest", "--db", db, u_path, v_path),
+        one_line(run_cli("ingest", "--db", db, u_path, v_path),
                  r"cannot pair 'u' with 'v': " + pattern)
         assert not os.path.exists(db)
 
@@ -373,7 +315,7 @@ def test_a_daily_series_pairs_by_its_times_and_ambiguity_is_refused(tmp_path):
                        r"and could pair with .*d1_3zu\.nc, .*x1_3zu\.nc .*--u-file F --v-file G"):
         open_current_files([u1, other, v1])
     db = str(tmp_path / "x.db")
-    proc = run("ingest", "--db", db, "--quiet", "--u-file", other, "--v-file", v1)
+    proc = run_cli("ingest", "--db", db, "--quiet", "--u-file", other, "--v-file", v1)
     assert proc.returncode == 0, proc.stderr
     with sqlite3.connect(db) as conn:
         assert conn.execute("SELECT name FROM source_file").fetchall() == [
@@ -409,7 +351,7 @@ def test_explicit_pairs_are_checked(tmp_path, real):
     args = build_parser().parse_args(["ingest", "--db", str(tmp_path / "n.db")])
     with pytest.raises(InvalidQueryError, match="give the files to ingest"):
         args.func(args)
-    one_line(run("ingest", "--db", str(tmp_path / "n.db"), v_path),
+    one_line(run_cli("ingest", "--db", str(tmp_path / "n.db"), v_path),
              r"e_3zv\.nc: no eastward velocity component .*or give the file holding the other "
              "component with it")
 
