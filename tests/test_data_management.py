@@ -275,7 +275,11 @@ from ocean_current_core.apps.cli import main
 import ocean_current_core.archive, ocean_current_core.store  # everything imported first
 print("ready", flush=True)
 sys.stdin.readline()
-sys.exit(main(sys.argv[1:]))
+try:
+    code = main(sys.argv[1:])
+except KeyboardInterrupt:  # in main's set-up (its parser), before its own handler: not the
+    code = 130             # store's concern, which is what this test is about
+sys.exit(code)
 """
 
 
