@@ -142,7 +142,8 @@ def test_compact_returns_the_size_to_what_the_live_snapshots_need(tmp_path, four
                repl).returncode == 0
     want = size(fresh)
     figures = {"store": store, "before": before, "after": after, "fresh": want}
-    print(f"compact {json.dumps(figures)}")
+    with capsys.disabled():
+        print(f"compact {json.dumps(figures)}")
     assert read(path) == live == read(fresh)
     assert after < before
     # No more than a store that never held the dead snapshots (VACUUM packs the pages
