@@ -142,7 +142,8 @@ def test_compact_returns_the_size_to_what_the_live_snapshots_need(tmp_path, four
                repl).returncode == 0
     want = size(fresh)
     figures = {"store": store, "before": before, "after": after, "fresh": want}
-    print(f"compact {json.dumps(figures)}")
+    with capsys.disabled():
+        print(f"compact {json.dumps(figures)}")
     assert read(path) == live == read(fresh)
     assert after < before
     # No more than a store that never held the dead snapshots (VACUUM packs the pages
@@ -275,7 +276,11 @@ from ocean_current_core.apps.cli import main
 import ocean_current_core.archive, ocean_current_core.store  # everything imported first
 print("ready", flush=True)
 sys.stdin.readline()
-sys.exit(main(sys.argv[1:]))
+try:
+    code = main(sys.argv[1:])
+except KeyboardInterrupt:  # in main's set-up (its parser), before its own handler: not the
+    code = 130             # store's concern, which is what this test is about
+sys.exit(code)
 """
 
 
