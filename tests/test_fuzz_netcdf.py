@@ -15,7 +15,6 @@ import pytest
 from fuzz_netcdf import (CALENDARS, TIME_UNITS, VEL_UNITS, Campaign)
 from hypothesis import HealthCheck, Phase, given, seed, settings
 from hypothesis import strategies as st
-from nc_factory import month_file
 
 from ocean_current_core import CurrentDatabase
 
@@ -82,8 +81,11 @@ def cases(draw):
 def campaign(tmp_path_factory):
     d = tmp_path_factory.mktemp("fuzz")
     template = str(d / "template.db")
-    with CurrentDatabase(template, create=True) as db:  # one snapshot there already
-        db.ingest([month_file(d, "base.nc", [0.0])])
+    # An empty database (its schema, no snapshot): a store holds one grid, so a template that
+    # held a snapshot would refuse every fuzzed grid but its own, and the campaign would test
+    # that refusal alone. Refusals on a store that holds data: test_store_safety, test_faults.
+    with CurrentDatabase(template, create=True):
+        pass
     c = Campaign(template, str(d / "work"), os.path.join(OUT, "fuzz-failures"))
     yield c
     c.close()
