@@ -161,7 +161,11 @@ def _inside(fx: np.ndarray, fy: np.ndarray) -> np.ndarray:
 class CurvilinearGrid:
     """2-D ``lon``, ``lat`` of shape (ny, nx) (rows along j, columns along i), validated once:
     finite, at least 2 x 2 points, latitudes in -90..90, spanning under 360 degrees of
-    longitude, and no cell folded over (the corners of every cell in the same turning sense)."""
+    longitude, and no cell folded over (the corners of every cell in the same turning sense).
+
+    It is longer than 200 lines: the arrays' and the one-point search paths (each vectorised or
+    scalar for speed) and their "outside" messages, which say where the point is against the
+    cells and the box, stay beside the search they describe."""
 
     periodic = False
 

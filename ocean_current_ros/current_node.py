@@ -195,7 +195,8 @@ class OceanCurrentNode(Node):
     """Subscribes ``PoseStamped`` offsets, publishes ``TwistStamped`` currents, serves queries.
     Keyword arguments go to ``rclpy.node.Node`` (``context=`` for a private context); the
     pose stream is ``self.stream``, a node of its own (see the module docstring): spin both,
-    e.g. with :func:`spin` or :class:`Runner`."""
+    e.g. with :func:`spin` or :class:`Runner`. It is longer than 200 lines: the parameters' start-up
+    and run-time checks, the services and the status stay in the node, each a few lines."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)

@@ -79,7 +79,9 @@ def _lossless_f4(a: np.ndarray) -> bool:
 
 class ZarrArchive:
     """A Zarr archive as a current source (see the module docstring). ``ZarrArchive(path)``
-    opens one for reading; :meth:`create` makes a new one; :meth:`ingest` writes files."""
+    opens one for reading; :meth:`create` makes a new one; :meth:`ingest` writes files;
+    :meth:`delete` and :meth:`compact` manage its snapshots (longer than 200 lines: the
+    reader and the writer's entry points are one class until they are split apart, issue 22)."""
 
     def __init__(self, path: str, *, budget: MemoryBudget | None = None) -> None:
 

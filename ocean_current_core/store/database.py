@@ -56,7 +56,8 @@ def _sql_errors(what: str) -> Callable[[Callable[..., T]], Callable[..., T]]:
 
 
 class CurrentDatabase:
-    """An ocean current database in one SQLite file.
+    """An ocean current database in one SQLite file (longer than 200 lines: reading, ingest,
+    delete and compact of one file under one connection and its transactions).
 
     ``CurrentDatabase(path)`` opens an existing database (read-only until it is written to);
     ``create=True`` makes a new one when the file does not exist (or is empty) and opens it
