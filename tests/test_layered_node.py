@@ -113,7 +113,7 @@ def test_the_node_answers_from_the_first_store_with_data(tmp_path, stores):
         for bad, pattern in (
                 (Parameter(name="database", value=ParameterValue(
                     type=ParameterType.PARAMETER_INTEGER, integer_value=3)),
-                 "database 3 is neither a path nor a list of paths"),
+                 "parameter database: 3 is an integer; it must be a string or a list of strings"),
                 (_string_array("database", [nordic, ""]), "an empty name in the list"),
                 (_string_array("database", [nordic, nordic]), "is given twice"),
                 (_string_array("database", [nordic, str(tmp_path / "none.db")]),
