@@ -307,7 +307,8 @@ def test_bad_model_input_is_refused_in_one_line_and_the_database_is_unchanged(tm
 def test_the_store_keeps_curvilinear_s_level_snapshots_exactly(real, tmp_path):
     db = CurrentDatabase(tmp_path / "n.db", create=True)
     db.ingest([real(f"Nordic_subset_day{d}.nc") for d in (1, 2, 3)])
-    db.ingest([real("croco_his.nc")], grid=real("croco_grd.nc"), time_origin="2000-01-01")
+    croco = CurrentDatabase(tmp_path / "c.db", create=True)  # one grid per store (issue 20)
+    croco.ingest([real("croco_his.nc")], grid=real("croco_grd.nc"), time_origin="2000-01-01")
     f = open_current_file(real("Nordic_subset_day2.nc"))
     snap = db.snapshot("2016-02-03T12:00:00Z")
     e, n = f.read_step(0)
@@ -315,7 +316,8 @@ def test_the_store_keeps_curvilinear_s_level_snapshots_exactly(real, tmp_path):
     np.testing.assert_array_equal(snap.depth, f.step_depth(0))
     np.testing.assert_array_equal(snap.lon, f.lon)
     assert snap.curvilinear and snap.column_depths and snap.held_above
-    assert not db.snapshot("2000-01-04T00:00:00Z").held_above
+    assert not croco.snapshot("2000-01-04T00:00:00Z").held_above
+    croco.close()
     grid = db.grid("2016-02-03T12:00:00Z")
     assert grid.lon.shape == (21, 31) and grid.depth.shape == (35, 21, 31)
     db.close()

@@ -118,8 +118,8 @@ def test_a_kilobyte_flipped_mid_file_gives_the_same_answer_or_a_one_line_error(t
             args = tuple(damaged if a == path else a for a in args)
             proc = cli(*args)
             assert "Traceback" not in proc.stderr, proc.stderr
-            if proc.returncode == 0 and args[0] == "query":
-                assert proc.stdout == good.stdout  # the damage missed what the query reads
+            if proc.returncode == 0 and args[0] == "query":  # the damage missed what it reads
+                assert proc.stdout.replace(str(damaged), str(path)) == good.stdout
             elif proc.returncode != 0:
                 one_line_error(proc, "damaged|malformed|not a database|cannot", proc.returncode)
 
