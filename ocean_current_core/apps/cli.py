@@ -72,7 +72,8 @@ def _add_reader_options(p: argparse.ArgumentParser) -> None:
                    "default: files holding one component each are paired by grid, levels and "
                    "times)")
     g.add_argument("--v-file", action="append", metavar="G", help="the file holding the "
-                   "northward component that goes with the --u-file before it")
+                   "northward component that goes with the --u-file before it (default: "
+                   "none; required with each --u-file)")
     g.add_argument("--time-source", choices=("axis", "date"), help="where a HYCOM time axis "
                    "(MT) and its Date variable disagree: which one gives the times (default: "
                    "refused when they disagree by more than a second)")
