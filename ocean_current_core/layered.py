@@ -22,7 +22,7 @@ from .field import CurrentField, current_field
 from .interpolation import query_arrays, query_scalars
 from .memory import MemoryBudget
 from .notes import say_once
-from .source import CurrentSource
+from .source import CurrentSource, path_location
 from .tiles import TiledField, tiled_field
 
 
@@ -125,10 +125,9 @@ def layered_field(sources: Sequence[CurrentSource], time: str | None = None, *,
 
 def check_distinct(paths: Sequence[str]) -> None:
     """Refuse a source given twice (it could never answer a point the first did not)."""
-    import os
     seen: dict[str, str] = {}
     for p in paths:
-        key = p if "://" in p else os.path.abspath(p)
+        key = path_location(p)
         if key in seen:
             raise InvalidQueryError(f"--db {p} is given twice (as {seen[key]}); give each "
                                     "source once, in priority order")

@@ -34,7 +34,12 @@ from .snapshot import Region, Snapshot
 def location(source: CurrentSource) -> str:
     """Where a source is, the same from any working directory: its URL, or its absolute path
     (what caches key on, and what a task on another process opens)."""
-    name = source.name
+    return path_location(source.name)
+
+
+def path_location(name: str) -> str:
+    """A store's name (a path or a URL) as :func:`location` gives it: the URL as it is, a path
+    made absolute."""
     return name if "://" in name else os.path.abspath(name)
 
 

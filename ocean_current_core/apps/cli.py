@@ -164,7 +164,7 @@ def _ingest_archive(a: argparse.Namespace, opts: dict, new: bool) -> int:
 
 
 def _refuse_url(path: str, what: str) -> None:
-    if path.startswith(("http://", "https://")) or "://" in path:
+    if "://" in path:
         raise_usage(f"--db {path}: a database or archive over HTTP is read-only; cannot "
                     f"{what} it (give a local path)")
 
