@@ -9,20 +9,18 @@ runs 50 of each); the normal suite runs a short slice. Each pair's figures go to
 
 from __future__ import annotations
 
-import functools
 import hashlib
-import http.server
 import json
 import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 
 import netCDF4
 import numpy as np
 import pytest
+from http_helpers import serving
 from nc_factory import write_grid
 
 from ocean_current_core import CurrentDatabase
@@ -285,21 +283,8 @@ def test_urls_are_read_only(files, capsys):
 @pytest.fixture
 def served(tmp_path):
     """A real HTTP server on 127.0.0.1 at an ephemeral port, serving tmp_path; stopped."""
-    class Quiet(http.server.SimpleHTTPRequestHandler):
-        def log_message(self, *args):
-            pass
-    class Server(http.server.ThreadingHTTPServer):
-        def handle_error(self, request, client_address):
-            pass  # a client that reads the first bytes and hangs up (the probe) is no error
-
-    handler = functools.partial(Quiet, directory=str(tmp_path))
-    server = Server(("127.0.0.1", 0), handler)
-    thread = threading.Thread(target=server.serve_forever, daemon=True)
-    thread.start()
-    yield f"http://127.0.0.1:{server.server_address[1]}"
-    server.shutdown()
-    server.server_close()
-    thread.join(timeout=10)
+    with serving(str(tmp_path)) as url:
+        yield url
 
 
 def test_an_sqlite_file_over_http_is_named_as_such(files, tmp_path, served, capsys):

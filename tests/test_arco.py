@@ -4,13 +4,11 @@ with the same answers as the same data ingested from NetCDF into the SQLite stor
 
 from __future__ import annotations
 
-import functools
-import http.server
 import os
-import threading
 
 import numpy as np
 import pytest
+from http_helpers import serving
 from nc_factory import write_grid
 
 from ocean_current_core import CurrentDatabase, current_field
@@ -101,17 +99,8 @@ def reference_db(tmp_path, layout):
 @pytest.fixture
 def served(tmp_path):
     """A real HTTP server on 127.0.0.1 at an ephemeral port, serving tmp_path; stopped."""
-    class Quiet(http.server.SimpleHTTPRequestHandler):
-        def log_message(self, *args):
-            pass
-    handler = functools.partial(Quiet, directory=str(tmp_path))
-    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
-    thread = threading.Thread(target=server.serve_forever, daemon=True)
-    thread.start()
-    yield f"http://127.0.0.1:{server.server_address[1]}"
-    server.shutdown()
-    server.server_close()
-    thread.join(timeout=10)
+    with serving(str(tmp_path)) as url:
+        yield url
 
 
 @pytest.mark.parametrize("layout", ["geoChunked", "timeChunked"])
