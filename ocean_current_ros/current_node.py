@@ -478,6 +478,11 @@ def main(args=None) -> int:
     # executors, destroys the nodes, and only then shuts the context down (rclpy's own signal
     # handler would shut the context down under the spinning executors).
     signal.signal(signal.SIGTERM, _terminate)
+    # And SIGINT raises KeyboardInterrupt even where the node inherited it ignored (started in
+    # the background of a non-interactive shell, as a campaign script or `cmd &` in a script
+    # does; Python then keeps SIG_IGN): rclpy's own handler, which other nodes keep, would
+    # catch it there too, and without this the node ignored Ctrl-C and had to be killed.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     # Fast DDS publishes on its own thread: in the default synchronous mode a publish to a
     # reader that has fallen behind costs 1.6 ms instead of 0.3 (12 000 currents to a stopped
     # client: 19 s against 4.5 s), on the stream's thread (issue 24). A caller's choice stays.

@@ -42,10 +42,15 @@ class Process:
     output goes to a file, read at close: a pipe that nobody reads until then fills (64 KB)
     and blocks the process in its next log line (the node fuzz found it: a 40 s stall)."""
 
-    def __init__(self, args: list[str], domain: int, cwd: str | None = None) -> None:
+    def __init__(self, args: list[str], domain: int, cwd: str | None = None,
+                 sigint_ignored: bool = False) -> None:
         import tempfile
         self._log = tempfile.TemporaryFile(mode="w+")
-        self.proc = subprocess.Popen(args, env=ros_env(domain), cwd=cwd,
+        # ``sigint_ignored``: start it as a background job of a script starts it, with SIGINT
+        # ignored (what a process inherits there).
+        ignore = (lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)) if sigint_ignored \
+            else None
+        self.proc = subprocess.Popen(args, env=ros_env(domain), cwd=cwd, preexec_fn=ignore,
                                      stdout=self._log, stderr=subprocess.STDOUT, text=True)
         self.output = ""
 

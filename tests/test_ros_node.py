@@ -37,7 +37,7 @@ def params_file(tmp_path, db_path, **overrides) -> str:
 class Rig:
     """A node process and a client, in a domain of their own."""
 
-    def __init__(self, tmp_path, db_path, remap=(), **overrides) -> None:
+    def __init__(self, tmp_path, db_path, remap=(), sigint_ignored=False, **overrides) -> None:
         self.domain = new_domain()
         # A warm-up pose 10 m down, in the rig's convention (NED: z is down).
         self.warm_z = 10.0 if overrides.get("frame_convention") == "ned" else -10.0
@@ -45,7 +45,7 @@ class Rig:
                 params_file(tmp_path, db_path, **overrides)]
         for r in remap:
             args += ["-r", r]
-        self.node = Process(args, self.domain)
+        self.node = Process(args, self.domain, sigint_ignored=sigint_ignored)
         self.client = Client(self.domain)
         n = self.client.node
         self.query = n.create_client(QueryCurrent, "/query_current")
@@ -279,6 +279,14 @@ def test_ned_convention(tmp_path, default_db_path, core_field):
         assert msg.twist.linear.z == 0.0
     finally:
         rig.close()
+
+
+def test_ctrl_c_stops_a_node_that_inherited_sigint_ignored(tmp_path, default_db_path):
+    # A script's background job (`current_node ... &`, the soak campaign) starts with SIGINT
+    # ignored; the node stops on it all the same, as rclpy nodes do (issue 24's campaign).
+    rig = Rig(tmp_path, default_db_path, sigint_ignored=True)
+    rig.close()  # SIGINT, then 15 s for a clean exit 0, else killed (-9) and failed
+    assert "current_node: stopping" in rig.node.output, rig.node.output[-2000:]
 
 
 def test_remapping_to_the_uuv_simulator_topic(tmp_path, default_db_path):
