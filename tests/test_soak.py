@@ -201,4 +201,4 @@ def test_the_node_answers_every_pose_across_parameter_changes(tmp_path, default_
     assert result["changes_ok"] == result["changes"] and \
         result["points_ok"] == result["points"], line
     assert flat, (memory, [round(b / 2 ** 20) for _, b in rss])
-    assert code == 0 and not bad, (code, bad[:5])
+    assert code == 0 and not bad, (code, bad[:5], node.output[-1500:])
