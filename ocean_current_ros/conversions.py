@@ -8,23 +8,34 @@ point; a current is published in the same convention.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 from geometry_msgs.msg import TwistStamped
 
 from ocean_current_core.errors import InvalidQueryError
 
+if TYPE_CHECKING:
+    from builtin_interfaces.msg import Time
+    from geometry_msgs.msg import Point
+    from ocean_current_msgs.srv import (QueryCurrent_Response, QueryCurrentBatch_Request,
+                                        QueryCurrentBatch_Response)
+
+    # Either service's response: both carry `success` and `message`.
+    Response = TypeVar("Response", QueryCurrent_Response, QueryCurrentBatch_Response)
+
 FRAME_CONVENTIONS = ("enu", "ned")
 
 
-def pose_to_offset(position, convention: str) -> tuple[float, float, float]:
+def pose_to_offset(position: Point, convention: str) -> tuple[float, float, float]:
     """(east, north, depth) in metres from a ``geometry_msgs/Point``."""
     if convention == "ned":
         return float(position.y), float(position.x), float(position.z)
     return float(position.x), float(position.y), -float(position.z)
 
 
-def current_to_twist(u: float, v: float, convention: str, stamp, frame_id: str) -> TwistStamped:
+def current_to_twist(u: float, v: float, convention: str, stamp: Time,
+                     frame_id: str) -> TwistStamped:
     """A ``TwistStamped`` of the current (u east, v north; m/s): ENU x=u, y=v, z=0; NED x=v,
     y=u, z=0 (down); angular zero."""
     msg = TwistStamped()
@@ -38,7 +49,8 @@ def current_to_twist(u: float, v: float, convention: str, stamp, frame_id: str) 
     return msg
 
 
-def fill_point_response(response, u: float, v: float):
+def fill_point_response(response: QueryCurrent_Response, u: float, v: float
+                        ) -> QueryCurrent_Response:
     """QueryCurrent response: velocity x east, y north, z up (0)."""
     response.success = True
     response.message = ""
@@ -46,13 +58,13 @@ def fill_point_response(response, u: float, v: float):
     return response
 
 
-def fail(response, message: str):
+def fail(response: Response, message: str) -> Response:
     response.success = False
     response.message = message
     return response
 
 
-def batch_arrays(request) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def batch_arrays(request: QueryCurrentBatch_Request) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The batch request's arrays; unequal lengths raise InvalidQueryError naming them."""
     lat = np.asarray(request.latitude, dtype=np.float64)
     lon = np.asarray(request.longitude, dtype=np.float64)
@@ -63,7 +75,8 @@ def batch_arrays(request) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return lat, lon, depth
 
 
-def fill_batch_response(response, u: np.ndarray, v: np.ndarray):
+def fill_batch_response(response: QueryCurrentBatch_Response, u: np.ndarray, v: np.ndarray
+                        ) -> QueryCurrentBatch_Response:
     valid = np.isfinite(u) & np.isfinite(v)
     response.success = True
     bad = int((~valid).sum())

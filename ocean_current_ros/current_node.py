@@ -29,6 +29,8 @@ import json
 import os
 import signal
 import sys
+from types import FrameType
+from typing import Any, NoReturn
 
 import rclpy
 from geometry_msgs.msg import PoseStamped, TwistStamped
@@ -47,7 +49,9 @@ from ocean_current_core.errors import (ConfigError, GeodesyError, InvalidQueryEr
                                        OceanCurrentError, OutOfDomainError, TimeSelectionError)
 from ocean_current_core.geodesy import offset_to_geographic
 from ocean_current_core.interpolation import METHODS
-from ocean_current_msgs.srv import QueryCurrent, QueryCurrentBatch
+from ocean_current_msgs.srv import (QueryCurrent, QueryCurrent_Request, QueryCurrent_Response,
+                                    QueryCurrentBatch, QueryCurrentBatch_Request,
+                                    QueryCurrentBatch_Response)
 
 from .conversions import (batch_arrays, check_point, current_to_twist, fail, fill_batch_response,
                           fill_point_response, pose_to_offset)
@@ -128,7 +132,7 @@ def pose_qos(depth: int = POSE_QUEUE) -> QoSProfile:
 
 _DBL, _INT = ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_INTEGER
 # The node's parameters: (name, default, description, descriptor options).
-PARAMETERS = (
+PARAMETERS: tuple[tuple[str, object, str, dict[str, Any]], ...] = (
     # A string (one store) or a string array (several, in priority order): rclpy takes both
     # only with dynamic typing; anything else is refused by Settings.check.
     ("database", "", "current store: an SQLite file, a Zarr archive or its URL; or a list "
@@ -176,7 +180,7 @@ class PoseStream(Node):
     """The poses in and the currents out, answered with the owner's serving state."""
 
     def __init__(self, owner: OceanCurrentNode, pose_topic: str, current_topic: str,
-                 **kwargs) -> None:
+                 **kwargs: Any) -> None:
         # No executor spins this node (its subscription is taken by a TakeLoop), so it offers
         # no service: neither parameters nor the type description.
         super().__init__(STREAM_NODE_NAME, start_parameter_services=False,
@@ -198,7 +202,7 @@ class OceanCurrentNode(Node):
     e.g. with :func:`spin` or :class:`Runner`. It is longer than 200 lines: the parameters' start-up
     and run-time checks, the services and the status stay in the node, each a few lines."""
 
-    def __init__(self, **kwargs) -> None:
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         self._declare()
         self._serving = Serving(self._settings_from({}))
@@ -262,7 +266,7 @@ class OceanCurrentNode(Node):
         values.update(changes)
         return Settings(**values)
 
-    def _on_set_parameters(self, params) -> SetParametersResult:
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         try:
             for p in params:
                 parameter_value(p.name, p.value)
@@ -307,7 +311,8 @@ class OceanCurrentNode(Node):
             lat, lon = offset_to_geographic(s.origin_latitude, s.origin_longitude, east, north,
                                             s.geodesy)
             epoch = None
-            if serving.varying is not None:
+            varying = serving.varying  # follow_stamp: the field at each pose's stamp
+            if varying is not None:
                 stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
                 if serving.first_stamp is None:
                     serving.first_stamp = stamp
@@ -315,10 +320,10 @@ class OceanCurrentNode(Node):
             if serving.prefetch is not None and not self._tile_ready(serving, lat, lon, east,
                                                                      north, msg, epoch):
                 return
-            if epoch is None:
+            if varying is None or epoch is None:  # (epoch is set exactly when varying is)
                 u, v = serving.field.velocity(lat, lon, depth, s.method)
             else:
-                u, v = serving.varying.velocity(lat, lon, depth, epoch, s.method)
+                u, v = varying.velocity(lat, lon, depth, epoch, s.method)
         except OUTSIDE as exc:
             self.poses_outside += 1
             self.last_outside_reason = str(exc)
@@ -383,7 +388,8 @@ class OceanCurrentNode(Node):
                 "sources": sources_status(serving)}
 
     # -- services -----------------------------------------------------------------------------
-    def _on_query(self, request, response):
+    def _on_query(self, request: QueryCurrent_Request, response: QueryCurrent_Response
+                  ) -> QueryCurrent_Response:
         bad = check_point(request.latitude, request.longitude, request.depth)
         if bad:
             return fail(response, bad)
@@ -398,7 +404,8 @@ class OceanCurrentNode(Node):
             serving.release()
         return fill_point_response(response, u, v)
 
-    def _on_query_batch(self, request, response):
+    def _on_query_batch(self, request: QueryCurrentBatch_Request,
+                        response: QueryCurrentBatch_Response) -> QueryCurrentBatch_Response:
         serving = self._serving.acquire()
         try:
             method = request.method or serving.settings.method
@@ -469,11 +476,11 @@ def spin(node: OceanCurrentNode) -> None:
         runner.close()
 
 
-def _terminate(signum, frame):
+def _terminate(signum: int, frame: FrameType | None) -> NoReturn:
     raise KeyboardInterrupt
 
 
-def main(args=None) -> int:
+def main(args: list[str] | None = None) -> int:
     # Shut down in order: SIGINT/SIGTERM interrupt the main thread, which stops and joins both
     # executors, destroys the nodes, and only then shuts the context down (rclpy's own signal
     # handler would shut the context down under the spinning executors).

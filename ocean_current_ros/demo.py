@@ -42,7 +42,7 @@ def stop(proc: subprocess.Popen, timeout: float = 10.0) -> int:
     return proc.returncode
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="ocean-current-demo")
     p.add_argument("--db", required=True)
     p.add_argument("--out", default="out/demo")

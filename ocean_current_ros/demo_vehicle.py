@@ -12,6 +12,7 @@ import argparse
 import math
 import sys
 import time
+from typing import Any
 
 import rclpy
 from geometry_msgs.msg import PoseStamped, TwistStamped
@@ -19,7 +20,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.task import Future
 
-from ocean_current_core.floatsim import FloatDynamics, load_parameters
+from ocean_current_core.floatsim import FloatDynamics, FloatParameters, load_parameters
 
 
 def lawnmower(t: float, speed: float = 1.5, leg: float = 40e3, spacing: float = 5e3,
@@ -40,7 +41,7 @@ def lawnmower(t: float, speed: float = 1.5, leg: float = 40e3, spacing: float = 
 class _Float:
     """The float's state, advanced in simulated time with the node's last current."""
 
-    def __init__(self, params) -> None:
+    def __init__(self, params: FloatParameters) -> None:
         self.dyn = FloatDynamics(params, dt=2.0)
         self.u = self.v = 0.0
 
@@ -60,7 +61,7 @@ class DemoVehicle(Node):
     """Publishes a pose every 1/rate s from a timer (as ros2/examples does): first waiting (at
     most 10 s) for ``wait_subscribers`` subscribers, then for ``duration`` seconds."""
 
-    def __init__(self, a: argparse.Namespace, **kwargs) -> None:
+    def __init__(self, a: argparse.Namespace, **kwargs: Any) -> None:
         super().__init__("current_demo_vehicle", **kwargs)
         self.a = a
         self.pub = self.create_publisher(PoseStamped, a.topic, 10)
@@ -99,7 +100,7 @@ class DemoVehicle(Node):
         self.sent += 1
 
 
-def main(args=None) -> int:
+def main(args: list[str] | None = None) -> int:
     argv = rclpy.utilities.remove_ros_args(args if args is not None else sys.argv)[1:]
     p = argparse.ArgumentParser(prog="current_demo_vehicle")
     p.add_argument("--rate", type=float, default=10.0, help="poses per second (default: 10)")

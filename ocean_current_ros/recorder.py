@@ -18,6 +18,8 @@ import json
 import os
 import struct
 import sys
+from collections.abc import Callable
+from typing import Any
 
 import rclpy
 from geometry_msgs.msg import PoseStamped, TwistStamped
@@ -37,7 +39,7 @@ class CurrentRecorder(Node):
 
     def __init__(self, output: str, current_topic: str, pose_topic: str,
                  duration: float = 0.0, max_messages: int = 0,
-                 max_bag_duration: float = 10.0, **kwargs) -> None:
+                 max_bag_duration: float = 10.0, **kwargs: Any) -> None:
         super().__init__("current_recorder", **kwargs)
         if os.path.exists(output):
             raise ConfigError(f"{output} exists already; the recorder never overwrites")
@@ -67,7 +69,7 @@ class CurrentRecorder(Node):
         if not self.done.done():
             self.done.set_result(True)
 
-    def _writer_for(self, topic: str):
+    def _writer_for(self, topic: str) -> Callable[[bytes], None]:
         connection = self._connections[topic]
 
         def write(data: bytes) -> None:
@@ -92,7 +94,7 @@ class CurrentRecorder(Node):
         self._writer.close()
 
 
-def main(args=None) -> int:
+def main(args: list[str] | None = None) -> int:
     argv = rclpy.utilities.remove_ros_args(args if args is not None else sys.argv)[1:]
     p = argparse.ArgumentParser(prog="current_recorder", description=__doc__.split("\n\n")[1])
     p.add_argument("--output", "-o", required=True, help="bag directory to create")

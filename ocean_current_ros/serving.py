@@ -8,6 +8,7 @@ import math
 import os
 import threading
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 from ocean_current_core.apps.default_data import ensure_default_database
 from ocean_current_core.errors import ConfigError, OceanCurrentError
@@ -23,6 +24,10 @@ from ocean_current_core.tiles import tiled_field, time_varying
 from ocean_current_core.times import TIME_INTERPOLATIONS, epoch_seconds
 
 from .conversions import FRAME_CONVENTIONS
+
+if TYPE_CHECKING:
+    from ocean_current_core.field import TimeVaryingCurrent
+    from ocean_current_core.sources import Source
 
 RUNTIME = ("database", "time", "method", "time_interpolation", "follow_stamp",
            "origin_latitude", "origin_longitude", "geodesy", "frame_convention", "frame_id",
@@ -113,10 +118,11 @@ class Layers:
 def check_layers(serving: Serving) -> tuple[str, str]:
     """:meth:`Serving.check` of several stores: each file's identity and snapshots."""
     layers = serving.db
+    known = serving.identity  # None: the files could not be read when they were opened
     assert isinstance(layers, Layers) and isinstance(serving.field, LayeredField)
     for k, path in enumerate(layers.path):
         try:
-            if "://" not in path and file_identity(path) != serving.identity[k]:
+            if "://" not in path and file_identity(path) != (known[k] if known else None):
                 return "changed", f"{path} was replaced by another file"
         except OSError as exc:
             return "fault", f"{path}: the database cannot be read ({exc}); serving what was loaded"
@@ -171,8 +177,10 @@ class Serving:
         path: str | tuple[str, ...] = tuple(paths) if len(paths) > 1 else \
             paths[0] if paths else ensure_default_database()
         same_budget = previous is not None and previous.settings.cache_mb == settings.cache_mb
-        self.budget = previous.budget if same_budget else \
-            MemoryBudget(settings.cache_mb * 2 ** 20)
+        self.budget: MemoryBudget = previous.budget if previous is not None and same_budget \
+            else MemoryBudget(settings.cache_mb * 2 ** 20)
+        self.db: Layers | Source
+        self.identity: tuple[int, int] | tuple[tuple[int, int] | None, ...] | None
         if previous is not None and previous.db.path == path and same_budget and not reopen:
             self.db = previous.db
             self.identity = previous.identity
@@ -184,14 +192,15 @@ class Serving:
                     path, tuple) else file_identity(path)
             except OSError:  # gone again already: check() will say so
                 self.identity = None
+        self.varying: TimeVaryingCurrent | None
         try:
-            self.settings = replace(settings, database=path)
+            self.settings: Settings = replace(settings, database=path)
             s = self.settings
             self.field = self._field(s.time or None)
             self.field.prepare(s.method)
             # follow_stamp: a pose's current is taken at `time` + (its stamp - the first stamp).
             self.varying = time_varying(self.db, "linear", budget=self.budget) \
-                if s.follow_stamp else None
+                if s.follow_stamp and not isinstance(self.db, Layers) else None  # see check()
             self.start_epoch = epoch_seconds(self.field.time)
             offset_to_geographic(s.origin_latitude, s.origin_longitude, 0.0, 0.0, s.geodesy)
         except BaseException:
@@ -202,7 +211,8 @@ class Serving:
         self.first_stamp: float | None = None
         # On an archive: a worker loads the tiles ahead of the vehicle (and the one a pose
         # needs, which waits for it at most tile_wait_s).
-        tiles = self.varying.tiles if hasattr(self.varying, "tiles") else \
+        tiles = self.varying.tiles if self.varying is not None and hasattr(
+            self.varying, "tiles") else \
             self.field.tiles if isinstance(self.field, TiledField) and self.varying is None \
             else None
         self.prefetch = Prefetcher(tiles, self.settings.prefetch_lead_m) if tiles else None
@@ -223,6 +233,7 @@ class Serving:
         path = self.settings.database
         if isinstance(self.db, Layers):
             return check_layers(self)
+        assert isinstance(path, str) and not isinstance(self.field, LayeredField)  # one store
         if "://" not in path:
             try:
                 now = file_identity(path)
@@ -255,7 +266,7 @@ class Serving:
                                  budget=self.budget)
         if is_tiled(self.db):
             return tiled_field(self.db, time, time_interpolation=mode,
-                               tile=self.db.tile, budget=self.budget)  # type: ignore[union-attr]
+                               tile=self.db.tile, budget=self.budget)  # type: ignore[union-attr,arg-type]
         return current_field(self.db, time, time_interpolation=mode, budget=self.budget)
 
     def field_for(self, time: str) -> CurrentField | TiledField | LayeredField:
