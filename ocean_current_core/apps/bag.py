@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import json
 import math
+import argparse
 import os
+from typing import Any
 
 import numpy as np
 
@@ -27,13 +29,13 @@ def read_bag(path: str) -> dict:
     if not os.path.isdir(path):
         raise InputFileError(f"{path}: no such bag directory (a rosbag2 bag is a directory "
                              "holding metadata.yaml and .mcap or .db3 files)")
-    out = {"topics": {}, "currents": [], "poses": []}
+    out: dict[str, Any] = {"topics": {}, "currents": [], "poses": []}
     try:
         with AnyReader([Path(path)]) as reader:
             for c in reader.connections:
                 out["topics"][c.topic] = {"type": c.msgtype, "count": c.msgcount}
             for conn, t, raw in reader.messages():
-                msg = reader.deserialize(raw, conn.msgtype)
+                msg: Any = reader.deserialize(raw, conn.msgtype)
                 stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
                 if conn.msgtype == CURRENT_TYPE:
                     lin = msg.twist.linear
@@ -100,7 +102,7 @@ def plot(path: str, out_png: str) -> str:
     return out_png
 
 
-def main(a) -> int:
+def main(a: argparse.Namespace) -> int:
     s = summarise(a.bag)
     if a.plot:
         from .outputs import staged_file

@@ -6,15 +6,21 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
 from ..errors import InvalidQueryError
 
+if TYPE_CHECKING:
+    from ..batch import Engine
+    from ..batch.points import Points
+    from ..sources import Source
+
 PROG = "ocean-current"
 
 
-def _engine(a: argparse.Namespace):
+def _engine(a: argparse.Namespace) -> Engine:
     from ..batch import Engine
     return Engine(workers=a.workers, scheduler=a.scheduler)
 
@@ -77,7 +83,7 @@ def cmd_batch(a: argparse.Namespace) -> int:
     return invalid_points_status(n, bad, first)
 
 
-def _batch_layered(a: argparse.Namespace, dbs: list[str], points) -> int:
+def _batch_layered(a: argparse.Namespace, dbs: list[str], points: Points) -> int:
     """``batch --db A --db B ...``: the first source with a value at a point answers; the
     output's ``source`` column says which."""
     from contextlib import ExitStack
@@ -94,7 +100,7 @@ def _batch_layered(a: argparse.Namespace, dbs: list[str], points) -> int:
     engine = _engine(a)
     bar = Progress("batch", points.size, quiet=a.quiet)
     with ExitStack() as stack:
-        sources = [stack.enter_context(open_source(p)) for p in dbs]
+        sources = [cast("Source", stack.enter_context(open_source(p))) for p in dbs]
         stack.enter_context(engine)
         result, index = run_layered_batch(sources, points, a.method, a.time,
                                           a.time_interpolation, engine=engine,

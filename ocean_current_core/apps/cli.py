@@ -8,11 +8,19 @@ import logging
 import math
 import os
 import sys
-from typing import Any
-from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any, NoReturn
+from collections.abc import Callable, Sequence
 
 from ..errors import InvalidQueryError, OceanCurrentError
 from ..field import current_field
+
+if TYPE_CHECKING:
+    from ..archive import ZarrArchive
+    from ..field import CurrentField
+    from ..layered import LayeredField
+    from ..sources import Source
+    from ..store import CurrentDatabase
+    from ..tiles import TiledField
 
 PROG = "ocean-current"
 
@@ -179,7 +187,7 @@ def _lock_wait(a: argparse.Namespace) -> float:
     return float(wait)
 
 
-def _writable_store(a: argparse.Namespace, what: str):
+def _writable_store(a: argparse.Namespace, what: str) -> str:
     """The store at --db for a data-management command: an archive (by content) or the SQLite
     database (it must exist)."""
     from ..archive import is_archive
@@ -227,12 +235,12 @@ def cmd_compact(a: argparse.Namespace) -> int:
     return 0
 
 
-def _source(path: str):
+def _source(path: str) -> Source:
     from ..sources import open_source
     return open_source(path)
 
 
-def _each_db(a: argparse.Namespace, command) -> int:
+def _each_db(a: argparse.Namespace, command: Callable[[argparse.Namespace], int]) -> int:
     """A listing command on each of several stores in turn (JSON: a list, one per store)."""
     import contextlib
     import io
@@ -253,12 +261,24 @@ def _each_db(a: argparse.Namespace, command) -> int:
     return 0
 
 
+def _listed(db: Source, command: str) -> CurrentDatabase | ZarrArchive:
+    """The store of a listing command: the SQLite database or the project's archive; a
+    published Zarr store (no catalog of its own) is refused in one line."""
+    from ..archive.arco import ArcoArchive
+
+    if isinstance(db, ArcoArchive):
+        raise_usage(f"--db {db.name}: a published Zarr store; {command} lists the project's "
+                    "stores only (an SQLite database or its Zarr archive), query it directly")
+    return db
+
+
 def cmd_months(a: argparse.Namespace) -> int:
     from .positions import axes_label
 
     if len(getattr(a, "dbs", [a.db])) > 1:
         return _each_db(a, cmd_months)
     with _source(a.db) as db:
+        db = _listed(db, "months")
         months = db.months()
         grids = {s["name"]: s.get("grid") for s in db.info()["sources"]} if months and \
             not a.json else {}
@@ -279,7 +299,7 @@ def cmd_info(a: argparse.Namespace) -> int:
     if len(getattr(a, "dbs", [a.db])) > 1:
         return _each_db(a, cmd_info)
     with _source(a.db) as db:
-        info = db.info()
+        info = _listed(db, "info").info()
     if a.json:
         print(json.dumps(info, indent=2))
         return 0
@@ -333,7 +353,8 @@ class _Sources:
             s.close()
 
 
-def _field(a):
+def _field(a: argparse.Namespace
+           ) -> tuple[Source | _Sources, CurrentField | TiledField | LayeredField]:
     from ..sources import is_tiled
     from ..tiles import tiled_field
 
@@ -351,9 +372,10 @@ def _field(a):
             raise
         return sources, layered
     db = _source(a.db)
+    field: CurrentField | TiledField
     if is_tiled(db):  # an archive: read and precompute only the tiles the points need
         field = tiled_field(db, a.time, time_interpolation=a.time_interpolation,
-                            tile=db.tile)
+                            tile=db.tile)  # type: ignore[union-attr,arg-type]
     else:
         field = current_field(db, a.time, time_interpolation=a.time_interpolation)
     field.prepare(a.method)  # a damaged snapshot is an error of the command, not of a point
@@ -374,7 +396,7 @@ def cmd_query(a: argparse.Namespace) -> int:
         records = []
         for k in range(lat.size):
             rec = query_point(field, float(lat[k]), float(lon[k]), float(depth[k]), a.method)
-            if east is not None:
+            if east is not None and north is not None:
                 rec["east"], rec["north"] = float(east[k]), float(north[k])
             records.append(rec)
     else:
@@ -396,10 +418,10 @@ def cmd_query(a: argparse.Namespace) -> int:
         for r in records:
             where = f"{position(r['lat'], r['lon'])} {r['depth']:.6g} m"
             if r["valid"]:
-                origin = f", from {r['source']}" if len(getattr(a, "dbs", ())) > 1 else ""
+                answered = f", from {r['source']}" if len(getattr(a, "dbs", ())) > 1 else ""
                 print(f"{where}  u {r['u']:+.4f} v {r['v']:+.4f} m/s  speed {r['speed']:.4f} "
                       f"m/s  towards {r['direction_deg']:.1f} deg  ({r['method']}, "
-                      f"{r['time']}{origin})")
+                      f"{r['time']}{answered})")
             else:
                 print(f"{where}  invalid: {r['reason']}")
     db.close()
@@ -421,7 +443,7 @@ def invalid_points_status(n: int, bad: int, first: str | None) -> int:
     return 0
 
 
-def raise_usage(message: str):
+def raise_usage(message: str) -> NoReturn:
     raise InvalidQueryError(message)
 
 
@@ -586,7 +608,7 @@ def _add_box(s: argparse.ArgumentParser) -> None:
                    f"{DEFAULT_CACHE_MB})")
 
 
-def _add_engine(s) -> None:
+def _add_engine(s: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
     s.add_argument("--workers", type=_count, help="run the tasks on a local dask cluster of N "
                    "worker processes on 127.0.0.1 (default: this process, no dask)")
     s.add_argument("--scheduler", metavar="ADDRESS", help="run the tasks on the dask cluster "

@@ -13,6 +13,7 @@ Generated at set-up (``make data``) by ``data/make_default_dataset.py``; nothing
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 
 import numpy as np
 
@@ -192,7 +193,8 @@ def default_database_path() -> str:
     return os.path.join(data_dir(), "default_cora_synthetic.db")
 
 
-def ensure_default_database(directory: str | None = None, progress=None) -> str:
+def ensure_default_database(directory: str | None = None,
+                            progress: Callable[[str], None] | None = None) -> str:
     """Generate the default NetCDF files and ingest them, unless the database exists already."""
     from ..store import CurrentDatabase
 

@@ -4,6 +4,8 @@ bar or legend, and the data attribution where real data are shown."""
 from __future__ import annotations
 
 import os
+from types import ModuleType
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -11,6 +13,12 @@ from ..errors import InvalidQueryError
 from ..interpolation import METHODS, Interpolator
 from .positions import position
 from .validation import direction_deg
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+    from ..snapshot import Snapshot
+    from ..sources import Source
 
 OUTSIDE_COLOR = "#c9d6e3"  # map background: outside the data grid
 FIGSIZE = (12, 7)   # inches at DPI: every figure is 1200 x 700 pixels
@@ -32,14 +40,14 @@ ATTRIBUTIONS = (
 )
 
 
-def _plt():
+def _plt() -> ModuleType:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     return plt
 
 
-def attribution_for(db) -> str:
+def attribution_for(db: Source) -> str:
     """The attribution line the shown data require (from the catalog)."""
     rows = [(s["name"], s["attributes"], s["synthetic"]) for s in db.catalog_sources()]
     lines = []
@@ -57,7 +65,7 @@ def attribution_for(db) -> str:
     return "; ".join(lines)
 
 
-def _finish(fig, path: str, attribution: str) -> str:
+def _finish(fig: Figure, path: str, attribution: str) -> str:
     if attribution:
         fig.text(0.01, 0.005, attribution, fontsize=8, color="dimgray", ha="left", va="bottom")
     fig.savefig(path, dpi=DPI)
@@ -66,7 +74,7 @@ def _finish(fig, path: str, attribution: str) -> str:
     return path
 
 
-def surface_valid(snap) -> np.ndarray:
+def surface_valid(snap: Snapshot) -> np.ndarray:
     """(ny, nx) booleans: where the current at 0 m is known at the column's node (the
     shallowest level's value held up to the surface where the data allow it: z-levels and a
     model's top s-level; not on a file that kept only deeper levels, as the CROCO one)."""
@@ -80,7 +88,7 @@ def surface_valid(snap) -> np.ndarray:
     return (np.isfinite(u) & np.isfinite(v)).reshape(ny, nx)
 
 
-def default_point(snap, surface: np.ndarray | None = None) -> tuple[float, float]:
+def default_point(snap: Snapshot, surface: np.ndarray | None = None) -> tuple[float, float]:
     """The report's point when none is given: a water column inside the grid (at least one
     column in from every edge, along each axis with three columns or more), with the most
     valid levels (the deepest water on z-levels), nearest the grid's middle (in grid indices)
@@ -117,19 +125,19 @@ def default_point(snap, surface: np.ndarray | None = None) -> tuple[float, float
     return column_position(snap, jb, ib)
 
 
-def column_position(snap, j: int, i: int) -> tuple[float, float]:
+def column_position(snap: Snapshot, j: int, i: int) -> tuple[float, float]:
     """(lat, lon) of column (j, i) on any grid."""
     if snap.curvilinear:
         return float(snap.lat[j, i]), float(snap.lon[j, i])
     return float(snap.lat[j]), float(snap.lon[i])
 
 
-def column_depths(snap, j: int, i: int) -> np.ndarray:
+def column_depths(snap: Snapshot, j: int, i: int) -> np.ndarray:
     """The level depths of column (j, i): its own on s-levels, the shared axis otherwise."""
     return snap.depth[:, j, i] if snap.column_depths else snap.depth
 
 
-def surrounding_columns(snap, lat: float, lon: float) -> list[tuple[int, int, float]]:
+def surrounding_columns(snap: Snapshot, lat: float, lon: float) -> list[tuple[int, int, float]]:
     """The data columns a point's value comes from: ``(j, i, bilinear weight)`` of the (up to)
     four surrounding nodes with non-zero weight, heaviest first."""
     if snap.curvilinear:
@@ -139,7 +147,7 @@ def surrounding_columns(snap, lat: float, lon: float) -> list[tuple[int, int, fl
                    (j + 1, i, (1 - fx) * fy), (j + 1, i + 1, fx * fy)]
         return sorted([c for c in corners if c[2] > 1e-12], key=lambda c: -c[2])
 
-    def locate(ax, x):
+    def locate(ax: np.ndarray, x: float) -> list[tuple[int, float]]:
         if ax.size == 1:
             return [(0, 1.0)]
         k = int(np.clip(np.searchsorted(ax, x, side="right") - 1, 0, ax.size - 2))
@@ -182,20 +190,20 @@ def direction_line(direction: np.ndarray, z: np.ndarray, edges: bool = True
         else:
             xs.append(np.array([np.nan]))
             zs.append(np.array([np.nan]))
-        start = k + 1
+        start = int(k) + 1
     xs.append(d[start:])
     zs.append(z[start:])
     return np.concatenate(xs), np.concatenate(zs)
 
 
-def profile_figure(snap, lat: float, lon: float, path: str, attribution: str,
+def profile_figure(snap: Snapshot, lat: float, lon: float, path: str, attribution: str,
                    max_depth: float = 4000.0) -> str:
     """Speed and direction over 0..max_depth at one point: the data of the columns the point's
     value comes from, and the five methods (the paper's Figures 12-13)."""
     return _finish(profile_axes(snap, lat, lon, max_depth), path, attribution)
 
 
-def profile_axes(snap, lat: float, lon: float, max_depth: float = 4000.0):
+def profile_axes(snap: Snapshot, lat: float, lon: float, max_depth: float = 4000.0) -> Figure:
     """The figure of :func:`profile_figure`, not yet written (matplotlib ``Figure``)."""
     plt = _plt()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=FIGSIZE, sharey=True)
@@ -240,8 +248,8 @@ def profile_axes(snap, lat: float, lon: float, max_depth: float = 4000.0):
     return fig
 
 
-def quiver_figure(snap, depth_index: int, lat: float, lon: float, path: str, attribution: str,
-                  half_width: float | None = None, method: str = "spline") -> str:
+def quiver_figure(snap: Snapshot, depth_index: int, lat: float, lon: float, path: str,
+                  attribution: str, half_width: float | None = None, method: str = "spline") -> str:
     """One depth before interpolation (the grid) and after it at 0.1 and 0.05 deg, with the land
     mask (the paper's Figures 14-18, 21-22). The interpolated panels zoom on a window."""
     plt = _plt()

@@ -6,7 +6,9 @@ from __future__ import annotations
 import csv
 import json
 import os
+from collections.abc import Callable, Sequence
 from dataclasses import asdict
+from typing import TYPE_CHECKING, Any
 
 from ..errors import TimeSelectionError
 from ..field import iso_from_epoch
@@ -15,6 +17,9 @@ from ..floatsim import (BOTTOM_FRACTION, FloatParameters, Trajectory, check_dt,
                         pairwise_separation, simulate)
 from ..times import epoch_seconds, resolve_instant
 from .figures import attribution_for, float_plots
+
+if TYPE_CHECKING:
+    from ..sources import Source
 
 
 def write_csv(traj: Trajectory, path: str, start_epoch: float) -> None:
@@ -30,7 +35,7 @@ def write_csv(traj: Trajectory, path: str, start_epoch: float) -> None:
                         f"{r[5]:.3f}", f"{r[6]:.6f}", f"{r[7]:.6f}", r[8]])
 
 
-def float_start(db, time: str | None, time_interpolation: str) -> str:
+def float_start(db: Source, time: str | None, time_interpolation: str) -> str:
     """The instant a float starts at: a snapshot (``time_interpolation`` "none"), or any
     instant between the first and the last snapshot ("linear"). A start outside the snapshots
     is refused in one line, before anything runs (nothing is extrapolated in time); a source
@@ -50,9 +55,11 @@ def float_start(db, time: str | None, time_interpolation: str) -> str:
     return start
 
 
-def run_float(db, time: str | None, origin, cycles: int, methods, out: str,
+def run_float(db: Source, time: str | None, origin: tuple[float, float], cycles: int,
+              methods: Sequence[str], out: str,
               params: FloatParameters, dt: float = 2.0, time_interpolation: str = "linear",
-              geodesy: str = "spherical", progress=None) -> dict:
+              geodesy: str = "spherical", progress: Callable[[str], None] | None = None
+              ) -> dict[str, Any]:
     """The ``ocean-current float`` job: one trajectory per method, CSVs, plots, separations."""
 
     check_dt(dt)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import math
+from typing import Any
 
 import numpy as np
 
@@ -12,7 +13,7 @@ from ..geodesy import offset_to_geographic
 from .validation import direction_deg
 
 
-def record(u: float, v: float, method: str, time: str, **where) -> dict:
+def record(u: float, v: float, method: str, time: str, **where: Any) -> dict:
     """A result record: u, v (m/s), speed (m/s), direction (degrees clockwise from north,
     the way the current flows), valid, method, time, and the position."""
     valid = bool(np.isfinite(u) and np.isfinite(v))
@@ -24,13 +25,13 @@ def record(u: float, v: float, method: str, time: str, **where) -> dict:
     return rec
 
 
-def source_name(field) -> str | None:
+def source_name(field: object) -> str | None:
     """The name (path or URL) of the store a one-source field reads."""
     holder = getattr(field, "tables", None) or getattr(field, "tiles", None)
     return getattr(getattr(holder, "source", None), "name", None)
 
 
-def query_point(field, lat: float, lon: float, depth: float, method: str) -> dict:
+def query_point(field: Any, lat: float, lon: float, depth: float, method: str) -> dict:
     """One point; an invalid one gets ``valid: false`` and its reason in ``reason``. Only a
     fault of the point is an invalid point: a damaged database or a bad method is an error.
     ``source`` names the store that answered (of several: the first with a value there) and
@@ -56,7 +57,9 @@ def query_point(field, lat: float, lon: float, depth: float, method: str) -> dic
     return rec
 
 
-def read_points(path: str, origin: tuple[float, float] | None, geodesy: str):
+def read_points(path: str, origin: tuple[float, float] | None, geodesy: str
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None,
+                           np.ndarray | None]:
     """Points of a CSV file with a header: ``lat,lon,depth``, or ``east,north,depth`` (metres
     from ``origin``). Returns arrays lat, lon, depth (and east, north or None)."""
     try:
@@ -68,7 +71,7 @@ def read_points(path: str, origin: tuple[float, float] | None, geodesy: str):
         raise InvalidQueryError(f"{path}: no points (expected a header and one row a point)")
     cols = set(rows[0])
 
-    def column(name):
+    def column(name: str) -> np.ndarray:
         try:
             return np.array([float(r[name]) for r in rows])
         except (TypeError, ValueError) as exc:

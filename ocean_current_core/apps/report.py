@@ -7,6 +7,8 @@ import html
 import json
 import os
 import time as _time
+from collections.abc import Callable, Iterable, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -19,20 +21,26 @@ from ..interpolation import EDGE_TOL_DEG, METHODS
 from .positions import axes_label, position
 from .validation import public, validate_snapshot
 
+if TYPE_CHECKING:
+    from ..snapshot import Snapshot
+    from ..sources import Source
 
-def _table(headers, rows) -> str:
+
+def _table(headers: Sequence[str], rows: Iterable[Sequence[object]]) -> str:
     head = "".join(f"<th>{html.escape(h)}</th>" for h in headers)
     body = "".join("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in r) + "</tr>"
                    for r in rows)
     return f"<table><tr>{head}</tr>{body}</table>"
 
 
-def _f(x, p=4):
+def _f(x: object, p: int = 4) -> str:
     return f"{x:.{p}f}" if isinstance(x, float) else "-"
 
 
-def write_report(db, time: str | None, out: str, point=None, bench_points: int = 200_000,
-                 float_cycles: int = 2, progress=None, snapshot=None) -> dict:
+def write_report(db: Source, time: str | None, out: str, point: tuple[float, float] | None = None,
+                 bench_points: int = 200_000, float_cycles: int = 2,
+                 progress: Callable[[str], None] | None = None,
+                 snapshot: Snapshot | None = None) -> dict:
     """Every figure and table of one snapshot (or of ``snapshot``, a region of it) in
     ``out``, with an index.html."""
     say = progress or (lambda m: None)
@@ -118,7 +126,7 @@ def write_report(db, time: str | None, out: str, point=None, bench_points: int =
     # The float's dive rule is the float command's own: the lesser of Table 6's 100 m and 90 % of
     # the deepest level with data under the float, re-evaluated as it drifts.
     params = FloatParameters()
-    fl = {"separations": [], "effective_mass_kg": params.effective_mass(),
+    fl: dict[str, Any] = {"separations": [], "effective_mass_kg": params.effective_mass(),
           "parameter_notes": params.check()}
     incomplete: list[tuple[str, str]] = []
     if nx < 2 or ny < 2:

@@ -18,8 +18,11 @@ from __future__ import annotations
 import csv
 import json
 import os
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..interpolation import METHODS, Interpolator
 from ..snapshot import Snapshot
@@ -27,7 +30,7 @@ from ..snapshot import Snapshot
 DIRECTION_MIN_SPEED = 0.01  # m/s
 
 
-def direction_deg(u, v):
+def direction_deg(u: ArrayLike, v: ArrayLike) -> Any:
     """Direction the current flows towards, degrees clockwise from north, 0..360."""
     return np.mod(np.degrees(np.arctan2(u, v)), 360.0)
 
@@ -40,7 +43,8 @@ def positions(snap: Snapshot, k: np.ndarray, j: np.ndarray, i: np.ndarray
     return lat, lon, (snap.depth[k, j, i] if snap.column_depths else snap.depth[k])
 
 
-def _reduced(snap: Snapshot, keep_lon, keep_lat, keep_depth) -> Snapshot:
+def _reduced(snap: Snapshot, keep_lon: np.ndarray, keep_lat: np.ndarray,
+             keep_depth: np.ndarray) -> Snapshot:
     if snap.curvilinear:
         lon = snap.lon[np.ix_(keep_lat, keep_lon)]
         lat = snap.lat[np.ix_(keep_lat, keep_lon)]
@@ -54,24 +58,25 @@ def _reduced(snap: Snapshot, keep_lon, keep_lat, keep_depth) -> Snapshot:
                     snap.source, snapshot_id=-1, held_above=snap.held_above)
 
 
-def _errors(u, v, tu, tv) -> dict:
+def _errors(u: np.ndarray, v: np.ndarray, tu: np.ndarray, tv: np.ndarray) -> dict:
     du, dv = u - tu, v - tv
     speed, tspeed = np.hypot(u, v), np.hypot(tu, tv)
     ds = speed - tspeed
     dd = (direction_deg(u, v) - direction_deg(tu, tv) + 180.0) % 360.0 - 180.0
     dd = dd[tspeed >= DIRECTION_MIN_SPEED]
 
-    def stats(e):
+    def stats(e: np.ndarray) -> tuple[float | None, float | None]:
         return (float(np.sqrt(np.mean(e ** 2))) if e.size else None,
                 float(np.max(np.abs(e))) if e.size else None)
-    out = {}
+    out: dict[str, Any] = {}
     for name, e in (("u", du), ("v", dv), ("speed", ds), ("direction_deg", dd)):
         out[f"rmse_{name}"], out[f"max_{name}"] = stats(e)
     out["n_direction"] = int(dd.size)
     return out
 
 
-def holdout_points(snap: Snapshot, kind: str):
+def holdout_points(snap: Snapshot, kind: str
+                   ) -> tuple[Snapshot, tuple[np.ndarray, ...]] | tuple[None, None]:
     """The reduced snapshot and the (depth, lat, lon) indices of the dropped valid cells."""
     nz, ny, nx = snap.u.shape
     valid = np.isfinite(snap.u)
@@ -94,10 +99,11 @@ def holdout_points(snap: Snapshot, kind: str):
     return _reduced(snap, kx, ky, kz), np.nonzero(dropped)
 
 
-def validate_snapshot(snap: Snapshot, methods=METHODS, progress=None) -> dict:
+def validate_snapshot(snap: Snapshot, methods: Sequence[str] = METHODS,
+                      progress: Callable[[str], None] | None = None) -> dict:
     """Node reproduction and hold-out errors of every method on one snapshot."""
     nz, ny, nx = snap.u.shape
-    result = {"time": snap.time, "source": snap.source,
+    result: dict[str, Any] = {"time": snap.time, "source": snap.source,
               "grid": {"n_lon": int(nx), "n_lat": int(ny), "n_depth": int(nz),
                        "layout": "curvilinear" if snap.curvilinear else "regular",
                        "levels": "s-levels (per column)" if snap.column_depths else
@@ -113,10 +119,10 @@ def validate_snapshot(snap: Snapshot, methods=METHODS, progress=None) -> dict:
         u, v = it.velocity(*positions(snap, z, y, x))
         node_err = float(np.nanmax(np.abs(np.concatenate([u - snap.u[z, y, x],
                                                           v - snap.v[z, y, x]]))))
-        entry = {"node_max_error": node_err, "node_points": int(z.size),
+        entry: dict[str, Any] = {"node_max_error": node_err, "node_points": int(z.size),
                  "node_invalid": int(np.isnan(u).sum())}
         for kind, (reduced, idx) in holdouts.items():
-            if reduced is None:
+            if reduced is None or idx is None:
                 entry[kind] = {"skipped": "the grid is too small for this hold-out"}
                 continue
             k, j, i = idx
@@ -160,7 +166,7 @@ def format_table(result: dict) -> str:
              f"{'rmse v':>8s} {'max |u|':>8s} {'max |v|':>8s} {'rmse spd':>8s} "
              f"{'rmse dir':>8s} {'max dir':>8s}"]
 
-    def f(x, p=4):
+    def f(x: object, p: int = 4) -> str:
         return f"{x:8.{p}f}" if isinstance(x, float) else f"{'-':>8s}"
     for m, e in result["methods"].items():
         for n, kind in enumerate(("horizontal", "vertical")):
