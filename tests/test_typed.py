@@ -45,3 +45,18 @@ def test_the_projects_stores_are_still_listed(default_db_path, capsys):
     assert [m["time"][:7] for m in months] == ["2020-01", "2020-02", "2020-03"]
     assert main(["info", "--db", default_db_path, "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["snapshots"] == 3
+
+
+def test_query_points_given_as_offsets_keep_them(default_db_path, tmp_path, capsys):
+    """``--points`` of east,north,depth (metres from --origin-lat/--origin-lon): each record
+    keeps its offsets beside the position they give."""
+    from ocean_current_core.geodesy import offset_to_geographic
+
+    points = tmp_path / "offsets.csv"
+    points.write_text("east,north,depth\n1000,-500,20\n")
+    assert main(["query", "--db", default_db_path, "--points", str(points), "--origin-lat", "30",
+                 "--origin-lon", "131", "--json"]) == 0
+    [rec] = json.loads(capsys.readouterr().out)
+    lat, lon = offset_to_geographic(30.0, 131.0, 1000.0, -500.0)
+    assert (rec["east"], rec["north"]) == (1000.0, -500.0) and rec["valid"]
+    assert rec["lat"] == pytest.approx(lat) and rec["lon"] == pytest.approx(lon)
