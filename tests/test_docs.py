@@ -196,6 +196,7 @@ def environment(repo: str) -> dict[str, str]:
     env["PATH"] = os.path.join(sys.prefix, "bin") + os.pathsep + env.get("PATH", "")
     env["PYTHONPATH"] = ROOT  # the code under test, as the editable install of a clone is
     env["VIRTUAL_ENV"] = sys.prefix
+    env["PYTHONDONTWRITEBYTECODE"] = "1"  # nothing written into the tree through the symlinks
     env["ROS_LOG_DIR"] = os.path.join(repo, "..", "ros-log")
     env["AMENT_PREFIX_PATH"] = env.get("AMENT_PREFIX_PATH") or sys.prefix
     env.pop("PYTHONSTARTUP", None)
@@ -203,15 +204,15 @@ def environment(repo: str) -> dict[str, str]:
 
 
 def run_sql(block: Block, repo: str) -> str:
-    """Each statement against the default database, read-only; the rows are not printed."""
+    """Each statement against the default database, read-only: it runs and finds a row (the
+    rows themselves are not printed)."""
     db = sqlite3.connect(f"file:{os.path.join(repo, 'data', 'default_cora_synthetic.db')}"
                          "?mode=ro", uri=True)
     try:
         text = "\n".join(ln for ln in block.text.splitlines() if not ln.lstrip().startswith("--"))
         for statement in (s.strip() for s in text.split(";")):
             if statement:
-                rows = db.execute(statement).fetchall()
-                assert rows, f"{block.id}: no rows from {statement!r}"
+                assert db.execute(statement).fetchone(), f"{block.id}: no row from {statement!r}"
     finally:
         db.close()
     return ""
