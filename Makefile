@@ -14,7 +14,7 @@ export RMW_IMPLEMENTATION := rmw_fastrtps_cpp
 export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: all venv msgs data demo test typecheck bench bench-ingest bench-ros bench-big bench-grids report lint clean fuzz soak soak-short soak-campaign faults reliability archive-race
+.PHONY: all venv msgs data demo test typecheck bench bench-ingest bench-ros bench-big bench-grids report lint clean test-quick fuzz soak soak-short soak-campaign faults reliability archive-race
 
 all: demo
 
@@ -42,8 +42,14 @@ data: $(DATA_DB)
 demo: venv data
 	scripts/isolated.sh $(PY) -m ocean_current_ros.demo --db $(DATA_DB) --out out/demo
 
+# Nothing written into the tree: no .pytest_cache (-p no:cacheprovider), no .hypothesis (the
+# conftest's profile), the reliability slices' figures in pytest's temporary folder.
 test: venv data typecheck
-	scripts/isolated.sh $(PY) -m pytest -q tests
+	scripts/isolated.sh $(PY) -m pytest -q -p no:cacheprovider tests
+
+# The in-process tests only (no process started, none of more than a few seconds): about a minute.
+test-quick: venv data
+	$(PY) -m pytest -q -p no:cacheprovider -m "not slow" tests
 
 typecheck: venv
 	$(VENV)/bin/mypy
@@ -74,7 +80,9 @@ bench-ros: venv data
 	scripts/isolated.sh $(PY) -m ocean_current_ros.bench --db $(DATA_DB)
 
 # Reliability campaigns (issue 14), each bounded and deterministic from OCEAN_CURRENT_FUZZ_SEED;
-# `make test` runs a short slice of each. Figures in out/reliability/*.json.
+# `make test` runs a short slice of each (its figures in a temporary folder). Figures in
+# out/reliability/*.json.
+RELIABILITY_OUT := $(CURDIR)/out/reliability
 FUZZ_CASES ?= 10000
 FUZZ_REQUESTS ?= 3000
 FUZZ_NODE ?= 3000
@@ -85,7 +93,8 @@ FAULT_REPEAT ?= 10
 
 fuzz: venv data
 	rm -f out/reliability/fuzz_requests.json
-	OCEAN_CURRENT_FUZZ_CASES=$(FUZZ_CASES) OCEAN_CURRENT_FUZZ_REQUESTS=$(FUZZ_REQUESTS) \
+	OCEAN_CURRENT_RELIABILITY_OUT=$(RELIABILITY_OUT) \
+	  OCEAN_CURRENT_FUZZ_CASES=$(FUZZ_CASES) OCEAN_CURRENT_FUZZ_REQUESTS=$(FUZZ_REQUESTS) \
 	  OCEAN_CURRENT_FUZZ_NODE=$(FUZZ_NODE) \
 	  scripts/isolated.sh $(PY) -m pytest -q -s -p no:cacheprovider --timeout=3000 tests/test_fuzz_netcdf.py tests/test_fuzz_requests.py
 
@@ -107,7 +116,7 @@ soak-campaign: venv data
 
 faults: venv data
 	rm -f out/reliability/faults.json
-	OCEAN_CURRENT_FAULT_REPEAT=$(FAULT_REPEAT) \
+	OCEAN_CURRENT_RELIABILITY_OUT=$(RELIABILITY_OUT) OCEAN_CURRENT_FAULT_REPEAT=$(FAULT_REPEAT) \
 	  scripts/isolated.sh $(PY) -m pytest -q -s -p no:cacheprovider --timeout=3000 tests/test_faults.py
 
 reliability: fuzz soak faults
@@ -117,7 +126,7 @@ reliability: fuzz soak faults
 ARCHIVE_PAIRS ?= 50
 archive-race: venv
 	rm -f out/reliability/archive_race.json
-	OCEAN_CURRENT_ARCHIVE_PAIRS=$(ARCHIVE_PAIRS) \
+	OCEAN_CURRENT_RELIABILITY_OUT=$(RELIABILITY_OUT) OCEAN_CURRENT_ARCHIVE_PAIRS=$(ARCHIVE_PAIRS) \
 	  $(PY) -m pytest -q -s -p no:cacheprovider --timeout=6000 tests/test_archive_writers.py
 
 report: venv data

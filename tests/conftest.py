@@ -1,4 +1,5 @@
-"""Shared fixtures: the real data folder, small NetCDF files written per test, ROS isolation."""
+"""Shared fixtures: the real data folder, small NetCDF files written per test, ROS isolation;
+the suite's settings (the ``slow`` marker, nothing written into the tree)."""
 
 from __future__ import annotations
 
@@ -6,6 +7,12 @@ import os
 import sys
 
 import pytest
+from hypothesis import settings
+
+# Nothing written into the tree: hypothesis keeps no example database (its default is
+# ``.hypothesis/`` in the working directory); the tests' seeds make every run the same anyway.
+settings.register_profile("ocean_current", database=None)
+settings.load_profile("ocean_current")
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "tests"))
@@ -45,3 +52,14 @@ def default_db_path(tmp_path_factory) -> str:
     if os.path.exists(path):
         return path
     return ensure_default_database(str(tmp_path_factory.mktemp("default-data")))
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_configure(config: pytest.Config) -> None:
+    """The reliability campaigns' figures go where the caller names
+    (``OCEAN_CURRENT_RELIABILITY_OUT``: ``make fuzz``/``faults``/``archive-race`` name
+    ``out/reliability``), else into this session's temporary directory, never into the tree."""
+    if not os.environ.get("OCEAN_CURRENT_RELIABILITY_OUT"):
+        base = config._tmp_path_factory.getbasetemp()  # pytest's own, the last 3 kept
+        os.environ["OCEAN_CURRENT_RELIABILITY_OUT"] = str(base / "reliability")
+

@@ -21,7 +21,14 @@ _domains = itertools.count()
 
 
 def new_domain() -> int:
-    """A ROS domain of this test's own (the range 110..199 is left to the tests)."""
+    """A ROS domain of this test's own (the range 110..199 is left to the tests). Under
+    pytest-xdist each worker takes a slice of the range of its own, so that two tests running
+    at once on two workers never share a domain."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")  # "gw0", "gw1", ... under xdist
+    count = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    if worker.startswith("gw") and 1 < count <= 90:
+        width = 90 // count
+        return 110 + int(worker[2:]) * width + (os.getpid() * 7 + next(_domains)) % width
     return 110 + (os.getpid() * 7 + next(_domains)) % 90
 
 

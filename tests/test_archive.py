@@ -134,6 +134,7 @@ def tree_digest(path) -> str:
     return h.hexdigest()
 
 
+@pytest.mark.slow
 def test_a_killed_ingest_leaves_the_archive_as_it_was(tmp_path):
     path = str(tmp_path / "k.zarr")
     first = month_file(tmp_path, "first.nc", (0.0,), shape=(6, 40, 50))
@@ -247,6 +248,7 @@ def cli(*args):
                           timeout=300)
 
 
+@pytest.mark.slow
 def test_the_commands_work_on_an_archive_as_on_the_database(tmp_path, default_db_path):
     import glob
     files = sorted(glob.glob(os.path.join(ROOT, "data", "cora_synthetic_*.nc")))
@@ -269,6 +271,7 @@ def test_the_commands_work_on_an_archive_as_on_the_database(tmp_path, default_db
     assert bench.returncode == 2 and "bench runs on an SQLite database" in bench.stderr
 
 
+@pytest.mark.slow
 def test_archive_ingest_refusals_leave_nothing_behind(tmp_path):
     good = month_file(tmp_path, "a.nc", (0.0,))
     r = cli("ingest", "--db", tmp_path / "new.zarr", good, str(tmp_path / "missing.nc"))
@@ -337,6 +340,7 @@ cat "$MNT.err"
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", ["read-only", "disk-full"])
 def test_a_write_that_cannot_happen_leaves_the_archive_as_it_was(tmp_path, case):
     path = str(tmp_path / "a.zarr")
@@ -359,6 +363,7 @@ def test_a_write_that_cannot_happen_leaves_the_archive_as_it_was(tmp_path, case)
     assert "Traceback" not in out
 
 
+@pytest.mark.slow
 def test_whole_grid_tools_take_a_box_and_refuse_beyond_the_budget(both, tmp_path):
     arc, db = both
     for src in (arc.path, db.path):
@@ -435,6 +440,7 @@ def test_the_prefetcher_loads_ahead_and_a_query_waits_only_so_long(both):
         pre.close()
 
 
+@pytest.mark.slow
 def test_an_archive_from_a_newer_version_and_an_unreachable_url_are_refused(tmp_path):
     import json
     path = tmp_path / "n.zarr"

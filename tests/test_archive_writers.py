@@ -5,7 +5,8 @@ SQLite file says so.
 
 ``OCEAN_CURRENT_ARCHIVE_PAIRS`` sets the number of pairs of each kind (``make archive-race``
 runs 50 of each); the normal suite runs a short slice. Each pair's figures go to
-``out/reliability/archive_race.json`` when the variable is set."""
+``archive_race.json`` in ``OCEAN_CURRENT_RELIABILITY_OUT`` (``make archive-race``:
+``out/reliability/``) when the variable is set."""
 
 from __future__ import annotations
 
@@ -27,6 +28,8 @@ from ocean_current_core import CurrentDatabase
 from ocean_current_core.archive import ZarrArchive
 from ocean_current_core.archive.lock import lock_path, writer_lock
 from ocean_current_core.errors import DatabaseError
+
+pytestmark = pytest.mark.slow  # every test here starts processes
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CLI = [sys.executable, "-m", "ocean_current_core.apps.cli"]
@@ -112,8 +115,9 @@ def run(capsys, *args):
 
 def record(kind, figures):
     if CAMPAIGN:
-        os.makedirs(os.path.join(ROOT, "out", "reliability"), exist_ok=True)
-        with open(os.path.join(ROOT, "out", "reliability", "archive_race.json"), "a") as fh:
+        out = os.environ["OCEAN_CURRENT_RELIABILITY_OUT"]  # conftest: temporary unless named
+        os.makedirs(out, exist_ok=True)
+        with open(os.path.join(out, "archive_race.json"), "a") as fh:
             fh.write(json.dumps({"kind": kind, **figures}) + "\n")
 
 

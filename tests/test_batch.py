@@ -174,6 +174,7 @@ def test_a_global_archive_is_batched_across_its_seam(tmp_path):
 
 
 # -------------------------------------------------------------------- the command, on dask
+@pytest.mark.slow
 def test_the_command_on_a_two_worker_cluster_keeps_order_and_marks_invalid(cluster, tmp_path):
     lat, lon, depth = scattered(20000, seed=7)
     pts = write_points(tmp_path / "p.parquet", lat=lat, lon=lon, depth=depth,
@@ -203,6 +204,7 @@ def test_the_command_on_a_two_worker_cluster_keeps_order_and_marks_invalid(clust
         b"dask.distributed"
 
 
+@pytest.mark.slow
 def test_workers_start_a_local_cluster_on_loopback_only(tmp_path):
     """`--workers 2` starts its own cluster: every socket it listens on is on 127.0.0.1, and it
     is gone when the command ends."""
@@ -246,6 +248,7 @@ def test_workers_start_a_local_cluster_on_loopback_only(tmp_path):
                                atol=1e-12)
 
 
+@pytest.mark.slow
 def test_a_worker_killed_mid_run_is_survived_with_the_same_result(cluster, archive, tmp_path):
     lat, lon, depth = scattered(40000, seed=9)
     pts = read_points(write_points(tmp_path / "p.parquet", lat=lat, lon=lon, depth=depth))
@@ -273,6 +276,7 @@ def test_a_worker_killed_mid_run_is_survived_with_the_same_result(cluster, archi
 
 
 # ------------------------------------------------------------------------- input, refusals
+@pytest.mark.slow
 @pytest.mark.parametrize("ext", [".parquet", ".csv"])
 def test_an_empty_input_gives_an_empty_output(ext, tmp_path):
     pts = tmp_path / f"p{ext}"
@@ -302,6 +306,7 @@ BAD = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", sorted(BAD))
 def test_a_malformed_input_is_refused_in_one_line_and_nothing_is_written(case, tmp_path):
     text, expected = BAD[case]
@@ -318,6 +323,7 @@ def test_a_malformed_input_is_refused_in_one_line_and_nothing_is_written(case, t
     assert os.listdir(tmp_path) == ["p.csv"]
 
 
+@pytest.mark.slow
 def test_a_parquet_of_the_wrong_types_is_refused(tmp_path):
     pts = write_points(tmp_path / "p.parquet", lat=["10"], lon=[120.0], depth=[5.0])
     r = cli("batch", "--db", DB, "--points", pts, "--out", tmp_path / "r.parquet")
@@ -332,6 +338,7 @@ def test_a_parquet_of_the_wrong_types_is_refused(tmp_path):
     assert r.returncode == 2 and "not a readable parquet table" in r.stderr
 
 
+@pytest.mark.slow
 def test_options_that_cannot_work_together_are_refused(tmp_path, cluster):
     pts = write_points(tmp_path / "p.csv", lat=[10.0], lon=[120.0], depth=[5.0],
                        time=["2020-01-15"])
@@ -359,6 +366,7 @@ def test_options_that_cannot_work_together_are_refused(tmp_path, cluster):
     assert r.returncode == 2 and "need --origin-lat and --origin-lon" in r.stderr
 
 
+@pytest.mark.slow
 def test_every_point_invalid_exits_3_and_east_north_are_offsets(tmp_path):
     pts = write_points(tmp_path / "e.csv", east=[0.0, 1000.0], north=[0.0, 500.0],
                        depth=[9000.0, 9000.0])
@@ -372,6 +380,7 @@ def test_every_point_invalid_exits_3_and_east_north_are_offsets(tmp_path):
     assert t["lat"][0].as_py() == 20.0 and t["lon"][1].as_py() > 130.0
 
 
+@pytest.mark.slow
 def test_the_single_process_path_imports_no_dask(tmp_path):
     lat, lon, depth = scattered(100)
     pts = write_points(tmp_path / "p.parquet", lat=lat, lon=lon, depth=depth)
@@ -385,6 +394,7 @@ def test_the_single_process_path_imports_no_dask(tmp_path):
 
 
 # ------------------------------------------------------------------------------- ensemble
+@pytest.mark.slow
 def test_an_ensemble_on_the_cluster_is_each_members_own_float(cluster, tmp_path):
     n, spread = 5, 3000.0
     r = cli("float", "--db", DB, "--origin-lat", 20, "--origin-lon", 130, "--cycles", 1,
@@ -412,6 +422,7 @@ def test_an_ensemble_on_the_cluster_is_each_members_own_float(cluster, tmp_path)
     assert summary["start_spread"]["rms_distance_m"] > 0.2 * spread
 
 
+@pytest.mark.slow
 def test_ensemble_starts_are_seeded_and_refusals(tmp_path):
     a = starts((20.0, 130.0), 1000, 500.0, 1)
     b = starts((20.0, 130.0), 1000, 500.0, 1)

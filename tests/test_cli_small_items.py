@@ -128,6 +128,7 @@ def test_the_profile_figure_draws_no_line_across_the_wrap(south_west_db):
 
 
 # ------------------------------------------------------------------ float --time outside
+@pytest.mark.slow
 @pytest.mark.parametrize("time", ["2000-02-01", "1999-12-31T23:00:00Z"], ids=["after", "before"])
 def test_float_start_outside_the_data_is_refused_in_one_line(south_west_db, tmp_path, time):
     out = tmp_path / "f"
@@ -144,6 +145,7 @@ def test_float_start_outside_the_data_is_refused_in_one_line(south_west_db, tmp_
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_a_float_that_cannot_start_leaks_no_matplotlib_warning(south_west_db, tmp_path):
     proc = cli("float", "--db", south_west_db, "--origin-lat", -34.75, "--origin-lon", -58.25,
                "--cycles", 1, "--methods", "spline", "--out", tmp_path / "f")  # on land
@@ -153,6 +155,7 @@ def test_a_float_that_cannot_start_leaks_no_matplotlib_warning(south_west_db, tm
     assert (tmp_path / "f" / "float_3d.png").exists()
 
 
+@pytest.mark.slow
 def test_a_float_start_between_the_snapshots_runs(south_west_db, tmp_path):
     proc = cli("float", "--db", south_west_db, "--time", "2000-01-02T12:00:00Z", "--origin-lat",
                -35.5, "--origin-lon", -59.5, "--cycles", 1, "--methods", "trilinear",

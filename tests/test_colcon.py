@@ -13,6 +13,8 @@ from ros_helpers import Client, Process, new_domain
 
 from ocean_current_msgs.srv import QueryCurrent
 
+pytestmark = pytest.mark.slow  # every test here starts processes
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 VENV = os.path.dirname(os.path.dirname(sys.executable))
 PY = f"python{sys.version_info[0]}.{sys.version_info[1]}"

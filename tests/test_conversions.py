@@ -43,6 +43,7 @@ def test_batch_helpers():
     assert QueryCurrent.Request().method == ""
 
 
+@pytest.mark.slow
 def test_the_core_imports_no_ros():
     code = ("import sys, ocean_current_core, ocean_current_core.apps.cli, "
             "ocean_current_core.store, ocean_current_core.field, "

@@ -312,6 +312,7 @@ def test_crs_on_a_longitude_latitude_grid_is_refused(tmp_path):
 
 
 
+@pytest.mark.slow
 def test_crs_is_recorded_in_the_sqlite_catalog_and_the_zarr_attributes(tmp_path):
     path = projected_file(tmp_path / "bare.nc", PS_X, PS_Y, {}, mapping=False)
     db, zarr = str(tmp_path / "c.db"), str(tmp_path / "c.zarr")
@@ -339,6 +340,7 @@ def test_crs_is_recorded_in_the_sqlite_catalog_and_the_zarr_attributes(tmp_path)
         assert store.info()["sources"][0]["grid"]["crs_source"] == f"--crs {SPHERE}"
 
 
+@pytest.mark.slow
 def test_bad_crs_from_the_command_line_is_one_line_and_writes_nothing(tmp_path):
     path = projected_file(tmp_path / "bare.nc", PS_X, PS_Y, {}, mapping=False)
     db = tmp_path / "c.db"

@@ -48,6 +48,7 @@ def four(tmp_path):
     return full, first, repl
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("store", ["archive", "sqlite"])
 def test_delete_removes_one_snapshot_and_refuses_a_time_not_there(tmp_path, four, store,
                                                                   capsys):
@@ -116,6 +117,7 @@ def test_a_reader_that_opened_before_a_delete_reads_its_snapshot_after_later_ing
                                                  "2000-01-10T00:00:00Z"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("store", ["archive", "sqlite"])
 def test_compact_returns_the_size_to_what_the_live_snapshots_need(tmp_path, four, store,
                                                                   capsys):
@@ -196,6 +198,7 @@ print(json.dumps(counts), flush=True)
 """
 
 
+@pytest.mark.slow
 def test_a_reader_during_compact_never_gets_wrong_numbers(tmp_path):
     """A reader process holds an archive opened before a replacement (so it maps the
     replaced times to slots that compaction drops) and reads, during the compaction, every
@@ -240,6 +243,7 @@ def test_a_reader_during_compact_never_gets_wrong_numbers(tmp_path):
                                    for t in want}
 
 
+@pytest.mark.slow
 def test_a_writer_during_compact_waits_and_both_complete(tmp_path, four):
     full, _, repl = four
     path = str(tmp_path / "w.zarr")
@@ -328,6 +332,7 @@ def sqlite_state(path):
 TRIALS = int(os.environ.get("OCEAN_CURRENT_INTERRUPT_TRIALS", "2"))
 
 
+@pytest.mark.slow
 def test_sigint_during_an_sqlite_delete_or_compact_leaves_it_before_or_after(tmp_path):
     """Four snapshots of 48 000 cells: a delete is one transaction of that many rows, so
     SIGINT lands inside it as well as before and after."""
@@ -365,6 +370,7 @@ def test_sigint_during_an_sqlite_delete_or_compact_leaves_it_before_or_after(tmp
     assert db_digests(path) == want
 
 
+@pytest.mark.slow
 def test_sigint_during_an_archive_delete_or_compact_leaves_it_before_or_after(tmp_path):
     rng = random.Random(21)
     days = tuple(float(d) for d in range(10))
@@ -399,6 +405,7 @@ def test_sigint_during_an_archive_delete_or_compact_leaves_it_before_or_after(tm
     assert not os.path.exists(path + ".lock")
 
 
+@pytest.mark.slow
 def test_compact_and_delete_refuse_what_they_cannot_manage(tmp_path, capsys):
     (tmp_path / "plain").mkdir()
     r = run(capsys, "compact", "--db", tmp_path / "plain")

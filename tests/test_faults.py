@@ -26,15 +26,17 @@ from test_ros_node import Rig
 from ocean_current_core import CurrentDatabase
 from ocean_current_msgs.srv import QueryCurrent, QueryCurrentBatch
 
+pytestmark = pytest.mark.slow  # every test here starts processes
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 REPEAT = int(os.environ.get("OCEAN_CURRENT_FAULT_REPEAT", "1"))
 SEED = int(os.environ.get("OCEAN_CURRENT_FUZZ_SEED", "20261213"))
-OUT = os.path.join(ROOT, "out", "reliability")
+OUT = os.environ["OCEAN_CURRENT_RELIABILITY_OUT"]  # conftest: a temporary one unless named
 RUNS = range(REPEAT)
 
 
 def note(name: str, **figures) -> None:
-    """Add this run's figures to out/reliability/faults.json."""
+    """Add this run's figures to faults.json in OUT (``make faults``: out/reliability/)."""
     os.makedirs(OUT, exist_ok=True)
     path = os.path.join(OUT, "faults.json")
     data = json.load(open(path)) if os.path.exists(path) else {}

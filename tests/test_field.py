@@ -96,6 +96,7 @@ def run(*args):
                           timeout=120)
 
 
+@pytest.mark.slow
 def test_cli_query(default_db_path, tmp_path):
     p = run("query", "--db", default_db_path, "--time", "2020-02", "--lat", "30.2", "--lon",
             "131.3", "--depth", "55", "--json")
@@ -128,6 +129,7 @@ def test_cli_query(default_db_path, tmp_path):
     db.close()
 
 
+@pytest.mark.slow
 def test_cli_validate(default_db_path, tmp_path):
     p = run("validate", "--db", default_db_path, "--time", "2020-01", "--json", "--out",
             str(tmp_path / "v"))
@@ -144,6 +146,7 @@ def test_cli_validate(default_db_path, tmp_path):
     assert os.path.exists(tmp_path / "v" / "holdout_vertical_spline.csv")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name,opts", [
     pytest.param("cmems_glo12_profile_ship_uv.nc", [], id="profile"),
     pytest.param("GLORYS_coarse_test_data.nc", [], id="glorys"),

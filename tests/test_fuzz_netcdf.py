@@ -2,8 +2,8 @@
 each ingested into a copy of a database in a worker subprocess with a timeout (see
 ``fuzz_netcdf``). ``make test`` runs a slice (``OCEAN_CURRENT_FUZZ_CASES``, 150 by default);
 ``make fuzz`` runs 10 000 and prints the counts and the distinct refusals. Deterministic from
-``OCEAN_CURRENT_FUZZ_SEED``. Reproducers of failing cases are kept in
-``out/reliability/fuzz-failures/``."""
+``OCEAN_CURRENT_FUZZ_SEED``. Reproducers of failing cases are kept in ``fuzz-failures/`` of
+``OCEAN_CURRENT_RELIABILITY_OUT`` (``make fuzz``: ``out/reliability/``; else a temporary one)."""
 
 from __future__ import annotations
 
@@ -18,10 +18,12 @@ from hypothesis import strategies as st
 
 from ocean_current_core import CurrentDatabase
 
+pytestmark = pytest.mark.slow  # every test here starts processes
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CASES = int(os.environ.get("OCEAN_CURRENT_FUZZ_CASES", "150"))
 SEED = int(os.environ.get("OCEAN_CURRENT_FUZZ_SEED", "20261213"))
-OUT = os.path.join(ROOT, "out", "reliability")
+OUT = os.environ["OCEAN_CURRENT_RELIABILITY_OUT"]  # conftest: a temporary one unless named
 
 SPECIALS = [math.nan, math.inf, -math.inf, 1e30, 1e300, -0.0, 5e-324, 99.0, 101.0]
 ATTRS = ["lon.units", "lat.units", "depth.units", "time.units", "u.units", "v.units",

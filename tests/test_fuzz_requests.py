@@ -28,7 +28,7 @@ DB = os.path.join(ROOT, "data", "default_cora_synthetic.db")
 N = int(os.environ.get("OCEAN_CURRENT_FUZZ_REQUESTS", "200"))
 N_NODE = int(os.environ.get("OCEAN_CURRENT_FUZZ_NODE", str(N)))
 SEED = int(os.environ.get("OCEAN_CURRENT_FUZZ_SEED", "20261213"))
-OUT = os.path.join(ROOT, "out", "reliability")
+OUT = os.environ["OCEAN_CURRENT_RELIABILITY_OUT"]  # conftest: a temporary one unless named
 FIGURES: dict[str, dict] = {}
 
 NUMBERS = st.one_of(st.floats(allow_nan=True, allow_infinity=True),
@@ -180,6 +180,7 @@ def test_the_command_line_answers_or_refuses_in_one_line(tmp_path):
 
 
 # ------------------------------------------------------------------------------- the node
+@pytest.mark.slow
 def test_the_node_answers_or_refuses_any_request_and_stays_up(tmp_path, default_db_path):
     from geometry_msgs.msg import PoseStamped
     from rcl_interfaces.srv import SetParameters

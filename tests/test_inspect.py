@@ -177,6 +177,7 @@ def test_a_projected_file_says_its_grid_and_crs(capsys, tmp_path):
     assert record["axes"]["lon"]["dimension"] == "x" and record["axes"]["lon"]["size"] == 13
 
 
+@pytest.mark.slow
 def test_inspect_writes_nothing(real, tmp_path):
     """A real process in an empty folder, text and JSON, taken and refused files: no file
     appears or changes, there or beside the data."""
@@ -330,6 +331,7 @@ def test_time_source_given_to_inspect_chooses_the_times(capsys, tmp_path):
     assert date["times"]["snapshots"] == ["2020-03-01T06:00:00Z", "2020-03-03T06:00:00Z"]
 
 
+@pytest.mark.slow
 def test_inspecting_a_pair_writes_nothing(real, tmp_path):
     """A real process in an empty folder, the pair found (text) and named by hand (JSON)."""
     from test_paired_components import hycom_pair

@@ -98,6 +98,7 @@ def snapshot_of(folder) -> dict[str, bytes]:
     return {n: open(os.path.join(folder, n), "rb").read() for n in sorted(os.listdir(folder))}
 
 
+@pytest.mark.slow
 def test_float_interrupted_while_writing_leaves_no_output(small_db, tmp_path):
     out = tmp_path / "f"
     run = Running("float", "--db", small_db, "--origin-lat", 20.45, "--origin-lon", 130.55,
@@ -108,6 +109,7 @@ def test_float_interrupted_while_writing_leaves_no_output(small_db, tmp_path):
     assert not out.exists() and staging(tmp_path) == []
 
 
+@pytest.mark.slow
 def test_float_interrupted_keeps_an_existing_output_folder_as_it_was(small_db, tmp_path):
     out = tmp_path / "f"
     out.mkdir()
@@ -121,6 +123,7 @@ def test_float_interrupted_keeps_an_existing_output_folder_as_it_was(small_db, t
     assert snapshot_of(out) == before and staging(tmp_path) == []
 
 
+@pytest.mark.slow
 def test_report_interrupted_while_writing_its_figures(small_db, tmp_path):
     out = tmp_path / "rep"
     run = Running("report", "--db", small_db, "--out", out, "--bench-points", 1000,
@@ -130,6 +133,7 @@ def test_report_interrupted_while_writing_its_figures(small_db, tmp_path):
     assert not out.exists() and staging(tmp_path) == []
 
 
+@pytest.mark.slow
 def test_validate_interrupted_writes_no_output(small_db, tmp_path):
     out = tmp_path / "val"
     run = Running("validate", "--db", small_db, "--out", out)
@@ -139,6 +143,7 @@ def test_validate_interrupted_writes_no_output(small_db, tmp_path):
     assert not out.exists() and staging(tmp_path) == []
 
 
+@pytest.mark.slow
 def test_ingest_interrupted_leaves_no_new_database(tmp_path):
     files = []
     for k in range(6):

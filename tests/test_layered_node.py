@@ -18,6 +18,8 @@ from ocean_current_core import CurrentDatabase
 from ocean_current_core.field import current_field
 from ocean_current_msgs.srv import QueryCurrent
 
+pytestmark = pytest.mark.slow  # every test here starts processes
+
 NORDIC = (67.3, 14.0)   # inside the Nordic-4km subset
 GLORYS = (60.0, -5.0)   # inside GLORYS_NA, outside Nordic
 

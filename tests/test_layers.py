@@ -9,6 +9,8 @@ import pkgutil
 import subprocess
 import sys
 
+import pytest
+
 import ocean_current_core
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -88,6 +90,7 @@ def test_no_import_runs_from_a_lower_layer_to_a_higher_one():
     assert wrong == []
 
 
+@pytest.mark.slow
 def test_importing_the_library_loads_no_ros_and_no_application():
     code = ("import importlib, sys\n"
             f"for m in {library_modules()!r}:\n"

@@ -73,6 +73,7 @@ def stores(tmp_path_factory):
     return n, g, c
 
 
+@pytest.mark.slow
 def test_a_file_on_another_grid_is_refused_by_both_stores_and_nothing_written(tmp_path, real):
     glorys, nordic = real("GLORYS_NA_20120101.nc"), real("Nordic_subset_day1.nc")
     db = tmp_path / "g.db"
@@ -109,6 +110,7 @@ def _glorys_grid_at(tmp_path, days):
                           time_units="hours since 1950-01-01"))
 
 
+@pytest.mark.slow
 def test_replace_covering_every_snapshot_changes_the_grid(tmp_path, real):
     glorys = real("GLORYS_NA_20120101.nc")
     with netCDF4.Dataset(glorys) as ds:
@@ -136,6 +138,7 @@ def test_replace_covering_every_snapshot_changes_the_grid(tmp_path, real):
     assert not [f for f in os.listdir(tmp_path) if ".regrid-" in f or ".old-" in f]
 
 
+@pytest.mark.slow
 def test_replace_that_leaves_a_snapshot_of_the_old_grid_is_refused(tmp_path, real):
     db = str(tmp_path / "d.db")
     with CurrentDatabase(db, create=True) as d:
@@ -202,6 +205,7 @@ def test_query_answers_from_the_first_store_with_data(stores):
         r["reason"]
 
 
+@pytest.mark.slow
 def test_no_time_blend_across_stores(stores):
     n, g, _ = stores
     # Each store resolves the time by itself: a day only Nordic has skips GLORYS (said once).

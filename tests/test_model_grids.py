@@ -263,6 +263,7 @@ def one_line(proc, pattern):
     assert re.search(pattern, errs[0]), errs[0]
 
 
+@pytest.mark.slow
 def test_bad_model_input_is_refused_in_one_line_and_the_database_is_unchanged(tmp_path, real):
     db = tmp_path / "c.db"
     good = roms_file(tmp_path / "good.nc")
@@ -590,6 +591,7 @@ def curvilinear_cf_file(path, components):
     return str(path)
 
 
+@pytest.mark.slow
 def test_curvilinear_cf_grid_with_east_north_or_grid_relative_components(tmp_path):
     a = math.radians(30.0)
     for comps, want in ((("eastward_sea_water_velocity", "northward_sea_water_velocity"),
@@ -640,6 +642,7 @@ def test_the_archive_holds_model_grids_and_its_tiles_answer_as_the_whole(real, t
         db.close()
 
 
+@pytest.mark.slow
 def test_validate_and_report_work_on_a_curvilinear_s_level_database(real, tmp_path):
     import json
     db = tmp_path / "n.db"

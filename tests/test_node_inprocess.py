@@ -72,6 +72,7 @@ def small_dbs(tmp_path):
     return paths
 
 
+@pytest.mark.slow
 def test_services_answer_and_bad_parameters_are_refused_with_the_old_kept(small_dbs):
     rig = InProcess(small_dbs["two"], method="trilinear")
     try:
@@ -96,6 +97,7 @@ def test_services_answer_and_bad_parameters_are_refused_with_the_old_kept(small_
         rig.close()
 
 
+@pytest.mark.slow
 def test_follow_stamp_on_a_one_snapshot_database_holds_it_steady(small_dbs):
     rig = InProcess(small_dbs["one"], time_interpolation="linear", follow_stamp=True)
     try:
@@ -120,6 +122,7 @@ def test_follow_stamp_on_a_one_snapshot_database_holds_it_steady(small_dbs):
         rig.close()
 
 
+@pytest.mark.slow
 def test_a_replaced_database_is_closed_and_the_new_one_served(small_dbs):
     rig = InProcess(small_dbs["two"])
     try:
@@ -156,6 +159,7 @@ def test_a_serving_in_use_is_closed_only_when_released(small_dbs):
     b.retire(None)
 
 
+@pytest.mark.slow
 def test_the_status_reports_the_memory_budget(small_dbs):
     rig = InProcess(small_dbs["two"], cache_mb=64)
     try:
@@ -171,6 +175,7 @@ def test_the_status_reports_the_memory_budget(small_dbs):
         rig.close()
 
 
+@pytest.mark.slow
 def test_the_node_serves_an_archive_tile_by_tile(small_dbs, tmp_path):
     from ocean_current_core.archive import ZarrArchive
     from ocean_current_core.tiles import TiledField
@@ -196,6 +201,7 @@ def test_the_node_serves_an_archive_tile_by_tile(small_dbs, tmp_path):
         rig.close()
 
 
+@pytest.mark.slow
 def test_the_node_rides_out_an_archive_server_going_away(tmp_path):
     """The archive's HTTP server stops mid-run and comes back: the node never crashes, never
     answers a point it cannot read, keeps serving the tiles it has, and recovers."""
@@ -252,6 +258,7 @@ def test_the_node_rides_out_an_archive_server_going_away(tmp_path):
         server.server_close()
 
 
+@pytest.mark.slow
 def test_a_vehicle_crossing_tiles_on_an_archive_is_served_ahead(tmp_path):
     """A vehicle runs east across tiles of an archive: the prefetch worker reads the tiles
     ahead of it, every pose is answered, and none had to be skipped."""
@@ -289,6 +296,7 @@ def test_a_vehicle_crossing_tiles_on_an_archive_is_served_ahead(tmp_path):
         rig.close()
 
 
+@pytest.mark.slow
 def test_follow_stamp_on_an_archive_reads_the_next_time_step_ahead(tmp_path):
     import glob
     import os
@@ -334,6 +342,7 @@ def test_follow_stamp_on_an_archive_reads_the_next_time_step_ahead(tmp_path):
         rig.close()
 
 
+@pytest.mark.slow
 def test_the_node_serves_a_roms_curvilinear_s_level_database(tmp_path, real):
     from ocean_current_core import current_field
     db = str(tmp_path / "nordic.db")

@@ -70,6 +70,7 @@ def refusals(tmp_path_factory, default_db_path) -> dict:
         return {key: f.result() for key, f in done.items()}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("source", SOURCES)
 @pytest.mark.parametrize("name,value,says", BAD, ids=[b[0] for b in BAD])
 def test_a_bad_start_up_value_is_refused_in_one_line(refusals, source, name, value, says):
@@ -82,6 +83,7 @@ def test_a_bad_start_up_value_is_refused_in_one_line(refusals, source, name, val
     assert len(lines) == 1 and re.fullmatch(r"current_node: error: " + says, lines[0]), lines
 
 
+@pytest.mark.slow
 def test_integers_for_doubles_are_taken_from_the_command_line_and_a_params_file(
         tmp_path, default_db_path):
     # The params file gives origin_latitude: 29 (an integer), the command line
@@ -105,6 +107,7 @@ def test_integers_for_doubles_are_taken_from_the_command_line_and_a_params_file(
         assert node.close() == 0, node.output
 
 
+@pytest.mark.slow
 def test_at_run_time_integers_for_doubles_are_taken_and_bad_values_refused_alike(
         default_db_path):
     from rclpy.parameter import Parameter

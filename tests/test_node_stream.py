@@ -9,11 +9,14 @@ import json
 import threading
 import time
 
+import pytest
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from rcl_interfaces.srv import SetParameters
 from ros_helpers import STARTUP, Client, Process, new_domain, parameter, script, warm_up
 from std_msgs.msg import String
 from test_ros_node import params_file
+
+pytestmark = pytest.mark.slow  # every test here starts processes
 
 RATE_HZ = 200
 SECONDS = 6.0

@@ -131,6 +131,7 @@ def cmems_pair(tmp_path, real):
             copy_without(real_path, tmp_path / "cmems_vo.nc", drop=("uo",), subset=days))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fmt", ["sqlite", "zarr"])
 def test_cmems_uo_and_vo_files_pair_as_the_file_holding_both(tmp_path, real, fmt):
     src, uo, vo = cmems_pair(tmp_path, real)
@@ -227,6 +228,7 @@ def test_hycom_archive_pair_with_date_that_agrees(tmp_path):
             f.close()
 
 
+@pytest.mark.slow
 def test_hycom_date_that_disagrees_with_mt_is_refused_or_chosen(tmp_path):
     u_path, _ = archv_file(tmp_path / "a_3zu.nc", "u", date_shift=(0.0, 1.0))
     v_path, _ = archv_file(tmp_path / "a_3zv.nc", "v", date_shift=(0.0, 1.0))
@@ -265,6 +267,7 @@ def test_a_date_a_second_off_is_still_the_same_time(tmp_path):
 
 
 # -- what keeps two files apart ------------------------------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize("v_kwargs,pattern", [
     pytest.param({"lat0": -10.5}, r"their latitudes 'Latitude' differ: at index 0 -10 "
                  r"in b_3zu\.nc, -10\.5 in b_3zv\.nc", id="grid"),
@@ -296,6 +299,7 @@ def test_pairs_that_differ_are_refused_naming_what_differs(tmp_path, request, v_
         assert not os.path.exists(db)
 
 
+@pytest.mark.slow
 def test_a_daily_series_pairs_by_its_times_and_ambiguity_is_refused(tmp_path):
     u1, _ = archv_file(tmp_path / "d1_3zu.nc", "u", days=(0.0,), seed=3)
     u2, _ = archv_file(tmp_path / "d2_3zu.nc", "u", days=(1.0,), seed=4)
@@ -331,6 +335,7 @@ def test_a_daily_series_pairs_by_its_times_and_ambiguity_is_refused(tmp_path):
         open_current_files([odd, u2, v1, v2])
 
 
+@pytest.mark.slow
 def test_explicit_pairs_are_checked(tmp_path, real):
     u_path, _ = archv_file(tmp_path / "e_3zu.nc", "u")
     v_path, _ = archv_file(tmp_path / "e_3zv.nc", "v")

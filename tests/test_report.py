@@ -45,6 +45,7 @@ def test_report_writes_every_figure_and_links_them(tmp_path, default_db_path):
     assert all(e["node_max_error"] <= 1e-6 for e in v["methods"].values())
 
 
+@pytest.mark.slow
 def test_float_command(tmp_path, default_db_path):
     out = tmp_path / "float"
     p = subprocess.run([sys.executable, "-m", "ocean_current_core.apps.cli", "float", "--db",

@@ -80,6 +80,7 @@ def test_on_an_all_water_grid_the_default_point_is_the_middle(tmp_path):
         assert default_point(db.snapshot(None)) == (2.0, 3.0)
 
 
+@pytest.mark.slow
 def test_the_report_floats_run_from_the_default_point(edge_db, tmp_path):
     out = tmp_path / "rep"
     proc = cli("report", "--db", edge_db, "--out", out, "--bench-points", 2000,
@@ -96,6 +97,7 @@ def test_the_report_floats_run_from_the_default_point(edge_db, tmp_path):
     assert "20.500 N 121.000 E" in page and "the default: a water column inside" in page
 
 
+@pytest.mark.slow
 def test_a_report_whose_floats_do_not_start_exits_3(edge_db, tmp_path):
     out = tmp_path / "rep"
     # On land (inside the grid's box, so not refused as outside the data).
@@ -111,6 +113,7 @@ def test_a_report_whose_floats_do_not_start_exits_3(edge_db, tmp_path):
     assert "no float started at 21.750 N 122.250 E" in page
 
 
+@pytest.mark.slow
 def test_gfdl_west_bound_is_not_the_default_point(real, tmp_path):
     """On 1982-08-23 the strongest surface current of gt4d011.cdf is on its west bound (221 E,
     139 W), where the old rule put the point and all five floats stopped at t = 0."""
@@ -134,6 +137,7 @@ def test_gfdl_west_bound_is_not_the_default_point(real, tmp_path):
     assert e["deepest_target_m"] == pytest.approx(85.5)  # 90 % of the 95 m level
 
 
+@pytest.mark.slow
 def test_croco_default_point_and_its_float_left_out(real, tmp_path):
     """CROCO's east bound (2000-01-04) and south-west corner (2000-01-01) were the old points.
     The file kept only the bottom three s-levels, so no column has a current at the surface,

@@ -21,6 +21,8 @@ from ocean_current_core import CurrentDatabase
 from ocean_current_core.field import current_field
 from ocean_current_msgs.srv import QueryCurrent, QueryCurrentBatch
 
+pytestmark = pytest.mark.slow  # every test here starts processes
+
 ORIGIN = (29.0, 117.5)
 
 

@@ -55,6 +55,7 @@ def one_snapshot_db(tmp_path):
     return path
 
 
+@pytest.mark.slow
 def test_a_single_snapshot_is_a_steady_field_for_the_float(one_snapshot_db, tmp_path, caplog):
     caplog.set_level(logging.WARNING, logger="ocean_current")
     with CurrentDatabase(one_snapshot_db) as db:
@@ -109,6 +110,7 @@ def test_the_drifting_float_rises_with_a_rising_seabed(tmp_path):
     assert all(b <= a for (_, a), (_, b) in zip(drift, drift[1:]))  # only ever up
 
 
+@pytest.mark.slow
 def test_the_float_on_the_gfdl_file_stops_above_its_95_m_bottom(real, tmp_path):
     db = tmp_path / "g.db"
     assert cli("ingest", "--quiet", "--db", db, "--u-var", "U", "--v-var", "V",
@@ -121,6 +123,7 @@ def test_the_float_on_the_gfdl_file_stops_above_its_95_m_bottom(real, tmp_path):
     assert max(depths) == pytest.approx(0.9 * 95.0)  # was 95.0005 m: out of the data
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("dt", [0.0, -1.0, float("nan"), float("inf"), 601.0])
 def test_bad_steps_are_refused_not_run(dt, tmp_path, one_snapshot_db):
     with pytest.raises(ConfigError, match=r"the integration step must be a finite number of "
@@ -133,6 +136,7 @@ def test_bad_steps_are_refused_not_run(dt, tmp_path, one_snapshot_db):
     assert not (tmp_path / "f").exists()
 
 
+@pytest.mark.slow
 def test_a_float_run_that_cannot_start_exits_non_zero(one_snapshot_db, tmp_path):
     proc = cli("float", "--db", one_snapshot_db, "--origin-lat", 50.0, "--origin-lon", 120.8,
                "--cycles", 1, "--methods", "spline", "--out", tmp_path / "f")
@@ -167,6 +171,7 @@ def test_points_within_a_micro_degree_of_an_edge_are_on_it(method, tmp_path):
             field.velocity(41.2, -5.3, 20.00001, method)
 
 
+@pytest.mark.slow
 def test_info_prints_bounds_rounded_inwards_and_they_are_inside(real, tmp_path):
     db = tmp_path / "na.db"
     assert cli("ingest", "--quiet", "--db", db, real("GLORYS_NA_20120101.nc")).returncode == 0
@@ -197,6 +202,7 @@ def test_column_bottom_is_the_deepest_level_the_point_can_use():
 
 
 # ---------------------------------------------------------------------------- the commands
+@pytest.mark.slow
 def test_query_refuses_options_that_would_be_ignored(tmp_path, default_db_path):
     pts = tmp_path / "p.csv"
     pts.write_text("lat,lon,depth\n30.2,131.3,55\n")
@@ -216,6 +222,7 @@ def test_query_refuses_options_that_would_be_ignored(tmp_path, default_db_path):
         assert pytest.importorskip("re").search(pattern, error_line(proc)), proc.stderr
 
 
+@pytest.mark.slow
 def test_huge_numbers_print_in_short_form(default_db_path):
     proc = cli("query", "--db", default_db_path, "--lat", 1e300, "--lon", 130, "--depth", 5)
     assert proc.returncode == 3
@@ -223,6 +230,7 @@ def test_huge_numbers_print_in_short_form(default_db_path):
     assert "not a position on the Earth" in proc.stdout
 
 
+@pytest.mark.slow
 def test_months_and_info_print_one_labelled_shape_order(default_db_path):
     months = cli("months", "--db", default_db_path).stdout
     info = cli("info", "--db", default_db_path).stdout
@@ -230,6 +238,7 @@ def test_months_and_info_print_one_labelled_shape_order(default_db_path):
     assert "grid 101x123x35 (lon x lat x depth)" in info
 
 
+@pytest.mark.slow
 def test_bag_summary_on_a_file_says_what_a_bag_is(tmp_path):
     f = tmp_path / "run.mcap"
     f.write_bytes(b"not a bag")
@@ -238,6 +247,7 @@ def test_bag_summary_on_a_file_says_what_a_bag_is(tmp_path):
     assert "is a file; a rosbag2 bag is a directory" in error_line(proc)
 
 
+@pytest.mark.slow
 def test_version_and_every_option_has_help_with_its_default():
     from ocean_current_core import __version__
     from ocean_current_core.apps.cli import build_parser
@@ -259,6 +269,7 @@ def test_version_and_every_option_has_help_with_its_default():
     assert missing == []
 
 
+@pytest.mark.slow
 def test_report_on_the_one_column_profile_file(real, tmp_path):
     db = tmp_path / "p.db"
     assert cli("ingest", "--quiet", "--db", db, real("cmems_glo12_profile_ship_uv.nc")
@@ -325,6 +336,7 @@ def matplotlib_rgb(color):
     return to_rgb(color)
 
 
+@pytest.mark.slow
 def test_replace_leaves_no_orphan_source_in_info(tmp_path):
     db = tmp_path / "r.db"
     a = month_file(tmp_path, "a.nc", (0.0,))
@@ -337,6 +349,7 @@ def test_replace_leaves_no_orphan_source_in_info(tmp_path):
     assert "0 snapshot(s)" not in cli("info", "--db", db).stdout
 
 
+@pytest.mark.slow
 def test_counts_of_zero_and_repeated_methods_are_refused(default_db_path, tmp_path):
     for args in (("bench", "--db", default_db_path, "--points", 0),
                  ("bench-ingest", "--snapshots", 0, "--workdir", tmp_path / "b"),
@@ -356,6 +369,7 @@ def test_counts_of_zero_and_repeated_methods_are_refused(default_db_path, tmp_pa
     assert not (tmp_path / "f").exists() and not (tmp_path / "b").exists()
 
 
+@pytest.mark.slow
 def test_report_refuses_a_point_outside_the_data(default_db_path, tmp_path):
     proc = cli("report", "--db", default_db_path, "--point", "0,0", "--out", tmp_path / "r")
     assert proc.returncode == 2

@@ -26,9 +26,12 @@ import sys
 import threading
 import time
 
+import pytest
 from ros_helpers import Process, new_domain, ros_env, script
 from soak_client import CYCLE
 from test_ros_node import params_file
+
+pytestmark = pytest.mark.slow  # every test here starts processes
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SECONDS = float(os.environ.get("OCEAN_CURRENT_SOAK_S", "6"))

@@ -145,6 +145,7 @@ def _bad_inputs(tmp_path):
     ]
 
 
+@pytest.mark.slow
 def test_bad_inputs_leave_the_database_byte_for_byte(tmp_path):
     db_path = tmp_path / "c.db"
     with CurrentDatabase(db_path, create=True) as db:
@@ -164,6 +165,7 @@ def test_bad_inputs_leave_the_database_byte_for_byte(tmp_path):
             os.path.getsize(str(db_path) + "-wal") == 0, name
 
 
+@pytest.mark.slow
 def test_a_failed_first_ingest_leaves_no_database(tmp_path):
     db_path = tmp_path / "new.db"
     p = subprocess.run(CLI + ["ingest", "--db", str(db_path), str(tmp_path / "missing.nc")],
@@ -202,6 +204,7 @@ def test_database_that_is_not_ours(tmp_path):
         CurrentDatabase(tmp_path / "nothing.db")
 
 
+@pytest.mark.slow
 def test_newer_schema_is_refused(tmp_path):
     db_path = tmp_path / "c.db"
     with CurrentDatabase(db_path, create=True):
@@ -229,6 +232,7 @@ def _dump(db_path) -> list:
         c.close()
 
 
+@pytest.mark.slow
 def test_a_killed_ingest_leaves_the_database_as_it_was(tmp_path):
     db_path = tmp_path / "c.db"
     with CurrentDatabase(db_path, create=True) as db:  # one grid per database: big.nc's
@@ -283,6 +287,7 @@ print(reads, len(values))
 """
 
 
+@pytest.mark.slow
 def test_a_reader_never_sees_a_partial_snapshot(tmp_path):
     db_path = tmp_path / "c.db"
     shape = (20, 40, 50)
@@ -308,6 +313,7 @@ def test_a_reader_never_sees_a_partial_snapshot(tmp_path):
     assert distinct == 4  # it read whole snapshots while every replacement went on
 
 
+@pytest.mark.slow
 def test_cli_months_and_info(tmp_path):
     db_path = str(tmp_path / "c.db")
     a = month_file(tmp_path, "a.nc", (0.0, 31.0))

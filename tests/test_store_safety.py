@@ -49,6 +49,7 @@ def small_db(tmp_path):
     return path
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("db,pattern", [
     pytest.param("", "the database path is empty", id="empty"),
     pytest.param("{tmp}", "is a directory, not a database file", id="directory"),
@@ -85,6 +86,7 @@ def checkpoint(path) -> None:
     c.close()
 
 
+@pytest.mark.slow
 def test_a_damaged_blob_is_named_by_query_validate_and_report(small_db, tmp_path):
     checkpoint(small_db)
     c = sqlite3.connect(small_db)
@@ -98,6 +100,7 @@ def test_a_damaged_blob_is_named_by_query_validate_and_report(small_db, tmp_path
     one_line_error(cli("report", "--db", small_db, "--out", tmp_path / "r"), pattern)
 
 
+@pytest.mark.slow
 def test_a_kilobyte_flipped_mid_file_gives_the_same_answer_or_a_one_line_error(tmp_path):
     path = tmp_path / "big.db"
     with CurrentDatabase(path, create=True) as db:
@@ -191,6 +194,7 @@ def test_a_version_1_database_is_read_then_upgraded_on_its_next_write(small_db, 
     c.close()
 
 
+@pytest.mark.slow
 def test_a_damaged_version_1_database_is_not_upgraded(small_db, tmp_path):
     make_version_1(small_db)
     checkpoint(small_db)
@@ -205,6 +209,7 @@ def test_a_damaged_version_1_database_is_not_upgraded(small_db, tmp_path):
     assert sha(small_db) == before
 
 
+@pytest.mark.slow
 def test_an_immutable_database_is_read_and_refuses_ingest_cleanly(small_db, tmp_path):
     checkpoint(small_db)
     before = sha(small_db)
@@ -230,6 +235,7 @@ def read_only_mount(directory) -> tuple[str, ...]:
     return ("unshare", "-m", "sh", "-c", script, str(directory), "_")
 
 
+@pytest.mark.slow
 def test_a_database_in_a_read_only_directory_is_read_and_refuses_ingest(small_db, tmp_path):
     checkpoint(small_db)
     before = sha(small_db)

@@ -365,6 +365,7 @@ def tree_digest(path: str) -> str:
     return h.hexdigest()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("store", ["sqlite", "zarr"])
 def test_cli_ingest_of_a_cut_file_exits_2_in_one_line_and_writes_nothing(real, tmp_path,
                                                                          store, capsys):
