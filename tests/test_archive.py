@@ -38,6 +38,7 @@ def both(tmp_path_factory):
         ROOT, "data", "default_cora_synthetic.db"))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", METHODS)
 def test_the_archive_answers_as_the_sqlite_store(both, method):
     arc, db = both
@@ -171,6 +172,7 @@ def test_a_killed_ingest_leaves_the_archive_as_it_was(tmp_path):
 from ocean_current_core.tiles import TiledField, tiled_field  # noqa: E402
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("tile", [(16, 16), (7, 11)])
 def test_tiles_give_the_whole_grids_answers(both, method, tile):

@@ -103,6 +103,7 @@ def served(tmp_path):
         yield url
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("layout", ["geoChunked", "timeChunked"])
 def test_published_layouts_give_the_databases_answers_locally_and_over_http(
         tmp_path, served, layout):

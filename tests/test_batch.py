@@ -136,6 +136,7 @@ def test_batch_answers_are_the_librarys(store, method, archive, tmp_path):
     assert len(kinds) >= 4, kinds  # outside in lat and lon, below the deepest level, no data
 
 
+@pytest.mark.slow
 def test_a_time_column_blends_each_point_at_its_own_instant(archive, tmp_path):
     lat, lon, depth = scattered(3000, seed=5)
     with open_source(DB) as src:

@@ -4,6 +4,7 @@ spline method's answers, and every side of a comparison is measured by the same 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from ocean_current_core import CurrentDatabase, current_field
 from ocean_current_core.apps.bench import measure, ocean_points, paper_query, run
@@ -27,6 +28,7 @@ def test_the_papers_way_gives_the_spline_answer(default_db_path):
     assert d[answered].max() < 1e-15
 
 
+@pytest.mark.slow
 def test_one_protocol_for_every_side(default_db_path):
     calls = []
     m = measure(lambda: calls.append(1), 7)

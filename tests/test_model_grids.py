@@ -60,6 +60,7 @@ def vt2_depths(ds, grd, step):
     return zeta - z
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", ["nordic", "croco"])
 def test_at_rho_points_and_levels_every_method_gives_the_rotated_c_grid_average(real, case):
     if case == "nordic":
@@ -419,6 +420,7 @@ def test_tapered_cells_are_searched_on_their_own_side_of_the_bilinear_fold():
         assert got[1] + got[3] == pytest.approx(fj[p], abs=1e-9)
 
 
+@pytest.mark.slow
 def test_batches_on_irregular_per_column_levels_match_each_columns_own_fit():
     """Columns whose levels share no pattern (so that the first guess of a segment is often
     wrong and the search must move), land columns and shallow ones, more points than a block
@@ -556,6 +558,7 @@ def test_projected_grid_components_along_x_are_rotated_by_the_local_grid_angle(t
         f.close()
 
 
+@pytest.mark.slow
 def test_projected_grid_refusals(tmp_path):
     with pytest.raises(InputFileError, match="bad.nc: grid_mapping 'crs' \\(no_such_projection\\) "
                        "is not a projection pyproj knows"):
@@ -613,6 +616,7 @@ def test_curvilinear_cf_grid_with_east_north_or_grid_relative_components(tmp_pat
         assert got["v"] == pytest.approx(want[1], abs=2e-3)
 
 
+@pytest.mark.slow
 def test_the_archive_holds_model_grids_and_its_tiles_answer_as_the_whole(real, tmp_path):
     from ocean_current_core.archive import ZarrArchive
     from ocean_current_core.field import current_field
@@ -711,6 +715,7 @@ def test_a_rotated_pole_grid_is_read_through_its_grid_mapping(tmp_path):
     f.close()
 
 
+@pytest.mark.slow
 def test_the_model_grid_benchmark_runs_on_the_nordic_grid_and_a_synthetic_one(real, tmp_path):
     """Figures are not asserted (speed lives in the README); the protocol must run and give
     every figure, on a real and a synthetic model grid."""

@@ -45,6 +45,7 @@ def _independent_cells(path, uname, vname, factor):
     return out, int(ua.size)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name,uname,vname,factor,options", REAL_FILES)
 def test_real_file_round_trip(tmp_path, real, name, uname, vname, factor, options):
     path = real(name)
@@ -75,6 +76,7 @@ def test_hycom_file_without_northward_component_is_refused(tmp_path, real):
     assert db.times() == []
 
 
+@pytest.mark.slow
 def test_all_real_files_each_in_its_store_and_read_together(tmp_path, real):
     # One grid per store (issue 20): the five products are five stores, read together in
     # priority order (store.grids, layered); into one database they are refused.

@@ -27,6 +27,7 @@ def png_size(path) -> tuple[int, int]:
     return struct.unpack(">II", head[16:24])
 
 
+@pytest.mark.slow
 def test_report_writes_every_figure_and_links_them(tmp_path, default_db_path):
     out = tmp_path / "report"
     with CurrentDatabase(default_db_path) as db:
@@ -72,6 +73,7 @@ def test_float_command(tmp_path, default_db_path):
         assert png_size(out / name) == (1200, 700)
 
 
+@pytest.mark.slow
 def test_report_on_a_small_shallow_database(tmp_path):
     import numpy as np
     from nc_factory import write_grid

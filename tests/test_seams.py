@@ -201,6 +201,7 @@ def daily(n: int, shape=(12, 40, 40)) -> list[Snapshot]:
                      -base, snapshot_id=k + 1) for k in range(n)]
 
 
+@pytest.mark.slow
 def test_a_run_over_120_snapshots_stays_within_the_memory_budget():
     snaps = daily(120)
     source = RegionSource(snaps)
