@@ -43,9 +43,12 @@ demo: venv data
 	scripts/isolated.sh $(PY) -m ocean_current_ros.demo --db $(DATA_DB) --out out/demo
 
 # Nothing written into the tree: no .pytest_cache (-p no:cacheprovider), no .hypothesis (the
-# conftest's profile), the reliability slices' figures in pytest's temporary folder.
+# conftest's profile), the reliability slices' figures in pytest's temporary folder. Two
+# pytest-xdist workers, each test file on one worker (its module fixtures built once; ROS tests
+# in domains of their worker's own); PYTEST_WORKERS=0 runs the suite in one process.
+PYTEST_WORKERS ?= 2
 test: venv data typecheck
-	scripts/isolated.sh $(PY) -m pytest -q -p no:cacheprovider tests
+	scripts/isolated.sh $(PY) -m pytest -q -p no:cacheprovider -n $(PYTEST_WORKERS) --dist loadfile tests
 
 # The in-process tests only (no process started, none of more than a few seconds): about a minute.
 test-quick: venv data

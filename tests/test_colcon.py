@@ -9,7 +9,7 @@ import subprocess
 import sys
 
 import pytest
-from ros_helpers import Client, Process, new_domain
+from ros_helpers import STARTUP, Client, Process, new_domain
 
 from ocean_current_msgs.srv import QueryCurrent
 
@@ -80,7 +80,8 @@ def test_colcon_workspace_build_and_run(tmp_path, default_db_path):
     client = Client(domain)
     try:
         q = client.node.create_client(QueryCurrent, "/query_current")
-        assert q.wait_for_service(timeout_sec=30), "the colcon-installed node did not come up"
+        assert q.wait_for_service(timeout_sec=STARTUP), \
+            "the colcon-installed node did not come up"
         r = client.call(q, QueryCurrent.Request(latitude=29.0, longitude=118.0, depth=50.0))
         from ocean_current_core import CurrentDatabase, current_field
         with CurrentDatabase(default_db_path) as db:

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from nc_factory import write_grid
-from ros_helpers import Process, new_domain, script
+from ros_helpers import STARTUP, Process, new_domain, script
 from test_ros_node import Rig
 
 from ocean_current_core import CurrentDatabase
@@ -113,7 +113,9 @@ def test_a_snapshot_replaced_under_the_node_is_switched_to_whole(tmp_path, run):
                             constant_nc(tmp_path, "b", 0.5)], capture_output=True, text=True)
         assert r.returncode == 0, r.stderr
         wait_status(rig, lambda s: s["reloads"] >= 1)
-        time.sleep(0.5)
+        # The state asserted below, not a pause: answers from the new snapshot have arrived.
+        assert rig.client.wait_for(lambda: any(m.twist.linear.x == 0.5 for m in got),
+                                   timeout=STARTUP), "no answer from the new snapshot"
         stop.set()
         t.join()
         n = len(got)
@@ -251,7 +253,7 @@ def test_a_recorder_killed_mid_recording_leaves_every_closed_split_readable(tmp_
     client = Client(domain)
     pub = client.node.create_publisher(PoseStamped, "/pose", 1000)
     try:
-        assert client.wait_for(lambda: pub.get_subscription_count() > 0, timeout=30)
+        assert client.wait_for(lambda: pub.get_subscription_count() > 0, timeout=STARTUP)
         sent = 0
         end = time.monotonic() + 2.2 + random.Random(SEED + run).random()
         while time.monotonic() < end:

@@ -11,7 +11,7 @@ import yaml
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from ros_helpers import Client, Process, new_domain, script
+from ros_helpers import STARTUP, Client, Process, new_domain, script
 from std_msgs.msg import String
 
 from ocean_current_core import CurrentDatabase
@@ -68,7 +68,7 @@ def test_the_node_answers_from_the_first_store_with_data(tmp_path, stores):
         status, _ = client.collect(String, "/ocean_current/status")
         got, _ = client.collect(TwistStamped, "/current_velocity")
         pub = n.create_publisher(PoseStamped, "/pose", 10)
-        assert query.wait_for_service(timeout_sec=30), "the node did not come up"
+        assert query.wait_for_service(timeout_sec=STARTUP), "the node did not come up"
         # A point in each store's grid: the answer is that store's alone, exactly.
         for (lat, lon), path in ((NORDIC, nordic), (GLORYS, glorys)):
             r = client.call(query, QueryCurrent.Request(latitude=lat, longitude=lon,

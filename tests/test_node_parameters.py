@@ -71,6 +71,7 @@ def refusals(tmp_path_factory, default_db_path) -> dict:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # the first one's set-up starts all 28 nodes (the table's bound)
 @pytest.mark.parametrize("source", SOURCES)
 @pytest.mark.parametrize("name,value,says", BAD, ids=[b[0] for b in BAD])
 def test_a_bad_start_up_value_is_refused_in_one_line(refusals, source, name, value, says):
