@@ -8,6 +8,7 @@ import sys
 
 import pytest
 from hypothesis import settings
+from hypothesis.configuration import set_hypothesis_home_dir
 
 # Nothing written into the tree: hypothesis keeps no example database (its default is
 # ``.hypothesis/`` in the working directory); the tests' seeds make every run the same anyway.
@@ -56,10 +57,14 @@ def default_db_path(tmp_path_factory) -> str:
 
 @pytest.hookimpl(trylast=True)
 def pytest_configure(config: pytest.Config) -> None:
-    """The reliability campaigns' figures go where the caller names
-    (``OCEAN_CURRENT_RELIABILITY_OUT``: ``make fuzz``/``faults``/``archive-race`` name
-    ``out/reliability``), else into this session's temporary directory, never into the tree."""
+    """Nothing written into the tree: the reliability campaigns' figures go where the caller
+    names (``OCEAN_CURRENT_RELIABILITY_OUT``: ``make fuzz``/``faults``/``archive-race`` name
+    ``out/reliability``), else into this session's temporary directory, and so do
+    hypothesis's caches."""
+    base = config._tmp_path_factory.getbasetemp()  # pytest's own, the last 3 kept
     if not os.environ.get("OCEAN_CURRENT_RELIABILITY_OUT"):
-        base = config._tmp_path_factory.getbasetemp()  # pytest's own, the last 3 kept
         os.environ["OCEAN_CURRENT_RELIABILITY_OUT"] = str(base / "reliability")
+    # Hypothesis's other caches (constants, unicode data) too: not ``.hypothesis/`` in the tree.
+    if not os.environ.get("HYPOTHESIS_STORAGE_DIRECTORY"):
+        set_hypothesis_home_dir(base / "hypothesis")
 
