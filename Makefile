@@ -99,14 +99,14 @@ fuzz: venv data
 	OCEAN_CURRENT_RELIABILITY_OUT=$(RELIABILITY_OUT) \
 	  OCEAN_CURRENT_FUZZ_CASES=$(FUZZ_CASES) OCEAN_CURRENT_FUZZ_REQUESTS=$(FUZZ_REQUESTS) \
 	  OCEAN_CURRENT_FUZZ_NODE=$(FUZZ_NODE) \
-	  scripts/isolated.sh $(PY) -m pytest -q -s -p no:cacheprovider --timeout=3000 tests/test_fuzz_netcdf.py tests/test_fuzz_requests.py
+	  scripts/isolated.sh $(PY) -m pytest -q -s -p no:cacheprovider --timeout=3000 tests/readers/test_fuzz_netcdf.py tests/apps/test_fuzz_requests.py
 
 # The soak (issue 24): the node and a client in two processes, 1 kHz poses, a parameter change
 # every 10 s, a point call every 500 poses; per-hop counts per second printed at the end.
 soak: venv data
 	OCEAN_CURRENT_SOAK_S=$(SOAK_S) OCEAN_CURRENT_SOAK_RATE=$(SOAK_RATE) OCEAN_CURRENT_SOAK_CHANGE_S=10 \
 	  OCEAN_CURRENT_SOAK_POINT_EVERY=500 \
-	  scripts/isolated.sh $(PY) -m pytest -q -s -p no:cacheprovider --timeout=3000 tests/test_soak.py
+	  scripts/isolated.sh $(PY) -m pytest -q -s -p no:cacheprovider --timeout=3000 tests/ros/test_soak.py
 
 soak-short:
 	$(MAKE) soak SOAK_S=60
@@ -120,7 +120,7 @@ soak-campaign: venv data
 faults: venv data
 	rm -f out/reliability/faults.json
 	OCEAN_CURRENT_RELIABILITY_OUT=$(RELIABILITY_OUT) OCEAN_CURRENT_FAULT_REPEAT=$(FAULT_REPEAT) \
-	  scripts/isolated.sh $(PY) -m pytest -q -s -p no:cacheprovider --timeout=3000 tests/test_faults.py
+	  scripts/isolated.sh $(PY) -m pytest -q -s -p no:cacheprovider --timeout=3000 tests/ros/test_faults.py
 
 reliability: fuzz soak faults
 
@@ -130,7 +130,7 @@ ARCHIVE_PAIRS ?= 50
 archive-race: venv
 	rm -f out/reliability/archive_race.json
 	OCEAN_CURRENT_RELIABILITY_OUT=$(RELIABILITY_OUT) OCEAN_CURRENT_ARCHIVE_PAIRS=$(ARCHIVE_PAIRS) \
-	  $(PY) -m pytest -q -s -p no:cacheprovider --timeout=6000 tests/test_archive_writers.py
+	  $(PY) -m pytest -q -s -p no:cacheprovider --timeout=6000 tests/archive/test_archive_writers.py
 
 report: venv data
 	$(VENV)/bin/ocean-current report --db $(DATA_DB) --out out/report

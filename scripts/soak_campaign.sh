@@ -22,7 +22,7 @@ for i in $(seq 1 "$runs"); do
   OCEAN_CURRENT_SOAK_S=${SOAK_S:-190} OCEAN_CURRENT_SOAK_RATE=${SOAK_RATE:-1000} \
     OCEAN_CURRENT_SOAK_CHANGE_S=10 OCEAN_CURRENT_SOAK_POINT_EVERY=500 \
     OCEAN_CURRENT_SOAK_RESULTS="$results" OCEAN_CURRENT_SOAK_LABEL="$label" \
-    "$py" -m pytest -q -s -p no:cacheprovider --timeout=3000 tests/test_soak.py \
+    "$py" -m pytest -q -s -p no:cacheprovider --timeout=3000 tests/ros/test_soak.py \
     > "$results.$i.log" 2>&1
   code=$?
   if [ -n "$busy" ]; then kill "$busy" 2>/dev/null; wait "$busy" 2>/dev/null; fi

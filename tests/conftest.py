@@ -17,6 +17,11 @@ settings.load_profile("ocean_current")
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "tests"))
+# The tests mirror the package (tests/readers/, tests/ros/, ...); a test module imports another's
+# helpers by its name (``from test_ros_node import Rig``) wherever the two are.
+for _sub in sorted(os.listdir(os.path.join(ROOT, "tests"))):
+    if os.path.isdir(os.path.join(ROOT, "tests", _sub)) and not _sub.startswith((".", "_")):
+        sys.path.insert(1, os.path.join(ROOT, "tests", _sub))
 
 REAL_DATA = os.path.normpath(os.path.join(ROOT, "..", "shared", "data"))
 REQUIRE_REAL = os.environ.get("OCEAN_CURRENT_REQUIRE_REAL_DATA") == "1" or \

@@ -181,7 +181,7 @@ def test_the_node_serves_an_archive_tile_by_tile(small_dbs, tmp_path):
     from ocean_current_core.tiles import TiledField
     import glob
     import os
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     arc = str(tmp_path / "c.zarr")
     ZarrArchive.ingest(arc, sorted(glob.glob(os.path.join(root, "data", "cora_synthetic_*.nc"))),
                        tile=16)
@@ -266,7 +266,7 @@ def test_a_vehicle_crossing_tiles_on_an_archive_is_served_ahead(tmp_path):
     import os
 
     from ocean_current_core.archive import ZarrArchive
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     arc = str(tmp_path / "c.zarr")
     ZarrArchive.ingest(arc, sorted(glob.glob(os.path.join(root, "data", "cora_synthetic_*.nc"))),
                        tile=8)  # 4-degree tiles on the 0.5-degree grid
@@ -304,7 +304,7 @@ def test_follow_stamp_on_an_archive_reads_the_next_time_step_ahead(tmp_path):
     from ocean_current_core.archive import ZarrArchive
     from ocean_current_core.field import TimeVaryingCurrent
     from ocean_current_core.times import epoch_seconds
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     files = sorted(glob.glob(os.path.join(root, "data", "cora_synthetic_*.nc")))
     arc = str(tmp_path / "c.zarr")
     ZarrArchive.ingest(arc, files, tile=16)

@@ -28,7 +28,7 @@ from ocean_current_msgs.srv import QueryCurrent, QueryCurrentBatch
 
 pytestmark = pytest.mark.slow  # every test here starts processes
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 REPEAT = int(os.environ.get("OCEAN_CURRENT_FAULT_REPEAT", "1"))
 SEED = int(os.environ.get("OCEAN_CURRENT_FUZZ_SEED", "20261213"))
 OUT = os.environ["OCEAN_CURRENT_RELIABILITY_OUT"]  # conftest: a temporary one unless named

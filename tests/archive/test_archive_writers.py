@@ -31,7 +31,7 @@ from ocean_current_core.errors import DatabaseError
 
 pytestmark = pytest.mark.slow  # every test here starts processes
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 CLI = [sys.executable, "-m", "ocean_current_core.apps.cli"]
 CAMPAIGN = "OCEAN_CURRENT_ARCHIVE_PAIRS" in os.environ
 PAIRS = int(os.environ.get("OCEAN_CURRENT_ARCHIVE_PAIRS", "0"))

@@ -21,7 +21,7 @@ from ocean_current_core.interpolation import METHODS, Interpolator
 from ocean_current_core.readers import open_current_file
 from ocean_current_core.snapshot import Snapshot
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 CLI = [sys.executable, "-m", "ocean_current_core.apps.cli"]
 T0 = "2020-01-01T00:00:00Z"
 

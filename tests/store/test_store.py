@@ -20,7 +20,7 @@ from ocean_current_core.errors import (DatabaseError, InputFileError, SnapshotEx
                                        TimeSelectionError)
 from ocean_current_core.store import SCHEMA_VERSION
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 CLI = [sys.executable, "-m", "ocean_current_core.apps.cli"]
 
 

@@ -18,7 +18,7 @@ from ocean_current_core import CurrentDatabase
 from ocean_current_core.errors import DatabaseError
 from ocean_current_core.store import SCHEMA_VERSION, checksum
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 CLI = [sys.executable, "-m", "ocean_current_core.apps.cli"]
 
 

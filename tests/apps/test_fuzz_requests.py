@@ -23,7 +23,7 @@ from ocean_current_core.apps.cli import main as cli_main
 from ocean_current_core.errors import OceanCurrentError, OutOfDomainError
 from ocean_current_core.interpolation import METHODS
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 DB = os.path.join(ROOT, "data", "default_cora_synthetic.db")
 N = int(os.environ.get("OCEAN_CURRENT_FUZZ_REQUESTS", "200"))
 N_NODE = int(os.environ.get("OCEAN_CURRENT_FUZZ_NODE", str(N)))

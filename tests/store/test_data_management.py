@@ -23,7 +23,7 @@ from ocean_current_core.archive import ZarrArchive
 from ocean_current_core.errors import DatabaseError, TimeSelectionError
 from ocean_current_core.snapshot import Region
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 DAYS = ("2000-01-01T00:00:00Z", "2000-01-02T00:00:00Z", "2000-01-03T00:00:00Z",
         "2000-01-04T00:00:00Z")
 
@@ -160,7 +160,7 @@ def test_compact_returns_the_size_to_what_the_live_snapshots_need(tmp_path, four
 
 READER = r"""
 import json, os, sys, time
-sys.path.insert(0, os.path.join(sys.argv[1], "tests"))
+sys.path[:0] = [os.path.join(sys.argv[1], "tests"), os.path.join(sys.argv[1], "tests", "archive")]
 from test_archive_writers import digest
 from ocean_current_core.archive import ZarrArchive
 from ocean_current_core.errors import DatabaseError

@@ -16,7 +16,7 @@ from nc_factory import write_grid
 from ocean_current_core import CurrentDatabase
 from ocean_current_core.apps.figures import default_point, surface_valid
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 # -W error: a Python warning (matplotlib's among them) is a failure, not a line on stderr.
 CLI = [sys.executable, "-W", "error", "-m", "ocean_current_core.apps.cli"]
 

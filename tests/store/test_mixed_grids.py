@@ -22,7 +22,7 @@ from ocean_current_core.layered import layered_field
 from ocean_current_core.store.grids import differences, file_signature
 from ocean_current_core.readers import open_current_file
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 CLI = [sys.executable, "-m", "ocean_current_core.apps.cli"]
 NORDIC = (67.3, 14.0)
 GLORYS = (60.0, -5.0)

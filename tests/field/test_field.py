@@ -16,7 +16,7 @@ from ocean_current_core.errors import InvalidQueryError, OutOfDomainError, TimeS
 from ocean_current_core.geodesy import offset_to_geographic
 from ocean_current_core.field import current_field
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 CLI = [sys.executable, "-m", "ocean_current_core.apps.cli"]
 
 

@@ -15,7 +15,7 @@ from ocean_current_msgs.srv import QueryCurrent
 
 pytestmark = pytest.mark.slow  # every test here starts processes
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 VENV = os.path.dirname(os.path.dirname(sys.executable))
 PY = f"python{sys.version_info[0]}.{sys.version_info[1]}"
 

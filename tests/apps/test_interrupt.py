@@ -20,7 +20,7 @@ from ocean_current_core import CurrentDatabase
 from ocean_current_core.apps.outputs import sigint_held, staged_dir, staged_file
 from ocean_current_core.errors import InvalidQueryError
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 CLI = [sys.executable, "-m", "ocean_current_core.apps.cli"]
 WAIT_S = 240.0  # the longest wait for a moment to interrupt at (a busy 2-core machine)
 

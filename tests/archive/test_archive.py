@@ -22,7 +22,7 @@ from ocean_current_core.errors import DatabaseError, InputFileError, SnapshotExi
 from ocean_current_core.interpolation import METHODS
 from ocean_current_core.snapshot import Region
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 @pytest.fixture(scope="module")

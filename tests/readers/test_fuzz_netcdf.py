@@ -20,7 +20,7 @@ from ocean_current_core import CurrentDatabase
 
 pytestmark = pytest.mark.slow  # every test here starts processes
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 CASES = int(os.environ.get("OCEAN_CURRENT_FUZZ_CASES", "150"))
 SEED = int(os.environ.get("OCEAN_CURRENT_FUZZ_SEED", "20261213"))
 OUT = os.environ["OCEAN_CURRENT_RELIABILITY_OUT"]  # conftest: a temporary one unless named

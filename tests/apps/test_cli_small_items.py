@@ -25,7 +25,7 @@ from ocean_current_core.apps.positions import (axes_label, labelled, latitude, l
 from ocean_current_core.curvilinear import CurvilinearGrid
 from ocean_current_core.errors import OutOfDomainError
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 CLI = [sys.executable, "-W", "error", "-m", "ocean_current_core.apps.cli"]
 
 

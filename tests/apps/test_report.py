@@ -17,7 +17,7 @@ from ocean_current_core.geodesy import R_PAPER
 from ocean_current_core.apps.figures import DPI, FIGSIZE
 from ocean_current_core.apps.report import write_report
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def png_size(path) -> tuple[int, int]:

@@ -23,7 +23,7 @@ from ocean_current_core.readers import open_current_file, open_current_files
 from ocean_current_core.readers.classic import (HeaderError, check_length, parse_header,
                                                 read_header)
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 CLI = [sys.executable, "-m", "ocean_current_core.apps.cli"]
 CLASSIC = ("NETCDF3_CLASSIC", "NETCDF3_64BIT_OFFSET", "NETCDF3_64BIT_DATA")
 HDF5 = ("NETCDF4", "NETCDF4_CLASSIC")

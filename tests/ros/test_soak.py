@@ -33,7 +33,7 @@ from test_ros_node import params_file
 
 pytestmark = pytest.mark.slow  # every test here starts processes
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 SECONDS = float(os.environ.get("OCEAN_CURRENT_SOAK_S", "6"))
 RATE_HZ = float(os.environ.get("OCEAN_CURRENT_SOAK_RATE", "200"))
 CHANGE_S = float(os.environ.get("OCEAN_CURRENT_SOAK_CHANGE_S", "2"))

@@ -15,7 +15,7 @@ from test_model_grids import projected_file
 from ocean_current_core import CurrentDatabase
 from ocean_current_core.apps.cli import main
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 CLI = [sys.executable, "-m", "ocean_current_core.apps.cli"]
 
 

@@ -29,7 +29,7 @@ from ocean_current_core.sources import open_source
 from ocean_current_core.tiles import time_varying
 from ocean_current_core.times import epoch_seconds
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 DB = os.path.join(ROOT, "data", "default_cora_synthetic.db")
 CLI = [sys.executable, "-m", "ocean_current_core.apps.cli"]
 

@@ -21,7 +21,7 @@ from ocean_current_core.floatsim import FloatParameters, check_dt, simulate
 from ocean_current_core.interpolation import METHODS, Interpolator
 from ocean_current_core.field import current_field
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 CLI = [sys.executable, "-m", "ocean_current_core.apps.cli"]
 
 
@@ -383,5 +383,5 @@ def test_the_default_data_of_a_checkout_is_its_data_folder(monkeypatch):
     on first use, slowly, where nobody looked)."""
     from ocean_current_core.apps.default_data import data_dir
     monkeypatch.delenv("OCEAN_CURRENT_DATA_DIR", raising=False)
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     assert data_dir() == os.path.join(root, "data")
