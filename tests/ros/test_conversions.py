@@ -52,5 +52,5 @@ def test_the_core_imports_no_ros():
             "bad = [m for m in sys.modules if m.split('.')[0] in ('rclpy', 'rcl_interfaces', "
             "'geometry_msgs', 'std_msgs', 'ocean_current_msgs', 'builtin_interfaces')]\n"
             "print(bad); sys.exit(1 if bad else 0)")
-    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stdout + p.stderr

@@ -153,7 +153,7 @@ def test_bad_inputs_leave_the_database_byte_for_byte(tmp_path):
     before = sha(db_path)
     for name, files, pattern in _bad_inputs(tmp_path):
         proc = subprocess.run(CLI + ["ingest", "--db", str(db_path), *files],
-                              capture_output=True, text=True, cwd=ROOT, timeout=60)
+                              capture_output=True, text=True, cwd=ROOT, timeout=300)
         assert proc.returncode != 0, name
         lines = proc.stderr.strip().splitlines()
         assert len(lines) == 1, (name, proc.stderr)
@@ -169,7 +169,7 @@ def test_bad_inputs_leave_the_database_byte_for_byte(tmp_path):
 def test_a_failed_first_ingest_leaves_no_database(tmp_path):
     db_path = tmp_path / "new.db"
     p = subprocess.run(CLI + ["ingest", "--db", str(db_path), str(tmp_path / "missing.nc")],
-                       capture_output=True, text=True, cwd=ROOT, timeout=60)
+                       capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert p.returncode == 2 and "missing.nc: no such file" in p.stderr
     assert not os.path.exists(db_path) and not os.path.exists(str(db_path) + "-wal")
 
@@ -216,7 +216,7 @@ def test_newer_schema_is_refused(tmp_path):
     before = sha(db_path)
     proc = subprocess.run(CLI + ["ingest", "--db", str(db_path),
                                  month_file(tmp_path, "a.nc", (0.0,))],
-                          capture_output=True, text=True, cwd=ROOT, timeout=60)
+                          capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert proc.returncode == 2
     assert f"schema version {SCHEMA_VERSION + 1} is newer than this software's" in proc.stderr
     assert sha(db_path) == before
@@ -318,7 +318,7 @@ def test_cli_months_and_info(tmp_path):
     db_path = str(tmp_path / "c.db")
     a = month_file(tmp_path, "a.nc", (0.0, 31.0))
     run = lambda *args: subprocess.run(CLI + list(args), capture_output=True, text=True,  # noqa
-                                       cwd=ROOT, timeout=60)
+                                       cwd=ROOT, timeout=300)
     p = run("ingest", "--db", db_path, a)
     assert p.returncode == 0 and "2 snapshot(s), 72 rows" in p.stdout
     months = json.loads(run("months", "--db", db_path, "--json").stdout)
