@@ -4,6 +4,7 @@ the suite's settings (the ``slow`` marker, nothing written into the tree)."""
 from __future__ import annotations
 
 import os
+import signal
 import sys
 
 import pytest
@@ -26,6 +27,12 @@ for _sub in sorted(os.listdir(os.path.join(ROOT, "tests"))):
 REAL_DATA = os.path.normpath(os.path.join(ROOT, "..", "shared", "data"))
 REQUIRE_REAL = os.environ.get("OCEAN_CURRENT_REQUIRE_REAL_DATA") == "1" or \
     os.environ.get("CI", "").lower() == "true"
+
+# A suite started as a script's background job inherits SIGINT ignored, and Python then sets no
+# KeyboardInterrupt handler: the interrupt tests, and the processes they start, would not see what
+# a user's Ctrl-C does. Python's own handler, as in a run from a terminal.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 # Never beyond this machine: whatever the caller's environment says, every process started by the
 # tests discovers on localhost only. Tests that start ROS processes add a domain of their own.
