@@ -14,7 +14,7 @@ export RMW_IMPLEMENTATION := rmw_fastrtps_cpp
 export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: all venv msgs data demo test typecheck bench bench-ingest bench-ros bench-big bench-grids report lint clean fuzz soak soak-short soak-campaign faults reliability archive-race
+.PHONY: all venv msgs data demo test typecheck bench bench-ingest bench-ros bench-big bench-grids report lint clean test-quick fuzz soak soak-short soak-campaign faults reliability archive-race
 
 all: demo
 
@@ -42,8 +42,17 @@ data: $(DATA_DB)
 demo: venv data
 	scripts/isolated.sh $(PY) -m ocean_current_ros.demo --db $(DATA_DB) --out out/demo
 
+# Nothing written into the tree: no .pytest_cache (-p no:cacheprovider), no .hypothesis (the
+# conftest's profile), the reliability slices' figures in pytest's temporary folder. Two
+# pytest-xdist workers, each test file on one worker (its module fixtures built once; ROS tests
+# in domains of their worker's own); PYTEST_WORKERS=0 runs the suite in one process.
+PYTEST_WORKERS ?= 2
 test: venv data typecheck
-	scripts/isolated.sh $(PY) -m pytest -q tests
+	scripts/isolated.sh $(PY) -m pytest -q -p no:cacheprovider -n $(PYTEST_WORKERS) --dist loadfile tests
+
+# The in-process tests only (no process started, none of more than a few seconds): about a minute.
+test-quick: venv data
+	$(PY) -m pytest -q -p no:cacheprovider -m "not slow" tests
 
 typecheck: venv
 	$(VENV)/bin/mypy
@@ -74,7 +83,9 @@ bench-ros: venv data
 	scripts/isolated.sh $(PY) -m ocean_current_ros.bench --db $(DATA_DB)
 
 # Reliability campaigns (issue 14), each bounded and deterministic from OCEAN_CURRENT_FUZZ_SEED;
-# `make test` runs a short slice of each. Figures in out/reliability/*.json.
+# `make test` runs a short slice of each (its figures in a temporary folder). Figures in
+# out/reliability/*.json.
+RELIABILITY_OUT := $(CURDIR)/out/reliability
 FUZZ_CASES ?= 10000
 FUZZ_REQUESTS ?= 3000
 FUZZ_NODE ?= 3000
@@ -85,16 +96,17 @@ FAULT_REPEAT ?= 10
 
 fuzz: venv data
 	rm -f out/reliability/fuzz_requests.json
-	OCEAN_CURRENT_FUZZ_CASES=$(FUZZ_CASES) OCEAN_CURRENT_FUZZ_REQUESTS=$(FUZZ_REQUESTS) \
+	OCEAN_CURRENT_RELIABILITY_OUT=$(RELIABILITY_OUT) \
+	  OCEAN_CURRENT_FUZZ_CASES=$(FUZZ_CASES) OCEAN_CURRENT_FUZZ_REQUESTS=$(FUZZ_REQUESTS) \
 	  OCEAN_CURRENT_FUZZ_NODE=$(FUZZ_NODE) \
-	  scripts/isolated.sh $(PY) -m pytest -q -s -p no:cacheprovider --timeout=3000 tests/test_fuzz_netcdf.py tests/test_fuzz_requests.py
+	  scripts/isolated.sh $(PY) -m pytest -q -s -p no:cacheprovider --timeout=3000 tests/readers/test_fuzz_netcdf.py tests/apps/test_fuzz_requests.py
 
 # The soak (issue 24): the node and a client in two processes, 1 kHz poses, a parameter change
 # every 10 s, a point call every 500 poses; per-hop counts per second printed at the end.
 soak: venv data
 	OCEAN_CURRENT_SOAK_S=$(SOAK_S) OCEAN_CURRENT_SOAK_RATE=$(SOAK_RATE) OCEAN_CURRENT_SOAK_CHANGE_S=10 \
 	  OCEAN_CURRENT_SOAK_POINT_EVERY=500 \
-	  scripts/isolated.sh $(PY) -m pytest -q -s -p no:cacheprovider --timeout=3000 tests/test_soak.py
+	  scripts/isolated.sh $(PY) -m pytest -q -s -p no:cacheprovider --timeout=3000 tests/ros/test_soak.py
 
 soak-short:
 	$(MAKE) soak SOAK_S=60
@@ -107,8 +119,8 @@ soak-campaign: venv data
 
 faults: venv data
 	rm -f out/reliability/faults.json
-	OCEAN_CURRENT_FAULT_REPEAT=$(FAULT_REPEAT) \
-	  scripts/isolated.sh $(PY) -m pytest -q -s -p no:cacheprovider --timeout=3000 tests/test_faults.py
+	OCEAN_CURRENT_RELIABILITY_OUT=$(RELIABILITY_OUT) OCEAN_CURRENT_FAULT_REPEAT=$(FAULT_REPEAT) \
+	  scripts/isolated.sh $(PY) -m pytest -q -s -p no:cacheprovider --timeout=3000 tests/ros/test_faults.py
 
 reliability: fuzz soak faults
 
@@ -117,8 +129,8 @@ reliability: fuzz soak faults
 ARCHIVE_PAIRS ?= 50
 archive-race: venv
 	rm -f out/reliability/archive_race.json
-	OCEAN_CURRENT_ARCHIVE_PAIRS=$(ARCHIVE_PAIRS) \
-	  $(PY) -m pytest -q -s -p no:cacheprovider --timeout=6000 tests/test_archive_writers.py
+	OCEAN_CURRENT_RELIABILITY_OUT=$(RELIABILITY_OUT) OCEAN_CURRENT_ARCHIVE_PAIRS=$(ARCHIVE_PAIRS) \
+	  $(PY) -m pytest -q -s -p no:cacheprovider --timeout=6000 tests/archive/test_archive_writers.py
 
 report: venv data
 	$(VENV)/bin/ocean-current report --db $(DATA_DB) --out out/report

@@ -1,18 +1,38 @@
-"""Shared fixtures: the real data folder, small NetCDF files written per test, ROS isolation."""
+"""Shared fixtures: the real data folder, small NetCDF files written per test, ROS isolation;
+the suite's settings (the ``slow`` marker, nothing written into the tree)."""
 
 from __future__ import annotations
 
 import os
+import signal
 import sys
 
 import pytest
+from hypothesis import settings
+from hypothesis.configuration import set_hypothesis_home_dir
+
+# Nothing written into the tree: hypothesis keeps no example database (its default is
+# ``.hypothesis/`` in the working directory); the tests' seeds make every run the same anyway.
+settings.register_profile("ocean_current", database=None)
+settings.load_profile("ocean_current")
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "tests"))
+# The tests mirror the package (tests/readers/, tests/ros/, ...); a test module imports another's
+# helpers by its name (``from test_ros_node import Rig``) wherever the two are.
+for _sub in sorted(os.listdir(os.path.join(ROOT, "tests"))):
+    if os.path.isdir(os.path.join(ROOT, "tests", _sub)) and not _sub.startswith((".", "_")):
+        sys.path.insert(1, os.path.join(ROOT, "tests", _sub))
 
 REAL_DATA = os.path.normpath(os.path.join(ROOT, "..", "shared", "data"))
 REQUIRE_REAL = os.environ.get("OCEAN_CURRENT_REQUIRE_REAL_DATA") == "1" or \
     os.environ.get("CI", "").lower() == "true"
+
+# A suite started as a script's background job inherits SIGINT ignored, and Python then sets no
+# KeyboardInterrupt handler: the interrupt tests, and the processes they start, would not see what
+# a user's Ctrl-C does. Python's own handler, as in a run from a terminal.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 # Never beyond this machine: whatever the caller's environment says, every process started by the
 # tests discovers on localhost only. Tests that start ROS processes add a domain of their own.
@@ -45,3 +65,18 @@ def default_db_path(tmp_path_factory) -> str:
     if os.path.exists(path):
         return path
     return ensure_default_database(str(tmp_path_factory.mktemp("default-data")))
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_configure(config: pytest.Config) -> None:
+    """Nothing written into the tree: the reliability campaigns' figures go where the caller
+    names (``OCEAN_CURRENT_RELIABILITY_OUT``: ``make fuzz``/``faults``/``archive-race`` name
+    ``out/reliability``), else into this session's temporary directory, and so do
+    hypothesis's caches."""
+    base = config._tmp_path_factory.getbasetemp()  # pytest's own, the last 3 kept
+    if not os.environ.get("OCEAN_CURRENT_RELIABILITY_OUT"):
+        os.environ["OCEAN_CURRENT_RELIABILITY_OUT"] = str(base / "reliability")
+    # Hypothesis's other caches (constants, unicode data) too: not ``.hypothesis/`` in the tree.
+    if not os.environ.get("HYPOTHESIS_STORAGE_DIRECTORY"):
+        set_hypothesis_home_dir(base / "hypothesis")
+
