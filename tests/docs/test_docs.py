@@ -252,6 +252,7 @@ def normal(text: str) -> list[str]:
 
 
 @pytest.mark.parametrize("block", RUNNABLE, ids=[b.id for b in RUNNABLE])
+@pytest.mark.slow  # every example runs in processes of its own
 def test_example_runs_as_pasted(block: Block, default_copy: str,
                                 tmp_path_factory: pytest.TempPathFactory) -> None:
     base = _clones.get("base") or str(tmp_path_factory.mktemp("docs"))
