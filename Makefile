@@ -33,7 +33,7 @@ venv: $(VENV)/.stamp-msgs
 
 msgs: $(VENV)/.stamp-msgs
 
-$(DATA_DB): $(VENV)/.stamp-deps data/make_default_dataset.py ocean_current_core/apps/default_data.py ocean_current_core/store/schema.py
+$(DATA_DB): $(VENV)/.stamp-deps data/make_default_dataset.py ocean_current_core/default_data.py ocean_current_core/store/schema.py
 	rm -f $(DATA_DB) $(DATA_DB)-wal $(DATA_DB)-shm data/cora_synthetic_*.nc
 	$(PY) data/make_default_dataset.py data
 

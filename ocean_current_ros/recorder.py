@@ -3,7 +3,7 @@
 ``ros2 bag`` is not on PyPI, so the project brings this recorder: it subscribes to the current
 and pose topics (serialized, as they come off the wire) and writes a rosbag2 with MCAP storage
 and ``metadata.yaml``, readable by ``ros2 bag info`` and by ``rosbags``, in files of at most
-``--max-bag-duration`` seconds each (``ocean_current_core.apps.bag_split``): a recorder killed
+``--max-bag-duration`` seconds each (``ocean_current_core.bag_split``): a recorder killed
 mid-way leaves a readable bag of everything up to its last split. On a ROS install the
 same node output can be recorded with ``ros2 bag record -s mcap /current_velocity /pose``.
 
@@ -28,7 +28,7 @@ from rclpy.task import Future
 from rosbags.typesys import Stores, get_typestore
 from std_msgs.msg import String
 
-from ocean_current_core.apps.bag_split import SplitBagWriter
+from ocean_current_core.bag_split import SplitBagWriter
 from ocean_current_core.errors import ConfigError, OceanCurrentError
 
 

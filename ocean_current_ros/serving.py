@@ -9,7 +9,7 @@ import os
 import threading
 from dataclasses import dataclass, replace
 
-from ocean_current_core.apps.default_data import ensure_default_database
+from ocean_current_core.default_data import ensure_default_database
 from ocean_current_core.errors import ConfigError, OceanCurrentError
 from ocean_current_core.field import CurrentField, current_field
 from ocean_current_core.prefetch import Prefetcher

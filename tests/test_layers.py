@@ -20,6 +20,8 @@ LAYERS = [
     {"snapshot", "source", "grid", "curvilinear", "geodesy"},  # data types, grids, geodesy
     {"readers"},                                             # NetCDF in
     {"store", "archive", "sources"},                         # SQLite, Zarr, opening
+    {"default_data", "bag_split"},      # what the node and the recorder use: the default
+                                        # dataset, split bags
     {"interpolation"},                                       # the methods
     {"field", "tiles", "prefetch", "layered"},               # the field, time, tiles
     {"floatsim"},                                            # the float's dynamics
@@ -100,6 +102,20 @@ def test_importing_the_library_loads_no_ros_and_no_application():
                          cwd=ROOT, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"
+
+
+def test_the_ros_package_imports_the_library_but_no_application():
+    # The node and the recorder use the default dataset and split bag writing from the library
+    # (issue 22): an application (``ocean_current_core.apps``) is never beneath them.
+    wrong = []
+    ros = os.path.join(ROOT, "ocean_current_ros")
+    for f in sorted(os.listdir(ros)):
+        if f.endswith(".py"):
+            module = "ocean_current_ros." + f[:-3]
+            wrong += [f"{module} imports {name}" for name in
+                      imports_of(os.path.join(ros, f), module)
+                      if name.startswith("ocean_current_core.apps")]
+    assert wrong == []
 
 
 def test_the_store_does_not_know_the_field():

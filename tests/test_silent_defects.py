@@ -367,7 +367,7 @@ def test_the_default_data_of_a_checkout_is_its_data_folder(monkeypatch):
     """The node's embedded default in a source checkout is data/ beside ocean_current_core/
     (it was ~/.local/share/ocean_current once apps/ moved a level down: a second copy made
     on first use, slowly, where nobody looked)."""
-    from ocean_current_core.apps.default_data import data_dir
+    from ocean_current_core.default_data import data_dir
     monkeypatch.delenv("OCEAN_CURRENT_DATA_DIR", raising=False)
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     assert data_dir() == os.path.join(root, "data")

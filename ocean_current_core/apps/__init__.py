@@ -1,3 +1,4 @@
 """The applications built on the library: the ``ocean-current`` command line, validation,
-benchmarks, figures and the report, bag summaries, the default (synthetic) dataset and the
-float runs. The library below never imports these."""
+figures and the report, bag summaries and the float runs. The library below never imports these,
+nor does the ROS package (the default dataset and split bag writing are library modules; the
+benchmarks are the checkout's ``benchmarks/``, not installed)."""

@@ -802,7 +802,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def cmd_bag_repair(a: argparse.Namespace) -> int:
-    from .bag_split import repair
+    from ..bag_split import repair
 
     r = repair(a.bag)
     print(f"repaired {a.bag}: {r['splits']} closed split(s), {r['messages']} message(s) "

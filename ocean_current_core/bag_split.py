@@ -23,7 +23,7 @@ from typing import Any
 
 import yaml
 
-from ..errors import InputFileError
+from .errors import InputFileError
 
 META = "metadata.yaml"
 

@@ -12,9 +12,13 @@ Generated at set-up (``make data``) by ``data/make_default_dataset.py``; nothing
 
 from __future__ import annotations
 
+import datetime as _dt
 import os
+from collections.abc import Callable
 
 import numpy as np
+
+from .store import CurrentDatabase
 
 LON = np.round(np.arange(99.5, 149.5 + 1e-9, 0.5), 3)
 LAT = np.round(np.arange(-9.5, 51.5 + 1e-9, 0.5), 3)
@@ -129,7 +133,7 @@ def velocity(month_index: int, lon: np.ndarray = LON, lat: np.ndarray = LAT,
 def write_month(path: str, month_index: int, month: str | None = None) -> str:
     """Write month ``month_index`` of the default dataset as a CORA-style NetCDF file, dated
     the 15th of its own month, or of ``month`` (``YYYY-MM``) where one is given."""
-    import netCDF4
+    import netCDF4  # only when writing: the node imports this module to find the database
 
     u, v = velocity(month_index)
     month = month or MONTHS[month_index]
@@ -152,7 +156,6 @@ def write_month(path: str, month_index: int, month: str | None = None) -> str:
         t.standard_name = "time"
         t.axis = "T"
         y, m = int(month[:4]), int(month[5:])
-        import datetime as _dt
         t[0] = (_dt.datetime(y, m, 15) - _dt.datetime(2000, 1, 1)).days
         for name, values, attrs in (
                 ("depth", DEPTH, {"units": "m", "positive": "down", "axis": "Z",
@@ -180,7 +183,7 @@ def data_dir() -> str:
     env = os.environ.get("OCEAN_CURRENT_DATA_DIR")
     if env:
         return env
-    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     checkout = os.path.join(root, "data")  # the checkout's data/, beside ocean_current_core/
     if os.path.isfile(os.path.join(checkout, "make_default_dataset.py")):
         return checkout
@@ -192,10 +195,9 @@ def default_database_path() -> str:
     return os.path.join(data_dir(), "default_cora_synthetic.db")
 
 
-def ensure_default_database(directory: str | None = None, progress=None) -> str:
+def ensure_default_database(directory: str | None = None,
+                            progress: Callable[[str], None] | None = None) -> str:
     """Generate the default NetCDF files and ingest them, unless the database exists already."""
-    from ..store import CurrentDatabase
-
     directory = directory or data_dir()
     db_path = os.path.join(directory, "default_cora_synthetic.db")
     if os.path.exists(db_path) and os.path.getsize(db_path) > 0:
