@@ -48,18 +48,19 @@ test: venv data typecheck
 typecheck: venv
 	$(VENV)/bin/mypy
 
+# The benchmarks live in benchmarks/ (never installed); run from here, the checkout's root.
 bench: venv data
-	$(VENV)/bin/ocean-current bench-ingest
-	$(VENV)/bin/ocean-current bench
+	$(PY) -m benchmarks.bench_ingest
+	$(PY) -m benchmarks.bench
 
 bench-ingest: venv
-	$(VENV)/bin/ocean-current bench-ingest
+	$(PY) -m benchmarks.bench_ingest
 
 # The global 1/12 degree archives are generated once (a few GB, never committed, under out/).
 bench-big: venv
 	$(PY) scripts/make_big_archive.py out/bench-big
-	scripts/isolated.sh $(PY) -m ocean_current_ros.bench_big out/bench-big
-	scripts/isolated.sh $(PY) -m ocean_current_core.apps.bench_batch out/bench-big
+	scripts/isolated.sh $(PY) -m benchmarks.bench_big out/bench-big
+	scripts/isolated.sh $(PY) -m benchmarks.bench_batch out/bench-big
 
 # Model grids against regular ones and against OpenDrift's ROMS reader, which is installed into a
 # scratch venv of its own (out/opendrift-venv, from PyPI; never a dependency of this project).
@@ -68,10 +69,10 @@ bench-grids: venv data
 	test -x $(OPENDRIFT_VENV)/bin/python || $(PYTHON) -m venv $(OPENDRIFT_VENV)
 	$(OPENDRIFT_VENV)/bin/pip install --quiet --disable-pip-version-check opendrift==1.14.12 2>&1 \
 	  | grep -v "^WARNING: Location 'file:" ; test $${PIPESTATUS[0]} -eq 0
-	$(PY) -m ocean_current_core.apps.bench_grids --opendrift-python $(OPENDRIFT_VENV)/bin/python
+	$(PY) -m benchmarks.bench_grids --opendrift-python $(OPENDRIFT_VENV)/bin/python
 
 bench-ros: venv data
-	scripts/isolated.sh $(PY) -m ocean_current_ros.bench --db $(DATA_DB)
+	scripts/isolated.sh $(PY) -m benchmarks.bench_ros --db $(DATA_DB)
 
 # Reliability campaigns (issue 14), each bounded and deterministic from OCEAN_CURRENT_FUZZ_SEED;
 # `make test` runs a short slice of each. Figures in out/reliability/*.json.
@@ -127,4 +128,4 @@ clean:
 	rm -rf out build install log .pytest_cache .hypothesis
 
 lint: venv
-	$(VENV)/bin/ruff check ocean_current_core ocean_current_ros tests data scripts
+	$(VENV)/bin/ruff check ocean_current_core ocean_current_ros tests data scripts benchmarks

@@ -265,8 +265,7 @@ def test_the_commands_work_on_an_archive_as_on_the_database(tmp_path, default_db
     assert m.returncode == 0 and m.stdout.count("241774 cells") == 3
     i = cli("info", "--db", arc)
     assert i.returncode == 0 and "zarr archive" in i.stdout and "SYNTHETIC" in i.stdout
-    bench = cli("bench", "--db", arc, "--points", 100)
-    assert bench.returncode == 2 and "bench runs on an SQLite database" in bench.stderr
+    # (bench refusing an archive: tests/test_bench.py, as `make bench` runs it)
 
 
 def test_archive_ingest_refusals_leave_nothing_behind(tmp_path):

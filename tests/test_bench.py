@@ -1,12 +1,30 @@
 """The benchmark's baselines are what they claim to be (issue 10): the paper's way gives the
-spline method's answers, and every side of a comparison is measured by the same protocol."""
+spline method's answers, and every side of a comparison is measured by the same protocol. And a
+small slice of each benchmark of ``benchmarks/`` runs as its make target runs it (issue 22):
+``python -m benchmarks.NAME`` from the checkout's root, refusing bad counts in one line."""
 
 from __future__ import annotations
 
-import numpy as np
+import json
+import os
+import subprocess
+import sys
 
+import numpy as np
+import pytest
+from cli_helpers import ROOT, one_line
+
+from benchmarks.bench_batch import estimate, make_points
+from benchmarks.bench_batch import run as run_batch_bench
 from ocean_current_core import CurrentDatabase, current_field
-from ocean_current_core.apps.bench import measure, ocean_points, paper_query, run
+from ocean_current_core.apps.timing import measure, ocean_points, paper_query
+
+
+def bench(name: str, *args: object, timeout: float = 300) -> subprocess.CompletedProcess:
+    """``python -m benchmarks.NAME ARGS`` from the checkout's root, as ``make`` runs it."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([ROOT, os.environ.get("PYTHONPATH", "")]))
+    return subprocess.run([sys.executable, "-m", f"benchmarks.{name}", *map(str, args)],
+                          capture_output=True, text=True, cwd=ROOT, env=env, timeout=timeout)
 
 
 def test_the_papers_way_gives_the_spline_answer(default_db_path):
@@ -31,8 +49,12 @@ def test_one_protocol_for_every_side(default_db_path):
     calls = []
     m = measure(lambda: calls.append(1), 7)
     assert len(calls) == 8 and m["repeats"] == 7  # one warm-up, then the timed calls
-    with CurrentDatabase(default_db_path) as db:
-        r = run(db, None, n_points=2000, single_points=50, batch_repeats=2)
+    # run() (the report's timing section) as `make bench` runs it: a small slice
+    proc = bench("bench", "--db", default_db_path, "--points", 2000, "--single-points", 50,
+                 "--batch-repeats", 2, "--json")
+    assert proc.returncode == 0, proc.stderr
+    r = json.loads(proc.stdout)
+    assert set(r["methods"]) == {"nearest", "trilinear", "newton", "spline", "pchip"}
     p = r["protocol"]
     assert (p["single_points"], p["batch_points"], p["batch_repeats"]) == (50, 2000, 2)
     lin, cub = r["scipy_rgi"]["linear"], r["scipy_rgi"]["cubic"]
@@ -42,3 +64,40 @@ def test_one_protocol_for_every_side(default_db_path):
     assert all("(same method)" in k or "different methods" in k or "paper" in k
                for k in r["ratios"])
     assert r["paper_baseline"]["queries"] == 50
+
+
+def test_the_query_benchmark_refuses_an_archive_and_a_zero_count(default_db_path, tmp_path):
+    arc = tmp_path / "a.zarr"
+    from ocean_current_core.archive import ZarrArchive
+    ZarrArchive.ingest(str(arc), [os.path.join(os.path.dirname(default_db_path),
+                                               "cora_synthetic_2020-01.nc")])
+    one_line(bench("bench", "--db", arc, "--points", 100), "bench runs on an SQLite database")
+    for args in (("bench", "--db", default_db_path, "--points", 0),
+                 ("bench_ingest", "--snapshots", 0, "--workdir", tmp_path / "b")):
+        p = bench(*args)
+        assert p.returncode == 2 and "must be at least 1" in p.stderr, (args, p.stderr)
+        assert "Traceback" not in p.stderr
+    assert not (tmp_path / "b").exists()
+
+
+def test_the_ingest_benchmark_runs_a_small_slice(tmp_path):
+    p = bench("bench_ingest", "--snapshots", 1, "--workdir", tmp_path, "--json")
+    assert p.returncode == 0, p.stderr
+    r = json.loads(p.stdout)
+    assert r["snapshots"] == 1 and r["rows_per_snapshot"] > 0
+    assert r["workdir"] == str(tmp_path) and (tmp_path / "bench.db").exists()
+
+
+def test_the_batch_benchmark_runs_a_small_slice(default_db_path, tmp_path):
+    pts = make_points(str(tmp_path / "points.parquet"), default_db_path, 3000)
+    r = run_batch_bench(default_db_path, pts, str(tmp_path / "result.parquet"), "trilinear", None)
+    assert r["points"] == 3000 and r["workers"] == 0 and r["tasks"] >= 1
+    assert not (tmp_path / "result.parquet").exists()  # written as the command does, then removed
+    assert set(estimate(r, (2, 4))) == {"2", "4"}
+
+
+@pytest.mark.parametrize("name", ["bench_ros", "bench_big"])
+def test_the_ros_benchmarks_import_and_say_how_to_run_them(name):
+    p = bench(name, "--help", timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert "usage:" in p.stdout

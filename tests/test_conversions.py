@@ -46,7 +46,7 @@ def test_batch_helpers():
 def test_the_core_imports_no_ros():
     code = ("import sys, ocean_current_core, ocean_current_core.apps.cli, "
             "ocean_current_core.store, ocean_current_core.field, "
-            "ocean_current_core.apps.validation, ocean_current_core.apps.bench, "
+            "ocean_current_core.apps.validation, ocean_current_core.apps.timing, "
             "ocean_current_core.apps.bag\n"
             "bad = [m for m in sys.modules if m.split('.')[0] in ('rclpy', 'rcl_interfaces', "
             "'geometry_msgs', 'std_msgs', 'ocean_current_msgs', 'builtin_interfaces')]\n"

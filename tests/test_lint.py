@@ -12,6 +12,6 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 def test_ruff_clean():
     ruff = os.path.join(os.path.dirname(sys.executable), "ruff")
     p = subprocess.run([ruff, "check", "--output-format", "concise", "ocean_current_core",
-                        "ocean_current_ros", "tests", "data", "scripts"], cwd=ROOT,
+                        "ocean_current_ros", "tests", "data", "scripts", "benchmarks"], cwd=ROOT,
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stdout + p.stderr

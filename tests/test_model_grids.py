@@ -711,7 +711,7 @@ def test_a_rotated_pole_grid_is_read_through_its_grid_mapping(tmp_path):
 def test_the_model_grid_benchmark_runs_on_the_nordic_grid_and_a_synthetic_one(real, tmp_path):
     """Figures are not asserted (speed lives in the README); the protocol must run and give
     every figure, on a real and a synthetic model grid."""
-    from ocean_current_core.apps.bench_grids import bench_snapshot, synthetic
+    from benchmarks.bench_grids import bench_snapshot, synthetic
     db = CurrentDatabase(tmp_path / "n.db", create=True)
     db.ingest([real("Nordic_subset_day1.nc")])
     results = [bench_snapshot(db.snapshot(), "nordic", batch_sizes=(2000,)),
@@ -725,7 +725,7 @@ def test_the_model_grid_benchmark_runs_on_the_nordic_grid_and_a_synthetic_one(re
 
 
 def test_the_like_for_like_benchmark_alternates_both_grids_and_gives_every_ratio():
-    from ocean_current_core.apps.bench_grids import interleaved, interleaved_table, synthetic
+    from benchmarks.bench_grids import interleaved, interleaved_table, synthetic
     rows = interleaved(synthetic(40, curvilinear=False), synthetic(40, curvilinear=True),
                        batch_sizes=(500, 3000), reps=(3, 2))
     assert [(r["method"], r["points"], r["calls"]) for r in rows] == \

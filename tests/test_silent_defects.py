@@ -338,9 +338,8 @@ def test_replace_leaves_no_orphan_source_in_info(tmp_path):
 
 
 def test_counts_of_zero_and_repeated_methods_are_refused(default_db_path, tmp_path):
-    for args in (("bench", "--db", default_db_path, "--points", 0),
-                 ("bench-ingest", "--snapshots", 0, "--workdir", tmp_path / "b"),
-                 ("report", "--db", default_db_path, "--bench-points", 0, "--out", tmp_path),
+    # (the benchmarks' own counts: tests/test_bench.py, as `make bench` runs them)
+    for args in (("report", "--db", default_db_path, "--bench-points", 0, "--out", tmp_path),
                  ("report", "--db", default_db_path, "--float-cycles", 0, "--out", tmp_path),
                  ("float", "--db", default_db_path, "--origin-lat", 29, "--origin-lon", 118,
                   "--cycles", 0, "--out", tmp_path / "f")):

@@ -1,4 +1,5 @@
-"""``ocean-current``: the core's command line (ingest, catalog, query, validate, bench, ...)."""
+"""``ocean-current``: the core's command line (ingest, catalog, query, validate, report, ...);
+the benchmarks are ``benchmarks/`` of the checkout (``make bench``), not sub-commands."""
 
 from __future__ import annotations
 
@@ -611,7 +612,7 @@ def build_parser() -> argparse.ArgumentParser:
     from ..interpolation import METHODS as METHOD_NAMES
 
     p = argparse.ArgumentParser(prog=PROG, description="3-D ocean current field service: "
-                                "database, interpolation, validation, benchmarks.")
+                                "database, interpolation, validation, report.")
     p.add_argument("--version", action="version", version=f"{PROG} {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
@@ -669,14 +670,6 @@ def build_parser() -> argparse.ArgumentParser:
     _add_lock_wait(s)
     s.set_defaults(func=cmd_compact)
 
-    s = sub.add_parser("bench-ingest", help="benchmark ingest and snapshot load")
-    s.add_argument("--snapshots", type=_count, default=24,
-                   help="CORA-shaped snapshots to ingest (default: 24)")
-    _add_json(s)
-    s.add_argument("--workdir", help="where to write the benchmark files (default: a temp dir)")
-    s.set_defaults(func=lambda a: __import__("ocean_current_core.apps.bench_ingest",
-                                             fromlist=["main"]).main(a))
-
     s = sub.add_parser("query", help="the current at a point, an offset, or a CSV of points")
     _add_time_options(s)
     s.add_argument("--lat", type=float, help="degrees north, with --lon (no default)")
@@ -733,14 +726,6 @@ def build_parser() -> argparse.ArgumentParser:
     _add_box(s)
     s.set_defaults(func=cmd_validate)
 
-    s = sub.add_parser("bench", help="query latency and throughput against scipy and the paper")
-    s.add_argument("--db", help="database with a CORA-shaped snapshot (default: the embedded)")
-    s.add_argument("--time", help="snapshot; default: the first")
-    s.add_argument("--points", type=_count, default=1_000_000,
-                   help="batch size (default: 1000000)")
-    _add_json(s)
-    s.set_defaults(func=lambda a: __import__("ocean_current_core.apps.bench",
-                                             fromlist=["main"]).main(a))
     s = sub.add_parser("float", help="profiling-float trajectories, one per method")
     _add_db(s)
     s.add_argument("--time", help="start: a snapshot, or (with linear time interpolation) any "

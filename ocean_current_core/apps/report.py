@@ -11,7 +11,7 @@ import time as _time
 import numpy as np
 
 from . import figures
-from .bench import run as run_bench
+from .timing import run as run_bench
 from ..floatsim import FloatParameters
 from .float_run import run_float
 from ..errors import InvalidQueryError, OutOfDomainError

@@ -37,10 +37,15 @@ import time
 
 import numpy as np
 
-from ..field import current_field
-from ..interpolation import Interpolator
-from ..snapshot import Snapshot
-from .bench import _machine
+from ocean_current_core.apps.timing import machine
+from ocean_current_core.default_data import ensure_default_database
+from ocean_current_core.field import current_field
+from ocean_current_core.interpolation import Interpolator
+from ocean_current_core.snapshot import Snapshot
+from ocean_current_core.source import GridAxes
+from ocean_current_core.store import CurrentDatabase
+
+from benchmarks.common import SCRIPTS
 
 METHODS_TIMED = ("trilinear", "spline")
 
@@ -71,7 +76,6 @@ class _InMemory:
         return self.snap.cut(region)
 
     def grid(self, time: str):
-        from ..source import GridAxes
         return GridAxes(self.snap.lon, self.snap.lat, self.snap.depth)
 
 
@@ -225,8 +229,8 @@ def interleaved_table(rows: list[dict]) -> str:
 
 def opendrift(python: str, path: str) -> dict | None:
     """OpenDrift's figures from its own venv (None where it is not given)."""
-    script = os.path.join(os.path.dirname(__file__), "..", "..", "scripts", "opendrift_bench.py")
-    proc = subprocess.run([python, os.path.abspath(script), path], capture_output=True,
+    script = os.path.join(SCRIPTS, "opendrift_bench.py")
+    proc = subprocess.run([python, script, path], capture_output=True,
                           text=True, timeout=1200)
     if proc.returncode != 0:
         raise RuntimeError(f"opendrift bench failed: {proc.stderr.strip().splitlines()[-1:]}")
@@ -265,8 +269,6 @@ def main(argv: list[str] | None = None) -> int:
                    "OpenDrift not measured)")
     p.add_argument("--size", type=int, default=500, help="synthetic grid size (default: 500)")
     a = p.parse_args(argv)
-    from ..store import CurrentDatabase
-    from .default_data import ensure_default_database
     results = []
     default = ensure_default_database("data")
     with CurrentDatabase(default) as db:
@@ -293,7 +295,7 @@ def main(argv: list[str] | None = None) -> int:
     od = opendrift(a.opendrift_python, nordic) if a.opendrift_python and \
         os.path.exists(nordic) else None
     os.makedirs(a.out, exist_ok=True)
-    doc = {"machine": _machine(), "results": results, "opendrift": od, "interleaved": like}
+    doc = {"machine": machine(), "results": results, "opendrift": od, "interleaved": like}
     with open(os.path.join(a.out, "bench_grids.json"), "w") as fh:
         json.dump(doc, fh, indent=2)
     print(table(results, od))

@@ -10,10 +10,8 @@ bounded in count and time.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
-import signal
 import statistics
 import subprocess
 import sys
@@ -21,47 +19,12 @@ import threading
 import time
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PoseStamped, TwistStamped
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import String
 
 from ocean_current_msgs.srv import QueryCurrent, QueryCurrentBatch
 
-
-def _now_ns() -> int:
-    return time.time_ns()
-
-
-def _pct(values, q):
-    return float(np.percentile(np.asarray(values), q)) if len(values) else float("nan")
-
-
-@contextlib.contextmanager
-def client_node(name: str, domain: int, server: subprocess.Popen, stop_timeout_s: float):
-    """A client node of our own in a private context, spun on a thread, beside the node process
-    ``server``; on leaving, the client is shut down and the server stopped by SIGINT (killed if
-    it has not stopped in ``stop_timeout_s``)."""
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    node = rclpy.create_node(name, context=ctx)
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(node)
-    spin = threading.Thread(target=executor.spin, daemon=True)
-    spin.start()
-    try:
-        yield node
-    finally:
-        executor.shutdown(timeout_sec=5)
-        spin.join(timeout=10)
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
-        server.send_signal(signal.SIGINT)
-        try:
-            server.wait(timeout=stop_timeout_s)
-        except subprocess.TimeoutExpired:
-            server.kill()
+from benchmarks.ros_client import client_node, now_ns, percentile
 
 
 def run(db: str, stream_seconds: float = 30.0, rate_hz: float = 1000.0) -> dict:
@@ -100,7 +63,7 @@ def run(db: str, stream_seconds: float = 30.0, rate_hz: float = 1000.0) -> dict:
             call(cli, QueryCurrent.Request(latitude=lat[k], longitude=lon[k], depth=dep[k]))
             rtt.append(time.perf_counter() - s)
         result["service_round_trip_ms"] = {"median": 1e3 * statistics.median(rtt),
-                                           "p99": 1e3 * _pct(rtt, 99), "calls": len(rtt)}
+                                           "p99": 1e3 * percentile(rtt, 99), "calls": len(rtt)}
 
         latencies: list[float] = []
         received = [0]
@@ -109,7 +72,7 @@ def run(db: str, stream_seconds: float = 30.0, rate_hz: float = 1000.0) -> dict:
         def on_current(msg: TwistStamped) -> None:
             sent = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             with lock:
-                latencies.append((_now_ns() - sent) / 1e6)
+                latencies.append((now_ns() - sent) / 1e6)
                 received[0] += 1
         node.create_subscription(TwistStamped, "/current_velocity", on_current, 1000)
         status: list[dict] = []
@@ -133,7 +96,7 @@ def run(db: str, stream_seconds: float = 30.0, rate_hz: float = 1000.0) -> dict:
             msg.pose.orientation.w = 1.0
             t0 = time.monotonic()
             for k in range(n):
-                now = _now_ns()
+                now = now_ns()
                 msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(now, 1_000_000_000)
                 msg.pose.position.x = float(k % 1000) * 20.0
                 msg.pose.position.y = float(k % 700) * 15.0
@@ -152,7 +115,7 @@ def run(db: str, stream_seconds: float = 30.0, rate_hz: float = 1000.0) -> dict:
         with lock:
             lat_ms = list(latencies)
         result["pose_to_current_latency_ms"] = {"median": statistics.median(lat_ms),
-                                                "p99": _pct(lat_ms, 99), "sent": n,
+                                                "p99": percentile(lat_ms, 99), "sent": n,
                                                 "answered": len(lat_ms), "rate_hz": 100.0}
         n, elapsed = stream(int(stream_seconds * rate_hz), rate_hz)
         with lock:
@@ -160,7 +123,7 @@ def run(db: str, stream_seconds: float = 30.0, rate_hz: float = 1000.0) -> dict:
         result["stream"] = {"sent": n, "answered": len(lat_ms), "seconds": elapsed,
                             "achieved_rate_hz": n / elapsed,
                             "latency_ms_median": statistics.median(lat_ms) if lat_ms else None,
-                            "latency_ms_p99": _pct(lat_ms, 99),
+                            "latency_ms_p99": percentile(lat_ms, 99),
                             "latency_ms_max": max(lat_ms) if lat_ms else None}
 
         time.sleep(1.2)
@@ -176,7 +139,7 @@ def run(db: str, stream_seconds: float = 30.0, rate_hz: float = 1000.0) -> dict:
             r = call(batch, req)
             bt.append(time.perf_counter() - s)
         result["batch_10000_ms"] = {"median": 1e3 * statistics.median(bt),
-                                    "p99": 1e3 * _pct(bt, 99), "valid": int(sum(r.valid))}
+                                    "p99": 1e3 * percentile(bt, 99), "valid": int(sum(r.valid))}
     return result
 
 

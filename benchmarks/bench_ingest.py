@@ -1,25 +1,41 @@
-"""``ocean-current bench-ingest``: ingest and cold-load figures on CORA-shaped snapshots.
+"""``make bench-ingest``: ingest and cold-load figures on CORA-shaped snapshots.
 
 Writes N monthly NetCDF files of the default dataset's grid (101 x 123 x 35 cells), ingests them
 one by one into a fresh database, and times each ingest and a cold ``snapshot()`` load (a new
 ``CurrentDatabase`` each time, so the in-process cache is empty; the OS page cache is warm).
+
+usage: python -m benchmarks.bench_ingest [--snapshots N] [--json] [--workdir DIR]
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import statistics
+import sys
 import tempfile
 import time
 
-from . import default_data
-from ..store import CurrentDatabase
+from ocean_current_core import default_data
+from ocean_current_core.store import CurrentDatabase
+
+from benchmarks.common import count, run_main
+
+PROG = "bench-ingest"
 
 PAPER_MONTHS = 780  # 1958..2022
 
 
-def main(a) -> int:
+def main(argv: list[str] | None = None) -> int:
+    """Write, ingest and load the snapshots; print the figures (or JSON)."""
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
+    p.add_argument("--snapshots", type=count, default=24,
+                   help="CORA-shaped snapshots to ingest (default: 24)")
+    p.add_argument("--json", action="store_true",
+                   help="print JSON instead of text (default: text)")
+    p.add_argument("--workdir", help="where to write the benchmark files (default: a temp dir)")
+    a = p.parse_args(argv)
     n = a.snapshots
     work = a.workdir or tempfile.mkdtemp(prefix="ocean-current-bench-")
     os.makedirs(work, exist_ok=True)
@@ -83,3 +99,7 @@ def main(a) -> int:
         print(f"  780 months (1958..2022): {e['rows']:.3g} rows, {e['bytes'] / 1e9:.1f} GB, "
               f"ingest {e['ingest_s'] / 60:.0f} min")
     return 0
+
+
+if __name__ == "__main__":
+    sys.exit(run_main(PROG, main))

@@ -1,4 +1,5 @@
-"""``ocean-current bench``: query latency and throughput, side by side with scipy and the paper.
+"""Query latency and throughput, side by side with scipy and the paper: the timing section of
+``ocean-current report`` and the figures of ``make bench`` (``benchmarks/bench.py``).
 
 On a CORA-shaped snapshot (the embedded default data: 101 x 123 x 35), in one run, every side
 measured with one protocol (:func:`measure`): one warm-up call, then the same number of timed
@@ -22,7 +23,6 @@ One core: numpy here runs these kernels single-threaded.
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 import statistics
@@ -119,7 +119,8 @@ def _singles(call, points) -> dict:
             "p99_us": float(np.percentile(times, 99)) / 1e3, "calls": len(points)}
 
 
-def _machine() -> dict:
+def machine() -> dict:
+    """The machine the figures were measured on: CPU model, cores, Python and numpy versions."""
     cpu = platform.processor() or platform.machine()
     try:
         with open("/proc/cpuinfo") as fh:
@@ -149,7 +150,7 @@ def run(db, time_arg=None, n_points: int = 1_000_000, progress=None, single_poin
     load_ms = 1e3 * (time.perf_counter() - t0)
     cold.close()
     field = current_field(db, key)
-    result = {"machine": _machine(), "scipy": scipy.__version__, "time": key,
+    result = {"machine": machine(), "scipy": scipy.__version__, "time": key,
               "grid": list(snap.u.shape), "snapshot_load_ms": load_ms,
               "snapshot_load_cache": "page cache warm (the file was read before)",
               "snapshot_bytes": snap.nbytes, "methods": {},
@@ -222,65 +223,3 @@ def run(db, time_arg=None, n_points: int = 1_000_000, progress=None, single_poin
     result["memory_per_snapshot_bytes"] = snap.nbytes + sum(
         v["table_bytes"] for v in ours.values())
     return result
-
-
-def format_result(r: dict) -> str:
-    m = r["machine"]
-    lines = [f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy "
-             f"{m['numpy']}, scipy {r['scipy']}",
-             f"snapshot {r['time']} grid {r['grid'][2]} x {r['grid'][1]} x {r['grid'][0]} "
-             f"(lon x lat x depth); load {r['snapshot_load_ms']:.1f} ms (page cache warm), "
-             f"{r['snapshot_bytes'] / 1e6:.1f} MB",
-             f"{'method':10s} {'single med':>11s} {'p99':>9s} {'batch pts/s':>12s} "
-             f"{'precompute':>11s} {'tables':>8s}"]
-    for name, e in r["methods"].items():
-        lines.append(f"{name:10s} {e['single_median_us']:9.1f}us {e['single_p99_us']:7.1f}us "
-                     f"{e['batch_points_per_s']:12.3g} {e['precompute_ms']:9.0f}ms "
-                     f"{e['table_bytes'] / 1e6:6.1f}MB")
-    for name, e in r["scipy_rgi"].items():
-        if "skipped" in e:
-            lines.append(f"scipy RGI {name:7s} skipped: {e['skipped']}")
-            continue
-        kind = "same method as" if e["like_for_like"] else "a different method from"
-        lines.append(f"scipy RGI {name:7s} single {e['single_us']:.1f} us (p99 "
-                     f"{e['single_p99_us']:.1f}), batch {e['points_per_s']:.3g} pts/s, u and v; "
-                     f"{kind} {e['compared_with']}")
-    p = r["paper_baseline"]
-    lines.append(f"paper's way (SQL range + spline fit, {p['queries']} queries): median "
-                 f"{p['median_ms']:.2f} ms/query (the paper reports {p['paper_reported_ms']} ms)")
-    pr = r["protocol"]
-    lines.insert(2, f"protocol: 1 warm-up call, then {pr['single_points']} single points and "
-                    f"{pr['batch_repeats']} x {pr['batch_points']} batch points on every side; "
-                    "median; u and v")
-    for k, v in r["ratios"].items():
-        lines.append(f"ratio, {k}: {v:.1f}x" if v < 10 else f"ratio, {k}: {v:.0f}x")
-    lines.append(f"memory per loaded snapshot with all 5 methods: "
-                 f"{r['memory_per_snapshot_bytes'] / 1e6:.0f} MB")
-    return "\n".join(lines)
-
-
-def main(a) -> int:
-    import sys
-
-    from .default_data import ensure_default_database
-    from ..store import CurrentDatabase
-
-    path = a.db or ensure_default_database()
-    from ..archive import is_archive
-    if is_archive(path):
-        from ..errors import ConfigError
-        raise ConfigError(f"{path}: bench runs on an SQLite database (the paper's way it "
-                          "compares with queries the row table); ingest the files into one")
-    with CurrentDatabase(path) as db:
-        snap = db.snapshot(a.time)
-        if snap.curvilinear or snap.column_depths:
-            # scipy's RegularGridInterpolator and the paper's SQL way need a regular z-level
-            # grid: a model grid gets the model-grid protocol (bench_grids) instead.
-            from .bench_grids import bench_snapshot, table
-            g = bench_snapshot(snap, os.path.basename(path))
-            print(json.dumps(g, indent=2) if a.json else table([g], None))
-            return 0
-        r = run(db, a.time, a.points,
-                progress=None if a.json else (lambda s: print(s, file=sys.stderr, flush=True)))
-    print(json.dumps(r, indent=2) if a.json else format_result(r))
-    return 0

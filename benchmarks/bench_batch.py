@@ -5,7 +5,7 @@ has 2 cores). Each run is a fresh process (so that peak memory is its own), read
 from Parquet and writing the results to Parquet, as the command does. The scaling to N workers
 is an ESTIMATE from the measured task breakdown, labelled so.
 
-usage: python -m ocean_current_core.apps.bench_batch OUT_DIR [--sizes 1000000,10000000]
+usage: python -m benchmarks.bench_batch OUT_DIR [--sizes 1000000,10000000]
        [--method trilinear] [--json]
 """
 
@@ -20,7 +20,11 @@ import time
 
 import numpy as np
 
-ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from ocean_current_core.batch import Engine, read_points, run_batch, write_results
+from ocean_current_core.batch.engine import peak_rss_mb
+from ocean_current_core.sources import open_source
+
+from benchmarks.common import ROOT
 
 
 def make_points(path: str, source: str, n: int, seed: int = 0) -> str:
@@ -28,7 +32,6 @@ def make_points(path: str, source: str, n: int, seed: int = 0) -> str:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from ..sources import open_source
     if os.path.exists(path):
         return path
     with open_source(source) as src:
@@ -44,10 +47,6 @@ def make_points(path: str, source: str, n: int, seed: int = 0) -> str:
 
 def one(source: str, points: str, out: str, method: str, workers: int | None) -> dict:
     """One run in this process (called in a fresh one by :func:`run`)."""
-    from ..batch import Engine, read_points, run_batch, write_results
-    from ..batch.engine import peak_rss_mb
-    from ..sources import open_source
-
     t0 = time.perf_counter()
     pts = read_points(points)
     t_read = time.perf_counter() - t0
@@ -71,10 +70,12 @@ def one(source: str, points: str, out: str, method: str, workers: int | None) ->
 
 def run(source: str, points: str, out: str, method: str, workers: int | None) -> dict:
     """:func:`one` in a fresh process."""
-    code = ("import json, sys; from ocean_current_core.apps.bench_batch import one; "
+    code = ("import json, sys; from benchmarks.bench_batch import one; "
             "print(json.dumps(one(*sys.argv[1:5], int(sys.argv[5]) or None)))")
+    path = os.pathsep.join(p for p in (ROOT, os.environ.get("PYTHONPATH")) if p)
     r = subprocess.run([sys.executable, "-c", code, source, points, out, method,
-                        str(workers or 0)], capture_output=True, text=True, timeout=3600)
+                        str(workers or 0)], capture_output=True, text=True, timeout=3600,
+                       env={**os.environ, "PYTHONPATH": path})
     if r.returncode:
         raise RuntimeError(r.stderr.strip().splitlines()[-1] if r.stderr.strip() else
                            f"exit {r.returncode}")

@@ -4,7 +4,7 @@ local disk and over loopback HTTP, side by side; and ingest into the archive aga
 store. Every process discovers on localhost only; the HTTP server listens on 127.0.0.1 at an
 ephemeral port and is stopped at the end. Bounded: a fixed number of poses and calls.
 
-usage: python -m ocean_current_ros.bench_big OUT_DIR [--poses 2000] [--json]
+usage: python -m benchmarks.bench_big OUT_DIR [--poses 2000] [--json]
 """
 
 from __future__ import annotations
@@ -24,7 +24,9 @@ from geometry_msgs.msg import PoseStamped, TwistStamped
 from std_msgs.msg import String
 
 from ocean_current_msgs.srv import QueryCurrent
-from ocean_current_ros.bench import _pct, client_node
+
+from benchmarks.common import SCRIPTS
+from benchmarks.ros_client import client_node, percentile
 
 ORIGIN = (5.0, -125.0)          # the track runs east along 5 N from 125 W (open water)
 STEP_M = 6000.0                 # per pose: 2000 poses cross 108 degrees, 20 tiles of 64 columns
@@ -112,7 +114,8 @@ def run_node(location: str, lead_m: float, poses: int, domain: int) -> dict:
         lat_ms = [(r - s) / 1e6 for s, r in arrivals]
         st = status[-1] if status else {}
         res["stream"] = {"poses": sent, "answered": len(arrivals),
-                         "latency_ms_p50": _pct(lat_ms, 50), "latency_ms_p99": _pct(lat_ms, 99),
+                         "latency_ms_p50": percentile(lat_ms, 50),
+                         "latency_ms_p99": percentile(lat_ms, 99),
                          "latency_ms_max": max(lat_ms) if lat_ms else float("nan"),
                          "outside_the_data": st.get("poses_outside"),
                          "tile_not_ready": st.get("poses_tile_not_ready"),
@@ -130,7 +133,7 @@ def run_node(location: str, lead_m: float, poses: int, domain: int) -> dict:
         warm = [call(-40.0, 20.0)[0] for _ in range(200)]
         res["point_service_ms"] = {"cold_tile_median": 1e3 * statistics.median(cold),
                                    "warm_median": 1e3 * statistics.median(warm),
-                                   "warm_p99": 1e3 * _pct(warm, 99)}
+                                   "warm_p99": 1e3 * percentile(warm, 99)}
         res["node_memory_bytes"] = _rss(proc.pid)
     return res
 
@@ -140,7 +143,7 @@ def ingest_rates(work: str) -> dict:
     (240 x 240 columns x 50 levels of the synthetic field), and the bytes a node needs per cell
     to serve it from the SQLite store (its whole snapshot and spline tables)."""
     import netCDF4
-    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(__file__)), "scripts"))
+    sys.path.insert(0, SCRIPTS)
     import make_big_archive as big
 
     from ocean_current_core import CurrentDatabase, current_field
