@@ -24,10 +24,14 @@ from std_msgs.msg import String
 
 from ocean_current_msgs.srv import QueryCurrent, QueryCurrentBatch
 
+from benchmarks.common import count
 from benchmarks.ros_client import client_node, now_ns, percentile
 
 
-def run(db: str, stream_seconds: float = 30.0, rate_hz: float = 1000.0) -> dict:
+def run(db: str, stream_seconds: float = 30.0, rate_hz: float = 1000.0, calls: int = 2000,
+        batch_repeats: int = 30) -> dict:
+    """The figures of the module docstring: ``calls`` service calls and poses at 100 Hz, the
+    stream, ``batch_repeats`` batch calls."""
     env = dict(os.environ)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     domain = int(env.get("ROS_DOMAIN_ID", "57"))
@@ -40,8 +44,8 @@ def run(db: str, stream_seconds: float = 30.0, rate_hz: float = 1000.0) -> dict:
     with client_node("bench_client", domain, node_proc, stop_timeout_s=15) as node:
         cli = node.create_client(QueryCurrent, "/query_current")
         batch = node.create_client(QueryCurrentBatch, "/query_current_batch")
-        if not cli.wait_for_service(timeout_sec=60):
-            raise RuntimeError("the node did not come up in 60 s")
+        if not cli.wait_for_service(timeout_sec=120):  # a node coming up on a loaded machine
+            raise RuntimeError("the node did not come up in 120 s")
 
         def call(client, req, timeout=10.0):
             done = threading.Event()
@@ -52,13 +56,13 @@ def run(db: str, stream_seconds: float = 30.0, rate_hz: float = 1000.0) -> dict:
             return fut.result()
 
         rng = np.random.default_rng(0)
-        lat = rng.uniform(28.5, 30.0, 2000)
-        lon = rng.uniform(119.0, 121.0, 2000)
-        dep = rng.uniform(0.0, 500.0, 2000)
-        for k in range(50):  # warm-up
+        lat = rng.uniform(28.5, 30.0, calls)
+        lon = rng.uniform(119.0, 121.0, calls)
+        dep = rng.uniform(0.0, 500.0, calls)
+        for k in range(min(50, calls)):  # warm-up
             call(cli, QueryCurrent.Request(latitude=lat[k], longitude=lon[k], depth=dep[k]))
         rtt = []
-        for k in range(2000):
+        for k in range(calls):
             s = time.perf_counter()
             call(cli, QueryCurrent.Request(latitude=lat[k], longitude=lon[k], depth=dep[k]))
             rtt.append(time.perf_counter() - s)
@@ -111,7 +115,7 @@ def run(db: str, stream_seconds: float = 30.0, rate_hz: float = 1000.0) -> dict:
                 time.sleep(0.01)
             return n, elapsed
 
-        n, _ = stream(2000, 100.0)
+        n, _ = stream(calls, 100.0)
         with lock:
             lat_ms = list(latencies)
         result["pose_to_current_latency_ms"] = {"median": statistics.median(lat_ms),
@@ -134,7 +138,7 @@ def run(db: str, stream_seconds: float = 30.0, rate_hz: float = 1000.0) -> dict:
         req = QueryCurrentBatch.Request(latitude=blat, longitude=blon, depth=bdep)
         call(batch, req)
         bt = []
-        for _ in range(30):
+        for _ in range(batch_repeats):
             s = time.perf_counter()
             r = call(batch, req)
             bt.append(time.perf_counter() - s)
@@ -148,9 +152,13 @@ def main(argv=None) -> int:
     p.add_argument("--db", required=True)
     p.add_argument("--seconds", type=float, default=30.0, help="length of the 1 kHz stream")
     p.add_argument("--rate", type=float, default=1000.0)
+    p.add_argument("--calls", type=count, default=2000,
+                   help="service calls and 100 Hz poses (default: 2000)")
+    p.add_argument("--batch-repeats", type=count, default=30,
+                   help="timed batch calls (default: 30)")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
-    r = run(os.path.abspath(a.db), a.seconds, a.rate)
+    r = run(os.path.abspath(a.db), a.seconds, a.rate, a.calls, a.batch_repeats)
     if a.json:
         print(json.dumps(r, indent=2))
         return 0

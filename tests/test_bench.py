@@ -11,7 +11,6 @@ import subprocess
 import sys
 
 import numpy as np
-import pytest
 from cli_helpers import ROOT, one_line
 
 from benchmarks.bench_batch import estimate, make_points
@@ -96,8 +95,23 @@ def test_the_batch_benchmark_runs_a_small_slice(default_db_path, tmp_path):
     assert set(estimate(r, (2, 4))) == {"2", "4"}
 
 
-@pytest.mark.parametrize("name", ["bench_ros", "bench_big"])
-def test_the_ros_benchmarks_import_and_say_how_to_run_them(name):
-    p = bench(name, "--help", timeout=120)
+def test_the_ros_benchmark_runs_a_small_slice(default_db_path):
+    from ros_helpers import new_domain, ros_env
+    env = dict(ros_env(new_domain()),
+               PYTHONPATH=os.pathsep.join([ROOT, os.environ.get("PYTHONPATH", "")]))
+    p = subprocess.run([sys.executable, "-m", "benchmarks.bench_ros", "--db", default_db_path,
+                        "--seconds", "0.5", "--rate", "100", "--calls", "20", "--batch-repeats",
+                        "2", "--json"], capture_output=True, text=True, cwd=ROOT, env=env,
+                       timeout=280)
+    assert p.returncode == 0, p.stderr
+    r = json.loads(p.stdout)
+    assert r["service_round_trip_ms"]["calls"] == 20
+    assert r["pose_to_current_latency_ms"]["sent"] == 20 and r["stream"]["sent"] == 50
+    assert r["batch_10000_ms"]["valid"] > 0
+
+
+def test_the_big_benchmark_imports_and_says_how_to_run_it():
+    # (its slice needs the multi-GB archives of scripts/make_big_archive.py: `make bench-big`)
+    p = bench("bench_big", "--help", timeout=120)
     assert p.returncode == 0, p.stderr
     assert "usage:" in p.stdout
