@@ -3,7 +3,7 @@
 Data flows in layers, each knowing only those below it: readers (NetCDF in) -> store (SQLite)
 -> snapshot (arrays) -> grid, geodesy, interpolation -> field (read through the source
 protocol, tables in one memory budget, blended in time). The applications (the command line,
-validation, benchmarks, figures, the report, the float runs) are ``ocean_current_core.apps``;
+validation, figures, the report, the float runs) are ``ocean_current_core.apps``;
 the float's dynamics are ``ocean_current_core.floatsim``; the ROS node is ``ocean_current_ros``.
 """
 

@@ -26,7 +26,7 @@ import time as time_module
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
-from ..errors import InvalidQueryError
+from ..errors import ConfigError, InvalidQueryError
 
 IN_FLIGHT_PER_WORKER = 3
 
@@ -65,7 +65,13 @@ class Engine:
     def __enter__(self) -> Engine:
         if not self.distributed:
             return self
-        from distributed import Client, LocalCluster
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:  # an optional part: the [dask] extra
+            option = "--scheduler" if self.scheduler is not None else "--workers"
+            raise ConfigError(f"{option} runs the tasks on dask.distributed, which is not "
+                              "installed: pip install 'ocean_current[dask]' (or run without "
+                              f"{option}, in this process)") from None
 
         if self.scheduler is not None:
             try:
