@@ -33,7 +33,7 @@ venv: $(VENV)/.stamp-msgs
 
 msgs: $(VENV)/.stamp-msgs
 
-$(DATA_DB): $(VENV)/.stamp-deps data/make_default_dataset.py ocean_current_core/apps/default_data.py ocean_current_core/store/schema.py
+$(DATA_DB): $(VENV)/.stamp-deps data/make_default_dataset.py ocean_current_core/default_data.py ocean_current_core/store/schema.py
 	rm -f $(DATA_DB) $(DATA_DB)-wal $(DATA_DB)-shm data/cora_synthetic_*.nc
 	$(PY) data/make_default_dataset.py data
 
@@ -57,18 +57,19 @@ test-quick: venv data
 typecheck: venv
 	$(VENV)/bin/mypy
 
+# The benchmarks live in benchmarks/ (never installed); run from here, the checkout's root.
 bench: venv data
-	$(VENV)/bin/ocean-current bench-ingest
-	$(VENV)/bin/ocean-current bench
+	$(PY) -m benchmarks.bench_ingest
+	$(PY) -m benchmarks.bench
 
 bench-ingest: venv
-	$(VENV)/bin/ocean-current bench-ingest
+	$(PY) -m benchmarks.bench_ingest
 
 # The global 1/12 degree archives are generated once (a few GB, never committed, under out/).
 bench-big: venv
 	$(PY) scripts/make_big_archive.py out/bench-big
-	scripts/isolated.sh $(PY) -m ocean_current_ros.bench_big out/bench-big
-	scripts/isolated.sh $(PY) -m ocean_current_core.apps.bench_batch out/bench-big
+	scripts/isolated.sh $(PY) -m benchmarks.bench_big out/bench-big
+	scripts/isolated.sh $(PY) -m benchmarks.bench_batch out/bench-big
 
 # Model grids against regular ones and against OpenDrift's ROMS reader, which is installed into a
 # scratch venv of its own (out/opendrift-venv, from PyPI; never a dependency of this project).
@@ -77,10 +78,10 @@ bench-grids: venv data
 	test -x $(OPENDRIFT_VENV)/bin/python || $(PYTHON) -m venv $(OPENDRIFT_VENV)
 	$(OPENDRIFT_VENV)/bin/pip install --quiet --disable-pip-version-check opendrift==1.14.12 2>&1 \
 	  | grep -v "^WARNING: Location 'file:" ; test $${PIPESTATUS[0]} -eq 0
-	$(PY) -m ocean_current_core.apps.bench_grids --opendrift-python $(OPENDRIFT_VENV)/bin/python
+	$(PY) -m benchmarks.bench_grids --opendrift-python $(OPENDRIFT_VENV)/bin/python
 
 bench-ros: venv data
-	scripts/isolated.sh $(PY) -m ocean_current_ros.bench --db $(DATA_DB)
+	scripts/isolated.sh $(PY) -m benchmarks.bench_ros --db $(DATA_DB)
 
 # Reliability campaigns (issue 14), each bounded and deterministic from OCEAN_CURRENT_FUZZ_SEED;
 # `make test` runs a short slice of each (its figures in a temporary folder). Figures in
@@ -139,4 +140,4 @@ clean:
 	rm -rf out build install log .pytest_cache .hypothesis
 
 lint: venv
-	$(VENV)/bin/ruff check ocean_current_core ocean_current_ros tests data scripts
+	$(VENV)/bin/ruff check ocean_current_core ocean_current_ros tests data scripts benchmarks

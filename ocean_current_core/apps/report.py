@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from . import figures
-from .bench import run as run_bench
+from .timing import run as run_bench
 from ..floatsim import FloatParameters
 from .float_run import run_float
 from ..errors import InvalidQueryError, OutOfDomainError

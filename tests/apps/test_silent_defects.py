@@ -351,9 +351,8 @@ def test_replace_leaves_no_orphan_source_in_info(tmp_path):
 
 @pytest.mark.slow
 def test_counts_of_zero_and_repeated_methods_are_refused(default_db_path, tmp_path):
-    for args in (("bench", "--db", default_db_path, "--points", 0),
-                 ("bench-ingest", "--snapshots", 0, "--workdir", tmp_path / "b"),
-                 ("report", "--db", default_db_path, "--bench-points", 0, "--out", tmp_path),
+    # (the benchmarks' own counts: tests/test_bench.py, as `make bench` runs them)
+    for args in (("report", "--db", default_db_path, "--bench-points", 0, "--out", tmp_path),
                  ("report", "--db", default_db_path, "--float-cycles", 0, "--out", tmp_path),
                  ("float", "--db", default_db_path, "--origin-lat", 29, "--origin-lon", 118,
                   "--cycles", 0, "--out", tmp_path / "f")):
@@ -381,7 +380,7 @@ def test_the_default_data_of_a_checkout_is_its_data_folder(monkeypatch):
     """The node's embedded default in a source checkout is data/ beside ocean_current_core/
     (it was ~/.local/share/ocean_current once apps/ moved a level down: a second copy made
     on first use, slowly, where nobody looked)."""
-    from ocean_current_core.apps.default_data import data_dir
+    from ocean_current_core.default_data import data_dir
     monkeypatch.delenv("OCEAN_CURRENT_DATA_DIR", raising=False)
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     assert data_dir() == os.path.join(root, "data")

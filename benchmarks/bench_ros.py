@@ -10,10 +10,8 @@ bounded in count and time.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
-import signal
 import statistics
 import subprocess
 import sys
@@ -21,50 +19,19 @@ import threading
 import time
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PoseStamped, TwistStamped
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import String
 
 from ocean_current_msgs.srv import QueryCurrent, QueryCurrentBatch
 
-
-def _now_ns() -> int:
-    return time.time_ns()
-
-
-def _pct(values, q):
-    return float(np.percentile(np.asarray(values), q)) if len(values) else float("nan")
+from benchmarks.common import count
+from benchmarks.ros_client import client_node, now_ns, percentile
 
 
-@contextlib.contextmanager
-def client_node(name: str, domain: int, server: subprocess.Popen, stop_timeout_s: float):
-    """A client node of our own in a private context, spun on a thread, beside the node process
-    ``server``; on leaving, the client is shut down and the server stopped by SIGINT (killed if
-    it has not stopped in ``stop_timeout_s``)."""
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    node = rclpy.create_node(name, context=ctx)
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(node)
-    spin = threading.Thread(target=executor.spin, daemon=True)
-    spin.start()
-    try:
-        yield node
-    finally:
-        executor.shutdown(timeout_sec=5)
-        spin.join(timeout=10)
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
-        server.send_signal(signal.SIGINT)
-        try:
-            server.wait(timeout=stop_timeout_s)
-        except subprocess.TimeoutExpired:
-            server.kill()
-
-
-def run(db: str, stream_seconds: float = 30.0, rate_hz: float = 1000.0) -> dict:
+def run(db: str, stream_seconds: float = 30.0, rate_hz: float = 1000.0, calls: int = 2000,
+        batch_repeats: int = 30) -> dict:
+    """The figures of the module docstring: ``calls`` service calls and poses at 100 Hz, the
+    stream, ``batch_repeats`` batch calls."""
     env = dict(os.environ)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     domain = int(env.get("ROS_DOMAIN_ID", "57"))
@@ -77,8 +44,8 @@ def run(db: str, stream_seconds: float = 30.0, rate_hz: float = 1000.0) -> dict:
     with client_node("bench_client", domain, node_proc, stop_timeout_s=15) as node:
         cli = node.create_client(QueryCurrent, "/query_current")
         batch = node.create_client(QueryCurrentBatch, "/query_current_batch")
-        if not cli.wait_for_service(timeout_sec=60):
-            raise RuntimeError("the node did not come up in 60 s")
+        if not cli.wait_for_service(timeout_sec=120):  # a node coming up on a loaded machine
+            raise RuntimeError("the node did not come up in 120 s")
 
         def call(client, req, timeout=10.0):
             done = threading.Event()
@@ -89,18 +56,18 @@ def run(db: str, stream_seconds: float = 30.0, rate_hz: float = 1000.0) -> dict:
             return fut.result()
 
         rng = np.random.default_rng(0)
-        lat = rng.uniform(28.5, 30.0, 2000)
-        lon = rng.uniform(119.0, 121.0, 2000)
-        dep = rng.uniform(0.0, 500.0, 2000)
-        for k in range(50):  # warm-up
+        lat = rng.uniform(28.5, 30.0, calls)
+        lon = rng.uniform(119.0, 121.0, calls)
+        dep = rng.uniform(0.0, 500.0, calls)
+        for k in range(min(50, calls)):  # warm-up
             call(cli, QueryCurrent.Request(latitude=lat[k], longitude=lon[k], depth=dep[k]))
         rtt = []
-        for k in range(2000):
+        for k in range(calls):
             s = time.perf_counter()
             call(cli, QueryCurrent.Request(latitude=lat[k], longitude=lon[k], depth=dep[k]))
             rtt.append(time.perf_counter() - s)
         result["service_round_trip_ms"] = {"median": 1e3 * statistics.median(rtt),
-                                           "p99": 1e3 * _pct(rtt, 99), "calls": len(rtt)}
+                                           "p99": 1e3 * percentile(rtt, 99), "calls": len(rtt)}
 
         latencies: list[float] = []
         received = [0]
@@ -109,7 +76,7 @@ def run(db: str, stream_seconds: float = 30.0, rate_hz: float = 1000.0) -> dict:
         def on_current(msg: TwistStamped) -> None:
             sent = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             with lock:
-                latencies.append((_now_ns() - sent) / 1e6)
+                latencies.append((now_ns() - sent) / 1e6)
                 received[0] += 1
         node.create_subscription(TwistStamped, "/current_velocity", on_current, 1000)
         status: list[dict] = []
@@ -133,7 +100,7 @@ def run(db: str, stream_seconds: float = 30.0, rate_hz: float = 1000.0) -> dict:
             msg.pose.orientation.w = 1.0
             t0 = time.monotonic()
             for k in range(n):
-                now = _now_ns()
+                now = now_ns()
                 msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(now, 1_000_000_000)
                 msg.pose.position.x = float(k % 1000) * 20.0
                 msg.pose.position.y = float(k % 700) * 15.0
@@ -148,11 +115,11 @@ def run(db: str, stream_seconds: float = 30.0, rate_hz: float = 1000.0) -> dict:
                 time.sleep(0.01)
             return n, elapsed
 
-        n, _ = stream(2000, 100.0)
+        n, _ = stream(calls, 100.0)
         with lock:
             lat_ms = list(latencies)
         result["pose_to_current_latency_ms"] = {"median": statistics.median(lat_ms),
-                                                "p99": _pct(lat_ms, 99), "sent": n,
+                                                "p99": percentile(lat_ms, 99), "sent": n,
                                                 "answered": len(lat_ms), "rate_hz": 100.0}
         n, elapsed = stream(int(stream_seconds * rate_hz), rate_hz)
         with lock:
@@ -160,7 +127,7 @@ def run(db: str, stream_seconds: float = 30.0, rate_hz: float = 1000.0) -> dict:
         result["stream"] = {"sent": n, "answered": len(lat_ms), "seconds": elapsed,
                             "achieved_rate_hz": n / elapsed,
                             "latency_ms_median": statistics.median(lat_ms) if lat_ms else None,
-                            "latency_ms_p99": _pct(lat_ms, 99),
+                            "latency_ms_p99": percentile(lat_ms, 99),
                             "latency_ms_max": max(lat_ms) if lat_ms else None}
 
         time.sleep(1.2)
@@ -171,12 +138,12 @@ def run(db: str, stream_seconds: float = 30.0, rate_hz: float = 1000.0) -> dict:
         req = QueryCurrentBatch.Request(latitude=blat, longitude=blon, depth=bdep)
         call(batch, req)
         bt = []
-        for _ in range(30):
+        for _ in range(batch_repeats):
             s = time.perf_counter()
             r = call(batch, req)
             bt.append(time.perf_counter() - s)
         result["batch_10000_ms"] = {"median": 1e3 * statistics.median(bt),
-                                    "p99": 1e3 * _pct(bt, 99), "valid": int(sum(r.valid))}
+                                    "p99": 1e3 * percentile(bt, 99), "valid": int(sum(r.valid))}
     return result
 
 
@@ -185,9 +152,13 @@ def main(argv=None) -> int:
     p.add_argument("--db", required=True)
     p.add_argument("--seconds", type=float, default=30.0, help="length of the 1 kHz stream")
     p.add_argument("--rate", type=float, default=1000.0)
+    p.add_argument("--calls", type=count, default=2000,
+                   help="service calls and 100 Hz poses (default: 2000)")
+    p.add_argument("--batch-repeats", type=count, default=30,
+                   help="timed batch calls (default: 30)")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
-    r = run(os.path.abspath(a.db), a.seconds, a.rate)
+    r = run(os.path.abspath(a.db), a.seconds, a.rate, a.calls, a.batch_repeats)
     if a.json:
         print(json.dumps(r, indent=2))
         return 0
