@@ -23,7 +23,8 @@ from numpy.typing import ArrayLike
 
 from .errors import TimeSelectionError
 from .geodesy import offset_to_geographic
-from .interpolation import METHODS, Interpolator, check_method, query_arrays, query_scalars
+from .interpolation import (METHODS, Interpolator, Method, parse_method, query_arrays,
+                            query_scalars)
 from .memory import MemoryBudget, default_budget
 from .notes import say_once
 from .snapshot import Region, Snapshot
@@ -51,7 +52,7 @@ class Tables:
         self._name = location(source)
         self.timings = {"read_s": 0.0, "precompute_s": 0.0}  # spent on misses, for benchmarks
 
-    def get(self, time: str, token: Hashable, method: str) -> Interpolator:
+    def get(self, time: str, token: Hashable, method: Method) -> Interpolator:
         """The interpolator of snapshot ``time`` (as of ``token``) with ``method``."""
         key = ("table", self._name, time, token, method, self.region)
 
@@ -100,7 +101,7 @@ class CurrentField:
     1, each read (as of its change token when the field was made) through ``tables``."""
 
     def __init__(self, tables: Tables, parts: list[tuple[float, str]], time: str,
-                 methods: Sequence[str] = ()) -> None:
+                 methods: Sequence[Method] = ()) -> None:
         self.tables = tables
         self.time = time
         self.parts = [(w, t, tables.source.change_token(t)) for w, t in parts]
@@ -113,11 +114,12 @@ class CurrentField:
         """The snapshots blended (their regions, where the field reads a region)."""
         return [self.tables.snapshot(t) for _, t, _ in self.parts]
 
-    def prepare(self, method: str) -> None:
-        """Precompute ``method`` now (otherwise it happens at its first query)."""
-        self.interpolators(check_method(method))
+    def prepare(self, method: Method | str) -> None:
+        """Precompute ``method`` now (otherwise it happens at its first query); a name is
+        parsed (refused in one line when it names no method)."""
+        self.interpolators(parse_method(method))
 
-    def interpolators(self, method: str) -> list[tuple[float, Interpolator]]:
+    def interpolators(self, method: Method) -> list[tuple[float, Interpolator]]:
         """``(weight, interpolator)`` of each part; held by the field while it is in use."""
         found = self._held.get(method)
         if found is None:
@@ -126,9 +128,10 @@ class CurrentField:
         return found
 
     def velocity(self, lat: ArrayLike, lon: ArrayLike, depth: ArrayLike,
-                 method: str = "spline") -> tuple[Any, Any]:
+                 method: Method | str = Method.SPLINE) -> tuple[Any, Any]:
         """The current (u east, v north) in m/s at ``lat``/``lon`` (degrees) and ``depth``
-        (metres, positive down).
+        (metres, positive down), with ``method`` (a name is parsed at its first use: the
+        public API is an edge).
 
         Scalars give a pair of floats and raise :class:`OutOfDomainError` (naming the bound
         crossed) where the point is invalid; arrays give two arrays with NaN in both where a
@@ -136,7 +139,7 @@ class CurrentField:
         """
         parts = self._held.get(method)
         if parts is None:
-            parts = self.interpolators(check_method(method))
+            parts = self.interpolators(parse_method(method))
         if type(lat) is float and type(lon) is float and type(depth) is float:
             return _blend_scalar(parts, lat, lon, depth)
         if (type(lat) in _SCALARS and type(lon) in _SCALARS and type(depth) in _SCALARS) or (
@@ -145,7 +148,7 @@ class CurrentField:
         return _blend_arrays(parts, *query_arrays(lat, lon, depth))
 
     def velocity_at_offset(self, lat0: float, lon0: float, east: ArrayLike, north: ArrayLike,
-                           depth: ArrayLike, method: str = "spline",
+                           depth: ArrayLike, method: Method | str = Method.SPLINE,
                            geodesy: str = "spherical") -> tuple[Any, Any]:
         """The paper's ``f_c``: the current at ``east``/``north`` metres from the deployment
         point (``lat0``, ``lon0``) and ``depth`` metres down."""
@@ -216,12 +219,13 @@ class TimeVaryingCurrent:
         if self.steady and time_interpolation != "none":
             say_steady(source.name, self.times[0])
         self._fixed = source.resolve_time(time) if time_interpolation == "none" else None
-        self._tokens = {t: source.change_token(t) for t in self.times}
+        # Each snapshot's change token as the run saw it (a replacement is taken up once).
+        self.tokens: dict[str, Hashable] = {t: source.change_token(t) for t in self.times}
         self._key: tuple | None = None
         self._interps: list[Interpolator] = []
 
-    def _interpolator(self, time: str, method: str) -> Interpolator:
-        token = self._tokens[time]
+    def _interpolator(self, time: str, method: Method) -> Interpolator:
+        token = self.tokens[time]
         interp = self.tables.budget.get(("table", self.tables._name, time, token, method, None))
         if interp is None:
             now = self.source.change_token(time)
@@ -229,11 +233,11 @@ class TimeVaryingCurrent:
                 say_once(f"replaced:{self.source.name}:{time}",
                          f"{self.source.name}: snapshot {time} was replaced during the run; "
                          "the run goes on with the replacement")
-                self._tokens[time] = token = now
+                self.tokens[time] = token = now
             interp = self.tables.get(time, token, method)
         return interp
 
-    def _blend(self, epoch: float, method: str) -> list[tuple[float, Interpolator]]:
+    def _blend(self, epoch: float, method: Method) -> list[tuple[float, Interpolator]]:
         pairs = [(1.0, self._fixed)] if self._fixed is not None else \
             blend(self.times, self.epochs, epoch, self.source.name)
         key = (method, *(t for _, t in pairs))
@@ -243,11 +247,11 @@ class TimeVaryingCurrent:
         return [(w, i) for (w, _), i in zip(pairs, self._interps)]
 
     def velocity(self, lat: float, lon: float, depth: float, epoch: float,
-                 method: str) -> tuple[float, float]:
+                 method: Method) -> tuple[float, float]:
         """(u, v) m/s at ``epoch`` (seconds since 1970); raises where the point is invalid."""
         return _blend_scalar(self._blend(epoch, method), lat, lon, depth)
 
-    def bottom(self, lat: float, lon: float, epoch: float, method: str) -> float:
+    def bottom(self, lat: float, lon: float, epoch: float, method: Method) -> float:
         """The deepest depth (m) with a value at (lat, lon) and ``epoch``: where two snapshots
         are blended, the shallower of their bottoms (the blend needs both)."""
         return min(i.column_bottom(lat, lon) for _, i in self._blend(epoch, method))

@@ -18,22 +18,20 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .errors import InvalidQueryError, OutOfDomainError, TimeSelectionError
-from .field import CurrentField, current_field
-from .interpolation import query_arrays, query_scalars
+from .interpolation import Method, query_arrays, query_scalars
 from .memory import MemoryBudget
 from .notes import say_once
 from .source import CurrentSource, path_location
-from .tiles import TiledField, tiled_field
+from .tiles import TiledField
+from .entry import whole_or_tiled
+from .field import CurrentField
 
 
 def field_of(source: CurrentSource, time: str | None, time_interpolation: str = "none",
              budget: MemoryBudget | None = None) -> CurrentField | TiledField:
-    """The field of one source: whole on the SQLite store, tile by tile on an archive."""
-    from .sources import is_tiled
-    if is_tiled(source):
-        return tiled_field(source, time, time_interpolation=time_interpolation,
-                           tile=source.tile, budget=budget)  # type: ignore[attr-defined]
-    return current_field(source, time, time_interpolation=time_interpolation, budget=budget)
+    """The field of one source: whole, or tile by tile where the source is served by tiles
+    (as :func:`~ocean_current_core.entry.open_field` chooses)."""
+    return whole_or_tiled(source, time, time_interpolation, budget)
 
 
 class LayeredField:
@@ -53,19 +51,19 @@ class LayeredField:
         self.answered = [0] * len(self.fields)  # scalar answers per source (the node's status)
         self._lock = threading.Lock()
 
-    def prepare(self, method: str) -> None:
+    def prepare(self, method: Method | str) -> None:
         """Precompute (or check) ``method`` on every source."""
         for f in self.fields:
             f.prepare(method)
 
     def velocity(self, lat: ArrayLike, lon: ArrayLike, depth: ArrayLike,
-                 method: str = "spline") -> tuple[Any, Any]:
+                 method: Method | str = Method.SPLINE) -> tuple[Any, Any]:
         """The current (u east, v north) m/s of the first source with a value at each point."""
         u, v, _ = self.velocity_from(lat, lon, depth, method)
         return u, v
 
     def velocity_from(self, lat: ArrayLike, lon: ArrayLike, depth: ArrayLike,
-                      method: str = "spline") -> tuple[Any, Any, Any]:
+                      method: Method | str = Method.SPLINE) -> tuple[Any, Any, Any]:
         """(u, v, index of the source that answered): scalars raise OutOfDomainError naming
         every source's reason where none has a value; arrays give NaN and -1 there."""
         if np.ndim(lat) == 0 and np.ndim(lon) == 0 and np.ndim(depth) == 0:

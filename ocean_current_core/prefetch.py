@@ -20,8 +20,9 @@ from concurrent.futures import Future
 from .errors import OceanCurrentError
 from .geodesy import offset_to_geographic
 from .tiles import TileSet
+from .interpolation import Method
 
-TileKey = tuple[str, object, str, int, int]  # (time, token, method, tj, ti)
+TileKey = tuple[str, object, Method, int, int]  # (time, token, method, tj, ti)
 
 
 class Prefetcher:
@@ -67,7 +68,7 @@ class Prefetcher:
         except OceanCurrentError:
             return False
 
-    def ahead(self, times: list[str], tokens: list[object], method: str, lat0: float,
+    def ahead(self, times: list[str], tokens: list[object], method: Method, lat0: float,
               lon0: float, east: float, north: float, ve: float, vn: float,
               geodesy: str = "spherical") -> int:
         """Request the tiles from the position (``east``/``north`` metres from the origin

@@ -2,9 +2,10 @@
 
 A source is anything that holds snapshots in time: the SQLite store
 (:class:`~ocean_current_core.store.CurrentDatabase`) today, a chunked archive next. The field
-never asks for more than it needs: the times, the bracket around an instant, a change token,
-the grid's axes, and a **region** (a block of whole columns, a tile) of one snapshot; a whole
-snapshot is the region that covers the grid.
+never asks for more than it needs: how it is best read (``tile``: whole, or by tiles), the
+times, the bracket around an instant, a change token, the grid's axes, and a **region** (a
+block of whole columns, a tile) of one snapshot; a whole snapshot is the region that covers
+the grid.
 
 What a source guarantees (the field and the methods rely on it, and check none of it on the
 query path):
@@ -37,10 +38,16 @@ def location(source: CurrentSource) -> str:
     return path_location(source.name)
 
 
+def is_url(name: str) -> bool:
+    """Whether a store's name is a URL (``scheme://...``: http(s), s3, ...) rather than a
+    local path: the one place that decides it."""
+    return "://" in name
+
+
 def path_location(name: str) -> str:
     """A store's name (a path or a URL) as :func:`location` gives it: the URL as it is, a path
     made absolute."""
-    return name if "://" in name else os.path.abspath(name)
+    return name if is_url(name) else os.path.abspath(name)
 
 
 @dataclass(frozen=True)
@@ -115,6 +122,13 @@ class CurrentSource(Protocol):
     @property
     def name(self) -> str:
         """What to call the source in messages (a path or a URL)."""
+        ...
+
+    @property
+    def tile(self) -> tuple[int, ...] | None:
+        """How the source is best served: ``(rows, columns)`` of the tiles it is read by (an
+        archive's chunks: the field reads and precomputes only the tiles its queries need),
+        or None to be read whole (the SQLite store holds a snapshot as one blob)."""
         ...
 
     def times(self) -> list[str]:

@@ -1,47 +1,132 @@
-"""Opening a source by what it is, not by its name: a Zarr archive (a directory holding
-``zarr.json`` or ``.zmetadata``) or the SQLite store (a file starting with SQLite's magic)."""
+"""Opening a source by what it is, not by its name: a small registry of openers, each saying
+"mine" or "not mine" of one look at the source (:class:`Probe`), taken once.
+
+A local path is looked at once: a directory's Zarr metadata (``zarr.json``, parsed, or
+``.zmetadata`` / ``.zgroup``), a file's first 16 bytes (SQLite's magic). A URL likewise: its
+``zarr.json`` is read once (else its ``.zmetadata``) and decided by its content. The openers,
+first claim wins:
+
+* ``archive``: the project's Zarr archive (``zarr.json`` with its ``format`` attribute);
+* ``zarr``: another Zarr store (a published ARCO store: ``zarr.json`` or ``.zmetadata``);
+* ``sqlite``: the SQLite store (a file starting with SQLite's magic).
+
+What no opener claims is refused in one line saying what it is: a directory that is not a
+Zarr archive, what a URL serves instead (an SQLite file, a web page, nothing), a server that
+cannot be reached; any other local file or a missing path is the SQLite store's to refuse
+(``no such database``, ``not an SQLite database``), as it always was.
+"""
 
 from __future__ import annotations
 
-import os
-
 import json
+import os
+import urllib.error
+import urllib.request
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Literal
 
-from .archive import ZarrArchive, is_archive
+from .archive import ZarrArchive
 from .archive.arco import ArcoArchive
 from .archive.zarr_archive import FORMAT
 from .errors import DatabaseError
 from .memory import MemoryBudget
+from .source import is_url
 from .store import CurrentDatabase
 from .store.schema import SQLITE_MAGIC
 
 Source = CurrentDatabase | ZarrArchive | ArcoArchive
 
+_TIMEOUT_S = 10.0
 
-def _ours(path: str) -> bool:
+
+@dataclass(frozen=True)
+class Probe:
+    """One look at a store's name: what an opener decides by (no opener reads it again).
+
+    ``kind``: ``missing``, ``file``, ``directory`` (local); ``served`` (a URL that answered),
+    ``unreachable`` (a URL whose server did not). ``root`` is the parsed ``zarr.json`` (None
+    where there is none or it is not JSON); ``zarr`` whether any Zarr metadata is there;
+    ``head`` a local file's first 16 bytes; ``refusal`` what a URL serves instead of a Zarr
+    store, or why it cannot be reached (the message when no opener claims it)."""
+
+    location: str
+    kind: Literal["missing", "file", "directory", "served", "unreachable"]
+    root: dict[str, Any] | None = None
+    zarr: bool = False
+    head: bytes = b""
+    refusal: str = ""
+
+    @property
+    def format(self) -> object:
+        """The ``format`` attribute of the root document (None without one)."""
+        attrs = (self.root or {}).get("attributes")
+        return attrs.get("format") if isinstance(attrs, dict) else None
+
+
+@dataclass(frozen=True)
+class Opener:
+    """A kind of store: ``claims(probe)`` says "mine"; ``open(location, budget)`` opens it."""
+
+    name: str
+    claims: Callable[[Probe], bool]
+    open: Callable[[str, MemoryBudget | None], Source]
+    description: str = field(default="", compare=False)
+
+
+def _parse(text: bytes) -> dict[str, Any] | None:
     try:
-        with open(os.path.join(path, "zarr.json")) as fh:
-            return json.load(fh).get("attributes", {}).get("format") == FORMAT
-    except (OSError, ValueError):
-        return False
-
-
-def _what_is_served(url: str) -> str | None:
-    """What a URL that opened as no Zarr store serves, for the message (its first bytes, by
-    one ranged GET); None when the server cannot be reached (the caller's message stands)."""
-    import urllib.error
-    import urllib.request
-
-    request = urllib.request.Request(url, headers={"Range": "bytes=0-15"})
-    try:
-        with urllib.request.urlopen(request, timeout=10) as response:  # noqa: S310 (http(s))
-            head = response.read(16)
-            kind = response.headers.get("Content-Type", "?")
-    except urllib.error.HTTPError as exc:
-        return (f"not a Zarr archive: the server answers HTTP {exc.code} there and has no "
-                "zarr.json or .zmetadata under it")
-    except (OSError, ValueError):
+        doc = json.loads(text)
+    except ValueError:
         return None
+    return doc if isinstance(doc, dict) else None
+
+
+def _probe_path(path: str) -> Probe:
+    if os.path.isdir(path):
+        root = None
+        try:
+            with open(os.path.join(path, "zarr.json"), "rb") as fh:
+                root = _parse(fh.read())
+            has_root = True
+        except OSError:
+            has_root = False
+        zarr = has_root or any(os.path.exists(os.path.join(path, name))
+                               for name in (".zmetadata", ".zgroup"))
+        return Probe(path, "directory", root=root, zarr=zarr)
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(16)
+    except FileNotFoundError:
+        return Probe(path, "missing")
+    except OSError:
+        return Probe(path, "file")  # unreadable: the SQLite store says why
+    return Probe(path, "file", head=head)
+
+
+def _get(url: str, headers: dict[str, str] | None = None
+         ) -> tuple[int, str, bytes] | OSError | ValueError:
+    """(HTTP status, content type, body) of one GET; the error when there is no answer (an
+    HTTP error status is an answer)."""
+    request = urllib.request.Request(url, headers=headers or {})
+    try:
+        with urllib.request.urlopen(request, timeout=_TIMEOUT_S) as response:  # noqa: S310
+            return response.status, response.headers.get("Content-Type", "?"), response.read()
+    except urllib.error.HTTPError as exc:
+        return exc.code, exc.headers.get("Content-Type", "?") if exc.headers else "?", b""
+    except (OSError, ValueError) as exc:
+        return exc
+
+
+def _what_is_served(url: str, status: int) -> str:
+    """What a URL that has no Zarr metadata serves, for the message (its first bytes, by one
+    ranged GET)."""
+    got = _get(url, {"Range": "bytes=0-15"})
+    if not isinstance(got, tuple) or got[0] >= 400:
+        code = got[0] if isinstance(got, tuple) else status
+        return (f"not a Zarr archive: the server answers HTTP {code} there and has no "
+                "zarr.json or .zmetadata under it")
+    _, kind, head = got
     if head.startswith(SQLITE_MAGIC[:15]):
         return ("an SQLite database served over HTTP; SQLite databases are read from a local "
                 "path only (download it, or ingest its files into a Zarr archive and serve "
@@ -50,30 +135,63 @@ def _what_is_served(url: str) -> str | None:
             f"{kind}, starting {head[:8]!r})")
 
 
+def _probe_url(url: str) -> Probe:
+    base = url.rstrip("/")
+    got = _get(f"{base}/zarr.json")
+    if not isinstance(got, tuple):
+        return Probe(url, "unreachable", refusal=f"cannot reach the Zarr archive "
+                                                 f"({type(got).__name__}: {got})")
+    if got[0] < 400:
+        return Probe(url, "served", root=_parse(got[2]), zarr=True)
+    consolidated = _get(f"{base}/.zmetadata")
+    if isinstance(consolidated, tuple) and consolidated[0] < 400:
+        return Probe(url, "served", zarr=True)
+    return Probe(url, "served", refusal=_what_is_served(url, got[0]))
+
+
+def probe(location: str) -> Probe:
+    """One look at ``location`` (a path or a URL): see the module docstring."""
+    return _probe_url(location) if is_url(location) else _probe_path(location)
+
+
+def is_project_archive(found: Probe) -> bool:
+    """Whether a probe found this project's Zarr archive (its root's ``format``)."""
+    return found.format == FORMAT
+
+
+OPENERS: list[Opener] = [
+    Opener("archive", is_project_archive,
+           lambda where, budget: ZarrArchive(where, budget=budget),
+           "the project's Zarr archive (zarr.json with its format attribute)"),
+    Opener("zarr", lambda found: found.zarr,
+           lambda where, budget: ArcoArchive(where, budget=budget),
+           "another Zarr store, e.g. a published ARCO one (zarr.json or .zmetadata)"),
+    Opener("sqlite", lambda found: found.kind == "file" and found.head == SQLITE_MAGIC,
+           lambda where, budget: CurrentDatabase(where, budget=budget),
+           "the SQLite store (a file starting with SQLite's magic)"),
+]
+
+
+def register_opener(opener: Opener) -> None:
+    """Add a kind of store, asked before those already there (a more specific claim first)."""
+    OPENERS.insert(0, opener)
+
+
+def opener_for(found: Probe) -> Opener | None:
+    """The first opener that claims what was found (None: no opener does)."""
+    return next((o for o in OPENERS if o.claims(found)), None)
+
+
 def open_source(path: str, *, budget: MemoryBudget | None = None) -> Source:
-    """The store at ``path`` (or ``http(s)://`` URL), for reading, by content: the project's
-    archive (``zarr.json`` with its format attribute), another Zarr store (a published one:
-    ``.zmetadata`` or ``zarr.json``), or the SQLite database."""
-    if path.startswith(("http://", "https://")):
-        try:
-            return ZarrArchive(path, budget=budget)
-        except DatabaseError as exc:
-            if "not an ocean current archive" not in str(exc):
-                what = _what_is_served(path)
-                if what is None:
-                    raise
-                raise DatabaseError(f"{path}: {what}") from None
-        return ArcoArchive(path, budget=budget)
-    if is_archive(path):
-        if _ours(path):
-            return ZarrArchive(path, budget=budget)
-        return ArcoArchive(path, budget=budget)
-    if os.path.isdir(path):
+    """The store at ``path`` (or URL), for reading, by content (see the module docstring)."""
+    found = probe(path)
+    opener = opener_for(found)
+    if opener is not None:
+        return opener.open(path, budget)
+    if found.refusal:
+        raise DatabaseError(f"{path}: {found.refusal}")
+    if found.kind == "directory":
         raise DatabaseError(f"{path}: a directory that is not a Zarr archive (no zarr.json "
                             "or .zmetadata)")
+    # Any other file, or nothing there: the SQLite store's own refusal says which.
     return CurrentDatabase(path, budget=budget)
-
-
-def is_tiled(source: object) -> bool:
-    """Whether a source is served tile by tile (an archive) rather than whole."""
-    return isinstance(source, (ZarrArchive, ArcoArchive))

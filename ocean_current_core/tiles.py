@@ -21,7 +21,7 @@ from numpy.typing import ArrayLike
 from .errors import DatabaseError, InvalidQueryError
 from .field import TimeVaryingCurrent, field_parts
 from .curvilinear import grid_of
-from .interpolation import Interpolator, check_method, query_arrays, query_scalars
+from .interpolation import Interpolator, Method, parse_method, query_arrays, query_scalars
 from .memory import MemoryBudget, default_budget
 from .snapshot import Region, Snapshot
 from .source import CurrentSource, location
@@ -34,9 +34,9 @@ SEAM = -1  # the tile column of a global grid's seam cell
 class TileSet:
     """The tiles of one source's grid and their interpolators (in a memory budget)."""
 
-    def __init__(self, source: CurrentSource, time: str, tile: tuple[int, int],
+    def __init__(self, source: CurrentSource, time: str, tile: tuple[int, ...],
                  budget: MemoryBudget | None = None) -> None:
-        if tile[0] < 1 or tile[1] < 1:
+        if len(tile) != 2 or tile[0] < 1 or tile[1] < 1:
             raise InvalidQueryError(f"a tile must be at least 1 x 1 columns (got {tile})")
         self.source = source
         self.budget = budget or getattr(source, "budget", None) or default_budget()
@@ -79,14 +79,14 @@ class TileSet:
         ti = SEAM if (self.grid.periodic and i == self.nx - 1) else i // self.tx
         return j // self.ty, ti
 
-    def _key(self, time: str, token: Hashable, method: str, tj: int, ti: int) -> tuple:
+    def _key(self, time: str, token: Hashable, method: Method, tj: int, ti: int) -> tuple:
         return ("tile", self._name, time, token, method, self.ty, self.tx, tj, ti)
 
-    def is_loaded(self, time: str, token: Hashable, method: str, tj: int, ti: int) -> bool:
+    def is_loaded(self, time: str, token: Hashable, method: Method, tj: int, ti: int) -> bool:
         """Whether that tile's interpolator is in the memory budget."""
         return self.budget.contains(self._key(time, token, method, tj, ti))
 
-    def interpolator(self, time: str, token: Hashable, method: str, tj: int,
+    def interpolator(self, time: str, token: Hashable, method: Method, tj: int,
                      ti: int) -> Interpolator:
         """The interpolator of tile (tj, ti) of snapshot ``time`` with ``method``."""
         key = self._key(time, token, method, tj, ti)
@@ -145,25 +145,25 @@ class TiledField:
         self.time = time
         self.parts = [(w, t, tiles.source.change_token(t)) for w, t in parts]
 
-    def _interps(self, method: str, tj: int, ti: int) -> list[tuple[float, Interpolator]]:
+    def _interps(self, method: Method, tj: int, ti: int) -> list[tuple[float, Interpolator]]:
         return [(w, self.tiles.interpolator(t, tok, method, tj, ti))
                 for w, t, tok in self.parts]
 
-    def prepare(self, method: str) -> None:
-        """Check the method now (tiles are built at their first query)."""
-        check_method(method)
+    def prepare(self, method: Method | str) -> None:
+        """Parse the method now (tiles are built at their first query)."""
+        parse_method(method)
 
     def velocity(self, lat: ArrayLike, lon: ArrayLike, depth: ArrayLike,
-                 method: str = "spline") -> tuple[Any, Any]:
+                 method: Method | str = Method.SPLINE) -> tuple[Any, Any]:
         """As :meth:`CurrentField.velocity`: floats (raising where invalid) for scalars,
-        arrays (NaN where invalid) for arrays."""
-        check_method(method)
+        arrays (NaN where invalid) for arrays; a name is parsed (the public API's edge)."""
+        method = parse_method(method)
         if np.ndim(lat) == 0 and np.ndim(lon) == 0 and np.ndim(depth) == 0:
             return self._velocity_scalar(*query_scalars(lat, lon, depth), method)
         return self._velocity_arrays(*query_arrays(lat, lon, depth), method)
 
     def _velocity_scalar(self, la: float, lo: float, z: float,
-                         method: str) -> tuple[float, float]:
+                         method: Method) -> tuple[float, float]:
         i, j, _, _ = self.tiles.grid.locate_scalar(la, lo)
         tj, ti = (int(x[0]) for x in self.tiles.tile_of(np.array([i]), np.array([j])))
         u = v = 0.0
@@ -173,7 +173,7 @@ class TiledField:
         return u, v
 
     def _velocity_arrays(self, lat: ArrayLike, lon: ArrayLike, depth: ArrayLike,
-                         method: str) -> tuple[np.ndarray, np.ndarray]:
+                         method: Method) -> tuple[np.ndarray, np.ndarray]:
         la, lo, z = query_arrays(lat, lon, depth)
         shape = la.shape
         la, lo, z = la.ravel(), lo.ravel(), z.ravel()
@@ -198,7 +198,7 @@ class TiledField:
 
 
 def tiled_field(source: CurrentSource, time: str | None = None, *,
-                time_interpolation: str = "none", tile: tuple[int, int] = (64, 64),
+                time_interpolation: str = "none", tile: tuple[int, ...] = (64, 64),
                 budget: MemoryBudget | None = None) -> TiledField:
     """The :class:`TiledField` of ``source`` at ``time`` (as ``current_field``)."""
     parts, instant = field_parts(source, time, time_interpolation)
@@ -212,25 +212,25 @@ class TiledTimeVaryingCurrent(TimeVaryingCurrent):
 
     def __init__(self, source: CurrentSource, time_interpolation: str = "linear",
                  time: str | None = None, budget: MemoryBudget | None = None,
-                 tile: tuple[int, int] = (64, 64)) -> None:
+                 tile: tuple[int, ...] = (64, 64)) -> None:
         super().__init__(source, time_interpolation, time, budget)
         self.tiles = TileSet(source, self.times[0], tile, self.tables.budget)
 
     def _parts_at(self, lat: float, lon: float, epoch: float,
-                  method: str) -> list[tuple[float, Interpolator]]:
+                  method: Method) -> list[tuple[float, Interpolator]]:
         pairs = [(1.0, self._fixed)] if self._fixed is not None else \
             blend(self.times, self.epochs, epoch, self.source.name)
         i, j, _, _ = self.tiles.grid.locate_scalar(lat, lon)
         tj, ti = (int(x[0]) for x in self.tiles.tile_of(np.array([i]), np.array([j])))
         key = (method, tj, ti, *(t for _, t in pairs))
         if key != self._key:
-            self._interps = [self.tiles.interpolator(t, self._tokens[t], method, tj, ti)
+            self._interps = [self.tiles.interpolator(t, self.tokens[t], method, tj, ti)
                              for _, t in pairs]
             self._key = key
         return [(w, interp) for (w, _), interp in zip(pairs, self._interps)]
 
     def velocity(self, lat: float, lon: float, depth: float, epoch: float,
-                 method: str) -> tuple[float, float]:
+                 method: Method) -> tuple[float, float]:
         """(u, v) m/s at ``epoch`` (seconds since 1970); raises where the point is invalid."""
         u = v = 0.0
         for w, interp in self._parts_at(lat, lon, epoch, method):
@@ -238,7 +238,7 @@ class TiledTimeVaryingCurrent(TimeVaryingCurrent):
             u, v = u + w * a, v + w * b
         return u, v
 
-    def bottom(self, lat: float, lon: float, epoch: float, method: str) -> float:
+    def bottom(self, lat: float, lon: float, epoch: float, method: Method) -> float:
         """The deepest depth (m) with a value at (lat, lon) and ``epoch``."""
         return min(i.column_bottom(lat, lon) for _, i in self._parts_at(lat, lon, epoch, method))
 
@@ -246,11 +246,11 @@ class TiledTimeVaryingCurrent(TimeVaryingCurrent):
 def time_varying(source: CurrentSource, time_interpolation: str = "linear",
                  time: str | None = None, budget: MemoryBudget | None = None
                  ) -> TimeVaryingCurrent:
-    """A :class:`TimeVaryingCurrent`, tile by tile where the source is an archive."""
-    from .sources import is_tiled
-    if is_tiled(source):
+    """A :class:`TimeVaryingCurrent`, tile by tile where the source is served by tiles (its
+    ``tile``)."""
+    if source.tile is not None:
         return TiledTimeVaryingCurrent(source, time_interpolation, time, budget,
-                                       tile=source.tile)  # type: ignore[attr-defined]
+                                       tile=source.tile)
     return TimeVaryingCurrent(source, time_interpolation, time, budget)
 
 

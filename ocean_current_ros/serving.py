@@ -10,16 +10,15 @@ import threading
 from dataclasses import dataclass, replace
 
 from ocean_current_core.apps.default_data import ensure_default_database
+from ocean_current_core.entry import Field, open_current, open_field
 from ocean_current_core.errors import ConfigError, OceanCurrentError
-from ocean_current_core.field import CurrentField, current_field
 from ocean_current_core.prefetch import Prefetcher
-from ocean_current_core.tiles import TiledField
 from ocean_current_core.geodesy import GEODESY_MODELS, offset_to_geographic
-from ocean_current_core.interpolation import METHODS
+from ocean_current_core.interpolation import METHODS, parse_method
 from ocean_current_core.layered import LayeredField, check_distinct, layered_field
 from ocean_current_core.memory import MemoryBudget
-from ocean_current_core.sources import is_tiled, open_source
-from ocean_current_core.tiles import tiled_field, time_varying
+from ocean_current_core.source import is_url
+from ocean_current_core.sources import open_source
 from ocean_current_core.times import TIME_INTERPOLATIONS, epoch_seconds
 
 from .conversions import FRAME_CONVENTIONS
@@ -116,7 +115,7 @@ def check_layers(serving: Serving) -> tuple[str, str]:
     assert isinstance(layers, Layers) and isinstance(serving.field, LayeredField)
     for k, path in enumerate(layers.path):
         try:
-            if "://" not in path and file_identity(path) != serving.identity[k]:
+            if not is_url(path) and file_identity(path) != serving.identity[k]:
                 return "changed", f"{path} was replaced by another file"
         except OSError as exc:
             return "fault", f"{path}: the database cannot be read ({exc}); serving what was loaded"
@@ -153,7 +152,7 @@ def sources_status(serving: Serving) -> list[dict]:
 def file_identity(path: str) -> tuple[int, int] | None:
     """(device, inode) of a local database (the directory of an archive); None for a URL.
     Another file copied or renamed over the path has another."""
-    if "://" in path:
+    if is_url(path):
         return None
     st = os.stat(path)
     return st.st_dev, st.st_ino
@@ -185,12 +184,14 @@ class Serving:
             except OSError:  # gone again already: check() will say so
                 self.identity = None
         try:
-            self.settings = replace(settings, database=path)
+            # The method parameter was checked by settings.check(): parsed once, here.
+            self.settings = replace(settings, database=path,
+                                    method=parse_method(settings.method))
             s = self.settings
             self.field = self._field(s.time or None)
             self.field.prepare(s.method)
             # follow_stamp: a pose's current is taken at `time` + (its stamp - the first stamp).
-            self.varying = time_varying(self.db, "linear", budget=self.budget) \
+            self.varying = open_current(self.db, "linear", budget=self.budget) \
                 if s.follow_stamp else None
             self.start_epoch = epoch_seconds(self.field.time)
             offset_to_geographic(s.origin_latitude, s.origin_longitude, 0.0, 0.0, s.geodesy)
@@ -203,13 +204,13 @@ class Serving:
         # On an archive: a worker loads the tiles ahead of the vehicle (and the one a pose
         # needs, which waits for it at most tile_wait_s).
         tiles = self.varying.tiles if hasattr(self.varying, "tiles") else \
-            self.field.tiles if isinstance(self.field, TiledField) and self.varying is None \
+            self.field.tiles if isinstance(self.field, Field) and self.varying is None \
             else None
         self.prefetch = Prefetcher(tiles, self.settings.prefetch_lead_m) if tiles else None
         self.last_pose: tuple[float, float, float] | None = None  # east, north, stamp
         self.last_tile: tuple[int, int] | None = None
         self.last_ahead: tuple[float, float] | None = None  # where the last look-ahead was
-        self._fields: dict[str, CurrentField | TiledField | LayeredField] = {}
+        self._fields: dict[str, Field | LayeredField] = {}
         self._users = 0
         self._retired = False
         self._closed = False
@@ -223,7 +224,7 @@ class Serving:
         path = self.settings.database
         if isinstance(self.db, Layers):
             return check_layers(self)
-        if "://" not in path:
+        if not is_url(path):
             try:
                 now = file_identity(path)
             except FileNotFoundError:
@@ -246,19 +247,18 @@ class Serving:
             return "fault", f"{exc}; serving what was loaded"
         return "ok", ""
 
-    def _field(self, time: str | None) -> CurrentField | TiledField | LayeredField:
-        """The field at ``time``: whole on the SQLite store, tile by tile on an archive (its
-        chunks' tiles), so that a global archive is served in the memory budget."""
+    def _field(self, time: str | None) -> Field | LayeredField:
+        """The field at ``time`` (:func:`open_field`: whole on the SQLite store, tile by tile
+        on an archive, in its chunks' tiles, so that a global archive is served in the memory
+        budget)."""
         mode = self.settings.time_interpolation
         if isinstance(self.db, Layers):  # several stores: the first with a value answers
             return layered_field(self.db.sources, time, time_interpolation=mode,
                                  budget=self.budget)
-        if is_tiled(self.db):
-            return tiled_field(self.db, time, time_interpolation=mode,
-                               tile=self.db.tile, budget=self.budget)  # type: ignore[union-attr]
-        return current_field(self.db, time, time_interpolation=mode, budget=self.budget)
+        return open_field(self.db, time, time_interpolation=mode, method=self.settings.method,
+                          budget=self.budget)
 
-    def field_for(self, time: str) -> CurrentField | TiledField | LayeredField:
+    def field_for(self, time: str) -> Field | LayeredField:
         """The field of a service request's ``time`` ('' is the node's)."""
         if not time:
             return self.field
@@ -275,7 +275,7 @@ class Serving:
         """(times now, times ahead) with their tokens: the field's parts, or with
         follow_stamp the bracket at ``epoch`` and the next snapshot after it."""
         if epoch is None:
-            assert isinstance(self.field, TiledField)
+            assert isinstance(self.field, Field) and self.field.tiles is not None
             return [(t, tok) for _, t, tok in self.field.parts], []
         v = self.varying
         assert v is not None
@@ -283,7 +283,7 @@ class Serving:
         now = [t for _, t in blend(v.times, v.epochs, epoch, v.source.name)]
         k = v.times.index(now[-1])
         nxt = v.times[k + 1:k + 2]
-        return [(t, v._tokens[t]) for t in now], [(t, v._tokens[t]) for t in nxt]
+        return [(t, v.tokens[t]) for t in now], [(t, v.tokens[t]) for t in nxt]
 
     def tile_ready(self, lat: float, lon: float, east: float, north: float,
                    stamp: float, epoch: float | None = None) -> tuple[int, int] | None:
@@ -319,7 +319,7 @@ class Serving:
     def tile_stats(self) -> dict | None:
         """Tiles read, failed reads and tiles waiting for a retry (None: not tiled)."""
         sets = [f.tiles for f in (self.field, *self._fields.values())
-                if isinstance(f, TiledField)]
+                if isinstance(f, Field) and f.tiles is not None]
         if self.varying is not None and hasattr(self.varying, "tiles"):
             sets.append(self.varying.tiles)
         if not sets:

@@ -21,7 +21,7 @@ LAYERS = [
     {"readers"},                                             # NetCDF in
     {"store", "archive", "sources"},                         # SQLite, Zarr, opening
     {"interpolation"},                                       # the methods
-    {"field", "tiles", "prefetch", "layered"},               # the field, time, tiles
+    {"field", "tiles", "prefetch", "layered", "entry"},      # the field, time, tiles, open
     {"floatsim"},                                            # the float's dynamics
     {"batch"},                                               # batch and ensembles (dask)
     {"apps"},                                                # the applications

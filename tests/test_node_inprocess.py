@@ -182,7 +182,7 @@ def test_the_node_serves_an_archive_tile_by_tile(small_dbs, tmp_path):
                        tile=16)
     rig = InProcess(arc, method="pchip")
     try:
-        assert isinstance(rig.node._serving.field, TiledField)
+        assert isinstance(rig.node._serving.field.inner, TiledField)
         r = rig.client.call(rig.query, QueryCurrent.Request(latitude=30.2, longitude=131.3,
                                                             depth=55.0))
         from ocean_current_core import current_field

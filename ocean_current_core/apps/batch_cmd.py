@@ -29,10 +29,8 @@ def cmd_batch(a: argparse.Namespace) -> int:
     invalid points counted on stderr when some are)."""
     from ..batch import Progress, read_points, run_batch, write_results
     from ..batch.points import table_format
-    from ..interpolation import check_method
     from ..sources import open_source
 
-    check_method(a.method)
     table_format(a.out, "--out")
     if _same_file(a.points, a.out):
         raise InvalidQueryError(f"--out {a.out} is the --points file: it would be overwritten")

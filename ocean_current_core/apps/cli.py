@@ -12,7 +12,7 @@ from typing import Any
 from collections.abc import Sequence
 
 from ..errors import InvalidQueryError, OceanCurrentError
-from ..field import current_field
+from ..interpolation import Method, parse_method
 
 PROG = "ocean-current"
 
@@ -28,13 +28,15 @@ def _count(text: str) -> int:
     return n
 
 
-def _methods(text: str, option: str) -> list[str]:
-    """A comma-separated list of methods, each known and none twice."""
-    from ..interpolation import check_method
+def _method(text: str) -> Method:
+    """An argparse type: the method named (refused in one line naming the methods; an
+    OceanCurrentError, which argparse passes on, so the message is the library's own)."""
+    return parse_method(text)
 
-    methods = [m.strip() for m in text.split(",")]
-    for m in methods:
-        check_method(m)
+
+def _methods(text: str, option: str) -> list[Method]:
+    """A comma-separated list of methods, each known and none twice."""
+    methods = [parse_method(m.strip()) for m in text.split(",")]
     twice = sorted({m for m in methods if methods.count(m) > 1})
     if twice:
         raise_usage(f"{option} names {', '.join(twice)} more than once")
@@ -164,7 +166,9 @@ def _ingest_archive(a: argparse.Namespace, opts: dict, new: bool) -> int:
 
 
 def _refuse_url(path: str, what: str) -> None:
-    if "://" in path:
+    from ..source import is_url
+
+    if is_url(path):
         raise_usage(f"--db {path}: a database or archive over HTTP is read-only; cannot "
                     f"{what} it (give a local path)")
 
@@ -182,15 +186,15 @@ def _lock_wait(a: argparse.Namespace) -> float:
 def _writable_store(a: argparse.Namespace, what: str):
     """The store at --db for a data-management command: an archive (by content) or the SQLite
     database (it must exist)."""
-    from ..archive import is_archive
-    from ..sources import _ours
+    from ..sources import is_project_archive, probe
 
     _refuse_url(a.db, what)
-    if is_archive(a.db):
-        if not _ours(a.db):
+    found = probe(a.db)
+    if found.zarr:
+        if not is_project_archive(found):
             raise_usage(f"--db {a.db}: a published Zarr store, read-only here; cannot {what} it")
         return "archive"
-    if os.path.isdir(a.db):
+    if found.kind == "directory":
         raise_usage(f"--db {a.db}: a directory that is not a Zarr archive (no zarr.json)")
     return "sqlite"
 
@@ -334,8 +338,7 @@ class _Sources:
 
 
 def _field(a):
-    from ..sources import is_tiled
-    from ..tiles import tiled_field
+    from ..entry import open_field
 
     dbs = getattr(a, "dbs", [a.db])
     if len(dbs) > 1:  # several products on purpose: the first with valid data answers
@@ -350,23 +353,21 @@ def _field(a):
             sources.close()
             raise
         return sources, layered
-    db = _source(a.db)
-    if is_tiled(db):  # an archive: read and precompute only the tiles the points need
-        field = tiled_field(db, a.time, time_interpolation=a.time_interpolation,
-                            tile=db.tile)
-    else:
-        field = current_field(db, a.time, time_interpolation=a.time_interpolation)
-    field.prepare(a.method)  # a damaged snapshot is an error of the command, not of a point
-    return db, field
+    # The one door: whole on the SQLite store, on an archive only the tiles the points need.
+    field = open_field(a.db, a.time, time_interpolation=a.time_interpolation, method=a.method)
+    try:
+        field.prepare()  # a damaged snapshot is an error of the command, not of a point
+    except BaseException:
+        field.close()
+        raise
+    return field, field
 
 
 def cmd_query(a: argparse.Namespace) -> int:
     from ..geodesy import offset_to_geographic
-    from ..interpolation import check_method
     from .positions import position
     from .query import query_point, read_points
 
-    check_method(a.method)
     origin = _query_origin(a)
     db, field = _field(a)
     if a.points:
@@ -693,7 +694,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="metres, positive down; no default: required unless --points")
     s.add_argument("--points", help="CSV with lat,lon,depth or east,north,depth columns "
                    "(instead of --lat/--lon/--depth; no default)")
-    s.add_argument("--method", default="spline",
+    s.add_argument("--method", default="spline", type=_method,
                    help=f"{'|'.join(METHOD_NAMES)} (default: spline)")
     s.add_argument("--geodesy", choices=("spherical", "wgs84"), default="spherical",
                    help="offset -> latitude/longitude (default: spherical, the paper's Eq. 3)")
@@ -707,7 +708,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "lat,lon,depth or east,north,depth columns, optional time (required)")
     s.add_argument("--out", required=True, help="results, .parquet/.pq or .csv: the input's "
                    "columns and rows, then u, v, valid, reason (required)")
-    s.add_argument("--method", default="spline",
+    s.add_argument("--method", default="spline", type=_method,
                    help=f"{'|'.join(METHOD_NAMES)} (default: spline)")
     s.add_argument("--origin-lat", type=float,
                    help="deployment point latitude for east/north columns (no default)")

@@ -10,7 +10,7 @@ from dataclasses import asdict
 
 from ..errors import TimeSelectionError
 from ..field import iso_from_epoch
-from ..tiles import time_varying
+from ..entry import open_current
 from ..floatsim import (BOTTOM_FRACTION, FloatParameters, Trajectory, check_dt,
                         pairwise_separation, simulate)
 from ..times import epoch_seconds, resolve_instant
@@ -58,7 +58,7 @@ def run_float(db, time: str | None, origin, cycles: int, methods, out: str,
     check_dt(dt)
     start = float_start(db, time, time_interpolation)
     os.makedirs(out, exist_ok=True)
-    current = time_varying(db, time_interpolation, start)
+    current = open_current(db, time_interpolation, start)
     start_epoch = epoch_seconds(start)
     trajectories = {}
     for m in methods:

@@ -26,6 +26,9 @@ def record(u: float, v: float, method: str, time: str, **where) -> dict:
 
 def source_name(field) -> str | None:
     """The name (path or URL) of the store a one-source field reads."""
+    source = getattr(field, "source", None)  # the field of open_field
+    if source is not None:
+        return getattr(source, "name", None)
     holder = getattr(field, "tables", None) or getattr(field, "tiles", None)
     return getattr(getattr(holder, "source", None), "name", None)
 

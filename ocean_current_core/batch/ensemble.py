@@ -27,6 +27,7 @@ from ..floatsim import FloatParameters, check_dt
 from ..source import CurrentSource, location
 from ..geodesy import geographic_to_offset, offset_to_geographic
 from ..times import epoch_seconds, iso_from_epoch, resolve_instant
+from ..interpolation import Method
 from .engine import Engine, using
 from .tasks import MemberTask, run_member
 
@@ -67,7 +68,7 @@ def spread(lat: np.ndarray, lon: np.ndarray, origin: tuple[float, float],
 
 
 def run_ensemble(source: CurrentSource, time: str | None, origin: tuple[float, float], n: int,
-                 spread_m: float, cycles: int, method: str, out: str, params: FloatParameters,
+                 spread_m: float, cycles: int, method: Method, out: str, params: FloatParameters,
                  *, dt: float = 2.0, time_interpolation: str = "linear",
                  geodesy: str = "spherical", seed: int = 0, engine: Engine | None = None,
                  progress: Callable[[int], None] | None = None) -> dict:

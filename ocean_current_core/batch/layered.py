@@ -14,6 +14,7 @@ from ..errors import OceanCurrentError
 from ..field import field_parts
 from ..source import CurrentSource
 from ..times import epoch_seconds
+from ..interpolation import Method
 from .engine import Engine
 from .points import Points
 from .run import DEFAULT_TASK_POINTS, BatchResult, run_batch
@@ -50,8 +51,9 @@ def _usable(source: CurrentSource, points: Points, time: str | None,
     return codes < 0, codes, texts
 
 
-def run_layered_batch(sources: Sequence[CurrentSource], points: Points, method: str = "spline",
-                      time: str | None = None, time_interpolation: str = "none", *,
+def run_layered_batch(sources: Sequence[CurrentSource], points: Points,
+                      method: Method = Method.SPLINE, time: str | None = None,
+                      time_interpolation: str = "none", *,
                       engine: Engine | None = None, task_points: int = DEFAULT_TASK_POINTS,
                       progress: Callable[[int], None] | None = None, where: str = "points"
                       ) -> tuple[BatchResult, np.ndarray]:

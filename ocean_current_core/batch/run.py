@@ -22,7 +22,7 @@ from ..errors import OceanCurrentError, TimeSelectionError
 from ..field import field_parts
 from ..curvilinear import grid_of
 from ..grid import Grid
-from ..interpolation import check_method
+from ..interpolation import Method
 from ..source import CurrentSource, location
 from ..tiles import TileSet
 from ..times import epoch_seconds
@@ -98,14 +98,11 @@ def resolve_parts(source: CurrentSource, points: Points, time: str | None, time_
     return parts, inverse.astype(np.int64)
 
 
-def plan(source: CurrentSource, points: Points, method: str, time: str | None = None,
+def plan(source: CurrentSource, points: Points, method: Method, time: str | None = None,
          time_interpolation: str = "none", task_points: int = DEFAULT_TASK_POINTS,
          where: str = "points") -> tuple[list[PointTask], _Reasons]:
     """The tasks of a batch, and the reasons of the points that need none (outside the grid).
-    """
-    from ..sources import is_tiled
-
-    check_method(method)
+    ``method`` was parsed at the edge (the command line, the caller)."""
     if task_points < 1:
         raise OceanCurrentError(f"task_points must be at least 1 (got {task_points})")
     where_it_is = location(source)
@@ -115,7 +112,7 @@ def plan(source: CurrentSource, points: Points, method: str, time: str | None = 
         sel = np.nonzero(which == k)[0]
         for w, t in pk:
             per_time.setdefault(t, []).append((sel, np.full(sel.size, w)))
-    tiled = is_tiled(source)
+    tiled = source.tile is not None  # served by tiles: a task per tile
     tasks: list[PointTask] = []
     outside = _Reasons(points.size)
     for t, groups in per_time.items():
@@ -126,7 +123,7 @@ def plan(source: CurrentSource, points: Points, method: str, time: str | None = 
         order = np.argsort(idx, kind="stable")  # the input's order within each task
         idx, wts = idx[order], wts[order]
         token = source.change_token(t)
-        tiles = TileSet(source, t, source.tile) if tiled else None  # type: ignore[attr-defined]
+        tiles = TileSet(source, t, source.tile) if source.tile is not None else None
         grid: Grid
         if tiles is not None:
             grid = tiles.grid
@@ -156,7 +153,7 @@ def plan(source: CurrentSource, points: Points, method: str, time: str | None = 
     return tasks, outside
 
 
-def run_batch(source: CurrentSource, points: Points, method: str = "spline",
+def run_batch(source: CurrentSource, points: Points, method: Method = Method.SPLINE,
               time: str | None = None, time_interpolation: str = "none", *,
               engine: Engine | None = None, task_points: int = DEFAULT_TASK_POINTS,
               progress: Callable[[int], None] | None = None, where: str = "points",

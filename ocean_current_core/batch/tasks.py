@@ -24,6 +24,7 @@ from ..field import Tables
 from ..floatsim import FloatParameters, simulate
 from ..memory import MemoryBudget, default_budget
 from ..tiles import TileSet, time_varying
+from ..interpolation import Method
 
 _lock = threading.Lock()
 _open: dict[tuple, Any] = {}
@@ -75,7 +76,7 @@ class PointTask:
     source: str
     time: str
     token: Hashable
-    method: str
+    method: Method
     tile: tuple[int, int] | None
     index: np.ndarray
     lat: np.ndarray
@@ -152,7 +153,7 @@ class MemberTask:
     time_interpolation: str
     params: FloatParameters
     cycles: int
-    method: str
+    method: Method
     dt: float
     geodesy: str
 

@@ -35,6 +35,7 @@ from typing import Protocol
 
 from ..errors import ConfigError, OceanCurrentError
 from ..geodesy import great_circle_distance, offset_to_geographic
+from ..interpolation import Method
 
 G = 9.81  # m s-2
 
@@ -45,7 +46,7 @@ class Current(Protocol):
     depth with data at a position."""
 
     def velocity(self, lat: float, lon: float, depth: float, epoch: float,
-                 method: str) -> tuple[float, float]:
+                 method: Method) -> tuple[float, float]:
         """(u east, v north) in m/s; raises OceanCurrentError where it has none."""
         ...
 MAX_DT_S = 600.0    # the longest integration step accepted
@@ -224,7 +225,7 @@ class FloatState:
 @dataclass
 class Trajectory:
     """One float's run: rows every ``record_every`` s, the cycle ends, why it stopped (if)."""
-    method: str
+    method: Method
     rows: list = field(default_factory=list)  # (t, lat, lon, east, north, depth, u, v, phase)
     cycle_ends: list = field(default_factory=list)  # (cycle, t, lat, lon)
     stopped: str = ""
@@ -290,7 +291,7 @@ class FloatDynamics:
 
 
 def simulate(current: Current | None, params: FloatParameters, origin: tuple[float, float],
-             start_epoch: float, cycles: int, method: str, dt: float = 2.0,
+             start_epoch: float, cycles: int, method: Method, dt: float = 2.0,
              geodesy: str = "spherical", record_every: float = 60.0,
              progress: Callable[[str], None] | None = None) -> Trajectory:
     """Run ``cycles`` dive cycles from the surface at ``origin``. ``current.velocity(lat, lon,

@@ -30,11 +30,11 @@ from .base import Interpolator, query_arrays, query_scalars
 from .columns import (NEWTON_LINEAR_ABOVE_M, NEWTON_LINEAR_BELOW_M, ColumnCoefficients,
                       evaluation_axis)
 from .depth import EDGE_TOL_M, SharedDepthAxis
-from .methods import METHODS, check_method
+from .methods import METHODS, Method, check_method, parse_method
 from .nearest import NearestInterpolator
 from .table import TableInterpolator
 
 __all__ = ["EDGE_TOL_DEG", "EDGE_TOL_M", "METHODS", "NEWTON_LINEAR_ABOVE_M",
-           "NEWTON_LINEAR_BELOW_M", "ColumnCoefficients", "Interpolator", "NearestInterpolator",
-           "SharedDepthAxis", "TableInterpolator", "check_method", "evaluation_axis",
-           "query_arrays", "query_scalars"]
+           "NEWTON_LINEAR_BELOW_M", "ColumnCoefficients", "Interpolator", "Method",
+           "NearestInterpolator", "SharedDepthAxis", "TableInterpolator", "check_method",
+           "evaluation_axis", "parse_method", "query_arrays", "query_scalars"]

@@ -23,7 +23,7 @@ from ..snapshot import Snapshot
 from .columns import ColumnCoefficients
 from .depth import EDGE_TOL_M, SharedDepthAxis
 from .levels import ColumnDepthAxes, ColumnRows, corners_scalar
-from .methods import check_method
+from .methods import Method
 
 _CHUNK = 16384  # points per vectorised block (keeps gathers in cache)
 
@@ -82,25 +82,24 @@ class Interpolator:
     curvilinear). A snapshot whose columns have their own level depths (s-levels) is queried
     column by column: each corner at the depth in its own levels (:mod:`.levels`)."""
 
-    method: str
+    method: Method
 
-    def __new__(cls, snapshot: Snapshot, method: str, grid: Grid | None = None
+    def __new__(cls, snapshot: Snapshot, method: Method, grid: Grid | None = None
                 ) -> Interpolator:
         if cls is Interpolator:
             from .nearest import NearestInterpolator
             from .table import TableInterpolator
-            cls = NearestInterpolator if check_method(method) == "nearest" else \
-                TableInterpolator
+            cls = NearestInterpolator if method == Method.NEAREST else TableInterpolator
         return super().__new__(cls)
 
-    def __init__(self, snapshot: Snapshot, method: str, grid: Grid | None = None) -> None:
+    def __init__(self, snapshot: Snapshot, method: Method, grid: Grid | None = None) -> None:
         if not snapshot.column_depths and not snapshot.held_above and snapshot.depth.size:
             # Not held above the shallowest level: the per-column rule says so exactly (the
             # shared-axis tables always hold it): the same axis given to every column.
             snapshot = replace(snapshot, depth=np.ascontiguousarray(np.broadcast_to(
                 snapshot.depth[:, None, None], snapshot.u.shape)))
         self.snapshot = snapshot
-        self.method = check_method(method)
+        self.method = method
         self.grid = grid if grid is not None else grid_of(snapshot.lon, snapshot.lat)
         nz = snapshot.u.shape[0] if snapshot.column_depths else snapshot.depth.size
         expected = (nz, self.grid.ny, self.grid.nx)

@@ -9,7 +9,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline, PchipInterpolator, PPoly
 
 from ..snapshot import Snapshot
-from .methods import check_method
+from .methods import Method
 
 NEWTON_LINEAR_ABOVE_M = 10.0    # the paper: linear in depth for h < 10 m ...
 NEWTON_LINEAR_BELOW_M = 3500.0  # ... and for h > 3500 m
@@ -50,7 +50,7 @@ def _linear_ppoly(z: np.ndarray, y: np.ndarray) -> PPoly:
     return PPoly(np.stack([slope, y[:-1]]), z, extrapolate=False)
 
 
-def _column_ppoly(method: str, z: np.ndarray, y: np.ndarray) -> PPoly:
+def _column_ppoly(method: Method, z: np.ndarray, y: np.ndarray) -> PPoly:
     if method == "trilinear" or z.size == 2:
         return _linear_ppoly(z, y)
     if method == "spline":
@@ -62,7 +62,7 @@ def _column_ppoly(method: str, z: np.ndarray, y: np.ndarray) -> PPoly:
     raise AssertionError(method)
 
 
-def evaluation_axis(depth: np.ndarray, method: str) -> np.ndarray:
+def evaluation_axis(depth: np.ndarray, method: Method) -> np.ndarray:
     """Breakpoints of the depth segments a method evaluates on: the levels, plus 0 m on top
     (the held segment) and, for ``newton``, 10 m and 3500 m where they fall between levels."""
     extra = [0.0] if depth[0] > 0 else []
@@ -81,12 +81,11 @@ class ColumnCoefficients:
     nearest valid levels above/at and below/at the segment.
     """
 
-    def __init__(self, snapshot: Snapshot, method: str) -> None:
-        check_method(method)
+    def __init__(self, snapshot: Snapshot, method: Method) -> None:
         self.method = method
         depth = snapshot.depth
         nz, ny, nx = snapshot.u.shape
-        self.axis = evaluation_axis(depth, "newton" if method == "newton" else method)
+        self.axis = evaluation_axis(depth, method)
         a, b = self.axis[:-1], self.axis[1:]
         nseg = max(a.size, 1)
         width = 6 if method == "nearest" else 8
@@ -118,7 +117,7 @@ class ColumnCoefficients:
         self.rows = np.ascontiguousarray(out.reshape(nseg * ny * nx, width))
         self.nseg = nseg
 
-    def _fit(self, method: str, z: np.ndarray, yu: np.ndarray, yv: np.ndarray, a: np.ndarray,
+    def _fit(self, method: Method, z: np.ndarray, yu: np.ndarray, yv: np.ndarray, a: np.ndarray,
              b: np.ndarray) -> np.ndarray:
         m = yu.shape[1]
         res = np.full((a.size, m, 6 if method == "nearest" else 8), np.nan)
@@ -144,7 +143,7 @@ class ColumnCoefficients:
             starts = a[ks]
             if method == "newton":
                 lin = (b[ks] <= NEWTON_LINEAR_ABOVE_M) | (starts >= NEWTON_LINEAR_BELOW_M)
-                polys = [(_column_ppoly("newton", z, y), ~lin), (_linear_ppoly(z, y), lin)]
+                polys = [(_column_ppoly(Method.NEWTON, z, y), ~lin), (_linear_ppoly(z, y), lin)]
             else:
                 polys = [(_column_ppoly(method, z, y), np.ones(ks.size, bool))]
             for poly, use in polys:

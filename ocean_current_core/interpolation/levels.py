@@ -26,13 +26,14 @@ from ..grid import Grid, short
 from ..snapshot import Snapshot
 from .columns import NEWTON_LINEAR_ABOVE_M, NEWTON_LINEAR_BELOW_M
 from .depth import EDGE_TOL_M
+from .methods import Method
 
 _SOLVE_CHUNK = 4096  # columns per batched spline solve
 _GUESS_BINS = 4096
 _GUESS_CLASSES = 32
 
 
-def column_breaks(depth: np.ndarray, method: str, held: bool
+def column_breaks(depth: np.ndarray, method: Method, held: bool
                   ) -> tuple[np.ndarray, np.ndarray]:
     """Breakpoints ``(columns, nb)`` of the columns of ``depth`` ``(levels, rows, cols)``, and
     which columns have no usable axis (depths not finite or not ascending)."""
@@ -285,7 +286,7 @@ def _newton_taylor(z: np.ndarray, y: np.ndarray, p: np.ndarray, a: np.ndarray) -
                      f2 + f3 * (d0 + d1 + d2), f3], axis=-1)
 
 
-def _piece_taylor(method: str, z: np.ndarray, y: np.ndarray, p: np.ndarray, a: np.ndarray
+def _piece_taylor(method: Method, z: np.ndarray, y: np.ndarray, p: np.ndarray, a: np.ndarray
                   ) -> np.ndarray:
     """Taylor coefficients (nseg, m, 2, 4) about ``a`` of the method's piece on interval p."""
     L = z.shape[0]
@@ -313,7 +314,7 @@ def _piece_taylor(method: str, z: np.ndarray, y: np.ndarray, p: np.ndarray, a: n
                      c[2] + 3 * t * c[3], c[3]], axis=-1)
 
 
-def column_rows(snapshot: Snapshot, method: str, breaks: np.ndarray) -> np.ndarray:
+def column_rows(snapshot: Snapshot, method: Method, breaks: np.ndarray) -> np.ndarray:
     """The table rows ``(nseg * ncol, width)`` of an s-level snapshot for ``method``, laid out
     like :class:`~.columns.ColumnCoefficients` (u c0..c3, v c0..c3; nearest: zA uA vA zB uB
     vB), with ``k * ncol + col`` for segment k of column col; NaN where there is no data."""
@@ -359,7 +360,7 @@ def column_rows(snapshot: Snapshot, method: str, breaks: np.ndarray) -> np.ndarr
                 lin = (b <= NEWTON_LINEAR_ABOVE_M) | (a >= NEWTON_LINEAR_BELOW_M)
                 if lin.any():
                     tay = np.where(lin[..., None, None],
-                                   _piece_taylor("trilinear", z, y, p, a), tay)
+                                   _piece_taylor(Method.TRILINEAR, z, y, p, a), tay)
             full = tay.reshape(nseg, cols.size, 8)
             res[inside] = full[inside]
             res[hold] = 0.0
@@ -373,7 +374,7 @@ class ColumnRows:
     """The table of an s-level snapshot (the counterpart of ColumnCoefficients): its rows, and
     the per-column depth axes they are laid out on."""
 
-    def __init__(self, snapshot: Snapshot, method: str) -> None:
+    def __init__(self, snapshot: Snapshot, method: Method) -> None:
         breaks, empty = column_breaks(snapshot.depth, method, snapshot.held_above)
         has_data = (np.isfinite(snapshot.u) & np.isfinite(snapshot.v)).reshape(
             snapshot.u.shape[0], -1).any(axis=0)

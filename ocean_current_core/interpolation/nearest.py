@@ -12,13 +12,14 @@ from ..grid import Grid, short
 from ..snapshot import Snapshot
 from .base import Interpolator
 from .levels import ColumnDepthAxes, corner_segments
+from .methods import Method
 
 
 class NearestInterpolator(Interpolator):
     """Per column and depth segment, the nearest valid levels above/at and below/at it
     (``zA, uA, vA, zB, uB, vB``); a query picks the level, then the nearest valid column."""
 
-    def __init__(self, snapshot: Snapshot, method: str = "nearest",
+    def __init__(self, snapshot: Snapshot, method: Method = Method.NEAREST,
                  grid: Grid | None = None) -> None:
         super().__init__(snapshot, method, grid)
         self.rows = self.columns.rows

@@ -13,6 +13,7 @@ from ..snapshot import Snapshot
 from .base import Interpolator
 from .depth import EDGE_TOL_M
 from .levels import ColumnDepthAxes
+from .methods import Method
 
 
 class TableInterpolator(Interpolator):
@@ -20,7 +21,7 @@ class TableInterpolator(Interpolator):
     trilinear) about the segment's top; invalid rows are zeros with a validity weight of 0,
     so the hot path needs no isfinite/where: an invalid corner just weighs nothing."""
 
-    def __init__(self, snapshot: Snapshot, method: str, grid: Grid | None = None) -> None:
+    def __init__(self, snapshot: Snapshot, method: Method, grid: Grid | None = None) -> None:
         super().__init__(snapshot, method, grid)
         rows = self.columns.rows
         self.valid = np.isfinite(rows[:, 0])

@@ -66,6 +66,9 @@ class CurrentDatabase:
     budget unless one is given).
     """
 
+    #: Served whole (the source protocol's ``tile``): a snapshot is one blob, read at once.
+    tile: tuple[int, ...] | None = None
+
     def __init__(self, path: str | os.PathLike[str], *, create: bool = False,
                  budget: MemoryBudget | None = None) -> None:
         self.path = os.fspath(path)
