@@ -23,7 +23,8 @@ from ..errors import DatabaseError
 from ..field import Tables
 from ..floatsim import FloatParameters, simulate
 from ..memory import MemoryBudget, default_budget
-from ..tiles import TileSet, time_varying
+from ..entry import open_current
+from ..tiles import TileSet
 from ..interpolation import Method
 
 _lock = threading.Lock()
@@ -162,7 +163,7 @@ def run_member(task: MemberTask) -> dict:
     """Run one float; its rows, cycle ends and why it stopped (if it did)."""
     src = _source(task.source)
     current = _kept(_currents, (task.source, task.time_interpolation, task.start),
-                    lambda: time_varying(src, task.time_interpolation, task.start, _budget()))
+                    lambda: open_current(src, task.time_interpolation, task.start, _budget()))
     traj = simulate(current, task.params, task.origin, task.start_epoch, task.cycles,
                     task.method, dt=task.dt, geodesy=task.geodesy)
     return {"member": task.member, "rows": traj.rows, "cycle_ends": traj.cycle_ends,
