@@ -7,12 +7,11 @@ from __future__ import annotations
 
 import ast
 import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 from http_helpers import serving
+from nc_factory import write_grid
 
 import ocean_current_core as oc
 from ocean_current_core import sources
@@ -24,8 +23,23 @@ from ocean_current_core.source import is_url, path_location
 from ocean_current_core.times import epoch_seconds
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-JANUARY = os.path.join(ROOT, "data", "cora_synthetic_2020-01.nc")
 T = "2020-01-15T00:00:00Z"
+LON = np.arange(120.0, 144.0, 0.5)                      # 48 columns
+LAT = np.arange(10.0, 30.0, 0.5)                        # 40 rows
+DEPTH = np.array([0.0, 5.0, 10.0, 20.0, 50.0, 100.0, 200.0, 500.0, 1000.0, 2000.0])
+
+
+def month_file(path: str) -> str:
+    """A smooth current with land (a corner) and a seabed (deep levels missing to the east),
+    2020-01-15."""
+    z, y, x = np.meshgrid(DEPTH, LAT, LON, indexing="ij")
+    u = 0.4 * np.sin(np.radians(20 * x)) * np.cos(np.radians(15 * y)) * np.exp(-z / 400)
+    v = 0.3 * np.cos(np.radians(12 * x)) * np.exp(-z / 600)
+    for a in (u, v):
+        a[(x > 139.0) & (y > 26.0)] = np.nan
+        a[(z > 600.0) & (x > 134.0)] = np.nan
+    return str(write_grid(path, lon=LON, lat=LAT, depth=DEPTH, times=(14.0,),
+                          time_units="days since 2020-01-01", u=u[None], v=v[None], dtype="f8"))
 
 
 def write_arco_copy(path: str, db: oc.CurrentDatabase) -> str:
@@ -48,7 +62,7 @@ def write_arco_copy(path: str, db: oc.CurrentDatabase) -> str:
     for name, values, std in (("uo", snap.u, "eastward_sea_water_velocity"),
                               ("vo", snap.v, "northward_sea_water_velocity")):
         a = g.create_array(name, shape=(1, *values.shape), dtype="f8",
-                           chunks=(1, values.shape[0], 32, 32), fill_value=np.nan,
+                           chunks=(1, values.shape[0], 16, 16), fill_value=np.nan,
                            attributes={"_ARRAY_DIMENSIONS": ["time", "depth", "latitude",
                                                              "longitude"],
                                        "standard_name": std, "units": "m s-1"})
@@ -59,14 +73,15 @@ def write_arco_copy(path: str, db: oc.CurrentDatabase) -> str:
 
 @pytest.fixture(scope="module")
 def stores(tmp_path_factory):
-    """One month in every kind of store: SQLite, the project's archive (tiles of 32 x 32),
+    """One snapshot in every kind of store: SQLite, the project's archive (tiles of 16 x 16),
     and an ARCO copy; served over HTTP from 127.0.0.1 for the block."""
     d = tmp_path_factory.mktemp("door")
+    january = month_file(str(d / "jan.nc"))
     db_path = str(d / "jan.db")
     with oc.CurrentDatabase(db_path, create=True) as db:
-        db.ingest([JANUARY])
+        db.ingest([january])
         write_arco_copy(str(d / "arco.zarr"), db)
-    ZarrArchive.ingest(str(d / "jan.zarr"), [JANUARY], tile=32)
+    ZarrArchive.ingest(str(d / "jan.zarr"), [january], tile=16)
     with serving(str(d)) as url:
         yield {"sqlite": db_path, "archive": str(d / "jan.zarr"),
                "archive over http": f"{url}/jan.zarr", "arco": str(d / "arco.zarr"),
@@ -74,11 +89,11 @@ def stores(tmp_path_factory):
 
 
 def points(n: int = 400, seed: int = 7) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Points across four tiles' corner (some invalid: land, seabed) and a few outside."""
+    """Points over the nine tiles (some invalid: land, seabed) and a few outside."""
     rng = np.random.default_rng(seed)
-    lat, lon = rng.uniform(14.0, 24.0, n), rng.uniform(122.0, 136.0, n)
+    lat, lon = rng.uniform(10.0, 29.5, n), rng.uniform(120.0, 143.5, n)
     lat[:3], lon[:3] = (60.0, 20.0, -20.0), (125.0, 170.0, 125.0)  # outside the grid
-    return lat, lon, rng.uniform(0.0, 3000.0, n)
+    return lat, lon, rng.uniform(0.0, 1500.0, n)
 
 
 @pytest.mark.parametrize("kind", ["archive", "archive over http", "arco", "arco over http"])
@@ -87,7 +102,7 @@ def test_every_store_gives_the_sqlite_stores_answers_through_one_call(stores, ki
     with oc.open_field(stores["sqlite"], T, method="spline") as whole, \
             oc.open_field(stores[kind], T, method="spline") as other:
         assert whole.tiles is None and other.tiles is not None  # chosen by the source
-        assert (other.tiles.ty, other.tiles.tx) == (32, 32)
+        assert (other.tiles.ty, other.tiles.tx) == (16, 16)
         assert whole.time == other.time == T
         assert other.source.name == stores[kind]
         assert other.tiles.stats()["tiles_read"] == 0  # nothing read before a query
@@ -97,13 +112,13 @@ def test_every_store_gives_the_sqlite_stores_answers_through_one_call(stores, ki
             assert 100 < np.isfinite(a[0]).sum() < q[0].size and np.isnan(a[0][:3]).all()
             np.testing.assert_allclose(b[0], a[0], rtol=0, atol=1e-12)
             np.testing.assert_allclose(b[1], a[1], rtol=0, atol=1e-12)
-        u, v = other.velocity(30.0, 125.0, 10.0)  # the field's own method: spline
+        u, v = other.velocity(20.0, 130.0, 10.0)  # the field's own method: spline
         assert isinstance(u, float) and (u, v) == pytest.approx(
-            whole.velocity(30.0, 125.0, 10.0, oc.Method.SPLINE), abs=1e-12)
+            whole.velocity(20.0, 130.0, 10.0, oc.Method.SPLINE), abs=1e-12)
         with pytest.raises(OutOfDomainError, match="latitude 60.0 is outside the data"):
             other.velocity(60.0, 125.0, 10.0)
-        lat, lon = offset_to_geographic(30.0, 125.0, 12000.0, -8000.0)
-        assert other.velocity_at_offset(30.0, 125.0, 12000.0, -8000.0, 80.0) == \
+        lat, lon = offset_to_geographic(20.0, 130.0, 12000.0, -8000.0)
+        assert other.velocity_at_offset(20.0, 130.0, 12000.0, -8000.0, 80.0) == \
             other.velocity(lat, lon, 80.0)
 
 
@@ -141,18 +156,20 @@ def test_the_current_over_time_is_tiled_where_the_source_is(stores):
     with oc.CurrentDatabase(stores["sqlite"]) as db, ZarrArchive(stores["archive"]) as arc:
         whole = oc.open_current(db, "none", T)
         tiled = oc.open_current(arc, "none", T)
-        assert not hasattr(whole, "tiles") and tiled.tiles.ty == 32
+        assert not hasattr(whole, "tiles") and tiled.tiles.ty == 16
         assert whole.steady and tiled.steady
         assert tiled.tokens == {T: arc.change_token(T)}  # public: the node reads them
         e = epoch_seconds(T)
         for m in oc.METHODS:
-            assert tiled.velocity(30.0, 125.0, 10.0, e, m) == pytest.approx(
-                whole.velocity(30.0, 125.0, 10.0, e, m), abs=1e-12)
+            assert tiled.velocity(20.0, 130.0, 10.0, e, m) == pytest.approx(
+                whole.velocity(20.0, 130.0, 10.0, e, m), abs=1e-12)
         with pytest.raises(oc.TimeSelectionError, match="unknown time_interpolation 'cubic'"):
             oc.open_current(db, "cubic")
 
 
-def test_the_method_is_a_type_parsed_once_with_the_one_line_refusal(stores):
+def test_the_method_is_a_type_parsed_once_with_the_one_line_refusal(stores, capsys):
+    from ocean_current_core.apps.cli import main
+
     assert [str(m) for m in oc.Method] == ["nearest", "trilinear", "newton", "spline", "pchip"]
     assert oc.parse_method("pchip") is oc.Method.PCHIP and oc.Method.PCHIP == "pchip"
     refusal = (r"unknown interpolation method 'cubic' \(choose one of nearest, trilinear, "
@@ -163,15 +180,17 @@ def test_the_method_is_a_type_parsed_once_with_the_one_line_refusal(stores):
         oc.open_field(stores["sqlite"], method="cubic")
     with oc.open_field(stores["archive"]) as field:
         with pytest.raises(InvalidQueryError, match=refusal):
-            field.velocity(30.0, 125.0, 10.0, "cubic")
-    env = {**os.environ, "PYTHONPATH": ROOT}
-    r = subprocess.run([sys.executable, "-m", "ocean_current_core.apps.cli", "query", "--db",
-                        stores["sqlite"], "--lat", "30", "--lon", "125", "--depth", "10",
-                        "--method", "cubic"], capture_output=True, text=True, env=env,
-                       timeout=120)
-    lines = [x for x in r.stderr.splitlines() if x.strip()]
-    assert r.returncode == 2 and len(lines) == 1, r.stderr
+            field.velocity(20.0, 130.0, 10.0, "cubic")
+    code = main(["query", "--db", stores["sqlite"], "--lat", "20", "--lon", "130", "--depth",
+                 "10", "--method", "cubic"])  # refused by the option's type, at parsing
+    err = capsys.readouterr().err
+    lines = [x for x in err.splitlines() if x.strip()]
+    assert code == 2 and len(lines) == 1, err
     assert lines[0].startswith("ocean-current: error: unknown interpolation method 'cubic'")
+    code = main(["query", "--db", stores["archive"], "--lat", "20", "--lon", "130", "--depth",
+                 "10", "--method", "pchip", "--json"])
+    out = capsys.readouterr().out
+    assert code == 0 and '"method": "pchip"' in out and stores["archive"] in out
     # Below the edge nothing checks it again: no check_method call is left in the library.
     pkg = os.path.join(ROOT, "ocean_current_core")
     callers = []
