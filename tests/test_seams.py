@@ -93,6 +93,8 @@ def test_a_grid_written_with_2d_coordinates_gives_the_regular_answers(method):
 class RegionSource:
     """A synthetic source that only serves regions, and records what it was asked for."""
 
+    tile = None  # read whole (the protocol's way of saying how a source is served)
+
     def __init__(self, snapshots: list[Snapshot]) -> None:
         self._snaps = {s.time: s for s in snapshots}
         self.reads: list[tuple[str, Region]] = []
