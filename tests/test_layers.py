@@ -25,7 +25,7 @@ LAYERS = [
     {"default_data", "bag_split"},      # what the node and the recorder use: the default
                                         # dataset, split bags
     {"interpolation"},                                       # the methods
-    {"field", "tiles", "prefetch", "layered"},               # the field, time, tiles
+    {"field", "tiles", "prefetch", "layered", "entry"},      # the field, time, tiles, open
     {"floatsim"},                                            # the float's dynamics
     {"batch"},                                               # batch and ensembles (dask)
     {"apps"},                                                # the applications
