@@ -22,11 +22,13 @@ is extrapolated. Points within 1e-6 degrees / 1e-6 m of a bound are on it.
 
 Modules: ``columns`` (the per-column fits: the precompute), ``depth`` (the depth axis and its
 segment search), ``base`` (what all methods share: validation, locating through the grid, both
-query paths), ``table`` (the four polynomial methods), ``nearest``.
+query paths), ``table`` (the four polynomial methods), ``nearest``. Each method's module
+registers its class for the method's name (``base.register``; ``base.REGISTRY``), so that
+``Interpolator(snapshot, method)`` builds it; importing this package imports them all.
 """
 
 from ..grid import EDGE_TOL_DEG
-from .base import Interpolator, query_arrays, query_scalars
+from .base import REGISTRY, Interpolator, query_arrays, query_scalars, register
 from .columns import (NEWTON_LINEAR_ABOVE_M, NEWTON_LINEAR_BELOW_M, ColumnCoefficients,
                       evaluation_axis)
 from .depth import EDGE_TOL_M, SharedDepthAxis
@@ -35,6 +37,6 @@ from .nearest import NearestInterpolator
 from .table import TableInterpolator
 
 __all__ = ["EDGE_TOL_DEG", "EDGE_TOL_M", "METHODS", "NEWTON_LINEAR_ABOVE_M",
-           "NEWTON_LINEAR_BELOW_M", "ColumnCoefficients", "Interpolator", "NearestInterpolator",
-           "SharedDepthAxis", "TableInterpolator", "check_method", "evaluation_axis",
-           "query_arrays", "query_scalars"]
+           "NEWTON_LINEAR_BELOW_M", "REGISTRY", "ColumnCoefficients", "Interpolator",
+           "NearestInterpolator", "SharedDepthAxis", "TableInterpolator", "check_method",
+           "evaluation_axis", "query_arrays", "query_scalars", "register"]

@@ -10,8 +10,9 @@ axis's, shared by both.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import replace
-from typing import NoReturn
+from typing import NoReturn, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -75,10 +76,31 @@ def query_arrays(lat: ArrayLike, lon: ArrayLike, depth: ArrayLike
     return b[0], b[1], b[2]
 
 
+# The method's name -> the class that computes it, filled by :func:`register` as each method's
+# module is imported (``interpolation/__init__`` imports them all): this module imports none.
+REGISTRY: dict[str, type[Interpolator]] = {}
+
+_I = TypeVar("_I", bound="type[Interpolator]")
+
+
+def register(*methods: str) -> Callable[[_I], _I]:
+    """Class decorator: ``Interpolator(snapshot, m)`` builds the decorated class for each of
+    ``methods`` (names of :data:`~.methods.METHODS`; one class per name)."""
+    def add(cls: _I) -> _I:
+        for m in methods:
+            check_method(m)
+            if m in REGISTRY:
+                raise ValueError(f"interpolation method {m!r} is registered twice "
+                                 f"({REGISTRY[m].__name__} and {cls.__name__})")
+            REGISTRY[m] = cls
+        return cls
+    return add
+
+
 class Interpolator:
     """Queries of one snapshot with one method. ``Interpolator(snapshot, method)`` gives the
-    method's own class (:class:`~.nearest.NearestInterpolator` or
-    :class:`~.table.TableInterpolator`); ``grid`` defaults to the snapshot's own (regular or
+    class registered for the method (:func:`register`: :class:`~.nearest.NearestInterpolator`
+    or :class:`~.table.TableInterpolator`); ``grid`` defaults to the snapshot's own (regular or
     curvilinear). A snapshot whose columns have their own level depths (s-levels) is queried
     column by column: each corner at the depth in its own levels (:mod:`.levels`)."""
 
@@ -87,10 +109,7 @@ class Interpolator:
     def __new__(cls, snapshot: Snapshot, method: str, grid: Grid | None = None
                 ) -> Interpolator:
         if cls is Interpolator:
-            from .nearest import NearestInterpolator
-            from .table import TableInterpolator
-            cls = NearestInterpolator if check_method(method) == "nearest" else \
-                TableInterpolator
+            cls = REGISTRY[check_method(method)]
         return super().__new__(cls)
 
     def __init__(self, snapshot: Snapshot, method: str, grid: Grid | None = None) -> None:

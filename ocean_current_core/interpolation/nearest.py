@@ -10,10 +10,11 @@ import numpy as np
 from ..errors import OutOfDomainError
 from ..grid import Grid, short
 from ..snapshot import Snapshot
-from .base import Interpolator
+from .base import Interpolator, register
 from .levels import ColumnDepthAxes, corner_segments
 
 
+@register("nearest")
 class NearestInterpolator(Interpolator):
     """Per column and depth segment, the nearest valid levels above/at and below/at it
     (``zA, uA, vA, zB, uB, vB``); a query picks the level, then the nearest valid column."""

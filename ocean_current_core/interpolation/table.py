@@ -10,11 +10,12 @@ from ..errors import OutOfDomainError
 from ..grid import Grid, short
 from ..memory import aligned_zeros
 from ..snapshot import Snapshot
-from .base import Interpolator
+from .base import Interpolator, register
 from .depth import EDGE_TOL_M
 from .levels import ColumnDepthAxes
 
 
+@register("trilinear", "newton", "spline", "pchip")
 class TableInterpolator(Interpolator):
     """The four polynomial methods. Per corner and component ``c0..c3`` (``c0, c1`` for
     trilinear) about the segment's top; invalid rows are zeros with a validity weight of 0,
