@@ -47,7 +47,8 @@ def field(day: int, lat: np.ndarray, lon: np.ndarray, depth: np.ndarray):
 def own(path: str, days: int) -> None:
     import zarr
 
-    from ocean_current_core.archive.zarr_archive import FORMAT, FORMAT_VERSION, _commit
+    from ocean_current_core.archive.layout import FORMAT, FORMAT_VERSION
+    from ocean_current_core.archive.writer import commit
     g = zarr.open_group(path, mode="w", zarr_format=3)
     for name, values in (("lon", LON), ("lat", LAT), ("depth", DEPTH)):
         a = g.create_array(name, shape=values.shape, dtype="f8")
@@ -67,7 +68,7 @@ def own(path: str, days: int) -> None:
                 n += int(np.isfinite(u).sum())
         snapshots[t], cells[t] = day, n
         print(f"own: day {day + 1}/{days} written", file=sys.stderr, flush=True)
-    _commit(path, {"format": FORMAT, "format_version": FORMAT_VERSION,
+    commit(path, {"format": FORMAT, "format_version": FORMAT_VERSION,
                    "snapshots": snapshots, "valid_cells": cells,
                    "catalog": {"sources": [{"name": "SYNTHETIC global 1/12 degree",
                                             "path": "", "sha256": "", "times": list(snapshots),

@@ -16,6 +16,7 @@ import pyproj
 import pytest
 from cli_helpers import one_line, run_cli
 
+from ocean_current_core.readers import ReaderOptions
 from ocean_current_core import CurrentDatabase
 from ocean_current_core.archive import ZarrArchive
 from ocean_current_core.errors import InputFileError
@@ -197,7 +198,7 @@ def test_the_lat_lon_check_still_refuses_a_wrong_figure(tmp_path):
                            proj4=SPHERE)
     with pytest.raises(InputFileError, match=r"right\.nc: lat/lon and the projection of X/Y by "
                        r"--crs '\+proj=stere .*\+ellps=WGS84.*' disagree at point"):
-        open_current_file(right, crs=SPHERE_AS_WGS84)
+        open_current_file(right, options=ReaderOptions(crs=SPHERE_AS_WGS84))
 
 
 def test_cf_attributes_and_proj4_that_disagree_are_refused_naming_both(tmp_path):
@@ -218,7 +219,7 @@ def test_cf_attributes_and_proj4_that_disagree_are_refused_naming_both(tmp_path)
                        r"\(.*\+lon_0=45.*\) disagree.*choose the projection with --crs"):
         open_current_file(other)
     # ... and --crs decides where the file contradicts itself
-    with open_current_file(other, crs=SPHERE) as f:
+    with open_current_file(other, options=ReaderOptions(crs=SPHERE)) as f:
         assert f.mapping == f"--crs {SPHERE}"
     # both complete and the same: accepted
     same = projected_file(tmp_path / "same.nc", PS_X, PS_Y,
@@ -286,14 +287,15 @@ def test_a_projected_grid_without_a_mapping_needs_crs(tmp_path):
                        r"but 'u' names no grid_mapping saying which projection; give it with "
                        r"--crs"):
         open_current_file(path)
-    with open_current_file(path, crs=SPHERE) as f:
+    with open_current_file(path, options=ReaderOptions(crs=SPHERE)) as f:
         lon, lat = positions(SPHERE, *np.meshgrid(PS_X, PS_Y))
         np.testing.assert_allclose(f.lat, lat, rtol=0, atol=1e-9)
         assert f.grid_description()["crs_given"] == SPHERE
     # x/y in metres without standard names: --crs says they are projection coordinates
     plain = projected_file(tmp_path / "plain.nc", PS_X, PS_Y, {}, mapping=False,
                            axis_std=False)
-    with open_current_file(plain, crs="EPSG:3413") as f:  # NSIDC north polar stereographic
+    # NSIDC north polar stereographic
+    with open_current_file(plain, options=ReaderOptions(crs="EPSG:3413")) as f:
         assert f.mapping == "--crs EPSG:3413"
 
 
@@ -304,10 +306,10 @@ def test_crs_on_a_longitude_latitude_grid_is_refused(tmp_path):
         "v": {"units": "m s-1", "standard_name": "northward_sea_water_velocity"}}))
     with pytest.raises(InputFileError, match=r"reg\.nc: --crs 'EPSG:3413' is a projection, but "
                        r"'lon' is in degrees \(degrees_east\), not a projection coordinate"):
-        open_current_file(path, crs="EPSG:3413")
+        open_current_file(path, options=ReaderOptions(crs="EPSG:3413"))
     nameless = str(write_grid(tmp_path / "names.nc"))  # u/v without standard names
     with pytest.raises(InputFileError, match=r"names\.nc: --crs is for projected grids"):
-        open_current_file(nameless, crs="EPSG:3413")
+        open_current_file(nameless, options=ReaderOptions(crs="EPSG:3413"))
 
 
 
@@ -317,7 +319,7 @@ def test_crs_is_recorded_in_the_sqlite_catalog_and_the_zarr_attributes(tmp_path)
     db, zarr = str(tmp_path / "c.db"), str(tmp_path / "c.zarr")
     proc = run_cli("ingest", "--db", db, "--quiet", "--crs", SPHERE, path)  # the command line
     assert proc.returncode == 0, proc.stderr
-    ZarrArchive.ingest(zarr, [path], crs=SPHERE)
+    ZarrArchive.ingest(zarr, [path], options=ReaderOptions(crs=SPHERE))
     with sqlite3.connect(db) as conn:
         grid = json.loads(conn.execute("SELECT grid FROM source_file").fetchone()[0])
     assert grid["crs_given"] == SPHERE and grid["crs_source"] == f"--crs {SPHERE}"

@@ -12,6 +12,7 @@ import pytest
 from nc_factory import month_file
 from test_model_grids import projected_file
 
+from ocean_current_core.readers import ReaderOptions
 from ocean_current_core import CurrentDatabase
 from ocean_current_core.apps.cli import main
 
@@ -108,7 +109,7 @@ def test_the_valid_cells_reported_are_the_ones_ingest_writes(real, capsys, tmp_p
     rc, [record], _ = inspect_json(capsys, path, *args)
     assert rc == 0
     with CurrentDatabase(tmp_path / "c.db", create=True) as db:
-        [result] = db.ingest([path], **opts)
+        [result] = db.ingest([path], options=ReaderOptions(**opts))
     assert result.times == record["times"]["snapshots"]
     assert result.rows == sum(s["valid_cells"] for s in record["validity"]["per_snapshot"])
 

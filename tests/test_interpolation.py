@@ -9,6 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.interpolate import CubicSpline, PchipInterpolator, RegularGridInterpolator
 
+from ocean_current_core.readers import ReaderOptions
 from ocean_current_core.errors import InvalidQueryError, OutOfDomainError
 from ocean_current_core.interpolation import METHODS, Interpolator
 from ocean_current_core.snapshot import Snapshot
@@ -232,7 +233,7 @@ def independent_spline(snap, lat, lon, h, kind="spline"):
 def test_against_scipy_on_real_files(tmp_path, real, name, opts):
     from ocean_current_core import CurrentDatabase
     db = CurrentDatabase(tmp_path / "r.db", create=True)
-    db.ingest([real(name)], **opts)
+    db.ingest([real(name)], options=ReaderOptions(**opts))
     snap = db.snapshot(db.times()[0])
     rng = np.random.default_rng(7)
     # trilinear == RegularGridInterpolator(linear) where all 8 cell corners are valid.

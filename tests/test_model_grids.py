@@ -14,6 +14,7 @@ import netCDF4
 import numpy as np
 import pytest
 
+from ocean_current_core.readers import ReaderOptions
 from ocean_current_core import CurrentDatabase
 from ocean_current_core.curvilinear import CurvilinearGrid
 from ocean_current_core.errors import InputFileError, OutOfDomainError
@@ -67,7 +68,7 @@ def test_at_rho_points_and_levels_every_method_gives_the_rotated_c_grid_average(
     else:  # CROCO's first record is all zeros: its second
         path, grid, origin, step = real("croco_his.nc"), real("croco_grd.nc"), \
             "2000-01-01", 1
-    f = open_current_file(path, grid=grid, time_origin=origin)
+    f = open_current_file(path, options=ReaderOptions(grid=grid, time_origin=origin))
     east, north = f.read_step(step)
     snap = Snapshot(f.times[step], f.lon, f.lat, f.step_depth(step), east, north,
                     held_above=f.held_above)
@@ -115,8 +116,8 @@ def test_land_is_invalid_by_the_masks_not_by_fill_values(real):
 
 def test_top_level_held_only_when_it_is_the_models_top(real):
     nordic = open_current_file(real("Nordic_subset_day1.nc"))
-    croco = open_current_file(real("croco_his.nc"), grid=real("croco_grd.nc"),
-                              time_origin="2000-01-01")
+    croco = open_current_file(real("croco_his.nc"), options=ReaderOptions(
+        grid=real("croco_grd.nc"), time_origin="2000-01-01"))
     assert nordic.held_above and not croco.held_above
     for f, step in ((nordic, 0), (croco, 1)):
         e, n = f.read_step(step)
@@ -308,7 +309,8 @@ def test_the_store_keeps_curvilinear_s_level_snapshots_exactly(real, tmp_path):
     db = CurrentDatabase(tmp_path / "n.db", create=True)
     db.ingest([real(f"Nordic_subset_day{d}.nc") for d in (1, 2, 3)])
     croco = CurrentDatabase(tmp_path / "c.db", create=True)  # one grid per store (issue 20)
-    croco.ingest([real("croco_his.nc")], grid=real("croco_grd.nc"), time_origin="2000-01-01")
+    croco.ingest([real("croco_his.nc")],
+                 options=ReaderOptions(grid=real("croco_grd.nc"), time_origin="2000-01-01"))
     f = open_current_file(real("Nordic_subset_day2.nc"))
     snap = db.snapshot("2016-02-03T12:00:00Z")
     e, n = f.read_step(0)
@@ -623,9 +625,9 @@ def test_the_archive_holds_model_grids_and_its_tiles_answer_as_the_whole(real, t
     rng = np.random.default_rng(5)
     for k, (files, opts, tile, t, box) in enumerate(cases):
         db = CurrentDatabase(tmp_path / f"{k}.db", create=True)
-        db.ingest(files, **opts)
+        db.ingest(files, options=ReaderOptions(**opts))
         path = str(tmp_path / f"{k}.zarr")
-        ZarrArchive.ingest(path, files, tile=tile, **opts)
+        ZarrArchive.ingest(path, files, tile=tile, options=ReaderOptions(**opts))
         arc = ZarrArchive(path)
         assert arc.format_version == 2 and arc.columns
         n = 20000

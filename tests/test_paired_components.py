@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from cli_helpers import one_line, run_cli
 
+from ocean_current_core.readers import ReaderOptions
 from ocean_current_core import CurrentDatabase
 from ocean_current_core.archive import ZarrArchive
 from ocean_current_core.errors import InputFileError
@@ -79,10 +80,10 @@ def hycom_pair(tmp_path, real):
 def ingest(store, paths, **options):
     """Ingest in this process (the reference stores; the CLI is run for what it adds)."""
     if store.endswith(".zarr"):
-        ZarrArchive.ingest(store, paths, **options)
+        ZarrArchive.ingest(store, paths, options=ReaderOptions(**options))
     else:
         with CurrentDatabase(store, create=True) as db:
-            db.ingest(paths, **options)
+            db.ingest(paths, options=ReaderOptions(**options))
 
 
 def snapshots(path):
@@ -237,7 +238,7 @@ def test_hycom_date_that_disagrees_with_mt_is_refused_or_chosen(tmp_path):
                        "date"):
         open_current_files([u_path, v_path])
     for source, second in (("axis", "2020-03-02T06:00:00Z"), ("date", "2020-03-03T06:00:00Z")):
-        files = open_current_files([u_path, v_path], time_source=source)
+        files = open_current_files([u_path, v_path], options=ReaderOptions(time_source=source))
         assert files[0].times == ["2020-03-01T06:00:00Z", second]
         files[0].close()
     # one file alone: the same check
@@ -253,7 +254,8 @@ def test_hycom_date_that_disagrees_with_mt_is_refused_or_chosen(tmp_path):
 def test_time_source_on_a_file_without_date_is_refused(tmp_path, real):
     with pytest.raises(InputFileError, match=r"--time-source date: the file has no Date "
                        "variable"):
-        open_current_files([real("GLORYS_NA_20120101.nc")], time_source="date")
+        open_current_files([real("GLORYS_NA_20120101.nc")],
+                           options=ReaderOptions(time_source="date"))
 
 
 def test_a_date_a_second_off_is_still_the_same_time(tmp_path):
@@ -288,7 +290,7 @@ def test_pairs_that_differ_are_refused_naming_what_differs(tmp_path, request, v_
                        r"'v': " + pattern):
         open_current_files([u_path, v_path])
     with pytest.raises(InputFileError, match=r"cannot pair 'u' with 'v': " + pattern):
-        open_current_files([], u_file=[u_path], v_file=[v_path])
+        open_current_files([], options=ReaderOptions(u_file=[u_path], v_file=[v_path]))
     if request.node.callspec.id == "times":  # and from the command line, in one line
         db = str(tmp_path / "d.db")
         one_line(run_cli("ingest", "--db", db, u_path, v_path),
@@ -335,17 +337,17 @@ def test_explicit_pairs_are_checked(tmp_path, real):
     u_path, _ = archv_file(tmp_path / "e_3zu.nc", "u")
     v_path, _ = archv_file(tmp_path / "e_3zv.nc", "v")
     with pytest.raises(InputFileError, match=r"--u-file given 1 time\(s\) but --v-file 0"):
-        open_current_files([], u_file=[u_path])
+        open_current_files([], options=ReaderOptions(u_file=[u_path]))
     with pytest.raises(InputFileError, match=r"e_3zv\.nc: no eastward velocity component to "
                        "pair"):
-        open_current_files([], u_file=[v_path], v_file=[u_path])
+        open_current_files([], options=ReaderOptions(u_file=[v_path], v_file=[u_path]))
     both = real("GLORYS_NA_20120101.nc")
     with pytest.raises(InputFileError, match=r"GLORYS_NA_20120101\.nc: holds both components "
                        r"\('uo' and 'vo'\); only files holding one component each are paired"):
-        open_current_files([], u_file=[both], v_file=[v_path])
+        open_current_files([], options=ReaderOptions(u_file=[both], v_file=[v_path]))
     with pytest.raises(InputFileError, match=r"e_3zu\.nc: given both as a FILE and with "
                        "--u-file"):
-        open_current_files([u_path], u_file=[u_path], v_file=[v_path])
+        open_current_files([u_path], options=ReaderOptions(u_file=[u_path], v_file=[v_path]))
     from ocean_current_core.apps.cli import build_parser
     from ocean_current_core.errors import InvalidQueryError
     args = build_parser().parse_args(["ingest", "--db", str(tmp_path / "n.db")])

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from nc_factory import write_grid
 
+from ocean_current_core.readers import ReaderOptions
 from ocean_current_core.errors import InputFileError
 from ocean_current_core.readers import open_current_file
 
@@ -113,7 +114,7 @@ def test_two_d_coordinates_named_are_used_or_refused_never_ignored(tmp_path):
     p = write_projected(tmp_path / "c.nc", x_attrs=proj[0], y_attrs=proj[1])
     with pytest.raises(InputFileError, match="'longitude' is a 2-D coordinate that varies along "
                                              "2 dimensions .*: a curvilinear grid"):
-        open_current_file(p, lon_var="longitude", lat_var="latitude")
+        open_current_file(p, options=ReaderOptions(lon_var="longitude", lat_var="latitude"))
 
 
 def test_regular_two_d_coordinates_named_explicitly_are_used(tmp_path):
@@ -138,7 +139,8 @@ def test_regular_two_d_coordinates_named_explicitly_are_used(tmp_path):
             var = ds.createVariable(name, "f4", ("t", "z", "j", "i"))
             var.units = "m/s"
             var[:] = np.ones((1, 2, 3, 4))
-    with open_current_file(str(tmp_path / "r.nc"), lon_var="plon", lat_var="plat") as f:
+    with open_current_file(str(tmp_path / "r.nc"),
+                           options=ReaderOptions(lon_var="plon", lat_var="plat")) as f:
         assert f.lon.tolist() == [20.0, 20.5, 21.0, 21.5]
         assert f.lat.tolist() == [50.0, 50.5, 51.0]
 
@@ -160,7 +162,7 @@ def test_grid_relative_components_are_refused(tmp_path, std):
                         uv_std=(std, std.replace("x", "y", 1)))
     with pytest.raises(InputFileError, match=f"standard_name '{std}': a component along the "
                                              "model grid's axes"):
-        open_current_file(p, u_var="u", v_var="v")
+        open_current_file(p, options=ReaderOptions(u_var="u", v_var="v"))
 
 
 def test_same_variable_twice_and_swapped_components_are_refused(tmp_path):
@@ -169,11 +171,11 @@ def test_same_variable_twice_and_swapped_components_are_refused(tmp_path):
     p = str(write_grid(tmp_path / "c.nc", uv_names=("uo", "vo"), uv_attrs=attrs))
     with pytest.raises(InputFileError, match="'uo' is given as both the eastward and the "
                                              "northward component"):
-        open_current_file(p, u_var="uo", v_var="uo")
+        open_current_file(p, options=ReaderOptions(u_var="uo", v_var="uo"))
     with pytest.raises(InputFileError, match=r"--u-var 'vo' has standard_name "
                                              r"'northward_sea_water_velocity', the other "
                                              r"component; are --u-var and --v-var swapped\?"):
-        open_current_file(p, u_var="vo", v_var="uo")
+        open_current_file(p, options=ReaderOptions(u_var="vo", v_var="uo"))
 
 
 def test_time_option_on_a_file_with_its_own_time_is_refused(tmp_path):
@@ -181,13 +183,13 @@ def test_time_option_on_a_file_with_its_own_time_is_refused(tmp_path):
     with pytest.raises(InputFileError, match=r"t\.nc: --time '2001-01-01' given, but the file "
                                              r"has its own time coordinate 'time' "
                                              r"\(2000-01-11T00:00:00Z\)"):
-        open_current_file(p, time="2001-01-01")
+        open_current_file(p, options=ReaderOptions(time="2001-01-01"))
     # A time that does not decode to a real date may be given with --time.
     p = str(write_grid(tmp_path / "d.nc", times=(29.0,), calendar="360_day",
                        time_units="days since 2001-02-01"))
     with pytest.raises(InputFileError, match="2001-02-30 of calendar '360_day' has no Gregorian"):
         open_current_file(p)
-    with open_current_file(p, time="2001-03-01") as f:
+    with open_current_file(p, options=ReaderOptions(time="2001-03-01")) as f:
         assert f.times == ["2001-03-01T00:00:00Z"]
 
 
@@ -197,7 +199,7 @@ def test_model_years_below_1000_keep_their_year_and_offsets_convert_to_utc(tmp_p
     with open_current_file(p) as f:
         assert f.times == ["0021-01-01T00:00:00Z"]
     p = str(write_grid(tmp_path / "n.nc", time_mode="none"))
-    with open_current_file(p, time="2020-01-01T18:00:00+02:00") as f:
+    with open_current_file(p, options=ReaderOptions(time="2020-01-01T18:00:00+02:00")) as f:
         assert f.times == ["2020-01-01T16:00:00Z"]
 
 
@@ -210,9 +212,10 @@ def test_gfdl_axis_options_that_name_no_axis_of_the_velocity_are_refused(real):
                                              r"\('PSZW1_10',\), which are not one axis of the "
                                              r"velocity 'U' \('TIME1', 'PSZT1_10', 'PSYU35_55', "
                                              r"'PSXU91_108'\)"):
-        open_current_file(path, depth_var="PSZW1_10", **GFDL_MAP)
+        open_current_file(path, options=ReaderOptions(depth_var="PSZW1_10", **GFDL_MAP))
     with pytest.raises(InputFileError, match="--lon-var 'PSYU' is a latitude") as err:
-        open_current_file(path, lon_var="PSYU", **GFDL_MAP)
+        open_current_file(path, options=ReaderOptions(lon_var="PSYU", **GFDL_MAP))
     assert "name it with --lon-var" not in str(err.value)
-    with open_current_file(path, depth_var="PSZT1_10", lon_var="PSXU91_108", **GFDL_MAP) as f:
+    with open_current_file(path, options=ReaderOptions(
+            depth_var="PSZT1_10", lon_var="PSXU91_108", **GFDL_MAP)) as f:
         assert f.depth.size == 10 and f.lon.size == 18

@@ -6,12 +6,13 @@ import numpy as np
 import pytest
 from nc_factory import write_grid
 
+from ocean_current_core.readers import ReaderOptions
 from ocean_current_core.errors import InputFileError
 from ocean_current_core.readers import open_current_file
 
 
 def read(path, **kw):
-    with open_current_file(str(path), **kw) as f:
+    with open_current_file(str(path), options=ReaderOptions(**kw)) as f:
         steps = [f.read_step(i) for i in range(len(f.times))]
         return f, steps
 
@@ -83,7 +84,8 @@ def test_axes_without_units_are_not_taken_as_degrees_even_when_named(tmp_path):
              "time": {"units": "days since 2000-01-01"}}
     p = write_grid(tmp_path / "x.nc", names=("xx", "yy", "zz", "tt"), coord_attrs=attrs)
     with pytest.raises(InputFileError, match="axis 'xx' has no units and no standard_name"):
-        open_current_file(str(p), lon_var="xx", depth_var="zz", time_var="tt")
+        open_current_file(str(p),
+                          options=ReaderOptions(lon_var="xx", depth_var="zz", time_var="tt"))
     # With no units, the standard_name alone says degrees (CF).
     attrs["lon"] = {"standard_name": "longitude"}
     p = write_grid(tmp_path / "y.nc", names=("xx", "yy", "zz", "tt"), coord_attrs=attrs)
@@ -176,7 +178,7 @@ def test_scalar_time_and_no_time(tmp_path):
     # Every time error names the file (issue 8): a bad --time is an error of this file's input.
     with pytest.raises(InputFileError, match=r"n\.nc: --time: time '2019-07' is not an ISO 8601 "
                                              "timestamp"):
-        open_current_file(str(p), time="2019-07")
+        open_current_file(str(p), options=ReaderOptions(time="2019-07"))
 
 
 def test_time_override_must_be_iso(tmp_path):
@@ -243,7 +245,7 @@ def test_curvilinear_grid_is_refused(tmp_path):
             var.units = "m/s"
             var[:] = 0.1
     with pytest.raises(InputFileError, match="curvilinear grid"):
-        open_current_file(str(p), time="2020-01-01")
+        open_current_file(str(p), options=ReaderOptions(time="2020-01-01"))
 
 
 def test_old_hycom_with_regular_2d_coordinates(tmp_path):

@@ -7,6 +7,7 @@ import netCDF4
 import numpy as np
 import pytest
 
+from ocean_current_core.readers import ReaderOptions
 from ocean_current_core import CurrentDatabase
 from ocean_current_core.errors import InputFileError
 
@@ -49,7 +50,7 @@ def _independent_cells(path, uname, vname, factor):
 def test_real_file_round_trip(tmp_path, real, name, uname, vname, factor, options):
     path = real(name)
     db = CurrentDatabase(tmp_path / "real.db", create=True)
-    [result] = db.ingest([path], **options)
+    [result] = db.ingest([path], options=ReaderOptions(**options))
     expected, total = _independent_cells(path, uname, vname, factor)
     assert result.rows == len(expected) > 0
     got = {}
@@ -88,7 +89,8 @@ def test_all_real_files_each_in_its_store_and_read_together(tmp_path, real):
     dbs = []
     for n in names:
         db = CurrentDatabase(tmp_path / f"{n}.db", create=True)
-        db.ingest([real(n)], **({"u_var": "U", "v_var": "V"} if n == "gt4d011.cdf" else {}))
+        db.ingest([real(n)], options=ReaderOptions(
+            **({"u_var": "U", "v_var": "V"} if n == "gt4d011.cdf" else {})))
         dbs.append(db)
     assert sum(len(db.times()) for db in dbs) == 9 + 1 + 1 + 5 + 25
     gfdl = dbs[names.index("gt4d011.cdf")].snapshot("1982-08-17")

@@ -17,6 +17,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from ocean_current_core.readers import ReaderOptions
 from ocean_current_core import CurrentDatabase
 from ocean_current_core.errors import InputFileError
 from ocean_current_core.readers import open_current_file, open_current_files
@@ -285,14 +286,15 @@ def test_the_issue_case_gt4d011_cut_to_2_000_000_bytes_is_refused(real, tmp_path
     data = open(real("gt4d011.cdf"), "rb").read()
     path = cut(data, 2_000_000, tmp_path / "gt4d011_cut.cdf")
     with pytest.raises(InputFileError) as exc:
-        open_current_file(path, **GFDL)
+        open_current_file(path, options=ReaderOptions(**GFDL))
     assert str(exc.value) == (
         f"{path}: truncated: 2000000 bytes, but its classic (CDF-1) header requires 2019040; "
         "variable 'V' is cut in record 25 of 25 (24 complete); the file is incomplete: "
         "download or copy it again")
     assert not os.path.exists(tmp_path / "c.db")
     with pytest.raises(InputFileError, match="truncated"):
-        CurrentDatabase(tmp_path / "c.db", create=True).ingest([path], **GFDL)
+        CurrentDatabase(tmp_path / "c.db", create=True).ingest([path],
+                                                               options=ReaderOptions(**GFDL))
 
 
 @pytest.mark.parametrize("n", GT_CUTS)
@@ -300,12 +302,12 @@ def test_gt4d011_cut_at_many_offsets_is_refused(real, tmp_path, n):
     data = open(real("gt4d011.cdf"), "rb").read()
     path = cut(data, n, tmp_path / "gt.cdf")
     with pytest.raises(InputFileError, match=r"gt\.cdf: (truncated|.*ends inside)"):
-        open_current_file(path, **GFDL)
+        open_current_file(path, options=ReaderOptions(**GFDL))
 
 
 def test_gt4d011_intact_is_taken_whole(real):
     assert check_length(real("gt4d011.cdf")) is None
-    with open_current_file(real("gt4d011.cdf"), **GFDL) as f:
+    with open_current_file(real("gt4d011.cdf"), options=ReaderOptions(**GFDL)) as f:
         assert len(f.times) == 25
 
 
@@ -315,7 +317,8 @@ def test_croco_history_cdf2_cut_is_refused(real, tmp_path, n):
     data = open(real("croco_his.nc"), "rb").read()
     path = cut(data, n, tmp_path / "croco_his.nc")
     with pytest.raises(InputFileError, match=r"croco_his\.nc: (truncated|.*ends inside)"):
-        open_current_file(path, grid=real("croco_grd.nc"), time_origin="2000-01-01")
+        open_current_file(path, options=ReaderOptions(grid=real("croco_grd.nc"),
+                                                      time_origin="2000-01-01"))
 
 
 @pytest.mark.parametrize("n", [371_000, 200_000, 30_000])
@@ -337,12 +340,14 @@ def test_a_cut_grid_file_is_refused_naming_both(real, tmp_path):
             out = dst.createVariable(name, var.dtype if var.dtype != str else "S1",
                                      var.dimensions)
             out[...] = var[...]
-    with open_current_file(real("croco_his.nc"), grid=grid, time_origin="2000-01-01") as f:
+    with open_current_file(real("croco_his.nc"),
+                           options=ReaderOptions(grid=grid, time_origin="2000-01-01")) as f:
         assert len(f.times) == 2
     data = open(grid, "rb").read()
     cut(data, len(data) - 1000, grid)
     with pytest.raises(InputFileError, match=r"croco_his\.nc: --grid .*grd3\.nc: truncated: "):
-        open_current_file(real("croco_his.nc"), grid=grid, time_origin="2000-01-01")
+        open_current_file(real("croco_his.nc"),
+                          options=ReaderOptions(grid=grid, time_origin="2000-01-01"))
 
 
 # ---------------------------------------------------------------------------------- CLI
@@ -451,4 +456,4 @@ def test_a_cut_file_of_a_pair_is_refused_as_truncated(tmp_path, which):
                                              r"classic \(CDF-1\) header requires \d+"):
         open_current_files([u, v])
     with pytest.raises(InputFileError, match=r"truncated"):
-        open_current_files([], u_file=[u], v_file=[v])
+        open_current_files([], options=ReaderOptions(u_file=[u], v_file=[v]))

@@ -8,9 +8,10 @@ import re
 import pytest
 from nc_factory import write_grid
 
+from ocean_current_core.readers import ReaderOptions
 from ocean_current_core.errors import InputFileError
 from ocean_current_core.readers import open_current_file, velocity_factor
-from ocean_current_core.readers.netcdf import VELOCITY_UNITS
+from ocean_current_core.readers.base import VELOCITY_UNITS
 
 
 def listed(message: str) -> dict[str, float]:
@@ -41,5 +42,5 @@ def test_a_file_with_an_unknown_unit_gets_the_full_list(tmp_path):
         open_current_file(str(path))
     assert "unit.nc: variable 'u': unknown velocity unit 'furlong/fortnight'" in str(exc.value)
     assert listed(str(exc.value)) == VELOCITY_UNITS
-    with open_current_file(str(path), units="meter second-1") as f:
+    with open_current_file(str(path), options=ReaderOptions(units="meter second-1")) as f:
         assert f.u_units == "meter second-1"

@@ -72,7 +72,7 @@ def cmd_batch(a: argparse.Namespace) -> int:
     if n == 0:
         print(f"{PROG}: note: {a.points} has no points; the output has none", file=sys.stderr)
         return 0
-    from .cli import invalid_points_status  # query's rule: 3 only when no point was answered
+    from .status import invalid_points_status  # query's: 3 only when no point was answered
     first = result.reason(int(np.argmax(~result.valid))) if bad else None
     return invalid_points_status(n, bad, first)
 

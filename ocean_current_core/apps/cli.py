@@ -8,13 +8,15 @@ import logging
 import math
 import os
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
 from collections.abc import Sequence
 
 from ..errors import InvalidQueryError, OceanCurrentError
 from ..field import current_field
+from .status import PROG, invalid_points_status
 
-PROG = "ocean-current"
+if TYPE_CHECKING:
+    from ..readers import ReaderOptions
 
 
 def _count(text: str) -> int:
@@ -89,17 +91,24 @@ def _add_reader_options(p: argparse.ArgumentParser) -> None:
                    "none, refused without it)")
 
 
-# The reader options of _add_reader_options, as the readers' keyword arguments: what ingest and
-# inspect both pass on (one list, so that inspect reads a file as ingest does).
+# The reader options of _add_reader_options, as the fields of the readers' ReaderOptions: what
+# ingest and inspect both pass on (one list, so that inspect reads a file as ingest does).
 READER_OPTIONS = ("u_var", "v_var", "lon_var", "lat_var", "depth_var", "time_var", "time",
                   "units", "grid", "time_origin", "u_file", "v_file", "time_source", "crs")
+
+
+def _reader_options(a: argparse.Namespace) -> ReaderOptions:
+    """The reader options given on the command line, as the readers take them."""
+    from ..readers import ReaderOptions  # here: the readers load netCDF4, which query needs not
+
+    return ReaderOptions(**{k: getattr(a, k) for k in READER_OPTIONS})
 
 
 def cmd_ingest(a: argparse.Namespace) -> int:
     from ..archive import is_archive
     from ..store import CurrentDatabase, check_database_path
 
-    opts = {k: getattr(a, k) for k in READER_OPTIONS}
+    opts = _reader_options(a)
     _refuse_url(a.db, "ingest into")
     if not a.files and not a.u_file:
         raise_usage("give the files to ingest (FILE ..., or --u-file F --v-file G)")
@@ -117,7 +126,7 @@ def cmd_ingest(a: argparse.Namespace) -> int:
     try:
         with CurrentDatabase(a.db, create=True) as db:
             results = db.ingest(a.files, replace=a.replace,
-                                progress=None if a.quiet else _progress, **opts)
+                                progress=None if a.quiet else _progress, options=opts)
     except BaseException:
         if new:  # a failed first ingest leaves no empty database behind
             for suffix in ("", "-wal", "-shm"):
@@ -133,10 +142,10 @@ def cmd_ingest(a: argparse.Namespace) -> int:
 def cmd_inspect(a: argparse.Namespace) -> int:
     from .inspect import format_text, inspect_files
 
-    opts = {k: getattr(a, k) for k in READER_OPTIONS}
+    opts = _reader_options(a)
     if not a.files and not a.u_file:
         raise_usage("give the files to inspect (FILE ..., or --u-file F --v-file G)")
-    records = inspect_files(a.files, **opts)
+    records = inspect_files(a.files, opts)
     print(json.dumps(records, indent=2) if a.json else format_text(records))
     refused = [r for r in records if not r["taken"]]
     if refused:
@@ -147,7 +156,7 @@ def cmd_inspect(a: argparse.Namespace) -> int:
     return 0
 
 
-def _ingest_archive(a: argparse.Namespace, opts: dict, new: bool) -> int:
+def _ingest_archive(a: argparse.Namespace, opts: ReaderOptions, new: bool) -> int:
     from ..archive import ZarrArchive
 
     if a.tile < 1:
@@ -156,7 +165,7 @@ def _ingest_archive(a: argparse.Namespace, opts: dict, new: bool) -> int:
     # the writer lock (not here: another writer may have made the archive meanwhile).
     written = ZarrArchive.ingest(a.db, a.files, replace=a.replace, tile=a.tile,
                                  progress=None if a.quiet else _progress,
-                                 lock_wait=_lock_wait(a), **opts)
+                                 lock_wait=_lock_wait(a), options=opts)
     print(f"ingested {len(a.files) + 2 * len(a.u_file or [])} file(s) into the archive "
           f"{a.db}: {len(written)} "
           "snapshot(s)")
@@ -406,19 +415,6 @@ def cmd_query(a: argparse.Namespace) -> int:
     invalid = [r for r in records if not r["valid"]]
     return invalid_points_status(len(records), len(invalid),
                                  invalid[0]["reason"] if invalid else None)
-
-
-def invalid_points_status(n: int, bad: int, first: str | None) -> int:
-    """The one rule of ``query`` and ``batch``: exit status 3 only when no point was answered
-    (the command did nothing useful); when some were, 0, with the count of the invalid ones
-    and the first one's reason on stderr (their rows say ``valid`` false and why)."""
-    if n and bad == n:
-        print(f"{PROG}: every point is invalid ({bad} of {n}); first: {first}", file=sys.stderr)
-        return 3
-    if bad:
-        print(f"{PROG}: note: {bad} of {n} point(s) invalid, {n - bad} answered; first: "
-              f"{first}", file=sys.stderr)
-    return 0
 
 
 def raise_usage(message: str):

@@ -16,14 +16,15 @@ ingest does. Nothing is written: the files are opened read-only and no store is 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any
 
 import netCDF4
 import numpy as np
 
 from ..errors import InputFileError, OceanCurrentError
-from ..readers import (PairedFile, open_current_files, open_source_files, plan_sources,
-                       velocity_factor)
+from ..readers import (PairedFile, ReaderOptions, open_current_files, open_source_files,
+                       plan_sources, velocity_factor)
 
 READERS = {
     "CurrentFile": "regular CF (1-D longitude/latitude axes)",
@@ -155,15 +156,16 @@ def validity(f: Any) -> dict[str, Any]:
             "per_snapshot": steps}
 
 
-def inspect_files(paths: Sequence[str], **options: Any) -> list[dict[str, Any]]:
+def inspect_files(paths: Sequence[str], options: ReaderOptions | None = None
+                  ) -> list[dict[str, Any]]:
     """One record per source ingest would make of ``paths`` and the pairs ``u_file``/``v_file``
     (a file, or two files holding one component each): ``taken`` with what ingest would take,
     or ``refused`` with the line ingest would print. Nothing is written."""
-    u_file, v_file = options.pop("u_file", None), options.pop("v_file", None)
+    options = options or ReaderOptions()
+    u_file, v_file = options.u_file, options.v_file
     planned: tuple[tuple[str, ...], str] | None = None
     try:
-        groups, alone = plan_sources(paths, options.get("u_var"), options.get("v_var"),
-                                     u_file, v_file)
+        groups, alone = plan_sources(paths, options.u_var, options.v_var, u_file, v_file)
     except InputFileError as exc:
         # ingest refuses the whole command here; inspect describes each file alone and
         # reports the refusal on the file it names (a refusal naming none is the command's)
@@ -180,7 +182,7 @@ def inspect_files(paths: Sequence[str], **options: Any) -> list[dict[str, Any]]:
             record["files"] = {"east": group[0], "north": group[1]}
         record["taken"] = False
         try:
-            with open_source_files(group, alone, **options) as f:
+            with open_source_files(group, alone, options) as f:
                 record.update(describe(f, *group) if len(group) == 2 else describe(f))
                 record["validity"] = validity(f)
             record["taken"] = True
@@ -195,8 +197,9 @@ def inspect_files(paths: Sequence[str], **options: Any) -> list[dict[str, Any]]:
         together = [p for g, _ in taken if g not in explicit for p in g]
         mine = [g for g, _ in taken if g in explicit]
         try:
-            for f in open_current_files(together, u_file=[g[0] for g in mine],
-                                        v_file=[g[1] for g in mine], **options):
+            pairs = replace(options, u_file=tuple(g[0] for g in mine),
+                            v_file=tuple(g[1] for g in mine))
+            for f in open_current_files(together, pairs):
                 f.close()
         except OceanCurrentError as exc:
             message = str(exc)

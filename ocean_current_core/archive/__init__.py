@@ -1,5 +1,12 @@
-"""Chunked archives: the Zarr backend of the source protocol (read a region at a time)."""
+"""Chunked archives: the Zarr backend of the source protocol (read a region at a time).
 
-from .zarr_archive import FORMAT_VERSION, ZarrArchive, is_archive
+Modules: ``layout`` (the project's format and its commit protocol), ``reader`` (reading it),
+``writer`` (ingest, delete, compact), ``lock`` (the writer lock), ``zarr_archive``
+(:class:`ZarrArchive`: the reader with the writer's entry points), ``arco`` (published ARCO
+stores, read-only)."""
 
-__all__ = ["FORMAT_VERSION", "ZarrArchive", "is_archive"]
+from .layout import FORMAT, FORMAT_VERSION, is_archive
+from .reader import ArchiveReader
+from .zarr_archive import ZarrArchive
+
+__all__ = ["FORMAT", "FORMAT_VERSION", "ArchiveReader", "ZarrArchive", "is_archive"]

@@ -25,11 +25,10 @@ import netCDF4
 import numpy as np
 
 from ..errors import InputFileError
-from .netcdf import (EAST_STANDARD_NAMES, LAT_UNITS, LON_UNITS, MAX_SPEED_M_S,
-                     NORTH_STANDARD_NAMES, OpenFile, _classify, _snapshot_times, velocity_factor)
-
-X_STANDARD_NAMES = ("x_sea_water_velocity", "sea_water_x_velocity")
-Y_STANDARD_NAMES = ("y_sea_water_velocity", "sea_water_y_velocity")
+from .base import (EAST_STANDARD_NAMES, LAT_UNITS, LON_UNITS, MAX_SPEED_M_S,
+                   NORTH_STANDARD_NAMES, X_STANDARD_NAMES, Y_STANDARD_NAMES, Format, OpenFile,
+                   classify, snapshot_times, velocity_factor)
+from .options import ReaderOptions
 PROJECTED_AXES = ("projection_x_coordinate", "projection_y_coordinate", "grid_longitude",
                   "grid_latitude")
 LENGTH_UNITS = {"m": 1.0, "meter": 1.0, "meters": 1.0, "metre": 1.0, "metres": 1.0,
@@ -438,7 +437,7 @@ def open_cf_grid_file(ds: netCDF4.Dataset, path: str, *, u_var: str | None = Non
     y_dim, x_dim = uvar.dimensions[-2:]
     dims: dict[str, str | None] = {"x": x_dim, "y": y_dim, "time": None, "depth": None}
     for d in uvar.dimensions[:-2]:
-        role = _classify(ds, d) if d in ds.variables else None  # the regular reader's rule
+        role = classify(ds, d) if d in ds.variables else None  # the regular reader's rule
         role = role if role in ("time", "depth") else None
         if role is None or dims[role] is not None:
             if len(ds.dimensions[d]) != 1:
@@ -547,7 +546,7 @@ def open_cf_grid_file(ds: netCDF4.Dataset, path: str, *, u_var: str | None = Non
         raise InputFileError(f"{path}: depth levels are not finite and strictly monotonic")
     tdim = dims["time"]
     roles = {"time": (tdim, tdim)} if tdim is not None and tdim in ds.variables else {}
-    times = _snapshot_times(ds, path, roles, time_var, time)
+    times = snapshot_times(ds, path, roles, time_var, time)
     unit_names = [units or _attr(x, "units") for x in (uvar, vvar)]
     factors = (velocity_factor(unit_names[0], f"{path}: {u_name!r}"),
                velocity_factor(unit_names[1], f"{path}: {v_name!r}"))
@@ -558,3 +557,31 @@ def open_cf_grid_file(ds: netCDF4.Dataset, path: str, *, u_var: str | None = Non
                     size_bytes=os.path.getsize(path) if size is None else size, mapping=mapping,
                     grid_relative=rel[0], axes_en=(xe, xn, ye, yn), _ds=ds, _dims=dims,
                     _flip=flip, _factors=factors, crs_record=crs_record)
+
+
+def _claims(ds: Any, options: ReaderOptions) -> bool:
+    """Mine: a velocity with a CF standard name (eastward or grid-x) on a projected or
+    curvilinear grid, or any such velocity given ``--crs``; not with ``--lon-var``/``--lat-var``,
+    which map a regular longitude/latitude grid."""
+    name = candidate(ds, options.u_var)
+    return name is not None and not (options.lon_var or options.lat_var) and \
+        (options.crs is not None or is_cf_grid(ds, name))
+
+
+def _open(ds: Any, path: str, size: int, options: ReaderOptions) -> GridFile:
+    o = options
+    return open_cf_grid_file(ds, path, u_var=o.u_var, v_var=o.v_var, time_var=o.time_var,
+                             time=o.time, units=o.units, crs=o.crs, size=size)
+
+
+def _refuse_unclaimed(path: str, options: ReaderOptions) -> None:
+    """``--crs`` on a file this reader does not take is refused, saying why."""
+    if options.crs is not None:
+        raise InputFileError(
+            f"{path}: --crs is for projected grids (x/y coordinates in m or km): "
+            + ("not with --lon-var/--lat-var, which map a longitude/latitude grid"
+               if options.lon_var or options.lat_var else "no component with a CF standard "
+               "name (eastward_ or x_sea_water_velocity) to read on one; name it with --u-var"))
+
+
+FORMAT = Format("cf_grids", _claims, _open, _refuse_unclaimed)

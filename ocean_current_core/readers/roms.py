@@ -39,7 +39,8 @@ import numpy as np
 from ..errors import InputFileError
 from ..notes import say_once
 from .classic import check_length
-from .netcdf import MAX_SPEED_M_S, OpenFile, _decode_times, velocity_factor
+from .base import MAX_SPEED_M_S, Format, OpenFile, decode_times, velocity_factor
+from .options import ReaderOptions
 
 MODEL_DIMS = {"xi_u", "eta_u", "xi_v", "eta_v"}
 H_TOLERANCE_M = 0.01       # |h(history) - h(grid)| allowed, plus 1e-4 of h
@@ -284,7 +285,7 @@ def _model_times(ds: netCDF4.Dataset, path: str, time_dim: str | None,
         if time_origin is not None:
             raise InputFileError(f"{path}: --time-origin given, but time {var.name!r} has its "
                                  f"own reference date ({units!r})")
-        return _decode_times(var, values, path)
+        return decode_times(var, values, path)
     if time_origin is None:
         raise InputFileError(f"{path}: time {var.name!r} has units {units!r} and no reference "
                              "date ('<unit> since <date>'); give the model's start with "
@@ -303,7 +304,7 @@ def _model_times(ds: netCDF4.Dataset, path: str, time_dim: str | None,
 
         def ncattrs(self) -> list[str]:
             return ["units", "calendar"]
-    return _decode_times(_Units(), values, path)  # type: ignore[arg-type]
+    return decode_times(_Units(), values, path)  # type: ignore[arg-type]
 
 
 def open_model_file(ds: netCDF4.Dataset, path: str, *, grid: str | None = None,
@@ -442,3 +443,32 @@ def _describe_model(ds: netCDF4.Dataset, grd: netCDF4.Dataset | None, path: str,
         held_above=held, vtransform=vtransform, hc=float(hc_v.ravel()[0]),
         s_rho=s_rho[order], cs_r=cs[order], h=h, angle=angle, mask_u=masks[0], mask_v=masks[1],
         mask_rho=mask_rho, time_dim=tdim, _ds=ds, _factors=factors)
+
+
+def _claims(ds: Any, options: ReaderOptions) -> bool:
+    return is_model_file(ds, options.u_var)
+
+
+def _open(ds: Any, path: str, size: int, options: ReaderOptions) -> ModelFile:
+    o = options
+    given = [opt for opt, x in (("--lon-var", o.lon_var), ("--lat-var", o.lat_var),
+                                ("--depth-var", o.depth_var), ("--time-var", o.time_var),
+                                ("--time", o.time), ("--units", o.units), ("--crs", o.crs)) if x]
+    if given:
+        raise InputFileError(f"{path}: a ROMS/CROCO file: {', '.join(given)} do not apply "
+                             "(its grid, levels and units come from the file; a time "
+                             "without a date takes --time-origin)")
+    return open_model_file(ds, path, grid=o.grid, time_origin=o.time_origin, u_var=o.u_var,
+                           v_var=o.v_var)
+
+
+def _refuse_unclaimed(path: str, options: ReaderOptions) -> None:
+    """``--grid`` and ``--time-origin`` on a file that is not a model's are refused."""
+    if options.grid is not None or options.time_origin is not None:
+        raise InputFileError(f"{path}: --grid and --time-origin are for ROMS/CROCO model "
+                             "files; this is not one")
+
+
+FORMAT = Format("roms", _claims, _open, _refuse_unclaimed,
+                unpaired="ROMS/CROCO components from two files are not supported (their "
+                "history file holds both)")

@@ -28,6 +28,7 @@ from typing import Any, TypeVar
 from ..errors import DatabaseError, TimeSelectionError
 from ..memory import MemoryBudget, default_budget
 from ..notes import say_once
+from ..readers import ReaderOptions
 from ..snapshot import Region, Snapshot
 from ..source import GridAxes
 from .. import times as _times
@@ -157,16 +158,17 @@ class CurrentDatabase:
     @_sql_errors("ingest into the database")
     def ingest(self, paths: Sequence[str], *, replace: bool = False,
                progress: Callable[[str], None] | None = None,
-               **reader_options: Any) -> list[IngestResult]:
+               options: ReaderOptions | None = None) -> list[IngestResult]:
         """Ingest NetCDF files, one transaction per file.
 
         Every file is opened and validated (variables, units, axes, times, duplicates, the
         database's one grid: ``store.grids``) before any is written. An existing snapshot is
         refused unless ``replace`` is true; then it is replaced atomically; a file on another
         grid is refused unless the files replace every snapshot (then in one transaction).
-        ``reader_options`` go to :func:`open_current_file`.
+        ``options`` (:class:`~ocean_current_core.readers.ReaderOptions`) go to the readers.
         """
-        files = _ingest.open_all(self._conn, self.path, paths, replace, reader_options)
+        files = _ingest.open_all(self._conn, self.path, paths, replace,
+                                 options or ReaderOptions())
         try:
             # One grid per database (``grids``): checked before anything is written, and
             # again inside each write transaction.

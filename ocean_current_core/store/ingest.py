@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputFileError, SnapshotExistsError
-from ..readers import CurrentFile, open_current_files
+from ..readers import CurrentFile, ReaderOptions, open_current_files
 from ..times import epoch_seconds
 from .blobs import checksum, encode
 from .grids import HeldGrid, check_ingest, file_grids, s_coordinate_of, sqlite_grids
@@ -29,10 +29,10 @@ class IngestResult:
 
 
 def open_all(conn: sqlite3.Connection, db_path: str, paths: Sequence[str], replace: bool,
-             reader_options: dict) -> list[CurrentFile]:
+             options: ReaderOptions) -> list[CurrentFile]:
     """Open and validate every file (variables, units, axes, times, duplicates, snapshots
     already there) before anything is written; on any error every file is closed again."""
-    files = open_current_files(paths, **reader_options)
+    files = open_current_files(paths, options)
     try:
         if not replace:
             for f in files:
