@@ -150,3 +150,150 @@ def test_every_public_function_and_class_of_the_library_has_a_docstring():
                             visit(n, n.name + ".")
             visit(tree)
     assert missing == []
+
+
+def all_modules() -> dict[str, str]:
+    """Every module of the package, applications included: its name -> its file."""
+    found = {}
+    for dirpath, _, files in os.walk(PKG):
+        for f in files:
+            if f.endswith(".py"):
+                path = os.path.join(dirpath, f)
+                rel = os.path.relpath(path, ROOT)[:-3].replace(os.sep, ".")
+                found[rel[:-len(".__init__")] if rel.endswith(".__init__") else rel] = path
+    return found
+
+
+def import_graph(modules: dict[str, str]) -> dict[str, set[str]]:
+    """module -> the package's modules it imports, wherever the import statement is (at the
+    top, or inside a function, where it would hide a circle); a name imported from a module
+    is that module."""
+    graph = {}
+    for module, path in modules.items():
+        out = set()
+        for name in imports_of(path, module):
+            while name not in modules and "." in name:
+                name = name.rsplit(".", 1)[0]
+            if name in modules and name != module:
+                out.add(name)
+        graph[module] = out
+    return graph
+
+
+def circles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The import circles: the strongly connected components of more than one module
+    (Tarjan's algorithm, iterative), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    found = []
+    for root in sorted(graph):
+        if root in index:
+            continue
+        work = [(root, iter(sorted(graph[root])))]
+        index[root] = low[root] = len(index)
+        stack.append(root)
+        on_stack.add(root)
+        while work:
+            v, edges = work[-1]
+            w = next(edges, None)
+            if w is not None:
+                if w not in index:
+                    index[w] = low[w] = len(index)
+                    stack.append(w)
+                    on_stack.add(w)
+                    work.append((w, iter(sorted(graph[w]))))
+                elif w in on_stack:
+                    low[v] = min(low[v], index[w])
+                continue
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[v])
+            if low[v] == index[v]:
+                component = []
+                while True:
+                    w = stack.pop()
+                    on_stack.discard(w)
+                    component.append(w)
+                    if w == v:
+                        break
+                if len(component) > 1:
+                    found.append(sorted(component))
+    return found
+
+
+# Circles known and being removed elsewhere (issue 22 part 3: the benchmarks leave the package,
+# and with them bench_grids' import of bench's private helper). Once the modules are gone the
+# entry no longer matters; no other circle is allowed.
+KNOWN_CIRCLES = [["ocean_current_core.apps.bench", "ocean_current_core.apps.bench_grids"]]
+
+
+def test_the_circle_finder_finds_circles_also_through_imports_inside_functions(tmp_path):
+    # A package of the same name in a temporary place: a -> b -> (inside a function) c -> a.
+    pkg = tmp_path / "ocean_current_core"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("from .b import x\n")
+    (pkg / "b.py").write_text("def f():\n    from .c import y\n    return y\n")
+    (pkg / "c.py").write_text("from ocean_current_core import a\n")
+    (pkg / "d.py").write_text("from .a import x\n")
+    modules = {f"ocean_current_core.{n}": str(pkg / f"{n}.py") for n in "abcd"}
+    modules["ocean_current_core"] = str(pkg / "__init__.py")
+    assert circles(import_graph(modules)) == [
+        ["ocean_current_core.a", "ocean_current_core.b", "ocean_current_core.c"]]
+    (pkg / "b.py").write_text("x = 1\n")
+    assert circles(import_graph(modules)) == []
+
+
+def test_no_import_circle_not_even_through_imports_inside_functions():
+    modules = all_modules()
+    found = circles(import_graph(modules))
+    assert [c for c in found if c not in KNOWN_CIRCLES] == []
+
+
+def test_no_library_module_imports_another_modules_private_name():
+    # What two modules share is public (the readers' base: attr, classify, decode_times,
+    # snapshot_times); the applications are checked by their owners' rules, not here.
+    wrong = []
+    for module, path in all_modules().items():
+        if module.startswith("ocean_current_core.apps"):
+            continue
+        for node in ast.walk(ast.parse(open(path).read())):
+            if isinstance(node, ast.ImportFrom) and (
+                    node.level or (node.module or "").startswith("ocean_current_core")):
+                wrong += [f"{module}:{node.lineno} imports {a.name} from "
+                          f"{'.' * node.level}{node.module or ''}" for a in node.names
+                          if a.name.startswith("_") and not a.name.startswith("__")]
+    assert wrong == []
+
+
+# Within a subpackage, modules that stand side by side and must not lean on each other: each
+# reader format builds on the readers' base only (the dispatcher knows them all); the archive's
+# reader and writer share only the layout.
+APART = {
+    "readers": {"regular", "cf_grids", "roms"},
+    "archive": {"reader", "writer"},
+    "interpolation": {"nearest", "table"},
+}
+
+
+def test_formats_and_the_archives_reader_and_writer_do_not_import_each_other():
+    modules = all_modules()
+    graph = import_graph(modules)
+    wrong = []
+    for package, names in APART.items():
+        full = {f"ocean_current_core.{package}.{n}" for n in names}
+        assert full <= set(modules), full - set(modules)
+        for m in sorted(full):
+            wrong += [f"{m} imports {o}" for o in sorted(graph[m] & (full - {m}))]
+    assert wrong == []
+
+
+def test_the_interpolation_base_imports_no_method_and_every_method_is_registered():
+    from ocean_current_core.interpolation import METHODS, REGISTRY, Interpolator
+    graph = import_graph(all_modules())
+    assert not graph["ocean_current_core.interpolation.base"] & {
+        "ocean_current_core.interpolation.nearest", "ocean_current_core.interpolation.table"}
+    assert sorted(REGISTRY) == sorted(METHODS)
+    assert all(issubclass(cls, Interpolator) for cls in REGISTRY.values())
