@@ -28,7 +28,7 @@ from typing import Any, Literal
 
 from .archive import ZarrArchive
 from .archive.arco import ArcoArchive
-from .archive.zarr_archive import FORMAT
+from .archive import FORMAT
 from .errors import DatabaseError
 from .memory import MemoryBudget
 from .source import is_url
