@@ -25,11 +25,17 @@ $(VENV)/.stamp-deps: requirements.txt requirements-ros.txt setup.py setup.cfg
 	$(PIP) install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
 	touch $@
 
+# The wheels the package's install_requires need, for the wheel-install test (it runs in a
+# network namespace of its own, so pip cannot reach the index there).
+$(VENV)/.stamp-wheelhouse: $(VENV)/.stamp-deps scripts/wheelhouse.py setup.py
+	$(PY) scripts/wheelhouse.py $(VENV)/wheelhouse
+	touch $@
+
 $(VENV)/.stamp-msgs: $(VENV)/.stamp-deps scripts/build_interfaces.sh $(wildcard msg_defs/ocean_current_msgs/*.txt msg_defs/ocean_current_msgs/*.xml msg_defs/ocean_current_msgs/srv/*.srv)
 	bash scripts/build_interfaces.sh $(VENV)
 	touch $@
 
-venv: $(VENV)/.stamp-msgs
+venv: $(VENV)/.stamp-msgs $(VENV)/.stamp-wheelhouse
 
 msgs: $(VENV)/.stamp-msgs
 

@@ -501,7 +501,10 @@ def main(args: list[str] | None = None) -> int:
         node = OceanCurrentNode()
         spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        if node is None:  # stopped before it served anything: not a clean stop, and said
+            print("current_node: interrupted while starting; nothing was served",
+                  file=sys.stderr)
+            code = 130
     except OceanCurrentError as exc:
         print(f"current_node: error: {exc}", file=sys.stderr)
         code = 2

@@ -53,11 +53,11 @@ class Process:
                  sigint_ignored: bool = False) -> None:
         import tempfile
         self._log = tempfile.TemporaryFile(mode="w+")
-        # ``sigint_ignored``: start it as a background job of a script starts it, with SIGINT
-        # ignored (what a process inherits there).
-        ignore = (lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)) if sigint_ignored \
-            else None
-        self.proc = subprocess.Popen(args, env=ros_env(domain), cwd=cwd, preexec_fn=ignore,
+        # ``sigint_ignored``: start it as a script's background job starts, with SIGINT ignored
+        # (bash's `trap '' INT` is kept across exec; no preexec_fn, unsafe in a threaded test).
+        if sigint_ignored:
+            args = ["bash", "-c", "trap '' INT; exec \"$@\"", "sigint-ignored", *args]
+        self.proc = subprocess.Popen(args, env=ros_env(domain), cwd=cwd,
                                      stdout=self._log, stderr=subprocess.STDOUT, text=True)
         self.output = ""
 

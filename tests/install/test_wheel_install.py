@@ -30,6 +30,7 @@ QUERY = ("query", "--time", "2020-01", "--lat", "30.2", "--lon", "131.3", "--dep
 SOURCES = ("setup.py", "setup.cfg", "pyproject.toml", "package.xml", "resource", "config",
            "data/make_default_dataset.py", "ocean_current_core", "ocean_current_ros")
 PIP = ("--disable-pip-version-check", "--quiet")
+WHEELHOUSE = os.path.join(os.path.dirname(os.path.dirname(sys.executable)), "wheelhouse")
 # Imports of the installed packages that pip does not install: ROS (rosdep / apt), and the
 # project's own messages (built by colcon or scripts/build_interfaces.sh).
 ROS = {"rclpy", "rcl_interfaces", "geometry_msgs", "std_msgs", "builtin_interfaces",
@@ -87,8 +88,12 @@ def venv(tmp_path_factory) -> Venv:
     assert made.returncode == 0, made.stderr
     # --no-compile: no .pyc for a venv used once (compiling scipy, matplotlib and pyarrow is
     # most of an install's time)
+    # Its dependencies from the wheelhouse `make venv` downloads (scripts/wheelhouse.py): the
+    # tests run in a network namespace of their own, without the package index.
+    assert os.path.isdir(WHEELHOUSE), f"{WHEELHOUSE} is missing: `make venv` downloads it"
     install = subprocess.run([str(base / "venv" / "bin" / "python"), "-m", "pip", "install",
-                              *PIP, "--no-compile", str(wheel)], capture_output=True,
+                              *PIP, "--no-compile", "--no-index", "--find-links", WHEELHOUSE,
+                              str(wheel)], capture_output=True,
                              text=True, timeout=1200, env=env, cwd=base)
     assert install.returncode == 0, install.stdout + install.stderr
     work = base / "work"

@@ -287,6 +287,8 @@ def test_ctrl_c_stops_a_node_that_inherited_sigint_ignored(tmp_path, default_db_
     # A script's background job (`current_node ... &`, the soak campaign) starts with SIGINT
     # ignored; the node stops on it all the same, as rclpy nodes do (issue 24's campaign).
     rig = Rig(tmp_path, default_db_path, sigint_ignored=True)
+    got, _ = rig.client.collect(TwistStamped, "/current_velocity")
+    rig.ready(got)  # serving (its services show before the node has finished starting)
     rig.close()  # SIGINT, then 15 s for a clean exit 0, else killed (-9) and failed
     assert "current_node: stopping" in rig.node.output, rig.node.output[-2000:]
 

@@ -15,6 +15,7 @@ from ocean_current_core.archive import ArchiveReader, ZarrArchive
 from ocean_current_core.archive import reader as archive_reader
 from ocean_current_core.archive import writer as archive_writer
 from ocean_current_core.errors import InputFileError, InvalidQueryError
+from ocean_current_core.interpolation import parse_method
 from ocean_current_core.interpolation import (REGISTRY, Interpolator, NearestInterpolator,
                                               TableInterpolator, register)
 from ocean_current_core.readers import (FORMATS, Format, ReaderOptions, open_current_file,
@@ -143,9 +144,10 @@ def test_each_method_builds_the_class_its_module_registered():
         assert REGISTRY[m] is TableInterpolator
         assert type(Interpolator(snap, m)) is TableInterpolator
     assert type(Interpolator(snap, "nearest")) is NearestInterpolator
+    # A name is checked once, at the edge (parse_method); the registry takes a Method.
     with pytest.raises(InvalidQueryError, match="unknown interpolation method 'cubic' "
                                                 r"\(choose one of nearest, trilinear"):
-        Interpolator(snap, "cubic")
+        Interpolator(snap, parse_method("cubic"))
 
 
 def test_a_method_registered_twice_or_unknown_is_refused():
