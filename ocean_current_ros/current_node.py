@@ -48,7 +48,7 @@ from std_msgs.msg import String
 from ocean_current_core.errors import (ConfigError, GeodesyError, InvalidQueryError,
                                        OceanCurrentError, OutOfDomainError, TimeSelectionError)
 from ocean_current_core.geodesy import offset_to_geographic
-from ocean_current_core.interpolation import METHODS
+from ocean_current_core.interpolation import METHODS, parse_method
 from ocean_current_msgs.srv import (QueryCurrent, QueryCurrent_Request, QueryCurrent_Response,
                                     QueryCurrentBatch, QueryCurrentBatch_Request,
                                     QueryCurrentBatch_Response)
@@ -321,9 +321,9 @@ class OceanCurrentNode(Node):
                                                                      north, msg, epoch):
                 return
             if varying is None or epoch is None:  # (epoch is set exactly when varying is)
-                u, v = serving.field.velocity(lat, lon, depth, s.method)
+                u, v = serving.field.velocity(lat, lon, depth, serving.method)
             else:
-                u, v = varying.velocity(lat, lon, depth, epoch, s.method)
+                u, v = varying.velocity(lat, lon, depth, epoch, serving.method)
         except OUTSIDE as exc:
             self.poses_outside += 1
             self.last_outside_reason = str(exc)
@@ -395,7 +395,8 @@ class OceanCurrentNode(Node):
             return fail(response, bad)
         serving = self._serving.acquire()
         try:
-            method = request.method or serving.settings.method
+            # A request's method (a name: the edge) parsed here, once; '' is the node's.
+            method = parse_method(request.method) if request.method else serving.method
             field = serving.field_for(request.time)
             u, v = field.velocity(request.latitude, request.longitude, request.depth, method)
         except OceanCurrentError as exc:
@@ -408,7 +409,8 @@ class OceanCurrentNode(Node):
                         response: QueryCurrentBatch_Response) -> QueryCurrentBatch_Response:
         serving = self._serving.acquire()
         try:
-            method = request.method or serving.settings.method
+            # A request's method (a name: the edge) parsed here, once; '' is the node's.
+            method = parse_method(request.method) if request.method else serving.method
             lat, lon, depth = batch_arrays(request)
             field = serving.field_for(request.time)
             u, v = field.velocity(lat, lon, depth, method)

@@ -15,7 +15,7 @@ from ocean_current_core.entry import Field, open_current, open_field
 from ocean_current_core.errors import ConfigError, OceanCurrentError
 from ocean_current_core.prefetch import Prefetcher
 from ocean_current_core.geodesy import GEODESY_MODELS, offset_to_geographic
-from ocean_current_core.interpolation import METHODS, parse_method
+from ocean_current_core.interpolation import METHODS, Method, parse_method
 from ocean_current_core.layered import LayeredField, check_distinct, layered_field
 from ocean_current_core.memory import MemoryBudget
 from ocean_current_core.source import is_url
@@ -193,12 +193,13 @@ class Serving:
                 self.identity = None
         self.varying: TimeVaryingCurrent | None
         try:
-            # The method parameter was checked by settings.check(): parsed once, here.
-            self.settings: Settings = replace(settings, database=path,
-                                              method=parse_method(settings.method))
+            self.settings: Settings = replace(settings, database=path)
+            # The method parameter was checked by settings.check(): parsed once, here; below,
+            # the Method is taken as it is.
+            self.method: Method = parse_method(settings.method)
             s = self.settings
             self.field = self._field(s.time or None)
-            self.field.prepare(s.method)
+            self.field.prepare(self.method)
             # follow_stamp: a pose's current is taken at `time` + (its stamp - the first stamp).
             self.varying = open_current(self.db, "linear", budget=self.budget) \
                 if s.follow_stamp and not isinstance(self.db, Layers) else None  # see check()
@@ -266,7 +267,7 @@ class Serving:
         if isinstance(self.db, Layers):  # several stores: the first with a value answers
             return layered_field(self.db.sources, time, time_interpolation=mode,
                                  budget=self.budget)
-        return open_field(self.db, time, time_interpolation=mode, method=self.settings.method,
+        return open_field(self.db, time, time_interpolation=mode, method=self.method,
                           budget=self.budget)
 
     def field_for(self, time: str) -> Field | LayeredField:
@@ -311,8 +312,8 @@ class Serving:
         now, later = self._parts(epoch)
         parts = [(1.0, t, tok) for t, tok in now + later]
         for t, tok in later:
-            self.prefetch.request((t, tok, s.method, *tile))
-        ready = all(self.prefetch.ready((t, tok, s.method, *tile), s.tile_wait_s)
+            self.prefetch.request((t, tok, self.method, *tile))
+        ready = all(self.prefetch.ready((t, tok, self.method, *tile), s.tile_wait_s)
                     for t, tok in now)
         moved = self.last_ahead is None or math.hypot(
             east - self.last_ahead[0], north - self.last_ahead[1]) >= 0.25 * s.prefetch_lead_m
@@ -321,7 +322,7 @@ class Serving:
             dt = stamp - pt
             ve, vn = ((east - pe) / dt, (north - pn) / dt) if dt > 0 else (0.0, 0.0)
             self.prefetch.ahead([t for _, t, _ in parts], [tok for _, _, tok in parts],
-                                s.method, s.origin_latitude, s.origin_longitude, east, north,
+                                self.method, s.origin_latitude, s.origin_longitude, east, north,
                                 ve, vn, s.geodesy)
             self.last_ahead = (east, north)
         self.last_tile, self.last_pose = tile, (east, north, stamp)

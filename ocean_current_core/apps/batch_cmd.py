@@ -14,6 +14,7 @@ from ..errors import InvalidQueryError
 
 if TYPE_CHECKING:
     from ..batch import Engine
+    from ..interpolation import Method
     from ..batch.points import Points
     from ..sources import Source
 
@@ -123,7 +124,7 @@ def _batch_layered(a: argparse.Namespace, dbs: list[str], points: Points) -> int
     return 0
 
 
-def cmd_ensemble(a: argparse.Namespace, methods: list[str]) -> int:
+def cmd_ensemble(a: argparse.Namespace, methods: list[Method]) -> int:
     """``float --ensemble N``: N floats from perturbed starts; exit 3 when any did not finish.
     """
     from ..batch import Progress, run_ensemble

@@ -493,7 +493,7 @@ def cmd_float(a: argparse.Namespace) -> int:
 
     if a.ensemble is not None:
         from .batch_cmd import cmd_ensemble
-        return cmd_ensemble(a, _methods(a.methods, "--methods") if a.methods else ["spline"])
+        return cmd_ensemble(a, _methods(a.methods, "--methods") if a.methods else [Method.SPLINE])
     lone = [f"--{n.replace('_', '-')}" for n in ("spread_m", "seed", "workers", "scheduler")
             if getattr(a, n) is not None]
     if lone:

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..errors import InvalidQueryError
-from ..interpolation import METHODS, Interpolator
+from ..interpolation import METHODS, Interpolator, Method
 from .positions import position
 from .validation import direction_deg
 
@@ -84,7 +84,7 @@ def surface_valid(snap: Snapshot) -> np.ndarray:
     else:
         lon2, lat2 = np.meshgrid(snap.lon, snap.lat)
         lat, lon = lat2.ravel(), lon2.ravel()
-    u, v = Interpolator(snap, "trilinear").velocity(lat, lon, np.zeros(lat.size))
+    u, v = Interpolator(snap, Method.TRILINEAR).velocity(lat, lon, np.zeros(lat.size))
     return (np.isfinite(u) & np.isfinite(v)).reshape(ny, nx)
 
 
@@ -249,7 +249,8 @@ def profile_axes(snap: Snapshot, lat: float, lon: float, max_depth: float = 4000
 
 
 def quiver_figure(snap: Snapshot, depth_index: int, lat: float, lon: float, path: str,
-                  attribution: str, half_width: float | None = None, method: str = "spline") -> str:
+                  attribution: str, half_width: float | None = None,
+                  method: Method = Method.SPLINE) -> str:
     """One depth before interpolation (the grid) and after it at 0.1 and 0.05 deg, with the land
     mask (the paper's Figures 14-18, 21-22). The interpolated panels zoom on a window."""
     plt = _plt()
@@ -329,7 +330,7 @@ def quiver_figure(snap: Snapshot, depth_index: int, lat: float, lon: float, path
     return _finish(fig, path, attribution)
 
 
-def holdout_maps(result: dict, path: str, attribution: str, method: str = "spline",
+def holdout_maps(result: dict, path: str, attribution: str, method: Method = Method.SPLINE,
                  kind: str = "horizontal") -> str:
     """Where the hold-out errors are (the honest form of Figures 19-20, 23-24): absolute speed
     and direction errors of the dropped nodes, at the shallowest level."""

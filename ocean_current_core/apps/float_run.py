@@ -19,6 +19,7 @@ from ..times import epoch_seconds, resolve_instant
 from .figures import attribution_for, float_plots
 
 if TYPE_CHECKING:
+    from ..interpolation import Method
     from ..sources import Source
 
 
@@ -56,7 +57,7 @@ def float_start(db: Source, time: str | None, time_interpolation: str) -> str:
 
 
 def run_float(db: Source, time: str | None, origin: tuple[float, float], cycles: int,
-              methods: Sequence[str], out: str,
+              methods: Sequence[Method], out: str,
               params: FloatParameters, dt: float = 2.0, time_interpolation: str = "linear",
               geodesy: str = "spherical", progress: Callable[[str], None] | None = None
               ) -> dict[str, Any]:
@@ -67,7 +68,7 @@ def run_float(db: Source, time: str | None, origin: tuple[float, float], cycles:
     os.makedirs(out, exist_ok=True)
     current = open_current(db, time_interpolation, start)
     start_epoch = epoch_seconds(start)
-    trajectories = {}
+    trajectories: dict[str, Trajectory] = {}  # by method name
     for m in methods:
         traj = simulate(current, params, origin, start_epoch, cycles, m, dt=dt, geodesy=geodesy,
                         progress=progress)

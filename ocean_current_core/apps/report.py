@@ -18,6 +18,7 @@ from ..floatsim import FloatParameters
 from .float_run import run_float
 from ..errors import InvalidQueryError, OutOfDomainError
 from ..interpolation import EDGE_TOL_DEG, METHODS
+from ..store import CurrentDatabase
 from .positions import axes_label, position
 from .validation import public, validate_snapshot
 
@@ -106,7 +107,7 @@ def write_report(db: Source, time: str | None, out: str, point: tuple[float, flo
                  figures.holdout_maps(val, os.path.join(out, "holdout.png"), attribution)))
     say(f"[4/6] benchmark ({bench_points} points)")
     bench = None
-    if not hasattr(db, "connection"):
+    if not isinstance(db, CurrentDatabase):  # the paper's way queries its row table
         left_out.append("timing: the benchmark compares with the paper's way, which queries "
                         "the SQLite row table; this is an archive")
     elif snap.curvilinear or snap.column_depths:

@@ -25,23 +25,37 @@ from __future__ import annotations
 
 import os
 import platform
+import sqlite3
 import statistics
 import time
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..interpolation import METHODS, Interpolator
-from ..field import current_field
+from ..errors import TimeSelectionError
+from ..interpolation import METHODS, Interpolator, Method
+from ..field import CurrentField, current_field
 from ..memory import MemoryBudget
+
+if TYPE_CHECKING:
+    from ..store import CurrentDatabase
+
+Point = tuple[float, float, float]  # lat, lon, depth
 
 PAPER_MS = 22.0  # the paper's spline query time
 
 
-def ocean_points(field, n: int, seed: int = 0):
+def ocean_points(field: CurrentField, n: int, seed: int = 0
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``n`` random points in the water of ``field``'s first snapshot (where trilinear has a
+    value, so every method does), half of them in the upper 1000 m: lat, lon, depth."""
     snap = field.snapshots[0]
     rng = np.random.default_rng(seed)
-    it = Interpolator(snap, "trilinear")
-    lat, lon, z = [], [], []
+    it = Interpolator(snap, Method.TRILINEAR)
+    lat: list[np.ndarray] = []
+    lon: list[np.ndarray] = []
+    z: list[np.ndarray] = []
     while sum(a.size for a in lat) < n:
         la = rng.uniform(snap.lat[0], snap.lat[-1], 2 * n)
         lo = rng.uniform(snap.lon[0], snap.lon[-1], 2 * n)
@@ -57,15 +71,15 @@ def ocean_points(field, n: int, seed: int = 0):
             np.concatenate(z)[:n][perm])
 
 
-def paper_query(conn, snapshot_id: int, lat: float, lon: float, depth: float,
-                dl: float = 0.5):
+def paper_query(conn: sqlite3.Connection, snapshot_id: int, lat: float, lon: float,
+                depth: float, dl: float = 0.5) -> tuple[float, float]:
     """The paper's retrieval + fit for one query, as a baseline (not used by the service)."""
     from scipy.interpolate import CubicSpline
     rows = conn.execute(
         "SELECT lon, lat, depth, u, v FROM current WHERE snapshot_id = ? AND lon BETWEEN ? AND ? "
         "AND lat BETWEEN ? AND ? ORDER BY lon, lat, depth",
         (snapshot_id, lon - dl, lon + dl, lat - dl, lat + dl)).fetchall()
-    cols: dict = {}
+    cols: dict[tuple[float, float], list[tuple[float, float, float]]] = {}
     for x, y, z, u, v in rows:
         cols.setdefault((x, y), []).append((z, u, v))
     xs = sorted({k[0] for k in cols})
@@ -74,7 +88,7 @@ def paper_query(conn, snapshot_id: int, lat: float, lon: float, depth: float,
     x1 = min([x for x in xs if x >= lon], default=None)
     y0 = max([y for y in ys if y <= lat], default=None)
     y1 = min([y for y in ys if y >= lat], default=None)
-    if None in (x0, x1, y0, y1):
+    if x0 is None or x1 is None or y0 is None or y1 is None:
         return float("nan"), float("nan")
     fx = 0.0 if x1 == x0 else (lon - x0) / (x1 - x0)
     fy = 0.0 if y1 == y0 else (lat - y0) / (y1 - y0)
@@ -92,11 +106,11 @@ def paper_query(conn, snapshot_id: int, lat: float, lon: float, depth: float,
     return (num_u / den, num_v / den) if den else (float("nan"), float("nan"))
 
 
-def measure(call, repeats: int) -> dict:
+def measure(call: Callable[[], object], repeats: int) -> dict[str, float]:
     """One protocol for every side: one warm-up call, then ``repeats`` timed calls; the
     median, p99 and minimum in seconds."""
     call()
-    times = []
+    times: list[float] = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         call()
@@ -105,11 +119,12 @@ def measure(call, repeats: int) -> dict:
             "min_s": min(times), "repeats": repeats}
 
 
-def _singles(call, points) -> dict:
+def _singles(call: Callable[[float, float, float], object], points: Sequence[Point]
+             ) -> dict[str, float]:
     """Single-point latency: one warm-up call, then one timed call per point (the same points
     for every side); median and p99 in microseconds."""
     call(*points[0])
-    times = []
+    times: list[int] = []
     pc = time.perf_counter_ns
     for p in points:
         t0 = pc()
@@ -119,7 +134,7 @@ def _singles(call, points) -> dict:
             "p99_us": float(np.percentile(times, 99)) / 1e3, "calls": len(points)}
 
 
-def machine() -> dict:
+def machine() -> dict[str, str | int | None]:
     """The machine the figures were measured on: CPU model, cores, Python and numpy versions."""
     cpu = platform.processor() or platform.machine()
     try:
@@ -134,8 +149,9 @@ def machine() -> dict:
             "numpy": np.__version__}
 
 
-def run(db, time_arg=None, n_points: int = 1_000_000, progress=None, single_points: int = 1000,
-        batch_repeats: int = 5) -> dict:
+def run(db: CurrentDatabase, time_arg: str | None = None, n_points: int = 1_000_000,
+        progress: Callable[[str], None] | None = None, single_points: int = 1000,
+        batch_repeats: int = 5) -> dict[str, Any]:
     """The benchmark on one snapshot of ``db`` (see the module docstring)."""
     import scipy
     from scipy.interpolate import RegularGridInterpolator
@@ -150,7 +166,7 @@ def run(db, time_arg=None, n_points: int = 1_000_000, progress=None, single_poin
     load_ms = 1e3 * (time.perf_counter() - t0)
     cold.close()
     field = current_field(db, key)
-    result = {"machine": machine(), "scipy": scipy.__version__, "time": key,
+    result: dict[str, Any] = {"machine": machine(), "scipy": scipy.__version__, "time": key,
               "grid": list(snap.u.shape), "snapshot_load_ms": load_ms,
               "snapshot_load_cache": "page cache warm (the file was read before)",
               "snapshot_bytes": snap.nbytes, "methods": {},
@@ -159,7 +175,7 @@ def run(db, time_arg=None, n_points: int = 1_000_000, progress=None, single_poin
                            "statistic": "median", "components": "u and v"}}
     say(f"sampling {n_points} ocean points")
     lat, lon, z = ocean_points(field, n_points)
-    singles = list(zip(lat[:single_points].tolist(), lon[:single_points].tolist(),
+    singles: list[Point] = list(zip(lat[:single_points].tolist(), lon[:single_points].tolist(),
                        z[:single_points].tolist()))
     for m in METHODS:
         t0 = time.perf_counter()
@@ -167,8 +183,15 @@ def run(db, time_arg=None, n_points: int = 1_000_000, progress=None, single_poin
         prep = time.perf_counter() - t0
         interp = field.interpolators(m)[0][1]
         say(f"{m}: {single_points} single points, then {batch_repeats} x {n_points}")
-        one = _singles(lambda a, b, c, m=m: field.velocity(a, b, c, m), singles)
-        batch = measure(lambda m=m: field.velocity(lat, lon, z, m), batch_repeats)
+
+        def single(a: float, b: float, c: float, m: Method = m) -> tuple[Any, Any]:
+            return field.velocity(a, b, c, m)
+
+        def whole(m: Method = m) -> tuple[Any, Any]:
+            return field.velocity(lat, lon, z, m)
+
+        one = _singles(single, singles)
+        batch = measure(whole, batch_repeats)
         result["methods"][m] = {
             "precompute_ms": 1e3 * prep, "table_bytes": interp.nbytes,
             "single_median_us": one["median_us"], "single_p99_us": one["p99_us"],
@@ -178,7 +201,7 @@ def run(db, time_arg=None, n_points: int = 1_000_000, progress=None, single_poin
     grid = (snap.depth, snap.lat, snap.lon)
     uv0 = np.nan_to_num(np.stack([snap.u, snap.v], axis=-1))
     pts = np.column_stack([z, lat, lon])
-    sc = {}
+    sc: dict[str, dict[str, Any]] = {}  # per scipy method: its figures, or why skipped
     for method, like in (("linear", "trilinear"), ("cubic", "spline")):
         need = 2 if method == "linear" else 4
         short = [f"{name} {a.size}" for name, a in zip(("depth", "lat", "lon"), grid)
@@ -190,8 +213,16 @@ def run(db, time_arg=None, n_points: int = 1_000_000, progress=None, single_poin
         say(f"scipy RegularGridInterpolator {method}: {single_points} single points, then "
             f"{batch_repeats} x {n_points}")
         rgi = RegularGridInterpolator(grid, uv0, method=method, bounds_error=False)
-        one = _singles(lambda a, b, c, rgi=rgi: rgi((c, a, b)), singles)
-        batch = measure(lambda rgi=rgi: rgi(pts), batch_repeats)
+
+        def rgi_single(a: float, b: float, c: float,
+                       rgi: RegularGridInterpolator = rgi) -> np.ndarray:
+            return rgi((c, a, b))
+
+        def rgi_whole(rgi: RegularGridInterpolator = rgi) -> np.ndarray:
+            return rgi(pts)
+
+        one = _singles(rgi_single, singles)
+        batch = measure(rgi_whole, batch_repeats)
         sc[method] = {"points": n_points, "points_per_s": n_points / batch["median_s"],
                       "batch_s": batch["median_s"], "single_us": one["median_us"],
                       "single_p99_us": one["p99_us"], "compared_with": like,
@@ -200,6 +231,8 @@ def run(db, time_arg=None, n_points: int = 1_000_000, progress=None, single_poin
     say("the paper's way: SQL range retrieval + spline fit per query")
     conn = db.connection
     sid = db.snapshot_id(key)
+    if sid is None:  # replaced or removed under the benchmark since it was loaded
+        raise TimeSelectionError(f"{db.path}: snapshot {key} vanished during the benchmark")
     paper_n = min(single_points, 300)
     one = _singles(lambda a, b, c: paper_query(conn, sid, a, b, c), singles[:paper_n])
     result["paper_baseline"] = {"queries": paper_n, "median_ms": one["median_us"] / 1e3,

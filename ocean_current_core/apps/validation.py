@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..interpolation import METHODS, Interpolator
+from ..interpolation import METHODS, Interpolator, Method
 from ..snapshot import Snapshot
 
 DIRECTION_MIN_SPEED = 0.01  # m/s
@@ -99,7 +99,7 @@ def holdout_points(snap: Snapshot, kind: str
     return _reduced(snap, kx, ky, kz), np.nonzero(dropped)
 
 
-def validate_snapshot(snap: Snapshot, methods: Sequence[str] = METHODS,
+def validate_snapshot(snap: Snapshot, methods: Sequence[Method] = METHODS,
                       progress: Callable[[str], None] | None = None) -> dict:
     """Node reproduction and hold-out errors of every method on one snapshot."""
     nz, ny, nx = snap.u.shape
