@@ -395,9 +395,9 @@ class OceanCurrentNode(Node):
             return fail(response, bad)
         serving = self._serving.acquire()
         try:
+            field = serving.field_for(request.time)
             # A request's method (a name: the edge) parsed here, once; '' is the node's.
             method = parse_method(request.method) if request.method else serving.method
-            field = serving.field_for(request.time)
             u, v = field.velocity(request.latitude, request.longitude, request.depth, method)
         except OceanCurrentError as exc:
             return fail(response, str(exc))
@@ -409,10 +409,9 @@ class OceanCurrentNode(Node):
                         response: QueryCurrentBatch_Response) -> QueryCurrentBatch_Response:
         serving = self._serving.acquire()
         try:
-            # A request's method (a name: the edge) parsed here, once; '' is the node's.
-            method = parse_method(request.method) if request.method else serving.method
             lat, lon, depth = batch_arrays(request)
             field = serving.field_for(request.time)
+            method = parse_method(request.method) if request.method else serving.method
             u, v = field.velocity(lat, lon, depth, method)
         except OceanCurrentError as exc:
             return fail(response, str(exc))
