@@ -15,6 +15,7 @@ from collections.abc import Callable, Sequence
 from ..errors import InvalidQueryError, OceanCurrentError
 from ..interpolation import Method, parse_method
 from .status import PROG, invalid_points_status
+from .status import count as _count
 
 if TYPE_CHECKING:
     from ..archive import ZarrArchive
@@ -23,17 +24,6 @@ if TYPE_CHECKING:
     from ..readers import ReaderOptions
     from ..sources import Source
     from ..store import CurrentDatabase
-
-
-def _count(text: str) -> int:
-    """An argparse type: a whole number of at least 1 (a count of zero does nothing)."""
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"{n} must be at least 1")
-    return n
 
 
 def _method(text: str) -> Method:
