@@ -26,9 +26,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from .archive import ZarrArchive
+from .archive import FORMAT, ZarrArchive
 from .archive.arco import ArcoArchive
-from .archive import FORMAT
 from .errors import DatabaseError
 from .memory import MemoryBudget
 from .source import is_url
