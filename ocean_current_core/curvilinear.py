@@ -22,13 +22,16 @@ import hashlib
 import math
 import threading
 from collections import OrderedDict
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from .errors import GridError, OutOfDomainError
 from .grid import EDGE_TOL_DEG, Grid, Location, RegularGrid, short
 from .memory import aligned_zeros
+
+if TYPE_CHECKING:
+    from scipy.spatial import cKDTree
 
 _CELL_TOL = 1e-9        # fx, fy this far outside [0, 1] are still in the cell (then clipped)
 _WALK_STEPS = 6         # cells walked from a first guess before the guess is given up
@@ -207,6 +210,7 @@ class CurvilinearGrid:
                             "(a cell with corners in both turning senses or none)")
         self._sense = float(sense[0])
         centres = _unit(0.25 * (y0 + y1 + y2 + y3), 0.25 * (x0 + x1 + x2 + x3))
+        from scipy.spatial import cKDTree  # here: half a second to import, for curvilinear grids
         self._bin, self._table = _guess_table(lon, lat, self.bounds,
                                               cKDTree(centres.reshape(-1, 3)))
         self._coef_list = self._coef.tolist()

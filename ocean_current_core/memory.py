@@ -13,15 +13,17 @@ import os
 import threading
 from collections import OrderedDict
 from collections.abc import Callable, Hashable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
+if TYPE_CHECKING:
+    import numpy as np
 
 DEFAULT_CACHE_MB = 512
 
 
 def aligned_zeros(shape: tuple[int, int], align: int = 64) -> np.ndarray:
     """Zeros whose rows start on cache-line boundaries (a 64-byte row is then one line)."""
+    import numpy as np  # here: the command line's --help reads this module's default budget
     n = shape[0] * shape[1]
     raw = np.zeros(n + align // 8)
     offset = (-raw.ctypes.data % align) // 8

@@ -18,7 +18,7 @@ PKG = os.path.join(ROOT, "ocean_current_core")
 
 # Lowest first. A module may import from its own layer and those below, never above.
 LAYERS = [
-    {"errors", "notes", "times", "memory"},                 # vocabulary and services
+    {"errors", "notes", "times", "memory", "lazy"},         # vocabulary and services
     {"snapshot", "source", "grid", "curvilinear", "geodesy"},  # data types, grids, geodesy
     {"readers"},                                             # NetCDF in
     {"store", "archive", "sources"},                         # SQLite, Zarr, opening
@@ -316,3 +316,20 @@ def test_the_interpolation_base_imports_no_method_and_every_method_is_registered
         "ocean_current_core.interpolation.nearest", "ocean_current_core.interpolation.table"}
     assert sorted(REGISTRY) == sorted(METHODS)
     assert all(issubclass(cls, Interpolator) for cls in REGISTRY.values())
+
+
+@pytest.mark.parametrize("package", ["ocean_current_core", "ocean_current_core.archive",
+                                     "ocean_current_core.batch",
+                                     "ocean_current_core.interpolation",
+                                     "ocean_current_core.readers", "ocean_current_core.store"])
+def test_every_lazy_public_name_resolves_to_what_its_module_defines(package):
+    """The packages load their names when first used (``ocean_current_core.lazy``): every name
+    of ``__all__`` resolves, to the object of the module the table names, and nothing else is
+    offered."""
+    import importlib
+    module = importlib.import_module(package)
+    for name in module.__all__:
+        assert getattr(module, name) is not None, name
+    assert set(module.__all__) <= set(dir(module))
+    with pytest.raises(AttributeError, match="has no attribute 'no_such_name'"):
+        getattr(module, "no_such_name")

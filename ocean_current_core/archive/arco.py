@@ -24,7 +24,6 @@ import os
 from collections.abc import Hashable
 from typing import Any
 
-import cftime
 import numpy as np
 
 from ..errors import DatabaseError, TimeSelectionError
@@ -112,6 +111,7 @@ class ArcoArchive:
                                 "'<unit> since <date>'")
         values = np.asarray(array[:], dtype=np.float64)
         out = []
+        import cftime  # here: only an ARCO store's times need it
         for d in np.atleast_1d(cftime.num2date(values, units, calendar,
                                                only_use_cftime_datetimes=True)):
             out.append(f"{d.year:04d}-{d.month:02d}-{d.day:02d}T{d.hour:02d}:{d.minute:02d}:"

@@ -10,17 +10,20 @@ import os
 import shutil
 import uuid
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..errors import DatabaseError, InputFileError, SnapshotExistsError
-from ..readers import CurrentFile, ReaderOptions, open_current_files
+from ..readers.options import ReaderOptions
 from ..store.grids import check_ingest, file_grids, s_coordinate_of
 from .. import times as _times
 from .layout import (ARRAYS, DEFAULT_TILE, FORMAT, FORMAT_VERSION, RECORDED_GRID_KEYS,
                      archive_grid, is_archive, open_group, refuse_remote)
 from .lock import DEFAULT_WAIT_S, writer_lock
+
+if TYPE_CHECKING:
+    from ..readers import CurrentFile
 
 
 # ------------------------------------------------------------------ writing
@@ -33,6 +36,7 @@ def ingest(path: str, paths: Sequence[str], *, replace: bool = False,
     is taken (waiting at most ``lock_wait`` seconds for another writer) and a time already
     there is refused without ``replace``. Returns the times written."""
     refuse_remote(path, "write to")
+    from ..readers import open_current_files  # here: the readers load netCDF4, reading needs not
     files = open_current_files(paths, options or ReaderOptions())
     try:
         with writer_lock(path, lock_wait):  # before the committed state is read

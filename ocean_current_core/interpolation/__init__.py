@@ -24,19 +24,38 @@ Modules: ``columns`` (the per-column fits: the precompute), ``depth`` (the depth
 segment search), ``base`` (what all methods share: validation, locating through the grid, both
 query paths), ``table`` (the four polynomial methods), ``nearest``. Each method's module
 registers its class for the method's name (``base.register``; ``base.REGISTRY``), so that
-``Interpolator(snapshot, method)`` builds it; importing this package imports them all.
+``Interpolator(snapshot, method)`` builds it; the package's names are loaded when first used
+(``ocean_current_core.lazy``: ``Method`` alone needs no numpy), and taking ``Interpolator`` or
+the registry from the package loads every method's module with them.
 """
 
-from ..grid import EDGE_TOL_DEG
-from .base import REGISTRY, Interpolator, query_arrays, query_scalars, register
-from .columns import (NEWTON_LINEAR_ABOVE_M, NEWTON_LINEAR_BELOW_M, ColumnCoefficients,
-                      evaluation_axis)
-from .depth import EDGE_TOL_M, SharedDepthAxis
-from .methods import METHODS, Method, check_method, parse_method
-from .nearest import NearestInterpolator
-from .table import TableInterpolator
+from typing import TYPE_CHECKING
+
+from ..lazy import lazy_names
+
+if TYPE_CHECKING:
+    from ..grid import EDGE_TOL_DEG
+    from .base import REGISTRY, Interpolator, query_arrays, query_scalars, register
+    from .columns import (NEWTON_LINEAR_ABOVE_M, NEWTON_LINEAR_BELOW_M, ColumnCoefficients,
+                          evaluation_axis)
+    from .depth import EDGE_TOL_M, SharedDepthAxis
+    from .methods import METHODS, Method, check_method, parse_method
+    from .nearest import NearestInterpolator
+    from .table import TableInterpolator
 
 __all__ = ["EDGE_TOL_DEG", "EDGE_TOL_M", "METHODS", "NEWTON_LINEAR_ABOVE_M",
            "NEWTON_LINEAR_BELOW_M", "REGISTRY", "ColumnCoefficients", "Interpolator", "Method",
            "NearestInterpolator", "SharedDepthAxis", "TableInterpolator", "check_method",
            "evaluation_axis", "parse_method", "query_arrays", "query_scalars", "register"]
+
+__getattr__, __dir__ = lazy_names(__name__, {
+    "EDGE_TOL_DEG": "..grid",
+    **dict.fromkeys(["REGISTRY", "Interpolator", "query_arrays", "query_scalars", "register"],
+                    ".base"),
+    **dict.fromkeys(["NEWTON_LINEAR_ABOVE_M", "NEWTON_LINEAR_BELOW_M", "ColumnCoefficients",
+                     "evaluation_axis"], ".columns"),
+    **dict.fromkeys(["EDGE_TOL_M", "SharedDepthAxis"], ".depth"),
+    **dict.fromkeys(["METHODS", "Method", "check_method", "parse_method"], ".methods"),
+    "NearestInterpolator": ".nearest",
+    "TableInterpolator": ".table",
+}, load_with={".base": (".nearest", ".table")})

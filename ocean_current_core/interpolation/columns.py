@@ -4,12 +4,15 @@ of the column's profile about the segment's top, for each method (the precompute
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.interpolate import CubicSpline, PchipInterpolator, PPoly
 
 from ..snapshot import Snapshot
 from .methods import Method
+
+if TYPE_CHECKING:
+    from scipy.interpolate import PPoly
 
 NEWTON_LINEAR_ABOVE_M = 10.0    # the paper: linear in depth for h < 10 m ...
 NEWTON_LINEAR_BELOW_M = 3500.0  # ... and for h > 3500 m
@@ -42,17 +45,22 @@ def _newton_ppoly(z: np.ndarray, y: np.ndarray) -> PPoly:
         t1 = f1 + f2 * (d0 + d1) + f3 * (d0 * d1 + d0 * d2 + d1 * d2)
         t2 = f2 + f3 * (d0 + d1 + d2)
         c[:, s] = (f3, t2, t1, t0)  # PPoly: highest power first
+    from scipy.interpolate import PPoly  # scipy where it is used: commands start without it
     return PPoly(c, z, extrapolate=False)
 
 
-def _linear_ppoly(z: np.ndarray, y: np.ndarray) -> PPoly:
+def _linear_at(z: np.ndarray, y: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The piecewise-linear interpolant of ``y`` (levels ``z``, columns along axis 1) and its
+    slope at ``x`` (each within [z[0], z[-1]]): the value and first derivative a linear
+    ``PPoly`` gives, with the same arithmetic (segment j holds [z[j], z[j+1]), the last one its
+    end too), without scipy, which a trilinear table does not need."""
     slope = np.diff(y, axis=0) / np.diff(z)[:, None]
-    return PPoly(np.stack([slope, y[:-1]]), z, extrapolate=False)
+    j = np.clip(np.searchsorted(z, x, side="right") - 1, 0, z.size - 2)
+    return slope[j] * (x - z[j])[:, None] + y[j], slope[j]
 
 
 def _column_ppoly(method: Method, z: np.ndarray, y: np.ndarray) -> PPoly:
-    if method == "trilinear" or z.size == 2:
-        return _linear_ppoly(z, y)
+    from scipy.interpolate import CubicSpline, PchipInterpolator
     if method == "spline":
         return CubicSpline(z, y, axis=0, bc_type="not-a-knot", extrapolate=False)
     if method == "pchip":
@@ -141,14 +149,21 @@ class ColumnCoefficients:
             y = np.concatenate([yu, yv], axis=1)
             ks = np.nonzero(inside)[0]
             starts = a[ks]
-            if method == "newton":
+            linear = method == "trilinear" or z.size == 2
+            if linear:
+                lin = np.ones(ks.size, bool)
+            elif method == "newton":
                 lin = (b[ks] <= NEWTON_LINEAR_ABOVE_M) | (starts >= NEWTON_LINEAR_BELOW_M)
-                polys = [(_column_ppoly(Method.NEWTON, z, y), ~lin), (_linear_ppoly(z, y), lin)]
             else:
-                polys = [(_column_ppoly(method, z, y), np.ones(ks.size, bool))]
-            for poly, use in polys:
-                if not use.any():
-                    continue
+                lin = np.zeros(ks.size, bool)
+            if lin.any():
+                value, slope = _linear_at(z, y, starts[lin])
+                res[ks[lin], :, 0], res[ks[lin], :, 4] = value[:, :m], value[:, m:]
+                res[ks[lin], :, 1], res[ks[lin], :, 5] = slope[:, :m], slope[:, m:]
+                res[ks[lin], :, 2:4] = 0.0
+                res[ks[lin], :, 6:8] = 0.0
+            if not lin.all():
+                poly, use = _column_ppoly(method, z, y), ~lin
                 for order in range(4):
                     d = poly(starts[use], nu=order) / math.factorial(order)
                     res[ks[use], :, order] = d[:, :m]

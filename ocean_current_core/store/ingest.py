@@ -7,15 +7,19 @@ import json
 import sqlite3
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import InputFileError, SnapshotExistsError
-from ..readers import CurrentFile, ReaderOptions, open_current_files
+from ..readers.options import ReaderOptions
 from ..times import epoch_seconds
 from .blobs import checksum, encode
 from .grids import HeldGrid, check_ingest, file_grids, s_coordinate_of, sqlite_grids
 from .schema import now
+
+if TYPE_CHECKING:
+    from ..readers import CurrentFile
 
 
 @dataclass(frozen=True)
@@ -32,6 +36,7 @@ def open_all(conn: sqlite3.Connection, db_path: str, paths: Sequence[str], repla
              options: ReaderOptions) -> list[CurrentFile]:
     """Open and validate every file (variables, units, axes, times, duplicates, snapshots
     already there) before anything is written; on any error every file is closed again."""
+    from ..readers import open_current_files  # here: the readers load netCDF4, reading needs not
     files = open_current_files(paths, options)
     try:
         if not replace:
