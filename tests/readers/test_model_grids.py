@@ -459,23 +459,25 @@ def test_batches_on_irregular_per_column_levels_match_each_columns_own_fit():
     fits = {"trilinear": lambda z, y: (lambda t: np.interp(t, z, y)),
             "spline": CubicSpline, "pchip": PchipInterpolator}
     for method, fit in fits.items():
-        want = np.full((2, n), np.nan)
-        for p in range(n):
-            num, den = np.zeros(2), 0.0
-            for di, dj, w in ((0, 0, (1 - fi[p] + ti[p]) * (1 - fj[p] + tj[p])),
-                              (1, 0, (fi[p] - ti[p]) * (1 - fj[p] + tj[p])),
-                              (0, 1, (1 - fi[p] + ti[p]) * (fj[p] - tj[p])),
-                              (1, 1, (fi[p] - ti[p]) * (fj[p] - tj[p]))):
-                cj, ci = tj[p] + dj, ti[p] + di
-                z = depth[:, cj, ci]
-                if land[cj, ci] or h[p] > z[-1] or w <= 0:
+        # Each point's four corners in turn (the sums in the same order for every point), each
+        # column's own fit made once and evaluated at all the points that use that corner.
+        num, den = np.zeros((2, n)), np.zeros(n)
+        for di, dj, w in ((0, 0, (1 - fi + ti) * (1 - fj + tj)),
+                          (1, 0, (fi - ti) * (1 - fj + tj)),
+                          (0, 1, (1 - fi + ti) * (fj - tj)),
+                          (1, 1, (fi - ti) * (fj - tj))):
+            cj, ci = tj + dj, ti + di
+            for col in set(zip(cj.tolist(), ci.tolist())):
+                z = depth[:, col[0], col[1]]
+                use = (cj == col[0]) & (ci == col[1]) & (h <= z[-1]) & (w > 0)
+                if land[col] or not use.any():
                     continue
-                at = max(h[p], z[0])  # held above the model's top level
-                num += w * np.array([float(fit(z, u[:, cj, ci])(at)),
-                                     float(fit(z, v[:, cj, ci])(at))])
-                den += w
-            if den > 0:
-                want[:, p] = num / den
+                at = np.maximum(h[use], z[0])  # held above the model's top level
+                num[0, use] += w[use] * fit(z, u[:, col[0], col[1]])(at)
+                num[1, use] += w[use] * fit(z, v[:, col[0], col[1]])(at)
+                den[use] += w[use]
+        want = np.full((2, n), np.nan)
+        want[:, den > 0] = num[:, den > 0] / den[den > 0]
         it = Interpolator(snap, method)
         got = it.velocity(qlat, qlon, h)
         assert np.array_equal(np.isnan(got[0]), np.isnan(want[0])), method
