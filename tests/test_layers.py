@@ -332,4 +332,4 @@ def test_every_lazy_public_name_resolves_to_what_its_module_defines(package):
         assert getattr(module, name) is not None, name
     assert set(module.__all__) <= set(dir(module))
     with pytest.raises(AttributeError, match="has no attribute 'no_such_name'"):
-        getattr(module, "no_such_name")
+        module.no_such_name  # noqa: B018 (the attribute access is the test)
