@@ -12,9 +12,13 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export ROS_DOMAIN_ID ?= 57
 export RMW_IMPLEMENTATION := rmw_fastrtps_cpp
 export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)
-export PYTHONDONTWRITEBYTECODE := 1
+# Bytecode cached under the venv, never in the tree: every process of the suite and the demos
+# (hundreds of command-line and node starts) then loads compiled modules, as an installed
+# package does, instead of compiling ours anew (0.14 s a start here).
+export PYTHONPYCACHEPREFIX := $(CURDIR)/$(VENV)/pycache
+export PYTHONDONTWRITEBYTECODE :=
 
-.PHONY: all venv msgs data demo test typecheck bench bench-ingest bench-ros bench-big bench-grids report lint clean test-quick fuzz soak soak-short soak-campaign faults reliability archive-race
+.PHONY: all venv msgs data demo test typecheck bench bench-ingest bench-ros bench-big bench-grids bench-start report lint clean test-quick fuzz soak soak-short soak-campaign faults reliability archive-race
 
 all: demo
 
@@ -85,6 +89,10 @@ bench-grids: venv data
 	$(OPENDRIFT_VENV)/bin/pip install --quiet --disable-pip-version-check opendrift==1.14.12 2>&1 \
 	  | grep -v "^WARNING: Location 'file:" ; test $${PIPESTATUS[0]} -eq 0
 	$(PY) -m benchmarks.bench_grids --opendrift-python $(OPENDRIFT_VENV)/bin/python
+
+# Command start: --version, --help, a point on SQLite and on an archive, against importing numpy.
+bench-start: venv data
+	$(PY) -m benchmarks.bench_start
 
 bench-ros: venv data
 	scripts/isolated.sh $(PY) -m benchmarks.bench_ros --db $(DATA_DB)

@@ -122,3 +122,18 @@ def test_the_big_benchmark_imports_and_says_how_to_run_it():
     p = bench("bench_big", "--help", timeout=120)
     assert p.returncode == 0, p.stderr
     assert "usage:" in p.stdout
+
+
+@pytest.mark.slow  # runs the benchmark in a process of its own
+def test_the_start_benchmark_runs_a_small_slice(default_db_path):
+    p = bench("bench_start", "--db", default_db_path, "--repeats", 1, "--json")
+    assert p.returncode == 0, p.stderr
+    r = json.loads(p.stdout)
+    assert r["repeats"] == 1
+    assert set(r["commands"]) == {"import numpy", "--version", "--help", "query on SQLite",
+                                  "query on an archive"}
+    assert r["commands"]["import numpy"]["x_numpy"] == 1.0
+    assert all(m["median_s"] > 0 for m in r["commands"].values())
+    p = bench("bench_start", "--repeats", 0)
+    assert p.returncode == 2 and "bench-start: error: argument --repeats: 0 must be at least 1" \
+        in p.stderr, p.stderr
