@@ -22,8 +22,8 @@ LAYERS = [
     {"snapshot", "source", "grid", "curvilinear", "geodesy"},  # data types, grids, geodesy
     {"readers"},                                             # NetCDF in
     {"store", "archive", "sources"},                         # SQLite, Zarr, opening
-    {"default_data", "bag_split"},      # what the node and the recorder use: the default
-                                        # dataset, split bags
+    {"default_data", "bag_split",       # what the node and the recorder use: the default
+     "perturbation"},                   # dataset, split bags, the perturbations
     {"interpolation"},                                       # the methods
     {"field", "tiles", "prefetch", "layered", "entry"},      # the field, time, tiles, open
     {"floatsim"},                                            # the float's dynamics
