@@ -27,7 +27,8 @@ from __future__ import annotations
 
 import hashlib
 import math
-from collections.abc import Callable, Sequence
+import numbers
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,21 +50,26 @@ ZERO: Triple = (0.0, 0.0, 0.0)
 BLOCK = 256  # steps drawn at a time (the values are the same as one step at a time)
 
 
-def _triple(name: str, value: float | Sequence[float]) -> Triple:
-    """One value for all three components, or three (east, north, up), as floats."""
+def _triple(name: str, value: object) -> Triple:
+    """One value for all three components, or three (east, north, up: a list, a tuple, an
+    ``array.array`` as rclpy gives a DOUBLE_ARRAY, a numpy array), as floats."""
     parameter = PARAMETERS[name]
-    values = list(value) if isinstance(value, Sequence) and not isinstance(value, str) \
-        else [value]
+    if isinstance(value, Iterable) and not isinstance(value, (str, bytes)):
+        values: list[object] = list(value)
+    else:
+        values = [value]
     if len(values) == 1:
         values = values * 3
     if len(values) != 3:
         raise ConfigError(f"{parameter} has {len(values)} values: give one (for east, north and "
                           f"up) or three (east, north, up)")
+    floats = []
     for v in values:
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
+        if isinstance(v, bool) or not isinstance(v, numbers.Real):
             raise ConfigError(f"{parameter} {v!r} is not a number: give a float in m/s or 1/s, "
                               f"or a list of three")
-    return (float(values[0]), float(values[1]), float(values[2]))
+        floats.append(float(v))
+    return (floats[0], floats[1], floats[2])
 
 
 @dataclass(frozen=True)
@@ -195,7 +201,9 @@ class Perturbation:
     value and draws nothing (UUV would draw and add noise again); a stamp earlier than the last
     (a simulation reset) starts the process over, at 0 at that stamp, with its stream from the
     start as a new ``Perturbation`` would (so a reset run repeats the first one's noise), and
-    counts it in ``resets`` for the node to say so once."""
+    counts it in ``resets`` for the node to say so once. One caller at a time (not locked): the
+    node advances a vehicle's perturbation from the thread that answers its poses, and replaces
+    the object whole when the settings change."""
 
     def __init__(self, settings: PerturbationSettings, vehicle: str) -> None:
         settings.check()

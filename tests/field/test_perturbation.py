@@ -39,16 +39,18 @@ step for irregular stamps) and requires each to fail.
 
 from __future__ import annotations
 
+import array
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 from scipy.signal import lfilter
 
+import ocean_current_core.perturbation as perturbation
 from ocean_current_core.errors import ConfigError, InvalidQueryError
 from ocean_current_core.perturbation import (Perturbation, PerturbationSettings, vehicle_key,
                                              vehicle_stream)
-import ocean_current_core.perturbation as perturbation
 
 Z = 5.0
 N = 100_000
@@ -249,7 +251,7 @@ def test_two_runs_with_one_seed_are_bit_identical():
     for settings in (GM, OU):
         first, second = run(settings, stamps, "auv1"), run(settings, stamps, "auv1")
         assert first.tobytes() == second.tobytes()
-        other_seed = PerturbationSettings(**{**settings.__dict__, "seed": settings.seed + 1})
+        other_seed = dataclasses.replace(settings, seed=settings.seed + 1)
         assert not np.array_equal(first, run(other_seed, stamps, "auv1"))
 
 
@@ -342,6 +344,11 @@ def test_shared_or_per_component_values():
     assert s.amp == (0.1, 0.1, 0.1) and s.mu == (0.2, 0.3, 0.4)
     assert s.low == (-1.0, -2.0, -3.0) and s.high == (2.0, 2.0, 2.0)
     assert all(isinstance(v, float) for v in s.low + s.high)
+    # as rclpy gives a DOUBLE_ARRAY (array.array), and numpy's arrays and scalars
+    t = PerturbationSettings.from_values("gauss_markov", 1, amp=np.float64(0.1),
+                                         mu=array.array("d", [0.2, 0.3, 0.4]),
+                                         low=np.array([-1, -2, -3]), high=np.int64(2))
+    assert t == s and all(type(v) is float for v in t.amp + t.mu + t.low + t.high)
     assert PerturbationSettings() == PerturbationSettings.from_values()
     assert s.describe() == {"perturbation": "gauss_markov", "noise_seed": 1,
                             "noise_amp": [0.1, 0.1, 0.1], "noise_mu": [0.2, 0.3, 0.4],
