@@ -32,6 +32,35 @@ def _method(text: str) -> Method:
     return parse_method(text)
 
 
+def _gz_reference(text: str) -> str:
+    """An argparse type: an export-gz reference (refused in one line naming the known)."""
+    from .export_gz import parse_reference
+    return parse_reference(text)
+
+
+def _gz_fill(text: str) -> str:
+    """An argparse type: an export-gz fill (refused in one line naming the known)."""
+    from .export_gz import parse_fill
+    return parse_fill(text)
+
+
+def _geodesy(text: str) -> str:
+    """An argparse type: a geodesy model (refused in one line naming the known)."""
+    from ..geodesy import GEODESY_MODELS
+    if text not in GEODESY_MODELS:
+        raise InvalidQueryError(f"--geodesy {text!r} is not known: give "
+                                f"{' or '.join(GEODESY_MODELS)}")
+    return text
+
+
+def _time_interpolation(text: str) -> str:
+    """An argparse type: none or linear (refused in one line)."""
+    if text not in ("none", "linear"):
+        raise InvalidQueryError(f"--time-interpolation {text!r} is not known: give none or "
+                                "linear")
+    return text
+
+
 def _methods(text: str, option: str) -> list[Method]:
     """A comma-separated list of methods, each known and none twice."""
     methods = [parse_method(m.strip()) for m in text.split(",")]
@@ -774,6 +803,50 @@ def build_parser() -> argparse.ArgumentParser:
                    help="dive cycles of the report's floats (default: 2)")
     _add_box(s)
     s.set_defaults(func=cmd_report)
+
+    s = sub.add_parser("export-gz", help="the current on a grid around an origin, as the CSV "
+                       "that gz-sim's EnvironmentPreload loads, with its SDF beside it")
+    _add_db(s)
+    s.add_argument("--time", help="the time exported (a snapshot; with --time-interpolation "
+                   "linear or a range, any instant), or a range's start; default: the first "
+                   "snapshot")
+    s.add_argument("--end", help="a range's end (ISO 8601), with --time-step-s (default: one "
+                   "time)")
+    s.add_argument("--time-step-s", type=float, metavar="S", help="seconds between a range's "
+                   "slices, a whole number (required with --end)")
+    s.add_argument("--time-interpolation", type=_time_interpolation, metavar="none|linear",
+                   help="none: --time names a snapshot; linear: the snapshots around each "
+                   "instant blended (default: none for one time, linear for a range)")
+    s.add_argument("--origin-lat", type=float, required=True,
+                   help="the world origin's latitude, degrees (required)")
+    s.add_argument("--origin-lon", type=float, required=True,
+                   help="the world origin's longitude, degrees (required)")
+    s.add_argument("--box", required=True, metavar="E0,E1,N0,N1,D0,D1",
+                   help="metres east and north of the origin, metres of depth; written --box=... "
+                   "when it starts with a minus sign (required)")
+    s.add_argument("--step-m", type=float, required=True, metavar="M",
+                   help="horizontal node spacing, metres, at most (required)")
+    s.add_argument("--step-z-m", type=float, metavar="M",
+                   help="vertical node spacing, metres, at most (default: --step-m)")
+    s.add_argument("--reference", type=_gz_reference, default="global",
+                   metavar="global|spherical",
+                   help="global (x, y, z metres east, north, up of the origin) or spherical "
+                   "(latitude, longitude degrees, altitude metres) (default: global)")
+    s.add_argument("--fill", type=_gz_fill, default="zero", metavar="zero|nearest",
+                   help="invalid nodes (land, below the seabed): zero (what gz-sim does with a "
+                   "hole) or nearest (the nearest water node's value) (default: zero)")
+    s.add_argument("--method", default="spline", type=_method,
+                   help=f"{'|'.join(METHOD_NAMES)} (default: spline)")
+    s.add_argument("--geodesy", type=_geodesy, default="spherical", metavar="spherical|wgs84",
+                   help="east/north -> latitude/longitude: spherical or wgs84 (default: "
+                   "spherical, as the node's default)")
+    s.add_argument("--max-rows", type=int, default=1_000_000,
+                   help="refuse an export of more rows (default: 1000000; gz-sim holds the "
+                   "whole file in memory)")
+    s.add_argument("--out", required=True, help="the CSV to write (.csv); the SDF is written "
+                   "beside it with .sdf (required)")
+    s.set_defaults(func=lambda a: __import__("ocean_current_core.apps.export_gz",
+                                             fromlist=["cmd_export_gz"]).cmd_export_gz(a))
 
     s = sub.add_parser("bag-summary", help="summarise a recorded bag (and plot it)")
     s.add_argument("bag", help="a rosbag2 directory (metadata.yaml + .mcap/.db3 files)")
