@@ -38,11 +38,15 @@ import argparse
 import math
 import os
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 from xml.sax.saxutils import escape, quoteattr
 
 import numpy as np
 
 from ..errors import InvalidQueryError
+
+if TYPE_CHECKING:
+    from ..source import CurrentSource
 
 REFERENCES = ("global", "spherical")
 FILLS = ("zero", "nearest")
@@ -178,7 +182,7 @@ def _step(values: np.ndarray) -> float:
     return float(values[1] - values[0]) if values.size > 1 else 0.0
 
 
-def slice_times(source: object, time: str | None, end: str | None, step_s: float | None,
+def slice_times(source: CurrentSource, time: str | None, end: str | None, step_s: float | None,
                 time_interpolation: str | None) -> tuple[list[float], list[str], str]:
     """The slices' ``t`` (seconds from 0), the instants they read and the time interpolation:
     one time (``--time``), or ``--time`` .. ``--end`` every ``--time-step-s`` (linear)."""
@@ -187,11 +191,11 @@ def slice_times(source: object, time: str | None, end: str | None, step_s: float
     if (end is None) != (step_s is None):
         raise InvalidQueryError("a time range needs both --end and --time-step-s (one time: "
                                 "leave both out)")
-    times = source.times()  # type: ignore[attr-defined]
+    times = source.times()
     if end is None:
         mode = time_interpolation or "none"
         instant = source.resolve_time(time) if mode == "none" else \
-            resolve_instant(times, time)  # type: ignore[attr-defined]
+            resolve_instant(times, time)
         return [0.0], [instant], mode
     if time_interpolation == "none":
         raise InvalidQueryError("a time range blends the snapshots around each instant: "
@@ -210,12 +214,12 @@ def slice_times(source: object, time: str | None, end: str | None, step_s: float
     return ts, [iso_from_epoch(start + t) for t in ts], "linear"
 
 
-def check_inside(grid: Grid, source: object, time: str, what: str) -> None:
+def check_inside(grid: Grid, source: CurrentSource, time: str, what: str) -> None:
     """Refuse, in one line, a box that reaches beyond the data's grid (horizontally, or below
     its deepest level)."""
     from .positions import labelled
 
-    axes = source.grid(time)  # type: ignore[attr-defined]
+    axes = source.grid(time)
     south, north, west, east = axes.bounds
     lat, lon = grid.lat, grid.lon
     span = east - west
@@ -265,7 +269,7 @@ class Export:
     fill: str
 
 
-def current_values(db: object, grid: Grid, instants: list[str], mode: str, method: str,
+def current_values(db: CurrentSource, grid: Grid, instants: list[str], mode: str, method: str,
                    fill: str) -> tuple[np.ndarray, np.ndarray, int]:
     """(u, v) at every node of every slice, shaped (times, levels, north, east), with invalid
     nodes filled, and how many there were: one batch query a slice."""
@@ -279,8 +283,7 @@ def current_values(db: object, grid: Grid, instants: list[str], mode: str, metho
     vs = np.empty_like(us)
     invalid = 0
     for k, instant in enumerate(instants):
-        with open_field(db, instant, time_interpolation=mode,  # type: ignore[arg-type]
-                        method=method) as field:
+        with open_field(db, instant, time_interpolation=mode, method=method) as field:
             u, v = field.velocity(lat, lon, depth)
         u = np.asarray(u, dtype=np.float64).reshape(nz, ny, nx)
         v = np.asarray(v, dtype=np.float64).reshape(nz, ny, nx)
@@ -410,8 +413,7 @@ def run(a: argparse.Namespace) -> Export:
                 f"the export would be {rows} rows ({len(ts)} time(s) x {nz} x {ny} x {nx} "
                 f"nodes), over --max-rows {max_rows} (gz-sim holds the whole file in memory): "
                 "a larger --step-m/--step-z-m, a smaller --box or fewer times")
-        check_inside(grid, db, db.resolve_time(None) if mode == "linear" else instants[0],
-                     a.db)
+        check_inside(grid, db, db.resolve_time(None), a.db)  # one grid a store
         u, v, invalid = current_values(db, grid, instants, mode, method, a.fill)
     with staged_file(a.out, "--out") as csv_tmp, \
             staged_file(sdf_path(a.out), "--out") as sdf_tmp:
