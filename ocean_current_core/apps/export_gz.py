@@ -415,6 +415,12 @@ def run(a: argparse.Namespace) -> Export:
                 "a larger --step-m/--step-z-m, a smaller --box or fewer times")
         check_inside(grid, db, db.resolve_time(None), a.db)  # one grid a store
         u, v, invalid = current_values(db, grid, instants, mode, method, a.fill)
+    folder = os.path.dirname(os.path.abspath(a.out))
+    try:  # made only now, once everything is known: a refusal leaves nothing behind
+        os.makedirs(folder, exist_ok=True)
+    except OSError as exc:
+        raise InvalidQueryError(f"--out {a.out}: cannot make {folder} ({exc.strerror})") \
+            from None
     with staged_file(a.out, "--out") as csv_tmp, \
             staged_file(sdf_path(a.out), "--out") as sdf_tmp:
         size = write_csv(csv_tmp, grid, ts, u, v)
@@ -436,14 +442,15 @@ def cmd_export_gz(a: argparse.Namespace) -> int:
     nz, ny, nx = g.shape
     x, y, z = SPACE_COLUMNS[g.reference]
     units = ("m", "m", "m") if g.reference == "global" else ("deg", "deg", "m")
-    print(f"wrote {a.out}: {e.rows} rows ({len(e.ts)} time(s) x {nz} {z} x "
-          f"{g.columns[1].size} {y} x {g.columns[0].size} {x}), {e.csv_bytes} bytes")
+    times = f"{len(e.ts)} time{'s' if len(e.ts) > 1 else ''}"
+    print(f"wrote {a.out}: {e.rows} rows ({times} x {nz} {z} x {g.columns[1].size} {y} x "
+          f"{g.columns[0].size} {x}), {e.csv_bytes} bytes")
     print("axes: " + "; ".join(_axis_line(n, c, unit) for n, c, unit in
                                zip((x, y, z), g.columns, units)))
     if len(e.ts) == 1:
         print(f"time: {e.instants[0]} as t = 0 s, held (<ignore_time>true</ignore_time>)")
     else:
-        print(f"time: {e.instants[0]} .. {e.instants[-1]} as t = 0 .. {e.ts[-1]:g} s, "
+        print(f"time: {e.instants[0]} .. {e.instants[-1]} as t = 0 .. {e.ts[-1]:.10g} s, "
               f"{len(e.ts)} slices")
     how = "0 (--fill zero)" if e.fill == "zero" else "the nearest water value (--fill nearest)"
     print(f"invalid nodes (land or below the seabed): {e.invalid} of {e.rows}, written as {how}")
