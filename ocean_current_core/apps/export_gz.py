@@ -112,11 +112,28 @@ def parse_box(text: str) -> Box:
     return box
 
 
+def nodes(start: float, end: float, step: float) -> int:
+    """How many nodes :func:`axis` puts from ``start`` to ``end``."""
+    return max(int(math.ceil((end - start) / step - 1e-9)), 1) + 1
+
+
 def axis(start: float, end: float, step: float) -> np.ndarray:
     """Nodes from ``start`` to ``end`` inclusive, as few as keep the spacing at most ``step``
     (evenly spaced: the box's ends are nodes)."""
-    n = max(int(math.ceil((end - start) / step - 1e-9)), 1) + 1
+    n = nodes(start, end, step)
     return np.array([start + k * (end - start) / (n - 1) for k in range(n)])
+
+
+def check_rows(n_times: int, shape: tuple[int, int, int], max_rows: int) -> int:
+    """The rows of an export, refused beyond ``max_rows`` before anything is made."""
+    rows = n_times * shape[0] * shape[1] * shape[2]
+    if rows > max_rows:
+        nz, ny, nx = shape
+        raise InvalidQueryError(
+            f"the export would be {rows} rows ({n_times} time(s) x {nz} x {ny} x {nx} nodes), "
+            f"over --max-rows {max_rows} (gz-sim holds the whole file in memory): a larger "
+            "--step-m/--step-z-m, a smaller --box or fewer times")
+    return rows
 
 
 def texts(values: np.ndarray) -> list[str]:
@@ -143,13 +160,19 @@ class Grid:
 
 
 def plan_grid(box: Box, origin: tuple[float, float], step_m: float, step_z_m: float,
-              reference: str, geodesy: str) -> Grid:
+              reference: str, geodesy: str, n_times: int = 1,
+              max_rows: int = DEFAULT_MAX_ROWS) -> Grid:
     """The export's nodes: ``global`` on east/north metres from the origin (each node placed by
     ``geodesy``, as the node places a vehicle's offset); ``spherical`` on latitude/longitude
-    degrees spanning the box (the steps converted at the origin's latitude)."""
+    degrees spanning the box (the steps converted at the origin's latitude). Refused, before
+    any array is made, when ``n_times`` slices of it would be over ``max_rows``."""
     from ..geodesy import offset_to_geographic
 
     lat0, lon0 = origin
+    nz = nodes(-box.depth1, -box.depth0, step_z_m)
+    if reference == "global":
+        check_rows(n_times, (nz, nodes(box.north0, box.north1, step_m),
+                             nodes(box.east0, box.east1, step_m)), max_rows)
     altitude = axis(-box.depth1, -box.depth0, step_z_m)  # z up: negative under water
     depth = -altitude
     if reference == "global":
@@ -166,6 +189,8 @@ def plan_grid(box: Box, origin: tuple[float, float], step_m: float, step_z_m: fl
     clon = lon0 + (np.asarray(clon) - lon0 + 180.0) % 360.0 - 180.0  # unwrapped about lon0
     dlat = step_m / M_PER_DEG
     dlon = step_m / (M_PER_DEG * math.cos(math.radians(lat0)))
+    check_rows(n_times, (nz, nodes(float(np.min(clat)), float(np.max(clat)), dlat),
+                         nodes(float(np.min(clon)), float(np.max(clon)), dlon)), max_rows)
     lats = axis(float(np.min(clat)), float(np.max(clat)), dlat)
     lons = axis(float(np.min(clon)), float(np.max(clon)), dlon)
     if lons[0] < -180.0 or lons[-1] >= 180.0:
@@ -183,9 +208,11 @@ def _step(values: np.ndarray) -> float:
 
 
 def slice_times(source: CurrentSource, time: str | None, end: str | None, step_s: float | None,
-                time_interpolation: str | None) -> tuple[list[float], list[str], str]:
+                time_interpolation: str | None, max_rows: int = DEFAULT_MAX_ROWS
+                ) -> tuple[list[float], list[str], str]:
     """The slices' ``t`` (seconds from 0), the instants they read and the time interpolation:
-    one time (``--time``), or ``--time`` .. ``--end`` every ``--time-step-s`` (linear)."""
+    one time (``--time``), or ``--time`` .. ``--end`` every ``--time-step-s`` (linear); the
+    instants inside the snapshots' times."""
     from ..times import epoch_seconds, iso_from_epoch, resolve_instant
 
     if (end is None) != (step_s is None):
@@ -207,8 +234,16 @@ def slice_times(source: CurrentSource, time: str | None, end: str | None, step_s
     stop = epoch_seconds(resolve_instant(times, end))
     if not stop > start:
         raise InvalidQueryError(f"--end {end} must be after --time ({iso_from_epoch(start)})")
+    last = epoch_seconds(times[-1])
+    if stop > last:
+        raise InvalidQueryError(f"--end {end} is after the last snapshot ({times[-1]}) of "
+                                f"{source.name}: give an end within the data")
     span = stop - start
-    ts = [k * step for k in range(int(math.floor(span / step + 1e-9)) + 1)]
+    n = int(math.floor(span / step + 1e-9)) + 1
+    if n > max_rows:
+        raise InvalidQueryError(f"the export would be over --max-rows {max_rows}: {n} time "
+                                "slices alone (a larger --time-step-s)")
+    ts = [k * step for k in range(n)]
     if ts[-1] < span:
         ts.append(span)  # the last slice at the range's end (a shorter last step)
     return ts, [iso_from_epoch(start + t) for t in ts], "linear"
@@ -402,17 +437,12 @@ def run(a: argparse.Namespace) -> Export:
     if max_rows < 1:
         raise InvalidQueryError(f"--max-rows must be at least 1 (got {max_rows})")
     method = parse_method(a.method)
-    grid = plan_grid(box, (a.origin_lat, a.origin_lon), step_m, step_z, a.reference, a.geodesy)
     with open_source(a.db) as db:
         ts, instants, mode = slice_times(db, a.time, a.end, a.time_step_s,
-                                         a.time_interpolation)
-        nz, ny, nx = grid.shape
-        rows = len(ts) * nz * ny * nx
-        if rows > max_rows:
-            raise InvalidQueryError(
-                f"the export would be {rows} rows ({len(ts)} time(s) x {nz} x {ny} x {nx} "
-                f"nodes), over --max-rows {max_rows} (gz-sim holds the whole file in memory): "
-                "a larger --step-m/--step-z-m, a smaller --box or fewer times")
+                                         a.time_interpolation, max_rows)
+        grid = plan_grid(box, (a.origin_lat, a.origin_lon), step_m, step_z, a.reference,
+                         a.geodesy, len(ts), max_rows)
+        rows = check_rows(len(ts), grid.shape, max_rows)
         check_inside(grid, db, db.resolve_time(None), a.db)  # one grid a store
         u, v, invalid = current_values(db, grid, instants, mode, method, a.fill)
     folder = os.path.dirname(os.path.abspath(a.out))
@@ -461,6 +491,6 @@ def cmd_export_gz(a: argparse.Namespace) -> int:
 
 
 __all__ = ["CURRENT_COLUMNS", "DEFAULT_MAX_ROWS", "FILLS", "REFERENCES", "SPACE_COLUMNS",
-           "Box", "Export", "Grid", "cmd_export_gz", "parse_box", "parse_fill",
+           "Box", "Export", "Grid", "check_rows", "cmd_export_gz", "parse_box", "parse_fill",
            "parse_reference", "plan_grid", "run", "sdf_path", "sdf_text", "slice_times",
            "write_csv"]

@@ -269,6 +269,11 @@ BAD = [
      r"outside the data .*9\.5 S \.\. 51\.5 N"),
     (["--box=-2000,2000,-2000,2000,0,6000"], r"--box reaches depth 6000 m, outside the data"),
     (["--max-rows", "100"], r"the export would be \d+ rows .* over --max-rows 100"),
+    # Refused from the axes' lengths, before any node is made (4e6 x 4e6 x 9e4 here).
+    (["--step-m", "0.001"], r"the export would be \d+ rows .* over --max-rows 1000000"),
+    (["--end", "2020-04-01", "--time-step-s", "3600"], r"--end 2020-04-01 is after the last "
+     r"snapshot \(2020-03-15T00:00:00Z\)"),
+    (["--end", "2020-03-15", "--time-step-s", "1"], r"5184001 time slices alone"),
     (["--step-m", "0"], r"--step-m must be a positive number of metres \(got 0\.0\)"),
     (["--step-z-m", "0"], r"--step-z-m must be a positive number of metres"),
     (["--end", "2020-01-20", "--time-step-s", "0"], r"--time-step-s must be a positive"),
