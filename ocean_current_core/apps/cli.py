@@ -822,8 +822,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--origin-lon", type=float, required=True,
                    help="the world origin's longitude, degrees (required)")
     s.add_argument("--box", required=True, metavar="E0,E1,N0,N1,D0,D1",
-                   help="metres east and north of the origin, metres of depth; written --box=... "
-                   "when it starts with a minus sign (required)")
+                   help="metres east and north of the origin, metres of depth (required)")
     s.add_argument("--step-m", type=float, required=True, metavar="M",
                    help="horizontal node spacing, metres, at most (required)")
     s.add_argument("--step-z-m", type=float, metavar="M",
@@ -902,10 +901,23 @@ def _one_or_several_dbs(args: argparse.Namespace) -> None:
                     f"{', '.join(SEVERAL_DBS)}")
 
 
+def _negative_box(argv: list[str]) -> list[str]:
+    """``export-gz --box -2000,2000,...``: the box's text taken as the option's value (argparse
+    would take a leading minus for an option; ``--box=-2000,...`` is what it wants)."""
+    if "export-gz" not in argv:
+        return argv
+    out = list(argv)
+    for k in range(out.index("export-gz"), len(out) - 1):
+        if out[k] == "--box" and out[k + 1][:2] in {f"-{d}" for d in "0123456789."}:
+            out[k:k + 2] = [f"--box={out[k + 1]}"]
+            break
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     try:
         parser = build_parser()
-        args = parser.parse_args(argv)
+        args = parser.parse_args(_negative_box(list(sys.argv[1:] if argv is None else argv)))
         _notes_to_stderr()
         _one_or_several_dbs(args)
         return int(args.func(args) or 0)

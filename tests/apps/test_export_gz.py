@@ -307,8 +307,9 @@ def test_bad_input_is_refused_in_one_line_and_nothing_is_written(tmp_path, capsy
 def test_the_command_as_a_user_runs_it(tmp_path):
     out = tmp_path / "currents.csv"
     proc = run_cli("export-gz", "--db", DB[0], "--origin-lat", "30.25", "--origin-lon",
-                   "125.25", BOX, "--step-m", "2000", "--step-z-m", "20", "--reference",
-                   "spherical", "--out", str(out))
+                   "125.25", "--box", BOX.split("=", 1)[1],  # a leading minus, as typed
+                   "--step-m", "2000", "--step-z-m", "20", "--reference", "spherical",
+                   "--out", str(out))
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.startswith(f"wrote {out}: ") and "written as 0 (--fill zero)" in \
         proc.stdout
