@@ -16,7 +16,7 @@ from ..readers.options import ReaderOptions
 from ..times import epoch_seconds
 from .blobs import checksum, encode
 from .grids import HeldGrid, check_ingest, file_grids, s_coordinate_of, sqlite_grids
-from .schema import now
+from .schema import now, rollback
 
 if TYPE_CHECKING:
     from ..readers import CurrentFile
@@ -123,7 +123,7 @@ def write_files(conn: sqlite3.Connection, db_path: str, files: Sequence[CurrentF
         results = [_write_one(c, db_path, f, replace, progress) for f in files]
         c.execute("COMMIT")
     except BaseException:
-        c.execute("ROLLBACK")
+        rollback(c)
         raise
     return results
 

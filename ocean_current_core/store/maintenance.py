@@ -9,6 +9,7 @@ import sqlite3
 from ..errors import TimeSelectionError
 from ..times import resolve_to_remove
 from . import catalog
+from .schema import rollback
 
 
 def delete_snapshot(conn: sqlite3.Connection, path: str, time: str) -> str:
@@ -27,8 +28,7 @@ def delete_snapshot(conn: sqlite3.Connection, path: str, time: str) -> str:
                      "(SELECT DISTINCT source_id FROM snapshot)")
         conn.execute("COMMIT")
     except BaseException:
-        if conn.in_transaction:  # not after the COMMIT (a Ctrl-C just after it: done)
-            conn.execute("ROLLBACK")
+        rollback(conn)  # not after the COMMIT (a Ctrl-C just after it: done)
         raise
     return key
 

@@ -166,7 +166,7 @@ def open_for_writing(path: str) -> sqlite3.Connection:
         try:
             conn.execute("CREATE TABLE _ocean_current_write_probe (x)")
         finally:
-            conn.execute("ROLLBACK")
+            rollback(conn)
     except sqlite3.Error as exc:
         if conn is not None:
             conn.close()
@@ -183,6 +183,14 @@ def open_for_writing(path: str) -> sqlite3.Connection:
     return conn
 
 
+def rollback(conn: sqlite3.Connection) -> None:
+    """Roll back the open transaction, if one is still open: a Ctrl-C can arrive just after a
+    COMMIT has finished (Python raises it at the next instruction), when there is nothing to roll
+    back and a ROLLBACK would raise over the KeyboardInterrupt."""
+    if conn.in_transaction:
+        conn.execute("ROLLBACK")
+
+
 def initialise(conn: sqlite3.Connection) -> None:
     """Create the schema in an empty file, in one transaction."""
     conn.execute("PRAGMA journal_mode = WAL")
@@ -197,7 +205,7 @@ def initialise(conn: sqlite3.Connection) -> None:
         conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
         conn.execute("COMMIT")
     except BaseException:
-        conn.execute("ROLLBACK")
+        rollback(conn)
         raise
 
 
@@ -234,7 +242,7 @@ def upgrade(conn: sqlite3.Connection, path: str, version: int) -> None:
         conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
         conn.execute("COMMIT")
     except BaseException:
-        conn.execute("ROLLBACK")
+        rollback(conn)
         raise
     log.warning(f"{path}: upgraded from schema version {version} to {SCHEMA_VERSION} "
                 f"({len(rows)} snapshot checksums, layout columns)")

@@ -256,3 +256,34 @@ def test_the_library_raises_its_own_error_for_sqlite_faults(small_db):
     db.connection.close()  # any SQLite error below the API: here, a closed connection
     with pytest.raises(DatabaseError, match=r"small\.db: cannot list the snapshots"):
         db.times()
+
+
+class _CtrlCAfterCommit:
+    """A connection that runs every statement, and raises KeyboardInterrupt just after a COMMIT
+    has finished: where a Ctrl-C lands when it arrives during the COMMIT's C call."""
+
+    def __init__(self, conn):
+        self.conn = conn
+
+    def execute(self, sql, *args):
+        out = self.conn.execute(sql, *args)
+        if sql == "COMMIT":
+            raise KeyboardInterrupt
+        return out
+
+    @property
+    def in_transaction(self):
+        return self.conn.in_transaction
+
+
+def test_a_ctrl_c_just_after_a_commit_stays_a_ctrl_c(tmp_path):
+    """The ROLLBACK of the interrupted transaction is not tried when the COMMIT has finished
+    (there is none to roll back; it raised over the KeyboardInterrupt: a traceback and exit 1
+    instead of 'interrupted', exit 130). The committed work stays committed."""
+    from ocean_current_core.store import schema
+    conn = sqlite3.connect(str(tmp_path / "a.db"), isolation_level=None)
+    with pytest.raises(KeyboardInterrupt):
+        schema.initialise(_CtrlCAfterCommit(conn))
+    assert not conn.in_transaction
+    assert conn.execute("SELECT version FROM schema_version").fetchone()[0] == \
+        schema.SCHEMA_VERSION
