@@ -11,7 +11,7 @@ import math
 from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
-from geometry_msgs.msg import TwistStamped
+from geometry_msgs.msg import TwistStamped, Vector3
 
 from ocean_current_core.errors import InvalidQueryError
 
@@ -47,6 +47,14 @@ def current_to_twist(u: float, v: float, convention: str, stamp: Time,
         msg.twist.linear.x, msg.twist.linear.y = float(u), float(v)
     msg.twist.linear.z = 0.0
     return msg
+
+
+def current_to_vector3(u: float, v: float) -> Vector3:
+    """The current as ``geometry_msgs/Vector3``, ENU m/s (x = u east, y = v north, z = 0)
+    whatever the node's ``frame_convention``: what UUV Simulator / Plankton's per-vehicle
+    current input and gz-sim's ``/model/<ns>/ocean_current`` (through ros_gz_bridge) take,
+    both in the world's ENU frame."""
+    return Vector3(x=float(u), y=float(v), z=0.0)
 
 
 def fill_point_response(response: QueryCurrent_Response, u: float, v: float

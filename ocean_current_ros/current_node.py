@@ -32,11 +32,15 @@ import sys
 from types import FrameType
 from typing import Any, NoReturn
 
-import rclpy
-from geometry_msgs.msg import PoseStamped, TwistStamped
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 import threading
 
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType, SetParametersResult)
+from rclpy.clock import JumpThreshold, ROSClock, TimeJump
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -53,8 +57,10 @@ from ocean_current_msgs.srv import (QueryCurrent, QueryCurrent_Request, QueryCur
                                     QueryCurrentBatch, QueryCurrentBatch_Request,
                                     QueryCurrentBatch_Response)
 
-from .conversions import (batch_arrays, check_point, current_to_twist, fail, fill_batch_response,
+from .conversions import (batch_arrays, check_point, fail, fill_batch_response,
                           fill_point_response, pose_to_offset)
+from .diagnostics import diagnostic_array
+from .fleet import Vehicle, VehicleTopics, check_names, vehicle_topics
 from .serving import RUNTIME, Serving, Settings, build, follow_database, sources_status
 from .stream import TakeLoop
 
@@ -69,15 +75,31 @@ OUTSIDE = (OutOfDomainError, InvalidQueryError, GeodesyError, TimeSelectionError
 def _descriptor(text: str, *, read_only: bool = False, low: float | None = None,
                 high: float | None = None,
                 kind: int = ParameterType.PARAMETER_STRING) -> ParameterDescriptor:
-    """The parameter's descriptor. Its type and range are checked by :func:`parameter_value`,
-    at start-up and at run time alike, not by rclpy (which refuses an integer for a double
-    and, at start-up, dies with a traceback on any bad value): so the descriptor is dynamically
-    typed and says the type and the range in words."""
+    """The parameter's descriptor: its type, its range (``floating_point_range`` or
+    ``integer_range``, as ``ros2 param describe`` and rqt show them) and the type and range in
+    words. Every value is checked by :func:`parameter_value` before rclpy sees it (at start-up
+    before it is declared, at run time in :meth:`OceanCurrentNode.set_parameters_atomically`),
+    so rclpy's own checks (which refuse an integer for a double and, at start-up, die with a
+    traceback) never refuse one of ours. ``database`` (a string or a list) is dynamically
+    typed."""
     words = _TYPE_WORDS.get(kind, "")
     if low is not None:
         words += f" in {low}..{high}"
-    return ParameterDescriptor(description=text, read_only=read_only, dynamic_typing=True,
-                               additional_constraints=words)
+    d = ParameterDescriptor(description=text, read_only=read_only,
+                            additional_constraints=words)
+    if kind == ParameterType.PARAMETER_STRING_ARRAY:  # database: a string or a list
+        d.dynamic_typing = True
+    else:
+        d.type = ParameterType.PARAMETER_STRING_ARRAY if kind == _NAMES else kind
+    if low is not None and high is not None and kind == ParameterType.PARAMETER_DOUBLE:
+        d.floating_point_range = [FloatingPointRange(from_value=float(low),
+                                                     to_value=float(high), step=0.0)]
+    elif low is not None and high is not None and kind == ParameterType.PARAMETER_INTEGER:
+        d.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=0)]
+    return d
+
+
+_NAMES = 1000  # the kind of ``vehicles``: a STRING_ARRAY of names, never a string
 
 
 # What each parameter type must hold (Python types), and how it is named in a message.
@@ -85,12 +107,13 @@ _TYPES: dict[int, tuple[type, ...]] = {
     ParameterType.PARAMETER_STRING: (str,), ParameterType.PARAMETER_DOUBLE: (float,),
     ParameterType.PARAMETER_INTEGER: (int,), ParameterType.PARAMETER_BOOL: (bool,),
     # the database: one store (a string) or several (a list; its items checked by Settings)
-    ParameterType.PARAMETER_STRING_ARRAY: (str, list, tuple)}
+    ParameterType.PARAMETER_STRING_ARRAY: (str, list, tuple), _NAMES: (list, tuple)}
 _TYPE_WORDS = {ParameterType.PARAMETER_STRING: "a string",
                ParameterType.PARAMETER_DOUBLE: "a number (double)",
                ParameterType.PARAMETER_INTEGER: "an integer",
                ParameterType.PARAMETER_BOOL: "true or false",
-               ParameterType.PARAMETER_STRING_ARRAY: "a string or a list of strings"}
+               ParameterType.PARAMETER_STRING_ARRAY: "a string or a list of strings",
+               _NAMES: "a list of names"}
 
 
 def _what(value: object) -> str:
@@ -121,6 +144,8 @@ def parameter_value(name: str, value: object) -> object:
                           f"{_TYPE_WORDS[kind]}")
     if low is not None and not low <= value <= high:  # type: ignore[operator]
         raise ConfigError(f"parameter {name}: {value!r} is not in {low}..{high}")
+    if kind == _NAMES:
+        check_names(value)
     return value
 
 
@@ -169,6 +194,13 @@ PARAMETERS: tuple[tuple[str, object, str, dict[str, Any]], ...] = (
      "deployment point, m)", {"read_only": True}),
     ("current_topic", "current_velocity", "geometry_msgs/TwistStamped output (UUV "
      "Simulator / DAVE: remap to /hydrodynamics/current_velocity)", {"read_only": True}),
+    ("vehicles", [], "vehicle names (namespaces): each N subscribes N/<pose_topic> and "
+     "publishes N/<current_topic>, from one field, cache and budget; settable at run time; "
+     "empty: the single <pose_topic> -> <current_topic> pair", {"kind": _NAMES}),
+    ("vector3_topic", "", "also publish the current as geometry_msgs/Vector3 (ENU m/s, "
+     "whatever frame_convention) on N/<vector3_topic> per vehicle (or <vector3_topic> with no "
+     "vehicles): UUV Simulator / Plankton's input, gz-sim's through ros_gz_bridge; empty: off",
+     {"read_only": True}),
 )
 
 # name -> (type, low, high), from the table above.
@@ -177,22 +209,16 @@ _SPECS = {name: (extra.get("kind", ParameterType.PARAMETER_STRING), extra.get("l
 
 
 class PoseStream(Node):
-    """The poses in and the currents out, answered with the owner's serving state."""
+    """The poses in and the currents out (each vehicle's subscription and publishers, made by
+    :class:`~ocean_current_ros.fleet.Vehicle`), answered with the owner's serving state."""
 
-    def __init__(self, owner: OceanCurrentNode, pose_topic: str, current_topic: str,
-                 **kwargs: Any) -> None:
+    def __init__(self, owner: OceanCurrentNode, **kwargs: Any) -> None:
         # No executor spins this node (its subscription is taken by a TakeLoop), so it offers
         # no service: neither parameters nor the type description.
         super().__init__(STREAM_NODE_NAME, start_parameter_services=False,
                          parameter_overrides=[Parameter(START_TYPE_DESCRIPTION_SERVICE_PARAM,
                                                         value=False)], **kwargs)
         self.owner = owner
-        # Kept 1000 deep, not 10 000: a reliable writer's publish slows with the unacknowledged
-        # samples it holds (a client that stops reading made single publishes block 2.4 s at
-        # 10 000, 0.14 s at 1000, with the GIL held: the whole node stalled; issue 24).
-        self.pub = self.create_publisher(TwistStamped, current_topic, pose_qos(POSE_DDS_DEPTH))
-        self.poses = self.create_subscription(PoseStamped, pose_topic, owner._on_pose,
-                                              pose_qos(POSE_DDS_DEPTH))
 
 
 class OceanCurrentNode(Node):
@@ -218,9 +244,11 @@ class OceanCurrentNode(Node):
         self.last_error = ""
         self.reloads = 0           # databases switched to after they changed under the node
         self.database_fault = ""   # why the database cannot be read now ("" when it can)
-        pose_topic = self.get_parameter("pose_topic").value
-        current_topic = self.get_parameter("current_topic").value
+        self.poses_unstamped = 0   # stamp 0 under use_sim_time: refused
+        self.clock_resets = 0      # the (simulated) clock jumped backwards
         self._status = self.create_publisher(String, "~/status", 10)
+        self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._last_status: dict | None = None  # the status of the previous /diagnostics
         # Requests wait while a parameter change is built (seconds on a loaded machine): kept
         # 1000 deep, not rclpy's 10, so that a client calling twice a second loses none.
         calls = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
@@ -228,16 +256,27 @@ class OceanCurrentNode(Node):
         self.create_service(QueryCurrent, "query_current", self._on_query, qos_profile=calls)
         self.create_service(QueryCurrentBatch, "query_current_batch", self._on_query_batch,
                             qos_profile=calls)
+        # On the node's clock: with use_sim_time, simulated time (the status waits for /clock).
         self.create_timer(1.0, self._publish_status)
+        self._jump = self.get_clock().create_jump_callback(
+            JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1),
+                          on_clock_change=False), post_callback=self._on_clock_jump)
         extra = {k: v for k, v in kwargs.items() if k in ("context", "namespace")}
-        self.stream = PoseStream(self, pose_topic, current_topic, **extra)
-        self._pub = self.stream.pub
+        self.stream = PoseStream(self, **extra)
+        self.vehicles: dict[str, Vehicle] = {}  # by name ("": the single pair)
+        self._set_vehicles(self._topics(self.get_parameter("vehicles").value))
         s = self._serving.settings
         self._say_steady(self._serving)
+        pairs = ", ".join(f"{self.stream.resolve_topic_name(v.topics.pose)} -> "
+                          f"{self.stream.resolve_topic_name(v.topics.current)}"
+                          for v in self.vehicles.values())
         self.get_logger().info(
-            f"serving {s.database} at {self._serving.field.time} with {s.method}; poses on "
-            f"{self.resolve_topic_name(pose_topic)}, currents on "
-            f"{self.resolve_topic_name(current_topic)}")
+            f"serving {s.database} at {self._serving.field.time} with {s.method}; poses -> "
+            f"currents: {pairs}")
+        if self._sim_time():
+            self.get_logger().info("use_sim_time: the node's clock is /clock's; until its first "
+                                   "message ~/status and /diagnostics wait, and poses are "
+                                   "answered by their own stamps (a stamp of 0 is refused)")
 
     def _declare(self) -> None:
         """Declare the parameters with the values given at start-up (``--ros-args -p``,
@@ -245,9 +284,36 @@ class OceanCurrentNode(Node):
         :func:`parameter_value`: a bad one raises ConfigError (one line, exit 2)."""
         given = self._parameter_overrides  # rclpy's: what the command line and files give
         for name, default, text, extra in PARAMETERS:
-            value = parameter_value(name, given[name].value) if name in given else default
+            value = given[name].value if name in given else default
+            if extra.get("kind") == _NAMES and value is None:  # `-p vehicles:=[]`: NOT_SET
+                value = []
+            value = parameter_value(name, value)
+            if extra.get("kind") == _NAMES:  # an empty list would be taken as a BYTE_ARRAY
+                self.declare_parameter(name, Parameter.Type.STRING_ARRAY,
+                                       _descriptor(text, **extra), ignore_override=True)
+                assert isinstance(value, list)
+                self.set_parameters([Parameter(name, Parameter.Type.STRING_ARRAY, value)])
+                continue
             self.declare_parameter(name, value, _descriptor(text, **extra),
                                    ignore_override=True)
+
+    def set_parameters_atomically(self, parameter_list: list[Parameter]
+                                  ) -> SetParametersResult:
+        """rclpy's, after :func:`parameter_value` checked each of ours (an integer for a double
+        taken as the number): a bad value is refused with our reason before rclpy's typed
+        descriptors would refuse it with theirs. The parameter services call this."""
+        parameter_list = self._coerce_parameters(list(parameter_list))
+        for p in parameter_list:
+            try:
+                parameter_value(p.name, p.value)
+            except ConfigError as exc:
+                self.get_logger().warning(f"parameter change rejected: {exc}")
+                return SetParametersResult(successful=False, reason=str(exc))
+        return super().set_parameters_atomically(parameter_list)
+
+    def set_parameters(self, parameter_list: list[Parameter]) -> list[SetParametersResult]:
+        """Each parameter as :meth:`set_parameters_atomically` sets it, one at a time."""
+        return [self.set_parameters_atomically([p]) for p in parameter_list]
 
     @staticmethod
     def _coerce_parameters(params: list[Parameter]) -> list[Parameter]:
@@ -257,6 +323,9 @@ class OceanCurrentNode(Node):
             kind = _SPECS.get(p.name, (None,))[0]
             if kind == ParameterType.PARAMETER_DOUBLE and p.type_ == Parameter.Type.INTEGER:
                 p = Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+            elif kind == _NAMES and p.type_ in (Parameter.Type.BYTE_ARRAY,
+                                                Parameter.Type.NOT_SET) and not p.value:
+                p = Parameter(p.name, Parameter.Type.STRING_ARRAY, [])  # an empty list
             out.append(p)
         return out
 
@@ -273,8 +342,18 @@ class OceanCurrentNode(Node):
         except ConfigError as exc:
             self.get_logger().warning(f"parameter change rejected: {exc}")
             return SetParametersResult(successful=False, reason=str(exc))
+        fleet = None
+        for p in params:
+            if p.name == "vehicles":
+                try:
+                    fleet = self._topics(p.value)
+                except ConfigError as exc:
+                    self.get_logger().warning(f"parameter change rejected: {exc}")
+                    return SetParametersResult(successful=False, reason=str(exc))
         changes = {p.name: p.value for p in params if p.name in RUNTIME}
         if not changes:
+            if fleet is not None:
+                self._set_vehicles(fleet)
             return SetParametersResult(successful=True)
         old = self._serving
         serving, why, ours = build(self._settings_from(changes), old)
@@ -286,6 +365,8 @@ class OceanCurrentNode(Node):
             return SetParametersResult(successful=False, reason=why)
         self._serving = serving  # one reference swap: the next message uses it whole
         old.retire(serving)
+        if fleet is not None:
+            self._set_vehicles(fleet)
         self._say_steady(serving)
         self.get_logger().info(f"parameters changed: {changes}")
         return SetParametersResult(successful=True)
@@ -295,30 +376,106 @@ class OceanCurrentNode(Node):
             self.get_logger().info(f"{serving.db.path} has one snapshot: follow_stamp holds it "
                                    "as a steady field at every stamp")
 
+    # -- vehicles -----------------------------------------------------------------------------
+    def _topics(self, names: object) -> list[VehicleTopics]:
+        """The topics of the fleet ``names`` (checked: ConfigError says what is wrong)."""
+        return vehicle_topics(check_names(names), self.get_parameter("pose_topic").value,
+                              self.get_parameter("current_topic").value,
+                              self.get_parameter("vector3_topic").value,
+                              self.stream.get_name(), self.stream.get_namespace())
+
+    def _set_vehicles(self, fleet: list[VehicleTopics]) -> None:
+        """Serve the vehicles of ``fleet``: the new ones added to the take loop, the ones no
+        longer named removed from it (and destroyed); the others untouched, so their poses
+        go on being answered. A vehicle whose topics changed is replaced."""
+        wanted = {t.name: t for t in fleet}
+        for name in [n for n, v in self.vehicles.items() if wanted.get(n) != v.topics]:
+            vehicle = self.vehicles.pop(name)
+            if self.pose_loop is not None:
+                self.pose_loop.remove(vehicle.sub)  # the loop lets go of it first
+            vehicle.destroy(self.stream)
+            if name:
+                self.get_logger().info(f"vehicle {name!r} removed")
+        for name, topics in wanted.items():
+            if name in self.vehicles:
+                continue
+            # Kept 1000 deep, not 10 000: a reliable writer's publish slows with the
+            # unacknowledged samples it holds (a client that stops reading made single
+            # publishes block 2.4 s at 10 000, 0.14 s at 1000, with the GIL held; issue 24).
+            vehicle = Vehicle(self.stream, topics, self._on_vehicle_pose,
+                              pose_qos(POSE_DDS_DEPTH))
+            self.vehicles[name] = vehicle
+            if self.pose_loop is not None:
+                self.pose_loop.add(vehicle.sub, vehicle.on_pose)
+            if name:
+                self.get_logger().info(f"vehicle {name!r}: poses on {topics.full['pose']}, "
+                                       f"currents on {topics.full['current']}")
+
+    def attach(self, loop: TakeLoop) -> None:
+        """Serve every vehicle's poses by ``loop`` (the Runner's), and those added later."""
+        self.pose_loop = loop
+        for vehicle in self.vehicles.values():
+            loop.add(vehicle.sub, vehicle.on_pose)
+
+    # -- simulated time -----------------------------------------------------------------------
+    def _sim_time(self) -> bool:
+        """Whether the node's clock is /clock's (use_sim_time true)."""
+        clock = self.get_clock()
+        return isinstance(clock, ROSClock) and clock.ros_time_is_active
+
+    def _on_clock_jump(self, jump: TimeJump) -> None:
+        """The clock jumped backwards (with use_sim_time: the simulation was reset or a bag
+        replayed from earlier): every vehicle's track starts again, and the time served
+        under follow_stamp is taken again from the stamps (simulated seconds)."""
+        if jump.delta.nanoseconds >= 0:
+            return
+        self.clock_resets += 1
+        for vehicle in list(self.vehicles.values()):
+            vehicle.reset()
+        self._serving.tracks.clear()
+        self.get_logger().info(f"the clock went back {-jump.delta.nanoseconds / 1e9:.3f} s: "
+                               "the vehicles' tracks start again from the next pose")
+
     # -- topics -------------------------------------------------------------------------------
     def _on_pose(self, msg: PoseStamped) -> None:
+        """A pose of the single pair (``vehicles`` empty)."""
+        self._on_vehicle_pose(self.vehicles[""], msg)
+
+    def _on_vehicle_pose(self, vehicle: Vehicle, msg: PoseStamped) -> None:
         self.poses_received += 1
+        vehicle.counts.poses_received += 1
         serving = self._serving.acquire()
         try:
-            self._answer_pose(serving, msg)
+            self._answer_pose(serving, vehicle, msg)
         finally:
             serving.release()
 
-    def _answer_pose(self, serving: Serving, msg: PoseStamped) -> None:
+    def _answer_pose(self, serving: Serving, vehicle: Vehicle, msg: PoseStamped) -> None:
         s = serving.settings
         east, north, depth = pose_to_offset(msg.pose.position, s.frame_convention)
+        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        sim = self._sim_time()
+        if sim and stamp == 0.0:
+            self.poses_unstamped += 1
+            vehicle.counts.poses_unstamped += 1
+            self.get_logger().warning(
+                f"pose on {vehicle.topics.full['pose']} stamped 0 under use_sim_time: not "
+                "answered; stamp the poses with the simulation's time (the publisher's clock "
+                "has not started, or it leaves header.stamp unset)", throttle_duration_sec=5.0)
+            return
         try:
             lat, lon = offset_to_geographic(s.origin_latitude, s.origin_longitude, east, north,
                                             s.geodesy)
             epoch = None
             varying = serving.varying  # follow_stamp: the field at each pose's stamp
-            if varying is not None:
-                stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+            if varying is not None and sim:  # `time` is the simulation's t = 0
+                epoch = serving.start_epoch + stamp
+            elif varying is not None:
                 if serving.first_stamp is None:
                     serving.first_stamp = stamp
                 epoch = serving.start_epoch + stamp - serving.first_stamp
-            if serving.prefetch is not None and not self._tile_ready(serving, lat, lon, east,
-                                                                     north, msg, epoch):
+            if serving.prefetch is not None and not self._tile_ready(
+                    serving, vehicle, lat, lon, east, north, stamp, epoch):
                 return
             if varying is None or epoch is None:  # (epoch is set exactly when varying is)
                 u, v = serving.field.velocity(lat, lon, depth, serving.method)
@@ -326,6 +483,7 @@ class OceanCurrentNode(Node):
                 u, v = varying.velocity(lat, lon, depth, epoch, serving.method)
         except OUTSIDE as exc:
             self.poses_outside += 1
+            vehicle.counts.poses_outside += 1
             self.last_outside_reason = str(exc)
             self.get_logger().warning(f"no current for the pose at east {east:.1f} m, north "
                                       f"{north:.1f} m, depth {depth:.1f} m: {exc}",
@@ -333,27 +491,33 @@ class OceanCurrentNode(Node):
             return
         except OceanCurrentError as exc:  # the data cannot be read: never an invented value
             self.errors += 1
+            vehicle.counts.errors += 1
             self.last_error = str(exc)
             self.get_logger().error(f"no current for a pose: {exc}", throttle_duration_sec=5.0)
             return
-        self._pub.publish(current_to_twist(u, v, s.frame_convention, msg.header.stamp,
-                                           s.frame_id))
+        vehicle.publish(u, v, s.frame_convention, msg.header.stamp, s.frame_id)
         self.currents_published += 1
 
-    def _tile_ready(self, serving: Serving, lat: float, lon: float, east: float, north: float,
-                    msg: PoseStamped, epoch: float | None) -> bool:
-        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
-        tile = serving.tile_ready(lat, lon, east, north, stamp, epoch)
+    def _tile_ready(self, serving: Serving, vehicle: Vehicle, lat: float, lon: float,
+                    east: float, north: float, stamp: float, epoch: float | None) -> bool:
+        tile = serving.tile_ready(lat, lon, east, north, stamp, epoch, vehicle.name)
         if tile is None:
             return True
         self.poses_tile_not_ready += 1
+        vehicle.counts.poses_tile_not_ready += 1
         self.get_logger().warning(f"pose skipped: its tile {tile} was not read within "
                                   f"{serving.settings.tile_wait_s} s", throttle_duration_sec=5.0)
         return False
 
     def _publish_status(self) -> None:
+        """Once a second of the node's clock: ``~/status`` and ``/diagnostics``."""
         self._check_database()
-        self._status.publish(String(data=json.dumps(self.status())))
+        status = self.status()
+        self._status.publish(String(data=json.dumps(status)))
+        self._diagnostics.publish(diagnostic_array(
+            status, self._last_status, self.get_fully_qualified_name(),
+            self.get_clock().now().to_msg()))
+        self._last_status = status
 
     def _check_database(self) -> None:
         """Once a second: a database changed under the node (a snapshot replaced or added,
@@ -371,10 +535,18 @@ class OceanCurrentNode(Node):
         self.database_fault = fault
 
     def status(self) -> dict:
-        """Counts, the serving time and method, and the memory budget's figures."""
+        """Counts (and each named vehicle's), the serving time and method, the memory
+        budget's figures, and the node's clock (``stamp``, seconds: simulated with
+        use_sim_time)."""
         serving = self._serving
         loop = self.pose_loop
-        return {"poses_received": self.poses_received,
+        clock = self.get_clock()
+        return {"stamp": clock.now().nanoseconds / 1e9,
+                "use_sim_time": self._sim_time(), "clock_resets": self.clock_resets,
+                "database": serving.settings.database,
+                "vehicles": {n: v.counts.as_dict() for n, v in self.vehicles.items() if n},
+                "poses_unstamped": self.poses_unstamped,
+                "poses_received": self.poses_received,
                 "poses_dropped": loop.dropped if loop else 0,
                 "poses_queued": loop.queued if loop else 0,
                 "currents_published": self.currents_published,
@@ -421,6 +593,7 @@ class OceanCurrentNode(Node):
 
     def destroy_node(self) -> None:
         """Destroy the stream node too, and close the database."""
+        self._jump.unregister()
         self.stream.destroy_node()
         self._serving.retire(None)
         super().destroy_node()
@@ -442,9 +615,9 @@ class Runner:
         th.start()
         self.executors.append(ex)
         self.threads.append(th)
-        self.stream = TakeLoop(node.stream, node.stream.poses, node._on_pose,
-                               name=f"take {node.stream.get_name()}", queue=POSE_QUEUE)
-        node.pose_loop = self.stream
+        self.stream = TakeLoop(node.stream, name=f"take {node.stream.get_name()}",
+                               queue=POSE_QUEUE)
+        node.attach(self.stream)
 
     def _spin(self, executor: SingleThreadedExecutor) -> None:
         try:

@@ -164,6 +164,15 @@ def file_identity(path: str) -> tuple[int, int] | None:
     return st.st_dev, st.st_ino
 
 
+@dataclass
+class Track:
+    """One vehicle's last pose and look-ahead, for the prefetch of the tiles ahead of it."""
+
+    last_pose: tuple[float, float, float] | None = None  # east, north (m), stamp (s)
+    last_tile: tuple[int, int] | None = None
+    last_ahead: tuple[float, float] | None = None  # where the last look-ahead was
+
+
 class Serving:
     """A database, the field at the chosen time and the settings. Callbacks ``acquire`` it
     while they use it; a replaced one is ``retire``d and its database closed once no callback
@@ -218,9 +227,8 @@ class Serving:
             self.field.tiles if isinstance(self.field, Field) and self.varying is None \
             else None
         self.prefetch = Prefetcher(tiles, self.settings.prefetch_lead_m) if tiles else None
-        self.last_pose: tuple[float, float, float] | None = None  # east, north, stamp
-        self.last_tile: tuple[int, int] | None = None
-        self.last_ahead: tuple[float, float] | None = None  # where the last look-ahead was
+        # Each vehicle's track (by name; "" the single pair): the tiles ahead of each are read.
+        self.tracks: dict[str, Track] = {}
         self._fields: dict[str, Field | LayeredField] = {}
         self._users = 0
         self._retired = False
@@ -298,11 +306,13 @@ class Serving:
         return [(t, v.tokens[t]) for t in now], [(t, v.tokens[t]) for t in nxt]
 
     def tile_ready(self, lat: float, lon: float, east: float, north: float,
-                   stamp: float, epoch: float | None = None) -> tuple[int, int] | None:
+                   stamp: float, epoch: float | None = None, vehicle: str = ""
+                   ) -> tuple[int, int] | None:
         """On an archive: None when the pose's tile is loaded (waiting for it at most
         tile_wait_s), else the tile that is not; and the tiles ahead along the direction of
         travel requested from the prefetch worker, when the tile changes or the vehicle has
-        moved a quarter of the lead. With follow_stamp, the snapshot after the current
+        moved a quarter of the lead (each vehicle, by name, on its own track; one worker and
+        one memory budget for all). With follow_stamp, the snapshot after the current
         bracket is read ahead too (the next time step before it is needed)."""
         assert self.prefetch is not None
         s = self.settings
@@ -315,17 +325,20 @@ class Serving:
             self.prefetch.request((t, tok, self.method, *tile))
         ready = all(self.prefetch.ready((t, tok, self.method, *tile), s.tile_wait_s)
                     for t, tok in now)
-        moved = self.last_ahead is None or math.hypot(
-            east - self.last_ahead[0], north - self.last_ahead[1]) >= 0.25 * s.prefetch_lead_m
-        if self.last_pose is not None and (tile != self.last_tile or moved):
-            pe, pn, pt = self.last_pose
+        track = self.tracks.get(vehicle)
+        if track is None:
+            track = self.tracks[vehicle] = Track()
+        moved = track.last_ahead is None or math.hypot(
+            east - track.last_ahead[0], north - track.last_ahead[1]) >= 0.25 * s.prefetch_lead_m
+        if track.last_pose is not None and (tile != track.last_tile or moved):
+            pe, pn, pt = track.last_pose
             dt = stamp - pt
             ve, vn = ((east - pe) / dt, (north - pn) / dt) if dt > 0 else (0.0, 0.0)
             self.prefetch.ahead([t for _, t, _ in parts], [tok for _, _, tok in parts],
                                 self.method, s.origin_latitude, s.origin_longitude, east, north,
                                 ve, vn, s.geodesy)
-            self.last_ahead = (east, north)
-        self.last_tile, self.last_pose = tile, (east, north, stamp)
+            track.last_ahead = (east, north)
+        track.last_tile, track.last_pose = tile, (east, north, stamp)
         return None if ready else tile
 
     def tile_stats(self) -> dict | None:
