@@ -44,7 +44,7 @@ SHOWN = {"text", "yaml", "json"}
 TAGS = {"norun", "ros", "output"}
 # How many blocks are marked `norun` (each with its reason in the text). A new one is a choice:
 # count it here, and say in the text why it cannot run.
-NORUN = 16
+NORUN = 18
 BLOCK_TIMEOUT = 240.0  # below pytest-timeout's 300 s, so the block is stopped by us
 REASON = re.compile(r"not\s+run\s+by\s+the\s+docs\s+test:\s*(\S.{8,})", re.IGNORECASE | re.DOTALL)
 FENCE = re.compile(r"^( *)```(.*)$")
