@@ -16,6 +16,7 @@ import yaml
 from geometry_msgs.msg import PoseStamped, TwistStamped, Vector3
 from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import DescribeParameters, GetParameters
+from rclpy.parameter import Parameter as RclpyParameter
 from ros_helpers import STARTUP, TIMEOUT, Client, Process, new_domain, ros_env, script
 from test_node_inprocess import InProcess
 from test_node_inprocess import small_dbs as small_dbs  # noqa: F401 - the fixture, shared
@@ -162,6 +163,20 @@ def test_bad_vehicle_names_are_refused_at_run_time_and_the_fleet_kept(small_dbs)
         assert rig.set(vehicles=[])[0].successful  # empty: back to the single pair
         assert list(rig.node.vehicles) == [""]
         assert rig.node.get_parameter("vehicles").type_.name == "STRING_ARRAY"
+        # rclpy's Parameter("vehicles", value=[]) is a BYTE_ARRAY: taken as the empty list.
+        assert rig.set(vehicles=["a"])[0].successful and list(rig.node.vehicles) == ["a"]
+        res = rig.node.set_parameters([RclpyParameter("vehicles", value=[])])
+        assert res[0].successful and list(rig.node.vehicles) == [""]
+        assert rig.node.get_parameter("vehicles").type_.name == "STRING_ARRAY"
+    finally:
+        rig.close()
+
+
+def test_an_empty_list_given_at_start_up_is_the_single_pair(small_dbs):
+    rig = InProcess(small_dbs["one"], vehicles=[])  # rclpy makes it a BYTE_ARRAY override
+    try:
+        assert list(rig.node.vehicles) == [""]
+        assert rig.node.get_parameter("vehicles").value == []
     finally:
         rig.close()
 
