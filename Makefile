@@ -88,6 +88,7 @@ bench-grids: venv data
 
 bench-ros: venv data
 	scripts/isolated.sh $(PY) -m benchmarks.bench_ros --db $(DATA_DB)
+	scripts/isolated.sh $(PY) -m benchmarks.bench_ros --db $(DATA_DB) --fleet 10
 
 # Reliability campaigns (issue 14), each bounded and deterministic from OCEAN_CURRENT_FUZZ_SEED;
 # `make test` runs a short slice of each (its figures in a temporary folder). Figures in

@@ -156,8 +156,16 @@ def main(argv=None) -> int:
                    help="service calls and 100 Hz poses (default: 2000)")
     p.add_argument("--batch-repeats", type=count, default=30,
                    help="timed batch calls (default: 30)")
+    p.add_argument("--fleet", type=count, default=None, metavar="N",
+                   help="instead: N vehicles at rate/N Hz each against 1 vehicle at rate Hz, "
+                        "in one run (benchmarks/bench_fleet.py; --seconds each)")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
+    if a.fleet is not None:
+        from benchmarks.bench_fleet import describe, run_fleet
+        fr = run_fleet(os.path.abspath(a.db), a.fleet, a.rate, a.seconds)
+        print(json.dumps(fr, indent=2) if a.json else "\n".join(describe(fr)))
+        return 0
     r = run(os.path.abspath(a.db), a.seconds, a.rate, a.calls, a.batch_repeats)
     if a.json:
         print(json.dumps(r, indent=2))

@@ -9,7 +9,8 @@ Threads: two, each of its own. The node ``ocean_current`` holds the parameters (
 services), the query services and the status timer, spun by a single-threaded executor; the
 poses in and the currents out are on a small node of its own, ``ocean_current_stream``, in the
 same process and namespace (a global remap such as ``-r pose:=/vehicle/pose`` applies to both),
-whose pose subscription is served by a :class:`~ocean_current_ros.stream.TakeLoop` (no
+whose pose subscriptions (one per vehicle: ``vehicles``, see ``fleet.py``; or the single pair)
+are served by one :class:`~ocean_current_ros.stream.TakeLoop` (no
 executor: one wait set reused, every waiting pose taken at each wake-up; an executor's
 dispatch cost grew with the backlog, and a 1 kHz stream behind by a few seconds never caught up
 again, issue 24: see ``stream.py``). So a
@@ -437,10 +438,6 @@ class OceanCurrentNode(Node):
                                "the vehicles' tracks start again from the next pose")
 
     # -- topics -------------------------------------------------------------------------------
-    def _on_pose(self, msg: PoseStamped) -> None:
-        """A pose of the single pair (``vehicles`` empty)."""
-        self._on_vehicle_pose(self.vehicles[""], msg)
-
     def _on_vehicle_pose(self, vehicle: Vehicle, msg: PoseStamped) -> None:
         self.poses_received += 1
         vehicle.counts.poses_received += 1

@@ -117,6 +117,21 @@ def test_the_ros_benchmark_runs_a_small_slice(default_db_path):
 
 
 @pytest.mark.slow  # runs the benchmark in a process of its own
+def test_the_fleet_benchmark_runs_a_small_slice(default_db_path):
+    from ros_helpers import new_domain, ros_env
+    env = dict(ros_env(new_domain()),
+               PYTHONPATH=os.pathsep.join([ROOT, os.environ.get("PYTHONPATH", "")]))
+    p = subprocess.run([sys.executable, "-m", "benchmarks.bench_ros", "--db", default_db_path,
+                        "--fleet", "3", "--seconds", "0.5", "--rate", "60", "--json"],
+                       capture_output=True, text=True, cwd=ROOT, env=env, timeout=280)
+    assert p.returncode == 0, p.stderr
+    r = json.loads(p.stdout)
+    assert r["one"]["sent"] == 30 and r["fleet"]["sent"] == 30  # 1 x 60 Hz, 3 x 20 Hz
+    assert r["one"]["answered"] == 30 and r["fleet"]["answered"] == 30
+    assert r["fleet"]["node_rss_mb"] > 0 and r["p99_ratio"] > 0
+
+
+@pytest.mark.slow  # runs the benchmark in a process of its own
 def test_the_big_benchmark_imports_and_says_how_to_run_it():
     # (its slice needs the multi-GB archives of scripts/make_big_archive.py: `make bench-big`)
     p = bench("bench_big", "--help", timeout=120)
