@@ -395,6 +395,7 @@ class OceanCurrentNode(Node):
             if self.pose_loop is not None:
                 self.pose_loop.remove(vehicle.sub)  # the loop lets go of it first
             vehicle.destroy(self.stream)
+            self._serving.tracks.pop(name, None)
             if name:
                 self.get_logger().info(f"vehicle {name!r} removed")
         for name, topics in wanted.items():

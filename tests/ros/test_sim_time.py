@@ -118,5 +118,8 @@ def test_without_sim_time_the_served_time_starts_at_the_first_stamp(small_dbs):
         assert got[-1].twist.linear.x == pytest.approx(0.2, abs=1e-7)
         assert rig.node.status()["poses_unstamped"] == 0 and not rig.node.status()[
             "use_sim_time"]
+        # (and the default vehicles, an empty list, is declared a STRING_ARRAY)
+        p = rig.node.get_parameter("vehicles")
+        assert p.type_.name == "STRING_ARRAY" and p.value == []
     finally:
         rig.close()
