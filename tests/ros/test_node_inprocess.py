@@ -109,13 +109,13 @@ def test_follow_stamp_on_a_one_snapshot_database_holds_it_steady(small_dbs):
             if event.wait(0.1):
                 break
         assert got, "no current came back"
-        assert rig.client.wait_for(lambda: rig.node.currents_published == len(got))
-        first = len(got)
         # Stamps a year and two years later: a one-snapshot database is held at every stamp.
+        # (Answers told by their stamps: a warm-up pose may still be in flight.)
         for k in (1, 2):
             rig.pose(1000.0, 500.0, -20.0, sec=1 + 31_536_000 * k)
-        assert rig.client.wait_for(lambda: len(got) == first + 2)
-        assert [m.header.stamp.sec for m in got[-2:]] == [31_536_001, 63_072_001]
+        assert rig.client.wait_for(lambda: sum(m.header.stamp.sec != 1 for m in list(got)) == 2)
+        assert [m.header.stamp.sec for m in got if m.header.stamp.sec != 1] == \
+            [31_536_001, 63_072_001]
         assert {round(m.twist.linear.x, 12) for m in got} == {0.5}
         assert rig.node.poses_outside == 0
     finally:
@@ -280,14 +280,14 @@ def test_a_vehicle_crossing_tiles_on_an_archive_is_served_ahead(tmp_path):
             if event.wait(0.1):
                 break
         assert got
-        warm = len(got)
-        assert rig.client.wait_for(lambda: rig.node.currents_published == warm)
-        # 1500 km east in 300 poses (5 km a pose): about three tiles crossed.
+        # 1500 km east in 300 poses (5 km a pose): about three tiles crossed. Their answers
+        # are told by their stamps (2 s on; a warm-up pose, 1 s, may still be in flight).
+        route = lambda: [m for m in list(got) if m.header.stamp.sec >= 2]  # noqa: E731
         for k in range(300):
             rig.pose(5000.0 * k, 0.0, -20.0, sec=2 + k)
-            rig.client.wait_for(lambda k=k: rig.node.poses_received >= warm + k + 1,
-                                timeout=5.0)
-        assert rig.client.wait_for(lambda: len(got) == warm + 300, timeout=30)
+            rig.client.wait_for(lambda k=k: len(route()) >= k + 1, timeout=5.0)
+        assert rig.client.wait_for(lambda: len(route()) == 300, timeout=30)
+        assert [m.header.stamp.sec for m in route()] == list(range(2, 302))
         st = rig.node.status()
         assert st["poses_tile_not_ready"] == 0 and st["errors"] == 0
         assert st["prefetch"]["prefetched"] >= 3  # tiles read ahead, before their poses
@@ -318,13 +318,18 @@ def test_follow_stamp_on_an_archive_reads_the_next_time_step_ahead(tmp_path):
             if event.wait(0.1):
                 break
         assert got
-        assert rig.client.wait_for(lambda: rig.node.currents_published == len(got))
-        first = len(got)
         day = 86400
         # Same place, time moving through January into February (stamps relative to the first).
-        for k in range(1, 11):
-            rig.pose(1000.0, 0.0, -20.0, sec=100 + 5 * day * k)
-        assert rig.client.wait_for(lambda: len(got) == first + 10, timeout=30)
+        # The answers are told by their stamps (a warm-up pose still in flight may be answered
+        # after these are sent).
+        wanted = [100 + 5 * day * k for k in range(1, 11)]
+        for sec in wanted:
+            rig.pose(1000.0, 0.0, -20.0, sec=sec)
+
+        def answers():
+            return {m.header.stamp.sec: m for m in list(got) if m.header.stamp.sec != 100}
+        assert rig.client.wait_for(lambda: len(answers()) == 10, timeout=30)
+        assert sorted(answers()) == wanted
         st = rig.node.status()
         assert st["poses_tile_not_ready"] == 0 and st["errors"] == 0
         # February's tile was read by the worker before a pose needed it, and March's after.
@@ -334,7 +339,8 @@ def test_follow_stamp_on_an_archive_reads_the_next_time_step_ahead(tmp_path):
             from ocean_current_core.geodesy import offset_to_geographic
             lat, lon = offset_to_geographic(29.0, 117.5, 1000.0, 0.0)
             e0 = epoch_seconds("2020-01-15T00:00:00Z")
-            for k, msg in enumerate(got[first:], start=1):
+            for k, sec in enumerate(wanted, start=1):
+                msg = answers()[sec]
                 u, v = whole.velocity(lat, lon, 20.0, e0 + 5 * day * k, "trilinear")
                 assert (msg.twist.linear.x, msg.twist.linear.y) == pytest.approx((u, v),
                                                                                  abs=1e-12)
