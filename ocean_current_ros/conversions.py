@@ -35,26 +35,28 @@ def pose_to_offset(position: Point, convention: str) -> tuple[float, float, floa
 
 
 def current_to_twist(u: float, v: float, convention: str, stamp: Time,
-                     frame_id: str) -> TwistStamped:
-    """A ``TwistStamped`` of the current (u east, v north; m/s): ENU x=u, y=v, z=0; NED x=v,
-    y=u, z=0 (down); angular zero."""
+                     frame_id: str, w: float = 0.0) -> TwistStamped:
+    """A ``TwistStamped`` of the current (u east, v north, w up; m/s): ENU x=u, y=v, z=w; NED
+    x=v, y=u, z=-w (down); angular zero. The field's currents are horizontal (w = 0); a
+    perturbation's up component gives w."""
     msg = TwistStamped()
     msg.header.stamp = stamp
     msg.header.frame_id = frame_id
     if convention == "ned":
         msg.twist.linear.x, msg.twist.linear.y = float(v), float(u)
+        msg.twist.linear.z = -float(w)
     else:
         msg.twist.linear.x, msg.twist.linear.y = float(u), float(v)
-    msg.twist.linear.z = 0.0
+        msg.twist.linear.z = float(w)
     return msg
 
 
-def current_to_vector3(u: float, v: float) -> Vector3:
-    """The current as ``geometry_msgs/Vector3``, ENU m/s (x = u east, y = v north, z = 0)
+def current_to_vector3(u: float, v: float, w: float = 0.0) -> Vector3:
+    """The current as ``geometry_msgs/Vector3``, ENU m/s (x = u east, y = v north, z = w up)
     whatever the node's ``frame_convention``: what UUV Simulator / Plankton's per-vehicle
     current input and gz-sim's ``/model/<ns>/ocean_current`` (through ros_gz_bridge) take,
     both in the world's ENU frame."""
-    return Vector3(x=float(u), y=float(v), z=0.0)
+    return Vector3(x=float(u), y=float(v), z=float(w))
 
 
 def fill_point_response(response: QueryCurrent_Response, u: float, v: float

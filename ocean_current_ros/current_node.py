@@ -26,6 +26,7 @@ node stalls; older ones dropped and counted as ``poses_dropped`` in ``~/status``
 
 from __future__ import annotations
 
+import array
 import json
 import os
 import signal
@@ -54,6 +55,7 @@ from ocean_current_core.errors import (ConfigError, GeodesyError, InvalidQueryEr
                                        OceanCurrentError, OutOfDomainError, TimeSelectionError)
 from ocean_current_core.geodesy import offset_to_geographic
 from ocean_current_core.interpolation import METHODS, parse_method
+from ocean_current_core.perturbation import PARAMETERS as NOISE, PerturbationSettings
 from ocean_current_msgs.srv import (QueryCurrent, QueryCurrent_Request, QueryCurrent_Response,
                                     QueryCurrentBatch, QueryCurrentBatch_Request,
                                     QueryCurrentBatch_Response)
@@ -88,8 +90,8 @@ def _descriptor(text: str, *, read_only: bool = False, low: float | None = None,
         words += f" in {low}..{high}"
     d = ParameterDescriptor(description=text, read_only=read_only,
                             additional_constraints=words)
-    if kind == ParameterType.PARAMETER_STRING_ARRAY:  # database: a string or a list
-        d.dynamic_typing = True
+    if kind in (ParameterType.PARAMETER_STRING_ARRAY, _TRIPLE):  # a string or a list of
+        d.dynamic_typing = True                                      # them; a number or three
     else:
         d.type = ParameterType.PARAMETER_STRING_ARRAY if kind == _NAMES else kind
     if low is not None and high is not None and kind == ParameterType.PARAMETER_DOUBLE:
@@ -101,6 +103,7 @@ def _descriptor(text: str, *, read_only: bool = False, low: float | None = None,
 
 
 _NAMES = 1000  # the kind of ``vehicles``: a STRING_ARRAY of names, never a string
+_TRIPLE = 1001  # the noise_* parameters: one number for east, north and up, or three
 
 
 # What each parameter type must hold (Python types), and how it is named in a message.
@@ -108,13 +111,15 @@ _TYPES: dict[int, tuple[type, ...]] = {
     ParameterType.PARAMETER_STRING: (str,), ParameterType.PARAMETER_DOUBLE: (float,),
     ParameterType.PARAMETER_INTEGER: (int,), ParameterType.PARAMETER_BOOL: (bool,),
     # the database: one store (a string) or several (a list; its items checked by Settings)
-    ParameterType.PARAMETER_STRING_ARRAY: (str, list, tuple), _NAMES: (list, tuple)}
+    ParameterType.PARAMETER_STRING_ARRAY: (str, list, tuple), _NAMES: (list, tuple),
+    _TRIPLE: (int, float, list, tuple, array.array)}
 _TYPE_WORDS = {ParameterType.PARAMETER_STRING: "a string",
                ParameterType.PARAMETER_DOUBLE: "a number (double)",
                ParameterType.PARAMETER_INTEGER: "an integer",
                ParameterType.PARAMETER_BOOL: "true or false",
                ParameterType.PARAMETER_STRING_ARRAY: "a string or a list of strings",
-               _NAMES: "a list of names"}
+               _NAMES: "a list of names",
+               _TRIPLE: "a number or a list of three numbers (east, north, up)"}
 
 
 def _what(value: object) -> str:
@@ -147,6 +152,14 @@ def parameter_value(name: str, value: object) -> object:
         raise ConfigError(f"parameter {name}: {value!r} is not in {low}..{high}")
     if kind == _NAMES:
         check_names(value)
+    if kind == _TRIPLE:  # the numbers as floats (their ranges: PerturbationSettings.check)
+        items = list(value) if isinstance(value, (list, tuple, array.array)) else [value]
+        if isinstance(value, bool) or any(isinstance(x, bool) or
+                                          not isinstance(x, (int, float)) for x in items):
+            raise ConfigError(f"parameter {name}: {value!r} is {_what(value)}; it must be "
+                              f"{_TYPE_WORDS[kind]}")
+        floats = [float(x) for x in items if isinstance(x, (int, float))]
+        return floats if isinstance(value, (list, tuple, array.array)) else floats[0]
     return value
 
 
@@ -198,11 +211,29 @@ PARAMETERS: tuple[tuple[str, object, str, dict[str, Any]], ...] = (
     ("vehicles", [], "vehicle names (namespaces): each N subscribes N/<pose_topic> and "
      "publishes N/<current_topic>, from one field, cache and budget; settable at run time; "
      "empty: the single <pose_topic> -> <current_topic> pair", {"kind": _NAMES}),
+    ("perturbation", "none", "noise added to every vehicle's published current, advanced by "
+     "the poses' stamps: none, gauss_markov (UUV Simulator's and DAVE's) or ou "
+     "(Ornstein-Uhlenbeck); the services answer the field without it", {}),
+    ("noise_seed", 0, "with each vehicle's name, the seed of its noise stream",
+     {"kind": _INT, "low": 0, "high": 2 ** 32 - 1}),
+    ("noise_amp", 0.0, "gauss_markov: the noise amplitude, m/s, >= 0 (one value or three: "
+     "east, north, up)", {"kind": _TRIPLE}),
+    ("noise_mu", 0.1, "the rate, 1/s: gauss_markov 0..1 (UUV's), ou > 0 (one value or three)",
+     {"kind": _TRIPLE}),
+    ("noise_min", -1.0, "gauss_markov: the lower limit, m/s, <= 0 (one value or three)",
+     {"kind": _TRIPLE}),
+    ("noise_max", 1.0, "gauss_markov: the upper limit, m/s, >= 0 and > noise_min (one value "
+     "or three)", {"kind": _TRIPLE}),
+    ("noise_sigma", 0.0, "ou: the stationary standard deviation, m/s, >= 0 (one value or "
+     "three)", {"kind": _TRIPLE}),
     ("vector3_topic", "", "also publish the current as geometry_msgs/Vector3 (ENU m/s, "
      "whatever frame_convention) on N/<vector3_topic> per vehicle (or <vector3_topic> with no "
      "vehicles): UUV Simulator / Plankton's input, gz-sim's through ros_gz_bridge; empty: off",
      {"read_only": True}),
 )
+
+# The perturbation's parameters: read together into one PerturbationSettings.
+NOISE_NAMES = ("perturbation", "noise_seed", *NOISE.values())
 
 # name -> (type, low, high), from the table above.
 _SPECS = {name: (extra.get("kind", ParameterType.PARAMETER_STRING), extra.get("low"),
@@ -232,6 +263,7 @@ class OceanCurrentNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         self._declare()
+        self._noise = self._noise_from({})  # a bad combination: ConfigError, exit 2
         self._serving = Serving(self._settings_from({}))
         self.add_pre_set_parameters_callback(self._coerce_parameters)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -336,10 +368,28 @@ class OceanCurrentNode(Node):
         values.update(changes)
         return Settings(**values)
 
+    def _noise_from(self, changes: dict) -> PerturbationSettings:
+        """The perturbation the parameters say, with ``changes`` over them (ConfigError names
+        what is wrong: a value, its parameter and its range)."""
+        values = {n: self.get_parameter(n).value for n in NOISE_NAMES}
+        values.update({n: parameter_value(n, v) for n, v in changes.items() if n in values})
+        return PerturbationSettings.from_values(
+            values["perturbation"], values["noise_seed"],
+            **{key: values[name] for key, name in NOISE.items()})
+
+    def _set_noise(self, noise: PerturbationSettings) -> None:
+        """Every vehicle perturbed by ``noise`` from its next pose (each process anew)."""
+        self._noise = noise
+        for vehicle in self.vehicles.values():
+            vehicle.perturb(noise)
+        self.get_logger().info(f"perturbation: {noise.describe()}")
+
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         try:
             for p in params:
                 parameter_value(p.name, p.value)
+            noise = self._noise_from({p.name: p.value for p in params}) \
+                if any(p.name in NOISE_NAMES for p in params) else None
         except ConfigError as exc:
             self.get_logger().warning(f"parameter change rejected: {exc}")
             return SetParametersResult(successful=False, reason=str(exc))
@@ -355,6 +405,8 @@ class OceanCurrentNode(Node):
         if not changes:
             if fleet is not None:
                 self._set_vehicles(fleet)
+            if noise is not None:
+                self._set_noise(noise)
             return SetParametersResult(successful=True)
         old = self._serving
         serving, why, ours = build(self._settings_from(changes), old)
@@ -368,6 +420,8 @@ class OceanCurrentNode(Node):
         old.retire(serving)
         if fleet is not None:
             self._set_vehicles(fleet)
+        if noise is not None:
+            self._set_noise(noise)
         self._say_steady(serving)
         self.get_logger().info(f"parameters changed: {changes}")
         return SetParametersResult(successful=True)
@@ -405,7 +459,7 @@ class OceanCurrentNode(Node):
             # unacknowledged samples it holds (a client that stops reading made single
             # publishes block 2.4 s at 10 000, 0.14 s at 1000, with the GIL held; issue 24).
             vehicle = Vehicle(self.stream, topics, self._on_vehicle_pose,
-                              pose_qos(POSE_DDS_DEPTH))
+                              pose_qos(POSE_DDS_DEPTH), self._noise)
             self.vehicles[name] = vehicle
             if self.pose_loop is not None:
                 self.pose_loop.add(vehicle.sub, vehicle.on_pose)
@@ -542,6 +596,7 @@ class OceanCurrentNode(Node):
         return {"stamp": clock.now().nanoseconds / 1e9,
                 "use_sim_time": self._sim_time(), "clock_resets": self.clock_resets,
                 "database": serving.settings.database,
+                "perturbation": self._noise.describe(),
                 "vehicles": {n: v.counts.as_dict() for n, v in self.vehicles.items() if n},
                 "poses_unstamped": self.poses_unstamped,
                 "poses_received": self.poses_received,

@@ -22,6 +22,7 @@ from rclpy.expand_topic_name import expand_topic_name
 from rclpy.validate_full_topic_name import validate_full_topic_name
 
 from ocean_current_core.errors import ConfigError
+from ocean_current_core.perturbation import Perturbation, PerturbationSettings
 
 from .conversions import current_to_twist, current_to_vector3
 
@@ -121,6 +122,7 @@ class VehicleCounts:
     errors: int = 0
     poses_tile_not_ready: int = 0
     poses_unstamped: int = 0  # stamp 0 under use_sim_time: refused
+    perturbation_resets: int = 0  # stamps that went backwards: the perturbation started over
 
     def as_dict(self) -> dict[str, int]:
         return dict(self.__dict__)
@@ -132,10 +134,13 @@ class Vehicle:
     is kept by the serving state, by this name). ``callback(vehicle, pose)`` answers a pose."""
 
     def __init__(self, stream: Node, topics: VehicleTopics,
-                 callback: Callable[[Vehicle, PoseStamped], None], qos: QoSProfile) -> None:
+                 callback: Callable[[Vehicle, PoseStamped], None], qos: QoSProfile,
+                 noise: PerturbationSettings | None = None) -> None:
         self.name = topics.name
         self.topics = topics
         self.counts = VehicleCounts()
+        self.logger = stream.get_logger()
+        self.perturbation = Perturbation(noise or PerturbationSettings(), self.name)
         self.on_pose: Callable[[PoseStamped], None] = partial(callback, self)
         self.current_pub = stream.create_publisher(TwistStamped, topics.current, qos)
         self.vector3_pub = stream.create_publisher(Vector3, topics.vector3, qos) \
@@ -146,17 +151,34 @@ class Vehicle:
                 frame_id: str) -> None:
         """Publish one answer, the current ``east``, ``north`` (m/s) at the pose's ``stamp``:
         the TwistStamped in the node's frame convention, and the ENU Vector3 when it is on.
-        The one place where what a vehicle is sent is made from the field's answer: a
-        per-vehicle offset (issue 21's perturbations) is added here, to both."""
-        self.current_pub.publish(current_to_twist(east, north, convention, stamp, frame_id))
+        The one place where what a vehicle is sent is made from the field's answer: the
+        vehicle's perturbation, advanced to the stamp, is added here, to both (the services
+        answer the field without it)."""
+        resets = self.perturbation.resets
+        de, dn, du = self.perturbation.at(stamp.sec + 1e-9 * stamp.nanosec)
+        if self.perturbation.resets != resets:
+            self.counts.perturbation_resets += 1
+            if self.counts.perturbation_resets == 1:  # said once; counted in ~/status
+                self.logger.warning(
+                    f"{self.topics.full.get('pose', self.name)}: a pose stamped before the "
+                    f"previous one (a simulation reset or a bag played again): the "
+                    f"{self.perturbation.settings.model} perturbation starts over from 0 "
+                    f"(said once; ~/status counts perturbation_resets)")
+        east, north = east + de, north + dn
+        self.current_pub.publish(current_to_twist(east, north, convention, stamp, frame_id, du))
         if self.vector3_pub is not None:
-            self.vector3_pub.publish(current_to_vector3(east, north))
+            self.vector3_pub.publish(current_to_vector3(east, north, du))
         self.counts.currents_published += 1
 
+    def perturb(self, noise: PerturbationSettings) -> None:
+        """Perturb with ``noise`` from now on: a new process, started at 0 at the next pose."""
+        self.perturbation = Perturbation(noise, self.name)
+
     def reset(self) -> None:
-        """The simulation went back in time (its clock jumped backwards): what a vehicle
-        carries from one pose to the next starts again here (nothing yet; issue 21's
-        perturbations reset their processes here)."""
+        """The simulation went back in time (its clock jumped backwards): the perturbation's
+        processes start again from 0 (and its stream from the start), as for a stamp that
+        went backwards."""
+        self.perturbation.reset()
 
     def destroy(self, stream: Node) -> None:
         """Destroy its subscription and publishers (after the take loop let go of it)."""

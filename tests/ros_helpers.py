@@ -135,6 +135,8 @@ def parameter(name: str, value):
         pv = ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=value)
     elif isinstance(value, float):
         pv = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value)
+    elif isinstance(value, list) and value and all(isinstance(v, float) for v in value):
+        pv = ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=value)
     elif isinstance(value, list):  # a list of strings (an empty one too)
         pv = ParameterValue(type=ParameterType.PARAMETER_STRING_ARRAY, string_array_value=value)
     else:
