@@ -34,7 +34,7 @@ WHEELHOUSE = os.path.join(os.path.dirname(os.path.dirname(sys.executable)), "whe
 # Imports of the installed packages that pip does not install: ROS (rosdep / apt), and the
 # project's own messages (built by colcon or scripts/build_interfaces.sh).
 ROS = {"rclpy", "rcl_interfaces", "geometry_msgs", "std_msgs", "builtin_interfaces",
-       "ocean_current_msgs"}
+       "diagnostic_msgs", "ocean_current_msgs"}
 
 
 def _clean_env() -> dict:
