@@ -154,15 +154,16 @@ class Vehicle:
         The one place where what a vehicle is sent is made from the field's answer: the
         vehicle's perturbation, advanced to the stamp, is added here, to both (the services
         answer the field without it)."""
-        resets = self.perturbation.resets
-        de, dn, du = self.perturbation.at(stamp.sec + 1e-9 * stamp.nanosec)
-        if self.perturbation.resets != resets:
+        p = self.perturbation  # once: a parameter change may replace it meanwhile
+        resets = p.resets
+        de, dn, du = p.at(stamp.sec + 1e-9 * stamp.nanosec)
+        if p.resets != resets:
             self.counts.perturbation_resets += 1
             if self.counts.perturbation_resets == 1:  # said once; counted in ~/status
                 self.logger.warning(
                     f"{self.topics.full.get('pose', self.name)}: a pose stamped before the "
                     f"previous one (a simulation reset or a bag played again): the "
-                    f"{self.perturbation.settings.model} perturbation starts over from 0 "
+                    f"{p.settings.model} perturbation starts over from 0 "
                     f"(said once; ~/status counts perturbation_resets)")
         east, north = east + de, north + dn
         self.current_pub.publish(current_to_twist(east, north, convention, stamp, frame_id, du))
@@ -177,8 +178,9 @@ class Vehicle:
     def reset(self) -> None:
         """The simulation went back in time (its clock jumped backwards): the perturbation's
         processes start again from 0 (and its stream from the start), as for a stamp that
-        went backwards."""
-        self.perturbation.reset()
+        went backwards. (A new process swapped in whole: the take loop's thread may be
+        advancing the old one at this moment.)"""
+        self.perturbation = Perturbation(self.perturbation.settings, self.name)
 
     def destroy(self, stream: Node) -> None:
         """Destroy its subscription and publishers (after the take loop let go of it)."""
