@@ -220,14 +220,14 @@ def test_workers_start_a_local_cluster_on_loopback_only(tmp_path):
                              "--task-points", "500", "--quiet"], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     seen: set = set()
-    pids: set = set()
+    pids: set = set()  # (pid, start time): a pid alone may be another's by the end (32768)
 
     def watch():
         while proc.poll() is None:
             try:
                 family = [psutil.Process(proc.pid)] + psutil.Process(proc.pid).children(True)
                 for p in family:
-                    pids.add(p.pid)
+                    pids.add((p.pid, p.create_time()))
                     for c in p.net_connections(kind="inet"):
                         if c.status == psutil.CONN_LISTEN:
                             seen.add((c.laddr.ip, c.laddr.port))
@@ -242,8 +242,20 @@ def test_workers_start_a_local_cluster_on_loopback_only(tmp_path):
     assert "2 local worker(s)" in out
     assert len(seen) >= 3, seen  # scheduler, 2 workers (and their nannies)
     assert {ip for ip, _ in seen} == {"127.0.0.1"}, seen
-    assert not any(psutil.pid_exists(p) and psutil.Process(p).status() != psutil.STATUS_ZOMBIE
-                   for p in pids - {proc.pid}), "a worker outlived the command"
+
+    def alive(pid: int, started: float) -> bool:
+        """The very process (not a later one given its pid), and not a zombie."""
+        try:
+            q = psutil.Process(pid)
+            return q.create_time() == started and q.status() != psutil.STATUS_ZOMBIE
+        except psutil.Error:
+            return False
+    # Gone with the command: a worker still exiting is waited for (bounded), one still
+    # running after that outlived it.
+    end = time.monotonic() + 30
+    while any(alive(*p) for p in pids if p[0] != proc.pid) and time.monotonic() < end:
+        time.sleep(0.1)
+    assert not any(alive(*p) for p in pids if p[0] != proc.pid), "a worker outlived the command"
     _, u, _ = read_result(tmp_path / "r.csv")
     np.testing.assert_allclose(u, library(DB, lat, lon, depth, "spline")[0], rtol=0,
                                atol=1e-12)
