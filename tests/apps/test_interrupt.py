@@ -211,3 +211,40 @@ def test_an_output_folder_that_is_a_file_is_refused_before_any_work(tmp_path):
         with staged_dir(str(f)):
             pytest.fail("the block ran")
     assert f.read_text() == "not a folder"
+
+
+CLEANUP_FAILS = """
+import os, signal, sys, time
+from ocean_current_core.apps import cli
+def compact(a):
+    fd = os.open(os.devnull, os.O_RDONLY)
+    try:
+        os.kill(os.getpid(), signal.SIGINT)  # the Ctrl-C, while the command works
+        time.sleep(30)
+    finally:
+        os.close(fd)
+        os.close(fd)  # cleanup cut short, failing in its turn (as shutil.rmtree's can)
+cli.cmd_compact = compact
+sys.exit(cli.main(["compact", "--db", "x.zarr"]))
+"""
+
+
+@pytest.mark.parametrize("sigint", [True, False])
+def test_an_interruption_that_surfaces_as_another_error_is_an_interruption(sigint, tmp_path):
+    code = CLEANUP_FAILS if sigint else CLEANUP_FAILS.replace(
+        "os.kill(os.getpid(), signal.SIGINT)", "pass").replace("time.sleep(30)", "pass")
+    r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, text=True,
+                       capture_output=True, timeout=120,
+                       env=dict(os.environ, PYTHONPATH=ROOT))
+    if sigint:
+        assert (r.returncode, r.stderr) == (130, "ocean-current: interrupted\n")
+    else:  # the same failure without a Ctrl-C is a bug, and shows as one
+        assert r.returncode == 1 and "OSError: [Errno 9] Bad file descriptor" in r.stderr
+
+
+def test_the_command_line_leaves_python_s_ctrl_c_handler_as_it_found_it(tmp_path):
+    from ocean_current_core.apps import cli
+    with pytest.raises(SystemExit):
+        cli.main(["--version"])
+    assert cli.main(["compact", "--db", str(tmp_path / "none")]) == 2
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
