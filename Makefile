@@ -80,6 +80,7 @@ bench-big: venv
 	$(PY) scripts/make_big_archive.py out/bench-big
 	scripts/isolated.sh $(PY) -m benchmarks.bench_big out/bench-big
 	scripts/isolated.sh $(PY) -m benchmarks.bench_batch out/bench-big
+	scripts/isolated.sh $(PY) -m benchmarks.bench_ros --db out/bench-big/own.zarr --fleet 10 --route
 
 # Model grids against regular ones and against OpenDrift's ROMS reader, which is installed into a
 # scratch venv of its own (out/opendrift-venv, from PyPI; never a dependency of this project).

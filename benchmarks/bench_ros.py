@@ -159,8 +159,23 @@ def main(argv=None) -> int:
     p.add_argument("--fleet", type=count, default=None, metavar="N",
                    help="instead: N vehicles at rate/N Hz each against 1 vehicle at rate Hz, "
                         "in one run (benchmarks/bench_fleet.py; --seconds each)")
+    p.add_argument("--route", action="store_true",
+                   help="with --fleet: the vehicles cross tiles of a global archive (--db "
+                        "out/bench-big/own.zarr), 100 Hz each, --seconds each phase")
+    p.add_argument("--route-step-m", type=float, default=2000.0,
+                   help="with --route: metres a pose (default 2000: 200 km/s at 100 Hz)")
+    p.add_argument("--route-lead-m", type=float, default=None,
+                   help="with --route: the prefetch lead (default: 2 s of travel)")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
+    if a.route and a.fleet is None:
+        p.error("--route goes with --fleet N")
+    if a.route:
+        from benchmarks.bench_fleet import describe_route, run_fleet_route
+        fr = run_fleet_route(os.path.abspath(a.db), a.fleet, seconds=a.seconds,
+                             step_m=a.route_step_m, lead_m=a.route_lead_m)
+        print(json.dumps(fr, indent=2) if a.json else "\n".join(describe_route(fr)))
+        return 0
     if a.fleet is not None:
         from benchmarks.bench_fleet import describe, run_fleet
         fr = run_fleet(os.path.abspath(a.db), a.fleet, a.rate, a.seconds)

@@ -26,6 +26,15 @@ DEPTH = 0.494 + (5727.9 - 0.494) * (np.linspace(0.0, 1.0, NZ) ** 2.4)
 FILL = np.float32(9.969209968386869e36)
 
 
+def _land(y: np.ndarray, x: np.ndarray) -> np.ndarray:
+    return (np.sin(1.7 * x) * np.cos(2.3 * y) > 0.62) | (np.abs(np.degrees(y)) > 78.0)
+
+
+def land(lat: np.ndarray, lon: np.ndarray) -> np.ndarray:
+    """Where the synthetic continents stand (degrees in, elementwise)."""
+    return _land(np.radians(lat), np.radians(lon))
+
+
 def field(day: int, lat: np.ndarray, lon: np.ndarray, depth: np.ndarray):
     """Smooth gyres, a western boundary current, eddies drifting with the day; land where a
     few continents stand, the seabed where the water is shallower than the level."""
@@ -35,9 +44,9 @@ def field(day: int, lat: np.ndarray, lon: np.ndarray, depth: np.ndarray):
          * np.cos(5 * y)) * np.exp(-z / 900.0)
     v = (0.3 * np.sin(2 * y) * np.cos(3 * x - 0.04 * day) + 0.15 * np.cos(11 * y + x)) * \
         np.exp(-z / 1100.0)
-    land = (np.sin(1.7 * x) * np.cos(2.3 * y) > 0.62) | (np.abs(np.degrees(y)) > 78.0)
+    ground = _land(y, x)
     bottom = 1200.0 + 4200.0 * (0.5 + 0.5 * np.cos(4.1 * x) * np.sin(3.3 * y))
-    invalid = land[None] | (z > bottom[None])
+    invalid = ground[None] | (z > bottom[None])
     u, v = u.astype(np.float32), v.astype(np.float32)
     u[invalid] = np.nan
     v[invalid] = np.nan

@@ -152,3 +152,33 @@ def test_the_start_benchmark_runs_a_small_slice(default_db_path):
     p = bench("bench_start", "--repeats", 0)
     assert p.returncode == 2 and "bench-start: error: argument --repeats: 0 must be at least 1" \
         in p.stderr, p.stderr
+
+
+@pytest.mark.slow  # runs the benchmark in a process of its own
+def test_the_fleet_route_benchmark_crosses_tiles_of_an_archive(tmp_path):
+    # bench-big's route (ten vehicles crossing tiles of the global archive), on a small
+    # archive of 8 x 8-column tiles, 1 degree apart: 30 poses of 40 km cross 1-2 tiles a
+    # vehicle, a row of tiles apart (600 km), every pose over water.
+    from nc_factory import write_grid
+    from ros_helpers import new_domain, ros_env
+
+    from ocean_current_core.archive import ZarrArchive
+    lon, lat = np.arange(-130.0, -60.0), np.arange(-5.0, 40.0)
+    y, x = np.meshgrid(np.radians(lat), np.radians(lon), indexing="ij")
+    u = np.broadcast_to(0.3 * np.cos(3 * y) * np.sin(2 * x), (1, 3, *y.shape))
+    nc = write_grid(tmp_path / "g.nc", lon=lon, lat=lat, depth=[0.0, 50.0, 100.0], u=u,
+                    v=0.5 * u)
+    ZarrArchive.ingest(str(tmp_path / "g.zarr"), [str(nc)], tile=8)
+    env = dict(ros_env(new_domain()),
+               PYTHONPATH=os.pathsep.join([ROOT, os.environ.get("PYTHONPATH", "")]))
+    p = subprocess.run([sys.executable, "-m", "benchmarks.bench_ros", "--db",
+                        str(tmp_path / "g.zarr"), "--fleet", "3", "--route", "--seconds", "0.3",
+                        "--route-step-m", "40000", "--route-lead-m", "100000", "--json"],
+                       capture_output=True, text=True, cwd=ROOT, env=env, timeout=280)
+    assert p.returncode == 0, p.stderr
+    r = json.loads(p.stdout)
+    assert r["one"]["sent"] == 30 and r["fleet"]["sent"] == 90  # 1 x 30, 3 x 30 poses
+    assert r["one"]["answered"] == 30 and r["fleet"]["answered"] == 90
+    assert r["fleet"]["node_counts"]["poses_outside"] == 0
+    assert r["fleet"]["tiles"]["tiles_read"] > r["one"]["tiles"]["tiles_read"] >= 2
+    assert -125.0 <= r["route_lon_range"][0] < r["route_lon_range"][1] < -60.0
