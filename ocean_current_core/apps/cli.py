@@ -4,18 +4,17 @@ the benchmarks are ``benchmarks/`` of the checkout (``make bench``), not sub-com
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import logging
 import math
 import os
 import sys
 from typing import TYPE_CHECKING, Any, NoReturn
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 
-from ..errors import InvalidQueryError, OceanCurrentError
+from ..errors import InvalidQueryError
 from ..interpolation import Method, parse_method
-from .status import PROG, invalid_points_status
+from .status import PROG, invalid_points_status, run_main
 from .status import count as _count
 
 if TYPE_CHECKING:
@@ -915,74 +914,17 @@ def _negative_box(argv: list[str]) -> list[str]:
     return out
 
 
-class _Interrupts:
-    """Whether a Ctrl-C reached this command. Python raises KeyboardInterrupt wherever the
-    signal lands, and cleanup code it cuts short can turn it into another error (CPython's
-    ``shutil.rmtree`` closes a descriptor twice and raises EBADF); a command that was
-    interrupted reports that, however the interruption surfaced."""
-
-    seen = False
-    running = False
-
-    @classmethod
-    def handler(cls, signum: int, frame: object) -> None:
-        cls.seen = True
-        if cls.running:  # not once the command has returned: it is done, and says so
-            raise KeyboardInterrupt
-
-    @classmethod
-    @contextlib.contextmanager
-    def watched(cls) -> Iterator[None]:
-        """Python's own Ctrl-C handler, noting that it ran, while the block runs (in the main
-        thread, if Python's handler is the one set; elsewhere the block runs as it is)."""
-        import signal
-        import threading
-        cls.seen = False
-        if threading.current_thread() is not threading.main_thread() or \
-                signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
-            yield
-            return
-        signal.signal(signal.SIGINT, cls.handler)
-        cls.running = True
-        try:
-            yield
-        finally:
-            cls.running = False
-            signal.signal(signal.SIGINT, signal.default_int_handler)
-
-
-def _interrupted() -> int:
-    # Ctrl-C: what was being written was written aside and is gone (outputs), or rolled
-    # back (stores); one line, and the shell's status for SIGINT.
-    print(f"{PROG}: interrupted", file=sys.stderr)
-    return 130
-
-
 def main(argv: Sequence[str] | None = None) -> int:
-    with _Interrupts.watched():
-        return _main(argv)
+    # Refusals as one line and their status; Ctrl-C as "interrupted", 130 (``status``).
+    return run_main(PROG, lambda: _main(argv))
 
 
 def _main(argv: Sequence[str] | None) -> int:
-    try:
-        parser = build_parser()
-        args = parser.parse_args(_negative_box(list(sys.argv[1:] if argv is None else argv)))
-        _notes_to_stderr()
-        _one_or_several_dbs(args)
-        return int(args.func(args) or 0)
-    except KeyboardInterrupt:
-        return _interrupted()
-    except OceanCurrentError as exc:
-        if _Interrupts.seen:
-            return _interrupted()
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
-        return exc.exit_code
-    except BrokenPipeError:
-        return 0
-    except Exception:
-        if _Interrupts.seen:  # cleanup cut short by the Ctrl-C failed in its turn
-            return _interrupted()
-        raise
+    parser = build_parser()
+    args = parser.parse_args(_negative_box(list(sys.argv[1:] if argv is None else argv)))
+    _notes_to_stderr()
+    _one_or_several_dbs(args)
+    return int(args.func(args) or 0)
 
 
 if __name__ == "__main__":
