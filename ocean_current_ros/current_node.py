@@ -35,6 +35,7 @@ from types import FrameType
 from typing import Any, NoReturn
 
 import threading
+import time
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
@@ -496,13 +497,48 @@ class OceanCurrentNode(Node):
     def _on_vehicle_pose(self, vehicle: Vehicle, msg: PoseStamped) -> None:
         self.poses_received += 1
         vehicle.counts.poses_received += 1
+        if vehicle.parked:  # behind its own poses waiting for a tile: answered in order
+            self._park(vehicle, msg)
+        elif not self._serve(vehicle, msg, may_wait=True):
+            self._park(vehicle, msg)
+
+    # A pose whose tile is not loaded yet waits for it (at most tile_wait_s) parked with its
+    # vehicle, not on the take loop's thread: the other vehicles' poses are answered
+    # meanwhile (one vehicle entering a new tile held up the whole fleet), and the vehicle's
+    # own later poses wait behind it, so each vehicle's currents stay in the order of its
+    # poses. The take loop calls revisit_parked after every round, every 2 ms while any wait.
+    def _serve(self, vehicle: Vehicle, msg: PoseStamped, may_wait: bool) -> bool:
         serving = self._serving.acquire()
         try:
-            self._answer_pose(serving, vehicle, msg)
+            return self._answer_pose(serving, vehicle, msg, may_wait)
         finally:
             serving.release()
 
-    def _answer_pose(self, serving: Serving, vehicle: Vehicle, msg: PoseStamped) -> None:
+    def _park(self, vehicle: Vehicle, msg: PoseStamped) -> None:
+        wait = self._serving.settings.tile_wait_s
+        vehicle.parked.append((msg, time.monotonic() + wait))
+        if len(vehicle.parked) > POSE_QUEUE:  # bounded as the take loop's own queue is
+            vehicle.parked.popleft()
+            self._not_ready(vehicle, "?")
+
+    def revisit_parked(self) -> bool:
+        """Answer the parked poses whose tiles are now loaded, and count those whose wait is
+        over as not ready; in each vehicle's order. Whether any still wait."""
+        waiting = False
+        for vehicle in list(self.vehicles.values()):
+            parked = vehicle.parked
+            while parked:
+                msg, deadline = parked[0]
+                if not self._serve(vehicle, msg, may_wait=time.monotonic() < deadline):
+                    break
+                parked.popleft()
+            waiting = waiting or bool(parked)
+        return waiting
+
+    def _answer_pose(self, serving: Serving, vehicle: Vehicle, msg: PoseStamped,
+                     may_wait: bool = False) -> bool:
+        """Answer one pose (publish its current, or count why not): True; False when its
+        tile is not loaded and ``may_wait`` (nothing done: the caller parks it)."""
         s = serving.settings
         east, north, depth = pose_to_offset(msg.pose.position, s.frame_convention)
         stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
@@ -514,7 +550,7 @@ class OceanCurrentNode(Node):
                 f"pose on {vehicle.topics.full['pose']} stamped 0 under use_sim_time: not "
                 "answered; stamp the poses with the simulation's time (the publisher's clock "
                 "has not started, or it leaves header.stamp unset)", throttle_duration_sec=5.0)
-            return
+            return True
         try:
             lat, lon = offset_to_geographic(s.origin_latitude, s.origin_longitude, east, north,
                                             s.geodesy)
@@ -526,9 +562,14 @@ class OceanCurrentNode(Node):
                 if serving.first_stamp is None:
                     serving.first_stamp = stamp
                 epoch = serving.start_epoch + stamp - serving.first_stamp
-            if serving.prefetch is not None and not self._tile_ready(
-                    serving, vehicle, lat, lon, east, north, stamp, epoch):
-                return
+            if serving.prefetch is not None:
+                tile = serving.tile_ready(lat, lon, east, north, stamp, epoch, vehicle.name,
+                                          wait_s=0.0)
+                if tile is not None:
+                    if may_wait and s.tile_wait_s > 0:
+                        return False
+                    self._not_ready(vehicle, tile)
+                    return True
             if varying is None or epoch is None:  # (epoch is set exactly when varying is)
                 u, v = serving.field.velocity(lat, lon, depth, serving.method)
             else:
@@ -540,26 +581,23 @@ class OceanCurrentNode(Node):
             self.get_logger().warning(f"no current for the pose at east {east:.1f} m, north "
                                       f"{north:.1f} m, depth {depth:.1f} m: {exc}",
                                       throttle_duration_sec=5.0)
-            return
+            return True
         except OceanCurrentError as exc:  # the data cannot be read: never an invented value
             self.errors += 1
             vehicle.counts.errors += 1
             self.last_error = str(exc)
             self.get_logger().error(f"no current for a pose: {exc}", throttle_duration_sec=5.0)
-            return
+            return True
         vehicle.publish(u, v, s.frame_convention, msg.header.stamp, s.frame_id)
         self.currents_published += 1
+        return True
 
-    def _tile_ready(self, serving: Serving, vehicle: Vehicle, lat: float, lon: float,
-                    east: float, north: float, stamp: float, epoch: float | None) -> bool:
-        tile = serving.tile_ready(lat, lon, east, north, stamp, epoch, vehicle.name)
-        if tile is None:
-            return True
+    def _not_ready(self, vehicle: Vehicle, tile: object) -> None:
         self.poses_tile_not_ready += 1
         vehicle.counts.poses_tile_not_ready += 1
         self.get_logger().warning(f"pose skipped: its tile {tile} was not read within "
-                                  f"{serving.settings.tile_wait_s} s", throttle_duration_sec=5.0)
-        return False
+                                  f"{self._serving.settings.tile_wait_s} s",
+                                  throttle_duration_sec=5.0)
 
     def _publish_status(self) -> None:
         """Once a second of the node's clock: ``~/status`` and ``/diagnostics``."""
@@ -607,6 +645,8 @@ class OceanCurrentNode(Node):
                 "last_outside_reason": self.last_outside_reason, "last_error": self.last_error,
                 "time": serving.field.time, "method": serving.settings.method,
                 "poses_tile_not_ready": self.poses_tile_not_ready,
+                "poses_waiting_for_tile": sum(len(v.parked) for v in
+                                              list(self.vehicles.values())),
                 "cache": serving.budget.stats(), "tiles": serving.tile_stats(),
                 "prefetch": serving.prefetch.stats() if serving.prefetch else None,
                 "reloads": self.reloads, "database_fault": self.database_fault,
@@ -669,7 +709,7 @@ class Runner:
         self.executors.append(ex)
         self.threads.append(th)
         self.stream = TakeLoop(node.stream, name=f"take {node.stream.get_name()}",
-                               queue=POSE_QUEUE)
+                               queue=POSE_QUEUE, after_round=node.revisit_parked)
         node.attach(self.stream)
 
     def _spin(self, executor: SingleThreadedExecutor) -> None:

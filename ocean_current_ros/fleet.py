@@ -12,6 +12,7 @@ type, and a vehicle's input is never another's output).
 from __future__ import annotations
 
 import re
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
@@ -139,6 +140,9 @@ class Vehicle:
         self.name = topics.name
         self.topics = topics
         self.counts = VehicleCounts()
+        # poses waiting for their tile (with the monotonic time their wait ends), in order:
+        # only the take loop's thread touches it
+        self.parked: deque[tuple[PoseStamped, float]] = deque()
         self.logger = stream.get_logger()
         self.perturbation = Perturbation(noise or PerturbationSettings(), self.name)
         self.on_pose: Callable[[PoseStamped], None] = partial(callback, self)

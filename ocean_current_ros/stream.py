@@ -41,11 +41,17 @@ class TakeLoop:
     newest ``queue`` messages: older ones are dropped and counted (``dropped``), as KEEP_LAST
     would. ``stopped`` is set when the loop has ended (``close``, or a callback raised: the
     exception is re-raised in the thread, so it is printed). Wakes at least every ``wake_s``
-    seconds to see whether it is to stop (and to take up subscriptions added or removed)."""
+    seconds to see whether it is to stop (and to take up subscriptions added or removed).
+
+    ``after_round`` (optional) is called at the end of every round, on the loop's thread and
+    inside the round (so :meth:`remove` waits for it too); it returns whether it holds work
+    of its own that waits on something else (the node's poses parked for their tiles), and
+    while it does the loop wakes every ``poll_s`` instead of ``wake_s`` to call it again."""
 
     def __init__(self, node: Node, subscription: Subscription | None = None,
                  callback: Callable[[Any], None] | None = None, name: str = "take loop",
-                 wake_s: float = 0.1, queue: int = 10000, batch: int = 100) -> None:
+                 wake_s: float = 0.1, queue: int = 10000, batch: int = 100,
+                 after_round: Callable[[], bool] | None = None, poll_s: float = 0.002) -> None:
         self._node = node
         # (subscription, callback) pairs; a round holds the lock, so add/remove wait for it
         self._subs: list[tuple[Subscription, Callable[[Any], None]]] = []
@@ -56,6 +62,9 @@ class TakeLoop:
             self._subs.append((subscription, callback))
         self._wake_ns = int(wake_s * 1e9)
         self._wake_s = wake_s
+        self._after_round = after_round
+        self._poll_ns = int(poll_s * 1e9)
+        self._holding = False  # after_round's last answer
         self.queue_max = queue
         self._batch = batch
         self._queue: deque[tuple[Subscription, Callable[[Any], None], Any]] = deque()
@@ -121,7 +130,7 @@ class TakeLoop:
                 wait_set.clear_entities()
                 for sub, _ in subs:
                     wait_set.add_subscription(sub.handle)
-                wait_set.wait(self._wake_ns)
+                wait_set.wait(self._poll_ns if self._holding else self._wake_ns)
             for sub, callback in subs:
                 for _ in range(100 * self.queue_max):  # bounded: all that is there
                     taken = sub.handle.take_message(sub.msg_type, sub.raw)
@@ -135,6 +144,8 @@ class TakeLoop:
         for _ in range(min(self._batch, len(queue))):
             _, callback, msg = queue.popleft()
             callback(msg)
+        if self._after_round is not None:
+            self._holding = self._after_round()
 
     def close(self, timeout: float = 10.0) -> None:
         """Stop after the messages in hand are handled up to ``batch`` (bounded: the wait

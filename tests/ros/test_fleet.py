@@ -286,3 +286,78 @@ def test_vehicles_from_a_params_file_and_the_command_line_in_a_namespace(tmp_pat
         client2.close()
         assert from_file.close() == 0, from_file.output
         assert from_line.close() == 0, from_line.output
+
+
+def test_a_vehicle_waiting_for_its_tile_holds_up_no_other_vehicle(tmp_path):
+    """A pose whose tile is not read yet waits parked with its vehicle, not in the node's
+    take loop: the other vehicles' poses are answered meanwhile, and the waiting vehicle's
+    currents come in the order of its poses once the tile is there. The archive is served
+    over loopback HTTP and the reads of one tile are held at the server until the test lets
+    them go (so that before the fix the fleet waited behind the held tile)."""
+    import functools
+    import glob
+    import http.server
+    import os
+    import re as _re
+
+    from ocean_current_core.archive import ZarrArchive
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    ZarrArchive.ingest(str(tmp_path / "c.zarr"),
+                       sorted(glob.glob(os.path.join(root, "data", "cora_synthetic_*.nc")))[:1],
+                       tile=8)  # 4-degree tiles on the 0.5-degree grid
+    # The origin, 20 N 120.5 E, is column 42, row 59: tile (7, 5). Vehicle b is 1000 km east
+    # (about 130 E, column 61): tile (7, 7).
+    held_tile = _re.compile(r"/c\.zarr/[uv]/c/\d+/0/7/5$")
+    gate, held = threading.Event(), threading.Event()
+
+    class Holding(http.server.SimpleHTTPRequestHandler):
+        def do_GET(self):  # noqa: N802 - http.server's name
+            if held_tile.search(self.path.split("?")[0]):
+                held.set()
+                gate.wait(60)
+            super().do_GET()
+
+        def log_message(self, *args):
+            pass
+    server = http.server.ThreadingHTTPServer(
+        ("127.0.0.1", 0), functools.partial(Holding, directory=str(tmp_path)))
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    rig = None
+    try:
+        rig = InProcess(f"http://127.0.0.1:{server.server_address[1]}/c.zarr",
+                        method="trilinear", origin_latitude=20.0, origin_longitude=120.5,
+                        vehicles=["a", "b"], tile_wait_s=10.0, prefetch_lead_m=1.0)
+        n = rig.client.node
+        pubs = {v: n.create_publisher(PoseStamped, f"/{v}/pose", 100) for v in "ab"}
+        got = {v: rig.client.collect(TwistStamped, f"/{v}/current_velocity", 1000)[0]
+               for v in "ab"}
+        assert rig.client.wait_for(lambda: all(p.get_subscription_count() for p in
+                                               pubs.values()))
+        end = time.monotonic() + TIMEOUT  # b's tile read (warm), before a's poses
+        while not got["b"] and time.monotonic() < end:
+            pubs["b"].publish(pose(1_000_000.0, 0.0, -20.0, sec=1))
+            rig.client.wait_for(lambda: bool(got["b"]), timeout=0.2)
+        assert got["b"]
+        for k in range(5):
+            pubs["a"].publish(pose(0.0, 0.0, -20.0, sec=10 + k))
+        assert held.wait(TIMEOUT), "a's tile was never asked for"
+        for k in range(20):
+            pubs["b"].publish(pose(1_000_000.0, 0.0, -20.0, sec=10 + k))
+        b_route = lambda: [m for m in list(got["b"]) if m.header.stamp.sec >= 10]  # noqa: E731
+        assert rig.client.wait_for(lambda: len(b_route()) == 20), \
+            f"b answered {len(b_route())} of 20 while a waited for its tile"
+        assert not got["a"] and rig.node.status()["poses_waiting_for_tile"] == 5
+        gate.set()
+        assert rig.client.wait_for(lambda: len(got["a"]) == 5)
+        assert [m.header.stamp.sec for m in got["a"]] == list(range(10, 15))
+        st = rig.node.status()
+        assert st["poses_tile_not_ready"] == 0 and st["poses_waiting_for_tile"] == 0
+        assert st["vehicles"]["a"]["currents_published"] == 5
+    finally:
+        gate.set()
+        if rig is not None:
+            rig.close()
+        server.shutdown()
+        server.server_close()
+        thread.join(timeout=10)
