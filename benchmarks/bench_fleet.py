@@ -121,6 +121,10 @@ class _FleetClient:
         with self.lock:
             for n in which:
                 self.latencies[n].clear()
+        seen = len(self.status)  # the node's counts from a status after the warm-up's
+        end = time.monotonic() + 5
+        while len(self.status) == seen and time.monotonic() < end:
+            time.sleep(0.02)
         before = self.status[-1] if self.status else {}
         msg = PoseStamped()
         msg.pose.orientation.w = 1.0
