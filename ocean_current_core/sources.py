@@ -28,6 +28,7 @@ from typing import Any, Literal
 
 from .archive import FORMAT, ZarrArchive
 from .archive.arco import ArcoArchive
+from .archive.concurrency import check_concurrency
 from .errors import DatabaseError
 from .memory import MemoryBudget
 from .source import is_url
@@ -65,11 +66,13 @@ class Probe:
 
 @dataclass(frozen=True)
 class Opener:
-    """A kind of store: ``claims(probe)`` says "mine"; ``open(location, budget)`` opens it."""
+    """A kind of store: ``claims(probe)`` says "mine"; ``open(location, budget)`` opens it
+    (and ``open(location, budget, concurrency=N)`` with a request concurrency, for a store
+    read by requests: an opener that takes none is called without it)."""
 
     name: str
     claims: Callable[[Probe], bool]
-    open: Callable[[str, MemoryBudget | None], Source]
+    open: Callable[..., Source]
     description: str = field(default="", compare=False)
 
 
@@ -160,13 +163,15 @@ def is_project_archive(found: Probe) -> bool:
 
 OPENERS: list[Opener] = [
     Opener("archive", is_project_archive,
-           lambda where, budget: ZarrArchive(where, budget=budget),
+           lambda where, budget, concurrency=None: ZarrArchive(where, budget=budget,
+                                                               concurrency=concurrency),
            "the project's Zarr archive (zarr.json with its format attribute)"),
     Opener("zarr", lambda found: found.zarr,
-           lambda where, budget: ArcoArchive(where, budget=budget),
+           lambda where, budget, concurrency=None: ArcoArchive(where, budget=budget,
+                                                               concurrency=concurrency),
            "another Zarr store, e.g. a published ARCO one (zarr.json or .zmetadata)"),
     Opener("sqlite", lambda found: found.kind == "file" and found.head == SQLITE_MAGIC,
-           lambda where, budget: CurrentDatabase(where, budget=budget),
+           lambda where, budget, concurrency=None: CurrentDatabase(where, budget=budget),
            "the SQLite store (a file starting with SQLite's magic)"),
 ]
 
@@ -181,12 +186,19 @@ def opener_for(found: Probe) -> Opener | None:
     return next((o for o in OPENERS if o.claims(found)), None)
 
 
-def open_source(path: str, *, budget: MemoryBudget | None = None) -> Source:
-    """The store at ``path`` (or URL), for reading, by content (see the module docstring)."""
+def open_source(path: str, *, budget: MemoryBudget | None = None,
+                concurrency: int | None = None) -> Source:
+    """The store at ``path`` (or URL), for reading, by content (see the module docstring);
+    ``concurrency``: a Zarr store's chunk requests in flight at once (None: the process's
+    default, :func:`~ocean_current_core.archive.concurrency.default_concurrency`)."""
+    if concurrency is not None:
+        check_concurrency(concurrency)
     found = probe(path)
     opener = opener_for(found)
     if opener is not None:
-        return opener.open(path, budget)
+        if concurrency is None:
+            return opener.open(path, budget)
+        return opener.open(path, budget, concurrency=concurrency)
     if found.refusal:
         raise DatabaseError(f"{path}: {found.refusal}")
     if found.kind == "directory":

@@ -51,6 +51,7 @@ class TileSet:
         # A tile whose read failed is retried with backoff: 0.5 s, doubling, at most 30 s.
         self._failed: dict[tuple, tuple[float, float]] = {}
         self.timings = {"read_s": 0.0, "precompute_s": 0.0}  # spent on misses, for benchmarks
+        self.tile_bytes = 0  # the largest tile (data and tables) loaded: what a read-ahead costs
 
     def region(self, tj: int, ti: int) -> Region:
         """Tile (tj, ti) with its halo (one row north, one column east, where there are)."""
@@ -112,6 +113,7 @@ class TileSet:
         interp = Interpolator(snap, method)
         self.timings["read_s"] += t1 - t0
         self.timings["precompute_s"] += time_module.perf_counter() - t1
+        self.tile_bytes = max(self.tile_bytes, interp.nbytes + snap.nbytes)
         return self.budget.put(key, interp, interp.nbytes + snap.nbytes)
 
     def read(self, time: str, tj: int, ti: int) -> Snapshot:

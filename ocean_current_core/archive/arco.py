@@ -15,7 +15,9 @@ arrays named by ``_ARRAY_DIMENSIONS`` (format 2) or ``dimension_names`` (format 
 
 A chunk that is not there (a 404 over HTTP) is read as the fill value: all-invalid, not an
 error, as Zarr specifies. A local path or an ``http(s)://`` URL (through fsspec) are the same
-code path. Read-only: the project's own archives are written by ``zarr_archive``.
+code path. Read-only: the project's own archives are written by ``zarr_archive``. A region's
+chunks (``u`` and ``v`` alike) are requested together, at most ``concurrency`` at once
+(:mod:`.fetch`).
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from ..errors import DatabaseError, TimeSelectionError
 from ..memory import MemoryBudget, default_budget
 from ..snapshot import Region, Snapshot
 from ..source import GridAxes
+from .concurrency import resolve_concurrency
 from .. import times as _times
 
 EAST = ("eastward_sea_water_velocity",)
@@ -46,17 +49,20 @@ def _dims(array: Any) -> tuple[str, ...]:
 class ArcoArchive:
     """A published Zarr store of currents, read as a source (see the module docstring)."""
 
-    def __init__(self, location: str, *, budget: MemoryBudget | None = None) -> None:
+    def __init__(self, location: str, *, budget: MemoryBudget | None = None,
+                 concurrency: int | None = None) -> None:
         import warnings
 
-        import zarr
+        from .fetch import open_read_group, read_selections
 
         self.path = location
         self.budget = budget or default_budget()
+        self.concurrency = resolve_concurrency(concurrency)
+        self._read_selections = read_selections
         try:
             with warnings.catch_warnings():
                 warnings.filterwarnings("ignore", message="Consolidated metadata")
-                self._group: Any = zarr.open_group(location, mode="r")
+                self._group: Any = open_read_group(location, self.concurrency)
             arrays: dict[str, Any] = {name: self._group[name]
                                       for name in self._group.array_keys()}
         except (OSError, ValueError, KeyError, FileNotFoundError) as exc:
@@ -174,12 +180,14 @@ class ArcoArchive:
                 slice(region.j0, region.j1)
             cols = slice(region.i0, region.i1)
             out = []
-            for name in (self.u_name, self.v_name):
-                try:
-                    raw = np.asarray(self._group[name][k, :, rows, cols])
-                except Exception as exc:  # a damaged chunk, a server gone
-                    raise DatabaseError(f"{self.path}: cannot read {name} at {time} "
-                                        f"({type(exc).__name__}: {exc})") from None
+            names = (self.u_name, self.v_name)
+            try:  # both variables' chunks requested together
+                raws = self._read_selections([(self._group[name], (k, slice(None), rows, cols))
+                                              for name in names])
+            except Exception as exc:  # a damaged chunk, a server gone or failing
+                raise DatabaseError(f"{self.path}: cannot read {'/'.join(names)} at {time} "
+                                    f"({type(exc).__name__}: {exc})") from None
+            for name, raw in zip(names, raws):
                 fill, scale, offset = self._decode[name]
                 data = raw.astype(np.float64)
                 bad = ~np.isfinite(data)

@@ -1,7 +1,8 @@
 """Reading the project's Zarr archive (:mod:`.layout`: the layout and the commit protocol):
 :class:`ArchiveReader`, the archive as a current source behind the source protocol, read a
 region (whole chunks) at a time; it sees the archive as committed when it opened, and refuses
-a read whose slot a later compaction dropped."""
+a read whose slot a later compaction dropped. A region's chunks (``u``, ``v`` and the level
+depths alike) are requested together, at most ``concurrency`` at once (:mod:`.fetch`)."""
 
 from __future__ import annotations
 
@@ -17,16 +18,30 @@ from ..memory import MemoryBudget, default_budget
 from ..snapshot import Region, Snapshot
 from ..source import GridAxes, is_url
 from .. import times as _times
-from .layout import FORMAT, FORMAT_VERSION, RECORDED_GRID_KEYS, is_archive, open_group
+from .concurrency import resolve_concurrency
+from .layout import FORMAT, FORMAT_VERSION, RECORDED_GRID_KEYS, is_archive
+
+
+def _open_for_reading(path: str, concurrency: int) -> Any:
+    """The archive's group through its consolidated metadata (the commit point, as
+    :func:`.layout.open_group`), its reads bounded to ``concurrency`` requests in flight."""
+    import warnings
+
+    from .fetch import open_read_group
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Consolidated metadata is currently not part")
+        return open_read_group(path, concurrency, use_consolidated=True)
 
 
 class ArchiveReader:
     """A Zarr archive as a current source (see :mod:`.layout`). ``ArchiveReader(path)`` opens
     one (a directory, or a URL) for reading; the writer (:mod:`.writer`) is apart."""
 
-    def __init__(self, path: str, *, budget: MemoryBudget | None = None) -> None:
+    def __init__(self, path: str, *, budget: MemoryBudget | None = None,
+                 concurrency: int | None = None) -> None:
         self.path = os.fspath(path)
         self.budget = budget or default_budget()
+        self.concurrency = resolve_concurrency(concurrency)
         self.remote = is_url(self.path)
         if not self.remote and not is_archive(self.path):
             raise DatabaseError(f"{self.path}: not a Zarr archive (no zarr.json)")
@@ -35,7 +50,7 @@ class ArchiveReader:
         self._root_seen = None if self.remote else self._root_stat()
         try:
             # zarr's own types are exact JSON unions; what this module reads is checked here.
-            self._group: Any = cast(Any, open_group(self.path, "r"))
+            self._group: Any = cast(Any, _open_for_reading(self.path, self.concurrency))
             attrs: dict[str, Any] = dict(self._group.attrs)
         except (OSError, ValueError, KeyError) as exc:
             what = "cannot reach the Zarr archive" if self.remote and isinstance(exc, OSError) \
@@ -156,14 +171,21 @@ class ArchiveReader:
 
         def read() -> tuple[Snapshot, int]:
             rows, cols = slice(region.j0, region.j1), slice(region.i0, region.i1)
-            try:
-                u = np.asarray(self._group["u"][slot, :, rows, cols], dtype=np.float64)
-                v = np.asarray(self._group["v"][slot, :, rows, cols], dtype=np.float64)
+            from .fetch import read_selections
+            names = ("u", "v", "level_depth") if self.columns else ("u", "v")
+            try:  # every array's chunks requested together
+                got = read_selections([(self._group[n], (slot, slice(None), rows, cols))
+                                       for n in names])
             except (OSError, ValueError, RuntimeError) as exc:  # codecs raise RuntimeError
                 raise DatabaseError(f"{self.path}: cannot read snapshot {time}: a chunk is "
                                     f"damaged or missing ({exc})") from None
-            depth = np.asarray(self._group["level_depth"][slot, :, rows, cols],
-                               dtype=np.float64) if self.columns else ax.depth
+            except Exception as exc:  # over HTTP: the server's error (aiohttp's, fsspec's)
+                if not self.remote:
+                    raise
+                raise DatabaseError(f"{self.path}: cannot read snapshot {time}: a chunk "
+                                    f"request failed ({type(exc).__name__}: {exc})") from None
+            u, v = (np.asarray(x, dtype=np.float64) for x in got[:2])
+            depth = np.asarray(got[2], dtype=np.float64) if self.columns else ax.depth
             if not self.remote or has_empty_chunk(u, region, self.tile):
                 self._check_slot(time, slot)
             bad = ~(np.isfinite(u) & np.isfinite(v))

@@ -1,0 +1,199 @@
+"""Reads that hide latency (issue 23, part 2): a tile's chunk requests in flight together,
+bounded by the request concurrency; several tiles in flight; a failed or slow request holding
+up only its own tile. Against a real HTTP server on 127.0.0.1 that answers every request late
+(:func:`http_helpers.delaying`): what is asserted is what the server's own log saw (requests
+overlapping, at most so many at once), never a time."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from http_helpers import delaying
+
+from ocean_current_core import MemoryBudget
+from ocean_current_core.archive.arco import ArcoArchive
+from ocean_current_core.errors import ConfigError, DatabaseError
+from ocean_current_core.prefetch import Prefetcher
+from ocean_current_core.sources import open_source
+from ocean_current_core.tiles import TileSet
+
+DELAY_S = 0.05
+FILL = np.float32(9.969209968386869e36)
+# 8 levels, 16 rows, 32 columns in chunks of 2 x 4 x 8 (the geoChunked layout's shape, small):
+# a tile is 4 x 8 columns, its region with the halo 2 x 2 chunks across and 4 down, so 16
+# chunk requests per variable and 32 a tile; tile (0, 0) alone holds chunk 0.0.0.0.
+NZ, NY, NX = 8, 16, 32
+CHUNKS = (2, 2, 4, 8)
+
+
+def write_geo(path) -> str:
+    """A SYNTHETIC Zarr v2 store in the CMEMS geoChunked layout (time chunked by 2)."""
+    import zarr
+    g = zarr.open_group(str(path), mode="w", zarr_format=2)
+    axes = (("time", np.array([659_016.0, 659_040.0]),
+             {"units": "hours since 1950-01-01", "calendar": "gregorian"}),
+            ("elevation", -np.linspace(100.0, 0.5, NZ), {"units": "m", "positive": "up"}),
+            ("latitude", 40.0 + 0.25 * np.arange(NY), {"units": "degrees_north"}),
+            ("longitude", -5.0 + 0.25 * np.arange(NX), {"units": "degrees_east"}))
+    for name, values, attrs in axes:
+        a = g.create_array(name, shape=values.shape, dtype="f8", chunks=values.shape,
+                           attributes={**attrs, "_ARRAY_DIMENSIONS": [name]})
+        a[:] = values
+    t, z, y, x = np.meshgrid(np.arange(2), np.arange(NZ), np.arange(NY), np.arange(NX),
+                             indexing="ij")
+    for name, values in (("uo", 0.01 * x + 0.001 * z + 0.1 * t), ("vo", 0.02 * y - 0.1 * t)):
+        a = g.create_array(name, shape=values.shape, dtype="f4", chunks=CHUNKS,
+                           fill_value=FILL, attributes={
+                               "_ARRAY_DIMENSIONS": ["time", "elevation", "latitude",
+                                                     "longitude"], "units": "m s-1"})
+        a[:] = values.astype(np.float32)
+    zarr.consolidate_metadata(str(path))
+    return str(path)
+
+
+def wait_for(condition, timeout_s: float = 30.0) -> bool:
+    """Whether ``condition()`` became true within ``timeout_s`` (polled)."""
+    end = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() > end:
+            return False
+        time.sleep(0.01)
+    return True
+
+
+@pytest.mark.parametrize("concurrency", [1, 6])
+def test_a_tiles_chunk_requests_are_in_flight_together_and_bounded(tmp_path, concurrency):
+    write_geo(tmp_path / "g.zarr")
+    with delaying(str(tmp_path), DELAY_S) as (url, log):
+        arc = ArcoArchive(f"{url}/g.zarr", concurrency=concurrency, budget=MemoryBudget(2**26))
+        assert arc.tile == (4, 8)
+        t = arc.times()[0]
+        tiles = TileSet(arc, t, arc.tile, arc.budget)
+        log.clear()
+        snap = tiles.read(t, 1, 1)
+        assert np.isfinite(snap.u).all()
+        # (the server logs a request once its answer is sent: the last may come just after)
+        assert wait_for(lambda: len(log.of("/uo/")) == len(log.of("/vo/")) == 16)
+        u, v = log.of("/uo/"), log.of("/vo/")
+        # The server's own count of the requests it answered at once: never more than the
+        # concurrency; with more than one allowed, more than one (not one after the other).
+        most = log.most_at_once("/g.zarr/")
+        if concurrency == 1:
+            assert most == 1
+        else:
+            assert 2 <= most <= concurrency
+            # u's and v's chunks were requested together, not u's then v's.
+            assert min(s for _, s, _ in v) < max(e for _, _, e in u)
+
+
+def test_the_projects_archive_requests_its_chunks_together(tmp_path):
+    from nc_factory import month_file
+
+    from ocean_current_core.archive import ZarrArchive
+    ZarrArchive.ingest(str(tmp_path / "own.zarr"),
+                       [month_file(tmp_path, "m.nc", (0.0,), shape=(6, 20, 30))], tile=8)
+    with delaying(str(tmp_path), DELAY_S) as (url, log):
+        arc = open_source(f"{url}/own.zarr", concurrency=8)
+        assert isinstance(arc, ZarrArchive) and arc.concurrency == 8
+        t = arc.times()[0]
+        log.clear()
+        TileSet(arc, t, arc.tile, arc.budget).read(t, 0, 0)
+        assert wait_for(lambda: len(log.of("/own.zarr/u/")) == len(log.of("/own.zarr/v/")) == 4)
+        assert 2 <= log.most_at_once("/own.zarr/") <= 8
+
+
+def test_a_failing_chunk_request_fails_its_tile_only(tmp_path):
+    write_geo(tmp_path / "g.zarr")
+    with delaying(str(tmp_path), DELAY_S, fail=("/g.zarr/uo/0.0.0.0",)) as (url, log):
+        arc = open_source(f"{url}/g.zarr", budget=MemoryBudget(2 ** 26))
+        t = arc.times()[0]
+        tok = arc.change_token(t)
+        tiles = TileSet(arc, t, arc.tile, arc.budget)
+        pre = Prefetcher(tiles, in_flight=3)
+        try:
+            keys = [(t, tok, "trilinear", 0, 0), (t, tok, "trilinear", 0, 1),
+                    (t, tok, "trilinear", 1, 0)]
+            futures = [pre.request(k) for k in keys]
+            with pytest.raises(DatabaseError, match=r"g\.zarr: cannot read uo/vo at "
+                               r"2025-03-07T00:00:00Z \(ClientResponseError: 500"):
+                futures[0].result(timeout=30)
+            assert all(f.result(timeout=30) for f in futures[1:])
+            assert [tiles.is_loaded(*k) for k in keys] == [False, True, True]
+            assert pre.stats()["prefetch_failures"] == 1 and pre.stats()["prefetched"] == 2
+            assert log.of("/g.zarr/uo/0.0.0.0")  # the failing request was made
+        finally:
+            pre.close()
+
+
+def test_a_failing_chunk_of_the_projects_archive_is_a_clear_error(tmp_path):
+    from nc_factory import month_file
+
+    from ocean_current_core.archive import ZarrArchive
+    ZarrArchive.ingest(str(tmp_path / "own.zarr"),
+                       [month_file(tmp_path, "m.nc", (0.0,), shape=(6, 20, 30))], tile=8)
+    with delaying(str(tmp_path), 0.0, fail=("/own.zarr/v/c/0/0/0/0",)) as (url, _):
+        arc = open_source(f"{url}/own.zarr")
+        t = arc.times()[0]
+        tiles = TileSet(arc, t, arc.tile, arc.budget)
+        with pytest.raises(DatabaseError, match=r"own\.zarr: cannot read snapshot .*: a "
+                           r"chunk request failed \(ClientResponseError: 500"):
+            tiles.read(t, 0, 0)
+        assert np.isfinite(tiles.read(t, 1, 1).u).any()  # another tile still reads
+
+
+def test_a_slow_request_holds_up_its_own_tile_only(tmp_path):
+    write_geo(tmp_path / "g.zarr")
+    with delaying(str(tmp_path), DELAY_S, hold=("/g.zarr/uo/0.0.0.0",)) as (url, log):
+        arc = open_source(f"{url}/g.zarr", budget=MemoryBudget(2 ** 26), concurrency=4)
+        t = arc.times()[0]
+        tok = arc.change_token(t)
+        tiles = TileSet(arc, t, arc.tile, arc.budget)
+        pre = Prefetcher(tiles, in_flight=2)
+        try:
+            slow = pre.request((t, tok, "trilinear", 0, 0))
+            assert wait_for(lambda: log.holding == 1)  # its request is held by the server
+            others = [(t, tok, "trilinear", 2, 2), (t, tok, "trilinear", 3, 1)]
+            for k in others:
+                pre.request(k)
+            # The other tiles load while the held request still waits (the server's count).
+            assert wait_for(lambda: all(tiles.is_loaded(*k) for k in others))
+            assert log.holding == 1 and not slow.done()
+            log.release.set()
+            assert slow.result(timeout=30) and tiles.is_loaded(t, tok, "trilinear", 0, 0)
+        finally:
+            log.release.set()
+            pre.close()
+
+
+def test_reading_ahead_is_bounded_by_the_memory_budget(tmp_path):
+    store = write_geo(tmp_path / "g.zarr")
+    arc = open_source(store)
+    t = arc.times()[0]
+    tok = arc.change_token(t)
+    probe = TileSet(arc, t, arc.tile, MemoryBudget(2 ** 26))
+    probe.interpolator(t, tok, "trilinear", 0, 0)
+    size = probe.tile_bytes
+    assert size > 0
+    # A budget of five tiles: at most two read ahead (half of it), however far the lead.
+    tiles = TileSet(arc, t, arc.tile, MemoryBudget(5 * size))
+    tiles.interpolator(t, tok, "trilinear", 0, 0)
+    pre = Prefetcher(tiles, lead_m=1_000_000.0, in_flight=1)
+    try:
+        lat, lon = float(tiles.axes.lat[1]), float(tiles.axes.lon[1])
+        assert pre.ahead([t], [tok], "trilinear", lat, lon, 0.0, 0.0, 1.0, 0.0) == 2
+    finally:
+        pre.close()
+
+
+def test_a_bad_concurrency_is_refused_by_name(tmp_path, monkeypatch):
+    store = write_geo(tmp_path / "g.zarr")
+    with pytest.raises(ConfigError, match="read concurrency 0 is not a whole number of "
+                       "requests in flight from 1 to 1024"):
+        open_source(store, concurrency=0)
+    monkeypatch.setenv("OCEAN_CURRENT_READ_CONCURRENCY", "many")
+    with pytest.raises(ConfigError, match="OCEAN_CURRENT_READ_CONCURRENCY 'many' is not"):
+        open_source(store)
+    monkeypatch.setenv("OCEAN_CURRENT_READ_CONCURRENCY", "3")
+    assert open_source(store).concurrency == 3
