@@ -53,6 +53,7 @@ from std_msgs.msg import String
 
 from ocean_current_core.errors import (ConfigError, GeodesyError, InvalidQueryError,
                                        OceanCurrentError, OutOfDomainError, TimeSelectionError)
+from ocean_current_core.archive.concurrency import DEFAULT_CONCURRENCY, MAX_CONCURRENCY
 from ocean_current_core.geodesy import offset_to_geographic
 from ocean_current_core.interpolation import METHODS, parse_method
 from ocean_current_core.perturbation import PARAMETERS as NOISE, PerturbationSettings
@@ -204,6 +205,9 @@ PARAMETERS: tuple[tuple[str, object, str, dict[str, Any]], ...] = (
     ("prefetch_lead_m", 5000.0, "on an archive: how far ahead along the vehicle's "
      "direction of travel tiles are read before they are needed", {
          "low": 0.0, "high": 1e6, "kind": _DBL}),
+    ("read_concurrency", DEFAULT_CONCURRENCY, "on a Zarr archive: chunk requests in flight "
+     "at once (a remote store's tiles are read that many requests at a time; changing it "
+     "reopens the store)", {"low": 1, "high": MAX_CONCURRENCY, "kind": _INT}),
     ("pose_topic", "pose", "geometry_msgs/PoseStamped input (offset from the "
      "deployment point, m)", {"read_only": True}),
     ("current_topic", "current_velocity", "geometry_msgs/TwistStamped output (UUV "

@@ -10,6 +10,7 @@ import threading
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
+from ocean_current_core.archive.concurrency import DEFAULT_CONCURRENCY, check_concurrency
 from ocean_current_core.default_data import ensure_default_database
 from ocean_current_core.entry import Field, open_current, open_field
 from ocean_current_core.errors import ConfigError, OceanCurrentError
@@ -30,7 +31,7 @@ if TYPE_CHECKING:
 
 RUNTIME = ("database", "time", "method", "time_interpolation", "follow_stamp",
            "origin_latitude", "origin_longitude", "geodesy", "frame_convention", "frame_id",
-           "cache_mb", "tile_wait_s", "prefetch_lead_m")
+           "cache_mb", "tile_wait_s", "prefetch_lead_m", "read_concurrency")
 
 
 @dataclass(frozen=True)
@@ -50,6 +51,7 @@ class Settings:
     cache_mb: int = 512
     tile_wait_s: float = 0.25
     prefetch_lead_m: float = 5000.0
+    read_concurrency: int = DEFAULT_CONCURRENCY
 
     def check(self) -> None:
         """Raise ConfigError naming the first value that is wrong."""
@@ -72,6 +74,7 @@ class Settings:
             raise ConfigError(f"tile_wait_s {self.tile_wait_s} is not in 0..10 s")
         if not 0.0 <= self.prefetch_lead_m <= 1e6:
             raise ConfigError(f"prefetch_lead_m {self.prefetch_lead_m} is not in 0..1e6 m")
+        check_concurrency(self.read_concurrency, "read_concurrency")
         if len(database_paths(self.database)) > 1 and self.follow_stamp:
             raise ConfigError("follow_stamp works on one database; with a list each store "
                               "answers at `time` (its own snapshot or blend)")
@@ -95,12 +98,13 @@ def database_paths(value: object) -> list[str]:
 class Layers:
     """Several open stores served together (``database`` a list): closed together."""
 
-    def __init__(self, paths: list[str], budget: MemoryBudget) -> None:
+    def __init__(self, paths: list[str], budget: MemoryBudget,
+                 concurrency: int | None = None) -> None:
         self.path = tuple(paths)
         self.sources: list = []
         try:
             for p in paths:
-                self.sources.append(open_source(p, budget=budget))
+                self.sources.append(open_source(p, budget=budget, concurrency=concurrency))
         except BaseException:
             self.close()
             raise
@@ -189,12 +193,16 @@ class Serving:
             else MemoryBudget(settings.cache_mb * 2 ** 20)
         self.db: Layers | Source
         self.identity: tuple[int, int] | tuple[tuple[int, int] | None, ...] | None
-        if previous is not None and previous.db.path == path and same_budget and not reopen:
+        same_reads = previous is not None and \
+            previous.settings.read_concurrency == settings.read_concurrency
+        if previous is not None and previous.db.path == path and same_budget and same_reads \
+                and not reopen:
             self.db = previous.db
             self.identity = previous.identity
         else:  # names a missing database
-            self.db = Layers(paths, self.budget) if isinstance(path, tuple) else \
-                open_source(path, budget=self.budget)
+            n = settings.read_concurrency
+            self.db = Layers(paths, self.budget, n) if isinstance(path, tuple) else \
+                open_source(path, budget=self.budget, concurrency=n)
             try:
                 self.identity = tuple(file_identity(p) for p in path) if isinstance(
                     path, tuple) else file_identity(path)

@@ -639,6 +639,31 @@ def _add_time_options(s: argparse.ArgumentParser) -> None:
                    "--time-interpolation linear any instant; default: the first snapshot")
     s.add_argument("--time-interpolation", choices=("none", "linear"), default="none",
                    help="linear: blend the two snapshots around --time (default: none)")
+    from ..archive.concurrency import DEFAULT_CONCURRENCY, ENV
+    s.add_argument("--read-concurrency", type=int, metavar="N", help="on a Zarr archive: "
+                   "chunk requests in flight at once, this process's and its local workers' "
+                   f"(default: {ENV} or {DEFAULT_CONCURRENCY})")
+
+
+@contextlib.contextmanager
+def _read_concurrency(a: argparse.Namespace) -> Iterator[None]:
+    """``--read-concurrency``, checked, as the process's default (:mod:`..archive.concurrency`)
+    while the command runs: every store it opens, and the local dask workers it starts, read
+    with it (the default before is restored after)."""
+    n = getattr(a, "read_concurrency", None)
+    if n is None:
+        yield
+        return
+    from ..archive.concurrency import ENV, check_concurrency
+    before = os.environ.get(ENV)
+    os.environ[ENV] = str(check_concurrency(n, "--read-concurrency"))
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop(ENV, None)
+        else:
+            os.environ[ENV] = before
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -969,7 +994,8 @@ def _main(argv: Sequence[str] | None) -> int:
         args = parser.parse_args(_negative_box(list(sys.argv[1:] if argv is None else argv)))
         _notes_to_stderr()
         _one_or_several_dbs(args)
-        return int(args.func(args) or 0)
+        with _read_concurrency(args):
+            return int(args.func(args) or 0)
     except KeyboardInterrupt:
         return _interrupted()
     except OceanCurrentError as exc:

@@ -197,3 +197,19 @@ def test_a_bad_concurrency_is_refused_by_name(tmp_path, monkeypatch):
         open_source(store)
     monkeypatch.setenv("OCEAN_CURRENT_READ_CONCURRENCY", "3")
     assert open_source(store).concurrency == 3
+
+
+def test_the_command_lines_read_concurrency_reaches_the_reads(tmp_path, capsys):
+    from ocean_current_core.apps.cli import main
+    write_geo(tmp_path / "g.zarr")
+    with delaying(str(tmp_path), DELAY_S) as (url, log):
+        args = ["query", "--db", f"{url}/g.zarr", "--lat", "41.1", "--lon", "-3.9",
+                "--depth", "10", "--method", "trilinear"]
+        assert main([*args, "--read-concurrency", "0"]) == 2
+        assert capsys.readouterr().err.strip() == (
+            "ocean-current: error: --read-concurrency 0 is not a whole number of requests in "
+            "flight from 1 to 1024")
+        log.clear()
+        assert main([*args, "--read-concurrency", "3"]) == 0
+        assert wait_for(lambda: len(log.of("/vo/")) == 16)
+        assert log.most_at_once("/g.zarr/vo/") <= log.most_at_once("/g.zarr/") == 3

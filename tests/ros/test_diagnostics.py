@@ -100,7 +100,8 @@ def test_the_node_publishes_its_health_and_describes_its_ranges(small_dbs, tmp_p
             names=names)).descriptors}
         numeric = [n for n in names if _SPECS[n][1] is not None]
         assert set(numeric) == {"origin_latitude", "origin_longitude", "cache_mb",
-                                "tile_wait_s", "prefetch_lead_m", "noise_seed"}
+                                "tile_wait_s", "prefetch_lead_m", "noise_seed",
+                                "read_concurrency"}
         # The noise_* values: a number or three, their ranges the model's (in words).
         for name in ("noise_amp", "noise_mu", "noise_min", "noise_max", "noise_sigma"):
             d = got[name]

@@ -159,6 +159,33 @@ def test_a_serving_in_use_is_closed_only_when_released(small_dbs):
     b.retire(None)
 
 
+def test_the_read_concurrency_opens_the_archive_and_a_change_reopens_it(tmp_path):
+    import glob
+    import os
+
+    from ocean_current_core.archive import ZarrArchive
+    from ocean_current_ros.serving import Serving, Settings
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    arc = str(tmp_path / "c.zarr")
+    ZarrArchive.ingest(arc, sorted(glob.glob(os.path.join(root, "data",
+                                                          "cora_synthetic_*.nc")))[:1], tile=8)
+    s = Settings(database=arc, time="", method="trilinear", time_interpolation="none",
+                 follow_stamp=False, origin_latitude=20.0, origin_longitude=120.5,
+                 geodesy="spherical", frame_convention="enu", frame_id="world",
+                 read_concurrency=5)
+    a = Serving(s)
+    assert isinstance(a.db, ZarrArchive) and a.db.concurrency == 5
+    b = Serving(Settings(**{**s.__dict__, "tile_wait_s": 1.0}), a)
+    assert b.db is a.db  # the same reads: the same open store
+    c = Serving(Settings(**{**s.__dict__, "read_concurrency": 12}), b)
+    assert c.db is not b.db and c.db.concurrency == 12
+    with pytest.raises(ConfigError, match="read_concurrency 0 is not a whole number of "
+                       "requests in flight from 1 to 1024"):
+        Serving(Settings(**{**s.__dict__, "read_concurrency": 0}), c)
+    for x in (a, b, c):
+        x.retire(None)
+
+
 @pytest.mark.slow
 def test_the_status_reports_the_memory_budget(small_dbs):
     rig = InProcess(small_dbs["two"], cache_mb=64)
