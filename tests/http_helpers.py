@@ -58,13 +58,17 @@ class RequestLog:
 
     def most_at_once(self, part: str = "") -> int:
         """The most requests (paths holding ``part``) the server was answering at once."""
-        events = sorted([(s, 1) for _, s, _ in self.of(part)] +
-                        [(e, -1) for _, _, e in self.of(part)], key=lambda x: (x[0], x[1]))
-        now = best = 0
-        for _, step in events:
-            now += step
-            best = max(best, now)
-        return best
+        return most_at_once(self.of(part))
+
+
+def most_at_once(requests: list[tuple[str, float, float]]) -> int:
+    """The most of ``requests`` (a :class:`RequestLog`'s) that were being answered at once."""
+    events = sorted([(s, 1) for _, s, _ in requests] + [(e, -1) for _, _, e in requests])
+    now = best = 0
+    for _, step in events:
+        now += step
+        best = max(best, now)
+    return best
 
 
 @contextmanager

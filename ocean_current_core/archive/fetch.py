@@ -7,10 +7,10 @@ other, a tile costs ``requests x delay``; read concurrently, about ``requests / 
 delay``. Here:
 
 * every read of an archive goes through :class:`BoundedStore`, which lets at most
-  ``concurrency`` requests be in flight to that store at once, whoever issues them (the chunks
-  of one region, the arrays of one tile, several tiles read by several threads): zarr runs them
-  all on its one I/O event loop, so a slow or failed request holds one slot and the others go
-  on;
+  ``concurrency`` requests be in flight to that store's location at once from this process,
+  whoever issues them (the chunks of one region, the arrays of one tile, several tiles read by
+  several threads, each with its own open store): zarr runs them all on its one I/O event
+  loop, so a slow or failed request holds one slot and the others go on;
 * :func:`read_selections` reads several arrays' regions (a tile's ``u`` and ``v``) in one
   call, all their chunks requested together (zarr fetches one ``array[...]``'s chunks
   concurrently; two arrays read one after the other would wait for each other);
@@ -22,6 +22,7 @@ delay``. Here:
 from __future__ import annotations
 
 import asyncio
+import os
 import threading
 from typing import Any
 
@@ -30,29 +31,45 @@ import zarr
 from zarr.core.sync import sync
 from zarr.storage import FsspecStore, LocalStore, WrapperStore
 
-from ..source import is_url
+from ..source import is_url, path_location
 from .concurrency import resolve_concurrency
+
+
+_slots: dict[tuple[str, int], asyncio.Semaphore] = {}
+_slots_lock = threading.Lock()
+if hasattr(os, "register_at_fork"):  # a forked child has a loop of its own (zarr's too)
+    os.register_at_fork(after_in_child=_slots.clear)
+
+
+def _slots_of(location: str, concurrency: int) -> asyncio.Semaphore:
+    """The one semaphore of ``location`` (with that concurrency) in this process: every store
+    opened on it (one per thread in a batch) shares its slots."""
+    with _slots_lock:
+        found = _slots.get((location, concurrency))
+        if found is None:  # bound to zarr's I/O loop at its first wait (Python >= 3.10)
+            found = _slots[location, concurrency] = asyncio.Semaphore(concurrency)
+        return found
 
 
 class BoundedStore(WrapperStore):  # type: ignore[type-arg]
     """A read-only store whose ``get`` requests are at most ``concurrency`` in flight at
-    once; ``requests`` counts them, ``peak`` the most in flight at once."""
+    once, with every other store this process opened on the same location; ``requests``
+    counts this one's, ``peak`` the most in flight at once."""
 
-    def __init__(self, store: Any, concurrency: int) -> None:
+    def __init__(self, store: Any, concurrency: int, location: str = "") -> None:
         super().__init__(store)
         self.concurrency = concurrency
+        self.location = location
         self.in_flight = 0
         self.peak = 0
         self.requests = 0
-        self._slots: asyncio.Semaphore | None = None
+        self._slots = _slots_of(location, concurrency)
 
     def _with_store(self, store: Any) -> Any:
-        return type(self)(store, self.concurrency)
+        return type(self)(store, self.concurrency, self.location)
 
     async def get(self, key: str, prototype: Any, byte_range: Any = None) -> Any:
         """The value under ``key``, once a slot is free."""
-        if self._slots is None:  # made on zarr's I/O loop, where every get runs
-            self._slots = asyncio.Semaphore(self.concurrency)
         async with self._slots:
             self.in_flight += 1
             self.requests += 1
@@ -79,7 +96,7 @@ def bounded_store(location: str, concurrency: int | None = None) -> BoundedStore
     inner: Any = FsspecStore.from_url(location, read_only=True) if is_url(location) else \
         LocalStore(location, read_only=True)
     _raise_zarr_cap(n)
-    return BoundedStore(inner, n)
+    return BoundedStore(inner, n, path_location(location))
 
 
 def open_read_group(location: str, concurrency: int | None = None, **kwargs: Any) -> Any:

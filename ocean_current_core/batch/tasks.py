@@ -112,6 +112,30 @@ def _holder(task: PointTask, src: Any) -> Tables | TileSet:
                  lambda: TileSet(src, task.time, src.tile, _budget()))
 
 
+def _interpolator(task: PointTask, holder: Tables | TileSet) -> Any:
+    if isinstance(holder, TileSet):
+        assert task.tile is not None
+        return holder.interpolator(task.time, task.token, task.method, *task.tile)
+    return holder.get(task.time, task.token, task.method)
+
+
+def load_ahead(task: PointTask) -> tuple[int, float, float]:
+    """Read (and prepare) the tile of a task to come into this process's memory budget, on
+    this thread's own open source, as :func:`evaluate_points` will want it; returns the
+    largest tile's bytes so far (what reading ahead costs the budget) and the seconds spent
+    reading and preparing it. A snapshot replaced meanwhile is left to
+    :func:`evaluate_points` to refuse."""
+    src = _source(task.source)
+    if src.change_token(task.time) != task.token:
+        return 0, 0.0, 0.0
+    holder = _holder(task, src)
+    before = dict(holder.timings)
+    _interpolator(task, holder)
+    return (holder.tile_bytes if isinstance(holder, TileSet) else 0,
+            holder.timings["read_s"] - before["read_s"],
+            holder.timings["precompute_s"] - before["precompute_s"])
+
+
 def evaluate_points(task: PointTask) -> PointResult:
     """Evaluate one :class:`PointTask`; every invalid point gets its reason (the bound the
     scalar query would name)."""
@@ -122,11 +146,7 @@ def evaluate_points(task: PointTask) -> PointResult:
                             " nothing was written: run it again")
     holder = _holder(task, src)
     before = dict(holder.timings)
-    if isinstance(holder, TileSet):
-        assert task.tile is not None
-        interp = holder.interpolator(task.time, task.token, task.method, *task.tile)
-    else:
-        interp = holder.get(task.time, task.token, task.method)
+    interp = _interpolator(task, holder)
     t0 = time_module.perf_counter()
     a, b = interp.velocity(task.lat, task.lon, task.depth)
     t1 = time_module.perf_counter()

@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 import pytest
-from http_helpers import delaying
+from http_helpers import delaying, most_at_once
 
 from ocean_current_core import MemoryBudget
 from ocean_current_core.archive.arco import ArcoArchive
@@ -213,3 +213,51 @@ def test_the_command_lines_read_concurrency_reaches_the_reads(tmp_path, capsys):
         assert main([*args, "--read-concurrency", "3"]) == 0
         assert wait_for(lambda: len(log.of("/vo/")) == 16)
         assert log.most_at_once("/g.zarr/vo/") <= log.most_at_once("/g.zarr/") == 3
+
+
+def chunks_of(log, rows: set[int], cols: set[int]) -> list:
+    """The requests of uo/vo chunks in those chunk rows and columns."""
+    out = []
+    for r in log.of("/g.zarr/"):
+        name = r[0].rsplit("/", 2)
+        if name[-2] in ("uo", "vo") and name[-1][0].isdigit():
+            _, _, row, col = (int(x) for x in name[-1].split("."))
+            if row in rows and col in cols:
+                out.append(r)
+    return out
+
+
+def test_a_batch_over_http_reads_the_next_tiles_while_it_evaluates(tmp_path, monkeypatch):
+    from ocean_current_core.batch import run_batch
+    from ocean_current_core.batch.points import Points
+    from ocean_current_core.batch.tasks import close_all
+    write_geo(tmp_path / "g.zarr")
+    arc0 = open_source(str(tmp_path / "g.zarr"))
+    ax = arc0.grid(arc0.times()[0])
+    # Points in tiles (0, 0), (0, 2), (2, 0) and (2, 2): no chunk in common, one task each.
+    cells = [(1, 2), (1, 18), (9, 2), (9, 18)]
+    lat = np.array([ax.lat[j] + 0.1 for j, _ in cells])
+    lon = np.array([ax.lon[i] + 0.1 for _, i in cells])
+    points = Points(table=None, lat=lat, lon=lon, depth=np.full(4, 10.0), times=None,
+                    computed_latlon=False)
+    # The tasks open the store by its name on their threads: with the process's concurrency
+    # (what --read-concurrency sets).
+    monkeypatch.setenv("OCEAN_CURRENT_READ_CONCURRENCY", "4")
+    answers = {}
+    for ahead in (False, True):  # a server each (another URL: nothing of the first kept)
+        with delaying(str(tmp_path), DELAY_S) as (url, log):
+            arc = open_source(f"{url}/g.zarr")
+            log.clear()
+            try:
+                answers[ahead] = run_batch(arc, points, "trilinear", read_ahead=ahead)
+            finally:
+                close_all()
+            first, second = chunks_of(log, {0, 1}, {0, 1}), chunks_of(log, {0, 1}, {2, 3})
+            assert len(first) == len(second) == 32  # tiles (0, 0) and (0, 2): all their chunks
+            overlap = min(s for _, s, _ in second) < max(e for _, _, e in first)
+            assert overlap == ahead  # read ahead: the second tile in flight with the first
+            # The one bound of the location, for every thread's open store together.
+            assert most_at_once(chunks_of(log, set(range(4)), set(range(4)))) <= 4
+    assert answers[True].stats["tasks"] == 4
+    np.testing.assert_array_equal(answers[True].u, answers[False].u)
+    assert np.isfinite(answers[True].u).all()
