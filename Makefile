@@ -18,7 +18,7 @@ export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)
 export PYTHONPYCACHEPREFIX := $(CURDIR)/$(VENV)/pycache
 export PYTHONDONTWRITEBYTECODE :=
 
-.PHONY: all venv msgs data demo test typecheck bench bench-ingest bench-ros bench-big bench-grids bench-start report lint clean test-quick fuzz soak soak-short soak-campaign faults reliability archive-race
+.PHONY: all venv msgs data demo test typecheck bench bench-ingest bench-ros bench-big bench-latency bench-grids bench-start report lint clean test-quick fuzz soak soak-short soak-campaign faults reliability archive-race
 
 all: demo
 
@@ -84,6 +84,10 @@ bench-big: venv
 # Model grids against regular ones and against OpenDrift's ROMS reader, which is installed into a
 # scratch venv of its own (out/opendrift-venv, from PyPI; never a dependency of this project).
 OPENDRIFT_VENV := out/opendrift-venv
+# Reads that hide latency: a cold geoChunked tile over a delaying loopback server (issue 23).
+bench-latency: venv
+	$(PY) -m benchmarks.bench_latency out/bench-latency
+
 bench-grids: venv data
 	test -x $(OPENDRIFT_VENV)/bin/python || $(PYTHON) -m venv $(OPENDRIFT_VENV)
 	$(OPENDRIFT_VENV)/bin/pip install --quiet --disable-pip-version-check opendrift==1.14.12 2>&1 \

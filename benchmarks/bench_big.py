@@ -4,7 +4,11 @@ local disk and over loopback HTTP, side by side; and ingest into the archive aga
 store. Every process discovers on localhost only; the HTTP server listens on 127.0.0.1 at an
 ephemeral port and is stopped at the end. Bounded: a fixed number of poses and calls.
 
-usage: python -m benchmarks.bench_big OUT_DIR [--poses 2000] [--json]
+Reads that hide latency (issue 23): the geoChunked vehicle route again over a file server that
+answers every request 50 ms late (``--delay-ms``; a process of its own, started and stopped
+here), prefetch on; and the cold-tile table of ``benchmarks.bench_latency`` (0, 50, 100 ms).
+
+usage: python -m benchmarks.bench_big OUT_DIR [--poses 2000] [--delay-ms 50] [--json]
 """
 
 from __future__ import annotations
@@ -200,8 +204,13 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("out")
     p.add_argument("--poses", type=int, default=2000)
+    p.add_argument("--delay-ms", type=float, default=50.0,
+                   help="the delaying server's delay for the latency run (default: 50)")
+    p.add_argument("--only-latency", action="store_true",
+                   help="only the runs over the delaying server and the cold-tile table")
     p.add_argument("--json", action="store_true")
     a = p.parse_args()
+    from benchmarks import bench_latency
     # The file server in a process of its own, as a remote server would be (in this process
     # it would share the load generator's interpreter).
     server = subprocess.Popen([sys.executable, "-c", SERVE, a.out], stdout=subprocess.PIPE,
@@ -213,8 +222,11 @@ def main() -> int:
             ("geoChunked", "local", os.path.join(a.out, "geo.zarr"), 0.0),
             ("own", "http", f"{url}/own.zarr", 600_000.0),
             ("geoChunked", "http", f"{url}/geo.zarr", 600_000.0)]
+    if a.only_latency:
+        runs = []
     results = []
     domain = int(os.environ.get("ROS_DOMAIN_ID", "57"))
+    rates: dict = {}
     try:
         for k, (layout, where, location, lead) in enumerate(runs):
             print(f"[{k + 1}/{len(runs)}] {layout} {where}, prefetch lead {lead / 1e3:g} km",
@@ -222,13 +234,24 @@ def main() -> int:
             r = run_node(location, lead, a.poses, domain)
             r.update(layout=layout, where=where)
             results.append(r)
-        with tempfile.TemporaryDirectory() as work:
-            rates = ingest_rates(work)
+        # The same route over a server answering every request late (issue 23).
+        with bench_latency.delaying_server(a.out, a.delay_ms) as slow:
+            where = f"http+{a.delay_ms:g}ms"
+            print(f"[latency] geoChunked {where}, prefetch lead 600 km", file=sys.stderr,
+                  flush=True)
+            r = run_node(f"{slow}/geo.zarr", 600_000.0, a.poses, domain)
+            r.update(layout="geoChunked", where=where)
+            results.append(r)
+        if not a.only_latency:
+            with tempfile.TemporaryDirectory() as work:
+                rates = ingest_rates(work)
     finally:
         server.terminate()
         server.wait(timeout=30)
+    print("[latency] cold tiles over the delaying server", file=sys.stderr, flush=True)
+    cold = bench_latency.run(a.out, [0.0, 50.0, 100.0], [1, 32], 3, "spline")
     if a.json:
-        print(json.dumps({"runs": results, "ingest": rates}, indent=2))
+        print(json.dumps({"runs": results, "ingest": rates, "cold_tiles": cold}, indent=2))
         return 0
     print(f"{'layout':11s} {'where':6s} {'lead':>6s} {'RSS peak':>9s} {'start->1st':>10s} "
           f"{'pose->1st':>9s} {'p50 ms':>7s} {'p99 ms':>7s} {'max ms':>7s} {'answered':>10s} "
@@ -245,9 +268,17 @@ def main() -> int:
               f"{r['point_service_ms']['warm_median']:6.2f}ms")
         print(f"{'':19s} outside {s['outside_the_data']}, tile not ready {s['tile_not_ready']}, "
               f"tiles {s['tiles']}, prefetch {s['prefetch']}")
-    print(f"ingest, {rates['cells']} cells: archive {rates['archive_cells_per_s']:.3g} cells/s, "
-          f"SQLite {rates['sqlite_cells_per_s']:.3g} cells/s; the SQLite node needs "
-          f"{rates['sqlite_serving_bytes_per_cell']:.0f} B a cell (snapshot + spline tables)")
+    if rates:
+        print(f"ingest, {rates['cells']} cells: archive {rates['archive_cells_per_s']:.3g} "
+              f"cells/s, SQLite {rates['sqlite_cells_per_s']:.3g} cells/s; the SQLite node "
+              f"needs {rates['sqlite_serving_bytes_per_cell']:.0f} B a cell (snapshot + "
+              "spline tables)")
+    print("cold geoChunked tile over the delaying server (spline, median of 3): delay, "
+          "concurrency, requests, read s (goal: 3 x requests/concurrency x delay + decode), "
+          "tile s")
+    for c in cold["rows"]:
+        print(f"  {c['delay_ms']:4.0f} ms {c['concurrency']:>24s} {c['requests']:4d} "
+              f"{c['read_s']:7.3f} s ({c['goal_read_s']:.3f}) {c['tile_s']:7.3f} s")
     return 0
 
 

@@ -149,27 +149,43 @@ def run(out: str, delays: list[float], concurrencies: list[int], tiles: int,
                       file=sys.stderr, flush=True)
     decode = {r["concurrency"]: r["read_s"] for r in rows if r["delay_ms"] == 0}
     for r in rows:
+        # 'before': 10, the bound of each array's read (two reads in turn)
         c = 10 if r["concurrency"].startswith("before") else int(r["concurrency"])
-        if r["concurrency"].startswith("before"):
-            c = 10  # the bound of each array's read; two reads in turn
         rounds = r["requests"] / c
         r["goal_read_s"] = 3 * rounds * r["delay_ms"] / 1e3 + decode.get(r["concurrency"], 0.0)
         r["ideal_read_s"] = rounds * r["delay_ms"] / 1e3
     return {"store": store, "method": method, "tiles": tiles, "rows": rows}
 
 
+def _count(text: str) -> int:
+    n = int(text)
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"{n} must be at least 1")
+    return n
+
+
+def _counts(text: str) -> list[int]:
+    return [_count(x) for x in text.split(",")]
+
+
+def _delays(text: str) -> list[float]:
+    out = [float(x) for x in text.split(",")]
+    if any(not 0 <= d <= 10_000 for d in out):
+        raise argparse.ArgumentTypeError(f"{text}: delays are 0..10000 ms")
+    return out
+
+
 def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="bench-latency", description=__doc__.split("\n\n")[0])
     p.add_argument("out")
-    p.add_argument("--delays", default="0,50,100")
-    p.add_argument("--concurrency", default="1,10,32,64")
-    p.add_argument("--tiles", type=int, default=3)
+    p.add_argument("--delays", type=_delays, default=[0.0, 50.0, 100.0])
+    p.add_argument("--concurrency", type=_counts, default=[1, 10, 32, 64])
+    p.add_argument("--tiles", type=_count, default=3)
     p.add_argument("--method", default="spline")
     p.add_argument("--json", action="store_true")
     a = p.parse_args()
     os.makedirs(a.out, exist_ok=True)
-    res = run(a.out, [float(x) for x in a.delays.split(",")],
-              [int(x) for x in a.concurrency.split(",")], a.tiles, a.method)
+    res = run(a.out, a.delays, a.concurrency, a.tiles, a.method)
     if a.json:
         print(json.dumps(res, indent=2))
         return 0

@@ -51,7 +51,7 @@ def _slots_of(location: str, concurrency: int) -> asyncio.Semaphore:
         return found
 
 
-class BoundedStore(WrapperStore):  # type: ignore[type-arg]
+class BoundedStore(WrapperStore):
     """A read-only store whose ``get`` requests are at most ``concurrency`` in flight at
     once, with every other store this process opened on the same location; ``requests``
     counts this one's, ``peak`` the most in flight at once."""

@@ -139,6 +139,21 @@ def test_the_big_benchmark_imports_and_says_how_to_run_it():
     assert "usage:" in p.stdout
 
 
+@pytest.mark.slow  # runs the benchmark (and its file server) in processes of their own
+def test_the_latency_benchmark_runs_a_small_slice(tmp_path):
+    p = bench("bench_latency", tmp_path, "--delays", "0,20", "--concurrency", "8",
+              "--tiles", 1, "--method", "trilinear", "--json")
+    assert p.returncode == 0, p.stderr
+    r = json.loads(p.stdout)
+    assert [(x["delay_ms"], x["concurrency"]) for x in r["rows"]] == [
+        (0.0, "before (10, uo then vo)"), (0.0, "8"), (20.0, "before (10, uo then vo)"),
+        (20.0, "8")]
+    assert all(x["requests"] == 200 and x["read_s"] > 0 for x in r["rows"])  # 2 x 25 x 2 x 2
+    assert r["rows"][3]["ideal_read_s"] == pytest.approx(200 / 8 * 0.020)
+    p = bench("bench_latency", tmp_path, "--tiles", 0)
+    assert p.returncode == 2 and "argument --tiles: 0 must be at least 1" in p.stderr, p.stderr
+
+
 @pytest.mark.slow  # runs the benchmark in a process of its own
 def test_the_start_benchmark_runs_a_small_slice(default_db_path):
     p = bench("bench_start", "--db", default_db_path, "--repeats", 1, "--json")
