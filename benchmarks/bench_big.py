@@ -208,6 +208,8 @@ def main() -> int:
                    help="the delaying server's delay for the latency run (default: 50)")
     p.add_argument("--only-latency", action="store_true",
                    help="only the runs over the delaying server and the cold-tile table")
+    p.add_argument("--cold-tiles", type=int, default=3,
+                   help="cold tiles per case of the cold-tile table (0: no table)")
     p.add_argument("--json", action="store_true")
     a = p.parse_args()
     from benchmarks import bench_latency
@@ -249,7 +251,8 @@ def main() -> int:
         server.terminate()
         server.wait(timeout=30)
     print("[latency] cold tiles over the delaying server", file=sys.stderr, flush=True)
-    cold = bench_latency.run(a.out, [0.0, 50.0, 100.0], [1, 32], 3, "spline")
+    cold = bench_latency.run(a.out, [0.0, 50.0, 100.0], [1, 32], a.cold_tiles, "spline") \
+        if a.cold_tiles > 0 else {"rows": []}
     if a.json:
         print(json.dumps({"runs": results, "ingest": rates, "cold_tiles": cold}, indent=2))
         return 0

@@ -107,14 +107,28 @@ class Prefetcher:
         with self._lock:
             return max(int(fits) - len(self._pending), 0)
 
+    def horizon_m(self, speed: float) -> float:
+        """How far ahead tiles are requested at ``speed`` (m/s): the lead, or farther where
+        the vehicle would cross it in twice the time a tile has taken to load so far (on
+        average, with the others in flight beside it), so that a fast vehicle over a slow
+        store finds its tiles loaded, several loading at once; a lead of 0 is no
+        look-ahead."""
+        if self.lead_m <= 0:
+            return 0.0
+        t = self.tiles
+        per_tile = (t.timings["read_s"] + t.timings["precompute_s"]) / t.reads if t.reads else 0.0
+        return max(self.lead_m, 2.0 * speed * per_tile)
+
     def ahead(self, times: list[str], tokens: list[object], method: Method, lat0: float,
               lon0: float, east: float, north: float, ve: float, vn: float,
               geodesy: str = "spherical") -> int:
         """Request the tiles from the position (``east``/``north`` metres from the origin
-        ``lat0``/``lon0``) along the velocity (``ve``, ``vn`` m/s) up to the lead distance,
-        for each of ``times``; returns how many were requested."""
+        ``lat0``/``lon0``) along the velocity (``ve``, ``vn`` m/s) up to the look-ahead
+        (:meth:`horizon_m`), for each of ``times``; returns how many were requested."""
         speed = math.hypot(ve, vn)
-        steps = [0.0] if speed < 1e-9 else [self.lead_m * k / 8.0 for k in range(9)]
+        reach = self.horizon_m(speed)
+        n_steps = min(8 * max(1, math.ceil(reach / self.lead_m)), 64) if self.lead_m > 0 else 1
+        steps = [0.0] if speed < 1e-9 else [reach * k / n_steps for k in range(n_steps + 1)]
         keys: dict[TileKey, int] = {}  # each tile at its nearest step
         for step, d in enumerate(steps):
             de, dn = (ve / speed * d, vn / speed * d) if speed >= 1e-9 else (0.0, 0.0)
@@ -155,7 +169,7 @@ class Prefetcher:
             try:
                 self.tiles.interpolator(*key)
                 result: bool | Exception = True
-            except OceanCurrentError as exc:
+            except Exception as exc:  # noqa: BLE001 - to its future; the worker goes on
                 result = exc
             with self._lock:
                 self._pending.pop(key, None)
