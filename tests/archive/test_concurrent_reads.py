@@ -261,3 +261,20 @@ def test_a_batch_over_http_reads_the_next_tiles_while_it_evaluates(tmp_path, mon
     assert answers[True].stats["tasks"] == 4
     np.testing.assert_array_equal(answers[True].u, answers[False].u)
     assert np.isfinite(answers[True].u).all()
+
+
+def test_the_look_ahead_reaches_as_far_as_the_vehicle_goes_while_tiles_load(tmp_path):
+    arc = open_source(write_geo(tmp_path / "g.zarr"))
+    t = arc.times()[0]
+    tiles = TileSet(arc, t, arc.tile, MemoryBudget(2 ** 26))
+    pre = Prefetcher(tiles, lead_m=5000.0, in_flight=1)
+    off = Prefetcher(tiles, lead_m=0.0, in_flight=1)
+    try:
+        assert pre.horizon_m(10_000.0) == 5000.0  # nothing loaded yet: the lead
+        tiles.reads, tiles.timings = 2, {"read_s": 3.0, "precompute_s": 1.0}  # 2 s a tile
+        assert pre.horizon_m(100.0) == 5000.0  # slow vehicle: the lead covers it
+        assert pre.horizon_m(10_000.0) == 40_000.0  # fast: twice its way in a tile's load
+        assert off.horizon_m(10_000.0) == 0.0  # a lead of 0: no look-ahead
+    finally:
+        pre.close()
+        off.close()
