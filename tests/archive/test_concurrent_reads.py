@@ -6,6 +6,7 @@ overlapping, at most so many at once), never a time."""
 
 from __future__ import annotations
 
+import threading
 import time
 
 import numpy as np
@@ -245,12 +246,27 @@ def test_a_batch_over_http_reads_the_next_tiles_while_it_evaluates(tmp_path, mon
     monkeypatch.setenv("OCEAN_CURRENT_READ_CONCURRENCY", "4")
     answers = {}
     for ahead in (False, True):  # a server each (another URL: nothing of the first kept)
-        with delaying(str(tmp_path), DELAY_S) as (url, log):
+        # Reading ahead, one chunk of the first tile is held at the server until a request
+        # of the second tile has been answered (bounded): the two tiles are then in flight
+        # together whatever the timing (without the hold, the reads of four tiles in lockstep
+        # batches of four could leave the first tile done just as the second began).
+        hold = ("/g.zarr/uo/0.0.0.0",) if ahead else ()
+        with delaying(str(tmp_path), DELAY_S, hold=hold) as (url, log):
+            def release_once_the_second_tile_is_read() -> None:
+                end = time.monotonic() + 60
+                while not chunks_of(log, {0, 1}, {2, 3}) and time.monotonic() < end:
+                    time.sleep(0.01)
+                log.release.set()
+            watcher = threading.Thread(target=release_once_the_second_tile_is_read,
+                                       daemon=True)
             arc = open_source(f"{url}/g.zarr")
             log.clear()
+            if ahead:
+                watcher.start()
             try:
                 answers[ahead] = run_batch(arc, points, "trilinear", read_ahead=ahead)
             finally:
+                log.release.set()
                 close_all()
             first, second = chunks_of(log, {0, 1}, {0, 1}), chunks_of(log, {0, 1}, {2, 3})
             assert len(first) == len(second) == 32  # tiles (0, 0) and (0, 2): all their chunks
