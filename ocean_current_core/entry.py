@@ -40,12 +40,15 @@ def _opened(source: str | CurrentSource, budget: MemoryBudget | None
 
 
 def whole_or_tiled(source: CurrentSource, time: str | None, time_interpolation: str = "none",
-                   budget: MemoryBudget | None = None) -> CurrentField | TiledField:
-    """The field's inside: whole, or tile by tile where the source is served by tiles."""
+                   budget: MemoryBudget | None = None, on_demand: bool = False
+                   ) -> CurrentField | TiledField:
+    """The field's inside: whole, or tile by tile where the source is served by tiles;
+    ``on_demand``: fitting only the columns queried (see :func:`open_field`)."""
     if source.tile is not None:
         return tiled_field(source, time, time_interpolation=time_interpolation,
-                           tile=source.tile, budget=budget)
-    return current_field(source, time, time_interpolation=time_interpolation, budget=budget)
+                           tile=source.tile, budget=budget, on_demand=on_demand)
+    return current_field(source, time, time_interpolation=time_interpolation, budget=budget,
+                         on_demand=on_demand)
 
 
 class Field:
@@ -125,7 +128,7 @@ class Field:
 
 def open_field(source: str | CurrentSource, time: str | None = None, *,
                time_interpolation: str = "none", method: Method | str = Method.SPLINE,
-               budget: MemoryBudget | None = None) -> Field:
+               budget: MemoryBudget | None = None, on_demand: bool = False) -> Field:
     """The :class:`Field` of ``source`` (a path, a URL or an opened source) at ``time``.
 
     ``time_interpolation="none"``: ``time`` names one snapshot (a full timestamp, a day or a
@@ -133,12 +136,15 @@ def open_field(source: str | CurrentSource, time: str | None = None, *,
     snapshot, the two snapshots around it blended. ``method`` is parsed here (refused in one
     line when it names none). ``budget``: the memory budget of the tables and tiles (None: the
     source's, or the process's). A source opened here is closed with the field.
+    ``on_demand``: each snapshot (or tile) fits only the columns its queries touch, as they
+    come, instead of all of them at its first query: faster for a few points (the command
+    line's ``query``), slower per point for a stream over the whole of it; the same answers.
     """
     check_time_interpolation(time_interpolation)
     chosen = parse_method(method)
     opened, owned = _opened(source, budget)
     try:
-        return Field(whole_or_tiled(opened, time, time_interpolation, budget), chosen,
+        return Field(whole_or_tiled(opened, time, time_interpolation, budget, on_demand), chosen,
                      opened if owned else None)
     except BaseException:
         if owned:

@@ -42,29 +42,37 @@ def say_steady(name: str, time: str) -> None:
 
 
 class Tables:
-    """The methods' precomputed interpolators of one source, in a memory budget."""
+    """The methods' interpolators of one source, in a memory budget: precomputed whole, or
+    (``on_demand``) fitting only the columns their queries touch (:mod:`.interpolation.fits`;
+    the same answers)."""
 
     def __init__(self, source: CurrentSource, budget: MemoryBudget | None = None,
-                 region: Region | None = None) -> None:
+                 region: Region | None = None, on_demand: bool = False) -> None:
         self.source = source
         self.budget = budget or getattr(source, "budget", None) or default_budget()
         self.region = region
+        self.on_demand = on_demand
         self._name = location(source)
         self.timings = {"read_s": 0.0, "precompute_s": 0.0}  # spent on misses, for benchmarks
 
-    def get(self, time: str, token: Hashable, method: Method) -> Interpolator:
-        """The interpolator of snapshot ``time`` (as of ``token``) with ``method``."""
-        key = ("table", self._name, time, token, method, self.region)
-
-        def make() -> tuple[Interpolator, int]:
-            t0 = time_module.perf_counter()
-            snap = self.snapshot(time)
-            t1 = time_module.perf_counter()
-            interp = Interpolator(snap, method)
-            self.timings["read_s"] += t1 - t0
-            self.timings["precompute_s"] += time_module.perf_counter() - t1
-            return interp, interp.nbytes
-        return self.budget.get_or_make(key, make)
+    def get(self, time: str, token: Hashable, method: Method,
+            on_demand: bool | None = None) -> Interpolator:
+        """The interpolator of snapshot ``time`` (as of ``token``) with ``method``, on demand
+        or not as ``on_demand`` says (None: as the tables were made)."""
+        lazy = self.on_demand if on_demand is None else on_demand
+        key = ("table", self._name, time, token, method, self.region) + \
+            (("on demand",) if lazy else ())
+        found = self.budget.get(key)
+        if found is not None:
+            return found
+        t0 = time_module.perf_counter()
+        snap = self.snapshot(time)  # kept in the budget by the store itself
+        t1 = time_module.perf_counter()
+        interp = Interpolator(snap, method, on_demand=lazy)
+        self.timings["read_s"] += t1 - t0
+        self.timings["precompute_s"] += time_module.perf_counter() - t1
+        interp.count_in(self.budget, key, 0)
+        return interp
 
     def snapshot(self, time: str) -> Snapshot:
         """The data the tables are made from: the snapshot, or its region."""
@@ -158,16 +166,18 @@ class CurrentField:
 
 def current_field(source: CurrentSource, time: str | None = None, *,
                   time_interpolation: str = "none", budget: MemoryBudget | None = None,
-                  region: Region | None = None) -> CurrentField:
+                  region: Region | None = None, on_demand: bool = False) -> CurrentField:
     """The :class:`CurrentField` of ``source`` at ``time``.
 
     ``time_interpolation="none"``: ``time`` names one snapshot (a full timestamp, a day or a
     month; None: the first). ``"linear"``: ``time`` is any instant between the first and the
     last snapshot (a month or day with one snapshot names it; one without, its first instant)
     and the field blends the two snapshots around it. ``region`` reads a block of the grid only.
+    ``on_demand``: fit only the columns that queries touch (a few queries: the command line's
+    ``query``), not the whole snapshot at its first query (many: the default).
     """
     parts, instant = field_parts(source, time, time_interpolation)
-    return CurrentField(Tables(source, budget, region), parts, instant)
+    return CurrentField(Tables(source, budget, region, on_demand), parts, instant)
 
 
 def field_parts(source: CurrentSource, time: str | None, time_interpolation: str,

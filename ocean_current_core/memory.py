@@ -77,6 +77,24 @@ class MemoryBudget:
                 self.over_budget += 1
         return value
 
+    def resize(self, key: Hashable, nbytes: int) -> None:
+        """Count the entry under ``key`` (if held) as ``nbytes`` now, and make it the most
+        recently used (it grew because it is in use: fits made on demand), evicting the
+        least recently used to stay in budget."""
+        with self._lock:
+            found = self._items.get(key)
+            if found is None:
+                return
+            self._items[key] = (found[0], int(nbytes))
+            self._items.move_to_end(key)
+            self.bytes += int(nbytes) - found[1]
+            while self.bytes > self.max_bytes and len(self._items) > 1:
+                _, (_, n) = self._items.popitem(last=False)
+                self.bytes -= n
+                self.evictions += 1
+            if self.bytes > self.max_bytes:
+                self.over_budget += 1
+
     def get_or_make(self, key: Hashable, make: Callable[[], tuple[Any, int]]) -> Any:
         """The value under ``key``, made (``make() -> (value, nbytes)``) and kept if absent.
         Two threads may both make a missing value; the second one kept wins (both are equal)."""

@@ -35,7 +35,7 @@ class TileSet:
     """The tiles of one source's grid and their interpolators (in a memory budget)."""
 
     def __init__(self, source: CurrentSource, time: str, tile: tuple[int, ...],
-                 budget: MemoryBudget | None = None) -> None:
+                 budget: MemoryBudget | None = None, on_demand: bool = False) -> None:
         if len(tile) != 2 or tile[0] < 1 or tile[1] < 1:
             raise InvalidQueryError(f"a tile must be at least 1 x 1 columns (got {tile})")
         self.source = source
@@ -51,6 +51,7 @@ class TileSet:
         # A tile whose read failed is retried with backoff: 0.5 s, doubling, at most 30 s.
         self._failed: dict[tuple, tuple[float, float]] = {}
         self.timings = {"read_s": 0.0, "precompute_s": 0.0}  # spent on misses, for benchmarks
+        self.on_demand = on_demand  # interpolators fit the columns queried only (see Tables)
 
     def region(self, tj: int, ti: int) -> Region:
         """Tile (tj, ti) with its halo (one row north, one column east, where there are)."""
@@ -87,9 +88,11 @@ class TileSet:
         return self.budget.contains(self._key(time, token, method, tj, ti))
 
     def interpolator(self, time: str, token: Hashable, method: Method, tj: int,
-                     ti: int) -> Interpolator:
-        """The interpolator of tile (tj, ti) of snapshot ``time`` with ``method``."""
-        key = self._key(time, token, method, tj, ti)
+                     ti: int, on_demand: bool | None = None) -> Interpolator:
+        """The interpolator of tile (tj, ti) of snapshot ``time`` with ``method``, on demand
+        or not as ``on_demand`` says (None: as the tile set was made)."""
+        lazy = self.on_demand if on_demand is None else on_demand
+        key = self._key(time, token, method, tj, ti) + (("on demand",) if lazy else ())
         found = self.budget.get(key)
         if found is not None:
             return found
@@ -109,10 +112,11 @@ class TileSet:
         self._failed.pop((time, tj, ti), None)
         self.reads += 1
         t1 = time_module.perf_counter()
-        interp = Interpolator(snap, method)
+        interp = Interpolator(snap, method, on_demand=lazy)
         self.timings["read_s"] += t1 - t0
         self.timings["precompute_s"] += time_module.perf_counter() - t1
-        return self.budget.put(key, interp, interp.nbytes + snap.nbytes)
+        interp.count_in(self.budget, key, snap.nbytes)
+        return interp
 
     def read(self, time: str, tj: int, ti: int) -> Snapshot:
         """The data of tile (tj, ti) of snapshot ``time``, with its halo (no budget, no
@@ -199,10 +203,10 @@ class TiledField:
 
 def tiled_field(source: CurrentSource, time: str | None = None, *,
                 time_interpolation: str = "none", tile: tuple[int, ...] = (64, 64),
-                budget: MemoryBudget | None = None) -> TiledField:
+                budget: MemoryBudget | None = None, on_demand: bool = False) -> TiledField:
     """The :class:`TiledField` of ``source`` at ``time`` (as ``current_field``)."""
     parts, instant = field_parts(source, time, time_interpolation)
-    return TiledField(TileSet(source, parts[0][1], tile, budget), parts, instant)
+    return TiledField(TileSet(source, parts[0][1], tile, budget, on_demand), parts, instant)
 
 
 class TiledTimeVaryingCurrent(TimeVaryingCurrent):

@@ -400,8 +400,10 @@ def _field(a: argparse.Namespace) -> tuple[Field | _Sources, Field | LayeredFiel
             sources.close()
             raise
         return sources, layered
-    # The one door: whole on the SQLite store, on an archive only the tiles the points need.
-    field = open_field(a.db, a.time, time_interpolation=a.time_interpolation, method=a.method)
+    # The one door: whole on the SQLite store, on an archive only the tiles the points need;
+    # a query's few points fit only their cells' columns (on demand), not the whole snapshot.
+    field = open_field(a.db, a.time, time_interpolation=a.time_interpolation, method=a.method,
+                       on_demand=True)
     try:
         field.prepare()  # a damaged snapshot is an error of the command, not of a point
     except BaseException:

@@ -4,8 +4,15 @@ points on one tile (or the whole grid) of one snapshot, or run one float of an e
 A task carries its points with it (no shared state but the files), so that dask can run it
 again on another worker when the one running it dies. Each process keeps its open sources and
 its interpolators (in its memory budget), so that tasks on the same tile or snapshot that land on
-the same worker read and precompute it once. A snapshot replaced since the batch was planned is
-refused, not mixed in.
+the same worker read it once. A snapshot replaced since the batch was planned is refused, not
+mixed in.
+
+Which path a task takes (issue 23; the answers are the same): a task with fewer points than its
+tile (or snapshot) has columns fits only the corner columns of its points' cells, on demand,
+and keeps them for later tasks on the tile (a few hundred points on a global archive's tile of
+4096 columns: fitting all of them cost 3 times the read); a task with at least as many points
+as columns takes the precomputed table of the whole tile, whose evaluation is the faster one
+per point (the regional grid's 200 000-point tasks on 12 423 columns).
 """
 
 from __future__ import annotations
@@ -124,12 +131,19 @@ def evaluate_points(task: PointTask) -> PointResult:
     before = dict(holder.timings)
     if isinstance(holder, TileSet):
         assert task.tile is not None
-        interp = holder.interpolator(task.time, task.token, task.method, *task.tile)
+        lazy = task.lat.size < holder.ty * holder.tx
+        interp = holder.interpolator(task.time, task.token, task.method, *task.tile,
+                                     on_demand=lazy)
     else:
-        interp = holder.get(task.time, task.token, task.method)
+        _, ny, nx = holder.source.grid(task.time).shape
+        lazy = task.lat.size < ny * nx
+        interp = holder.get(task.time, task.token, task.method, on_demand=lazy)
+    fitted = interp.fits.fit_s if interp.fits is not None else 0.0
     t0 = time_module.perf_counter()
     a, b = interp.velocity(task.lat, task.lon, task.depth)
     t1 = time_module.perf_counter()
+    # Fitting columns on demand is this task's precompute, not its evaluation.
+    fit_s = interp.fits.fit_s - fitted if interp.fits is not None else 0.0
     bad = ~(np.isfinite(a) & np.isfinite(b))
     codes = np.full(a.size, -1, dtype=np.int16)
     texts: list[str] = []
@@ -138,8 +152,8 @@ def evaluate_points(task: PointTask) -> PointResult:
                                                    task.depth[bad])
     return PointResult(task.index, task.weight * a, task.weight * b, codes, texts,
                        holder.timings["read_s"] - before["read_s"],
-                       holder.timings["precompute_s"] - before["precompute_s"],
-                       t1 - t0, time_module.perf_counter() - t1, os.getpid())
+                       holder.timings["precompute_s"] - before["precompute_s"] + fit_s,
+                       t1 - t0 - fit_s, time_module.perf_counter() - t1, os.getpid())
 
 
 @dataclass(frozen=True)

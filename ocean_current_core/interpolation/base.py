@@ -10,9 +10,9 @@ axis's, shared by both.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Hashable
 from dataclasses import replace
-from typing import NoReturn, TypeVar
+from typing import Any, NoReturn, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -21,9 +21,10 @@ from ..curvilinear import grid_of
 from ..errors import GridError, InvalidQueryError, OutOfDomainError
 from ..grid import Grid, short
 from ..snapshot import Snapshot
-from .columns import ColumnCoefficients
+from .columns import ColumnCoefficients, evaluation_axis
 from .depth import EDGE_TOL_M, SharedDepthAxis
-from .levels import ColumnDepthAxes, ColumnRows, corners_scalar
+from .fits import ColumnFits, Layout
+from .levels import ColumnDepthAxes, ColumnRows, checked_breaks, corners_scalar
 from .methods import Method, parse_method
 
 _CHUNK = 16384  # points per vectorised block (keeps gathers in cache)
@@ -102,17 +103,24 @@ class Interpolator:
     class registered for the method (:func:`register`: :class:`~.nearest.NearestInterpolator`
     or :class:`~.table.TableInterpolator`); ``grid`` defaults to the snapshot's own (regular or
     curvilinear). A snapshot whose columns have their own level depths (s-levels) is queried
-    column by column: each corner at the depth in its own levels (:mod:`.levels`)."""
+    column by column: each corner at the depth in its own levels (:mod:`.levels`).
+
+    ``on_demand=True`` fits no column when built: a query fits the corner columns of its
+    points that no query fitted before (:mod:`.fits`), with the same answers; for a few points
+    on a large snapshot or tile (a batch's task, one command-line query). False (the default)
+    fits every column now: the fastest for a stream of queries over the whole of it (a node).
+    """
 
     method: Method
 
-    def __new__(cls, snapshot: Snapshot, method: Method, grid: Grid | None = None
-                ) -> Interpolator:
+    def __new__(cls, snapshot: Snapshot, method: Method, grid: Grid | None = None,
+                on_demand: bool = False) -> Interpolator:
         if cls is Interpolator:
             cls = REGISTRY[method]
         return super().__new__(cls)
 
-    def __init__(self, snapshot: Snapshot, method: Method, grid: Grid | None = None) -> None:
+    def __init__(self, snapshot: Snapshot, method: Method, grid: Grid | None = None,
+                 on_demand: bool = False) -> None:
         if not snapshot.column_depths and not snapshot.held_above and snapshot.depth.size:
             # Not held above the shallowest level: the per-column rule says so exactly (the
             # shared-axis tables always hold it): the same axis given to every column.
@@ -129,14 +137,21 @@ class Interpolator:
                                 f"{getattr(snapshot, name).shape}, the grid needs {expected} "
                                 "(depth, lat, lon)")
         self.per_column = snapshot.column_depths
+        self.on_demand = on_demand
         self.depth: SharedDepthAxis | ColumnDepthAxes
-        self.columns: ColumnCoefficients | ColumnRows
+        self.columns: ColumnCoefficients | ColumnRows | None = None
+        self.fits: ColumnFits | None = None  # made by the method's class when on demand
+        self.breaks: np.ndarray | None = None  # per-column breakpoints, for the fits
         if self.per_column:
             if snapshot.depth.shape != expected:
                 raise GridError(f"snapshot {snapshot.time}: level depths have shape "
                                 f"{snapshot.depth.shape}, the grid needs {expected}")
-            rows = ColumnRows(snapshot, self.method)
-            self.columns, self.depth = rows, rows.axes
+            if on_demand:
+                breaks, empty = checked_breaks(snapshot, self.method)
+                self.depth, self.breaks = ColumnDepthAxes(breaks, empty), breaks
+            else:
+                rows = ColumnRows(snapshot, self.method)
+                self.columns, self.depth = rows, rows.axes
         else:
             if nz > 1 and not np.all(np.diff(snapshot.depth) > 0):
                 raise GridError(f"snapshot {snapshot.time}: the depth axis must be strictly "
@@ -144,18 +159,29 @@ class Interpolator:
             if nz and snapshot.depth[0] < 0:
                 raise GridError(f"snapshot {snapshot.time}: depths must be >= 0 (positive "
                                 "down)")
-            coefficients = ColumnCoefficients(snapshot, self.method)
-            self.columns, self.depth = coefficients, SharedDepthAxis(coefficients.axis)
+            if on_demand:
+                self.depth = SharedDepthAxis(evaluation_axis(snapshot.depth, self.method))
+            else:
+                coefficients = ColumnCoefficients(snapshot, self.method)
+                self.columns, self.depth = coefficients, SharedDepthAxis(coefficients.axis)
         self.depth_max = self.depth.max
         self.nx, self.ny = self.grid.nx, self.grid.ny
         self.periodic = self.grid.periodic
         self._park = self.grid.corner_positions_scalar(0, 0)[0]
-        # Deepest valid level of every column (NaN: no valid level), for column_bottom().
-        valid = np.isfinite(snapshot.u) & np.isfinite(snapshot.v)
-        last = nz - 1 - np.argmax(valid[::-1], axis=0)
-        deepest = np.take_along_axis(snapshot.depth, last[None], axis=0)[0] \
-            if self.per_column else snapshot.depth[last]
-        self._bottom = np.where(valid.any(axis=0), deepest, np.nan).tolist()
+        self._bottom: list[list[float]] | None = None  # made at the first column_bottom()
+
+    def _fits(self, layout: Layout) -> ColumnFits:
+        """The fits on demand of this snapshot, held in ``layout``'s form (the class's)."""
+        self.fits = ColumnFits(self.snapshot, self.method, self.depth.nseg, self.breaks, layout)
+        return self.fits
+
+    def count_in(self, budget: Any, key: Hashable, extra_bytes: int) -> None:
+        """Keep this interpolator in ``budget`` (a :class:`~ocean_current_core.memory.
+        MemoryBudget`) under ``key``, counted as its tables plus ``extra_bytes`` (its data);
+        fits on demand are counted again as they grow."""
+        budget.put(key, self, self.nbytes + extra_bytes)
+        if self.fits is not None:
+            self.fits.on_grow = lambda: budget.resize(key, self.nbytes + extra_bytes)
 
     @property
     def nbytes(self) -> int:
@@ -292,6 +318,14 @@ class Interpolator:
         corners = ((j, i, (1 - fx) * (1 - fy)), (j, i1, fx * (1 - fy)), (j1, i, (1 - fx) * fy),
                    (j1, i1, fx * fy))
         near = self.method == "nearest"
+        if self._bottom is None:
+            # Deepest valid level of every column (NaN: no valid level).
+            snap = self.snapshot
+            valid = np.isfinite(snap.u) & np.isfinite(snap.v)
+            last = valid.shape[0] - 1 - np.argmax(valid[::-1], axis=0)
+            deepest = np.take_along_axis(snap.depth, last[None], axis=0)[0] \
+                if self.per_column else snap.depth[last]
+            self._bottom = np.where(valid.any(axis=0), deepest, np.nan).tolist()
         found = [self._bottom[a][b] for a, b, w in corners if (w > 0.0 or near)]
         found = [z for z in found if z == z]
         if not found:

@@ -375,19 +375,26 @@ class ColumnRows:
     the per-column depth axes they are laid out on."""
 
     def __init__(self, snapshot: Snapshot, method: Method) -> None:
-        breaks, empty = column_breaks(snapshot.depth, method, snapshot.held_above)
-        has_data = (np.isfinite(snapshot.u) & np.isfinite(snapshot.v)).reshape(
-            snapshot.u.shape[0], -1).any(axis=0)
-        bad = empty & has_data
-        if bad.any():
-            c = int(np.argmax(bad))
-            nx = snapshot.u.shape[2]
-            raise GridError(f"snapshot {snapshot.time}: the level depths of column (row "
-                            f"{c // nx}, column {c % nx}) are not finite and strictly "
-                            "ascending down the column")
+        breaks, empty = checked_breaks(snapshot, method)
         self.axes = ColumnDepthAxes(breaks, empty)
         self.rows = column_rows(snapshot, method, breaks)
         self.nseg = self.axes.nseg
+
+
+def checked_breaks(snapshot: Snapshot, method: Method) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`column_breaks` of an s-level snapshot, refused where a column with data has no
+    usable axis (the check of the table and of the fits on demand alike)."""
+    breaks, empty = column_breaks(snapshot.depth, method, snapshot.held_above)
+    has_data = (np.isfinite(snapshot.u) & np.isfinite(snapshot.v)).reshape(
+        snapshot.u.shape[0], -1).any(axis=0)
+    bad = empty & has_data
+    if bad.any():
+        c = int(np.argmax(bad))
+        nx = snapshot.u.shape[2]
+        raise GridError(f"snapshot {snapshot.time}: the level depths of column (row "
+                        f"{c // nx}, column {c % nx}) are not finite and strictly "
+                        "ascending down the column")
+    return breaks, empty
 
 
 def corner_columns(grid: Grid, i: np.ndarray, j: np.ndarray) -> list[np.ndarray]:

@@ -18,18 +18,29 @@ from .methods import Method
 @register("nearest")
 class NearestInterpolator(Interpolator):
     """Per column and depth segment, the nearest valid levels above/at and below/at it
-    (``zA, uA, vA, zB, uB, vB``); a query picks the level, then the nearest valid column."""
+    (``zA, uA, vA, zB, uB, vB``); a query picks the level, then the nearest valid column.
+    On demand (:mod:`.fits`), the same rows of the columns fitted so far."""
 
     def __init__(self, snapshot: Snapshot, method: Method = Method.NEAREST,
-                 grid: Grid | None = None) -> None:
-        super().__init__(snapshot, method, grid)
+                 grid: Grid | None = None, on_demand: bool = False) -> None:
+        super().__init__(snapshot, method, grid, on_demand)
+        if on_demand:
+            self._fits(lambda rows, cols: rows)
+            return
+        assert self.columns is not None
         self.rows = self.columns.rows
 
     @property
     def nbytes(self) -> int:
-        """Bytes of the precomputed tables."""
+        """Bytes of the precomputed tables (on demand: of the columns fitted so far)."""
         axes = self.depth.nbytes if isinstance(self.depth, ColumnDepthAxes) else 0
-        return int(self.rows.nbytes) + axes
+        return int(self.fits.nbytes if self.fits is not None else self.rows.nbytes) + axes
+
+    def _rows_at(self, rows: list[np.ndarray]) -> list[np.ndarray]:
+        """The table's rows at ``rows`` (one array per corner)."""
+        if self.fits is None:
+            return [np.take(self.rows, c, axis=0) for c in rows]
+        return self.fits.take(rows)
 
     def _evaluate(self, lat: np.ndarray, lon: np.ndarray, h: np.ndarray, i: np.ndarray,
                   j: np.ndarray, fx: np.ndarray, fy: np.ndarray, base: np.ndarray,
@@ -59,8 +70,8 @@ class NearestInterpolator(Interpolator):
         v = np.full(h.size, np.nan)
         plat = np.radians(lat)
         cos_p = np.cos(plat)
-        for c, present, (clat, clon) in zip(rows, has, self.grid.corner_positions(i, j)):
-            r = np.take(self.rows, c, axis=0)
+        for r, present, (clat, clon) in zip(self._rows_at(rows), has,
+                                            self.grid.corner_positions(i, j)):
             take_a = (h - r[:, 0]) <= (r[:, 3] - h)
             cu = np.where(take_a, r[:, 1], r[:, 4])
             cv = np.where(take_a, r[:, 2], r[:, 5])
@@ -95,10 +106,14 @@ class NearestInterpolator(Interpolator):
         nearest level, in plain Python."""
         best = None
         p = math.radians(lat)
+        table = self.rows if self.fits is None else None
+        if table is None:  # the corners' rows, fitted at once, at 0..3
+            table = self._rows_at([np.array([0 if r is None else r for r in rows])])[0]
+            rows = [None if r is None else k for k, r in enumerate(rows)]
         for row, (clat, clon) in zip(rows, self.grid.corner_positions_scalar(i, j)):
             if row is None:
                 continue
-            za, ua, va, zb, ub, vb = self.rows[row].tolist()
+            za, ua, va, zb, ub, vb = table[row].tolist()
             cu, cv = (ua, va) if (depth - za) <= (zb - depth) else (ub, vb)
             if cu != cu:
                 continue

@@ -16,36 +16,70 @@ from .levels import ColumnDepthAxes
 from .methods import Method
 
 
+def weighed_rows(rows: np.ndarray, order: int) -> np.ndarray:
+    """Rows ``u c0..c3, v c0..c3`` (NaN: no data) as the hot path reads them:
+    ``u c0..c(order-1), v c0..c(order-1), valid``, zeros and a validity of 0 where invalid."""
+    valid = np.isfinite(rows[:, 0])
+    out = np.empty((rows.shape[0], 2 * order + 1))
+    out[:, :2 * order] = np.where(valid[:, None], rows[:, np.r_[0:order, 4:4 + order]], 0.0)
+    out[:, 2 * order] = valid
+    return out
+
+
+def segment_rows(rows: np.ndarray, order: int, top: np.ndarray, bottom: np.ndarray,
+                 out: np.ndarray | None = None) -> np.ndarray:
+    """Rows of per-column levels as their hot path reads them (into ``out`` if given): the
+    segment's top and bottom breakpoints, its validity, the coefficients,
+    ``[a, b, valid, u c0.., v c0..]``, padded to 8 or 12 numbers (one or two cache lines)."""
+    weighed = weighed_rows(rows, order)
+    if out is None:
+        out = np.zeros((rows.shape[0], 8 if order == 2 else 12))
+    out[:, 0] = top
+    out[:, 1] = bottom
+    out[:, 2] = weighed[:, 2 * order]
+    out[:, 3:3 + 2 * order] = weighed[:, :2 * order]
+    return out
+
+
 @register("trilinear", "newton", "spline", "pchip")
 class TableInterpolator(Interpolator):
     """The four polynomial methods. Per corner and component ``c0..c3`` (``c0, c1`` for
     trilinear) about the segment's top; invalid rows are zeros with a validity weight of 0,
-    so the hot path needs no isfinite/where: an invalid corner just weighs nothing."""
+    so the hot path needs no isfinite/where: an invalid corner just weighs nothing.
+    On demand (:mod:`.fits`), the same rows of the columns fitted so far."""
 
-    def __init__(self, snapshot: Snapshot, method: Method, grid: Grid | None = None) -> None:
-        super().__init__(snapshot, method, grid)
-        rows = self.columns.rows
-        self.valid = np.isfinite(rows[:, 0])
+    def __init__(self, snapshot: Snapshot, method: Method, grid: Grid | None = None,
+                 on_demand: bool = False) -> None:
+        super().__init__(snapshot, method, grid, on_demand)
         # trilinear needs c0, c1 only: 4 numbers a corner instead of 8 (half the gather).
         self.order = order = 2 if self.method == "trilinear" else 4
-        keep = np.r_[0:order, 4:4 + order]
-        zeroed = np.where(self.valid[:, None], rows[:, keep], 0.0)
-        weight = self.valid.astype(np.float64)
+        if on_demand:
+            found = self.breaks
+            if found is None:
+                self._fits(lambda rows, cols: weighed_rows(rows, order))
+                return
+            breaks: np.ndarray = found
+            self._fits(lambda rows, cols: segment_rows(
+                rows, order, breaks[cols, :-1].ravel(), breaks[cols, 1:].ravel()))
+            return
+        assert self.columns is not None
+        rows = self.columns.rows
         if self.per_column:
-            # Corners differ in segment: no pairing. Each row carries what a corner needs, in
-            # one or two cache lines: its segment's top and bottom breakpoints (to check the
-            # segment and clip the depth without reading the column's levels), its validity,
-            # and the coefficients: [a, b, valid, u c0.., v c0..].
+            # Corners differ in segment: no pairing. Each row carries what a corner needs
+            # (segment_rows), so the segment is checked and the depth clipped without reading
+            # the column's levels.
             assert isinstance(self.depth, ColumnDepthAxes)
             breaks = self.depth.breaks
-            self._seg = aligned_zeros((zeroed.shape[0], 8 if order == 2 else 12))
-            self._seg[:, 0] = breaks[:, :-1].T.ravel()
-            self._seg[:, 1] = breaks[:, 1:].T.ravel()
-            self._seg[:, 2] = weight
-            self._seg[:, 3:3 + 2 * order] = zeroed
-            del rows, zeroed, self.valid
+            self._seg = segment_rows(rows, order, breaks[:, :-1].T.ravel(),
+                                     breaks[:, 1:].T.ravel(),
+                                     aligned_zeros((rows.shape[0], 8 if order == 2 else 12)))
+            del rows
             self.columns.rows = None  # type: ignore[assignment]
             return
+        weighed = weighed_rows(rows, order)
+        self.valid = weighed[:, 2 * order] > 0.0
+        zeroed = weighed[:, :2 * order]
+        weight = weighed[:, 2 * order]
         # Corners (i, j) and its east neighbour side by side: row b of ``_pairs`` holds row b
         # and the row of the column east of it, so that one gather fetches both corners;
         # ``rows`` is a view of its first half.
@@ -62,12 +96,15 @@ class TableInterpolator(Interpolator):
         self.rows = self._pairs[:, :width]
         # The unpaired rows are in ``_pairs`` now: drop them, so that what the memory budget
         # counts (``nbytes``) is what is held.
-        del rows, zeroed
+        del rows, zeroed, weighed, weight
         self.columns.rows = None  # type: ignore[assignment]
 
     @property
     def nbytes(self) -> int:
-        """Bytes of the precomputed tables."""
+        """Bytes of the precomputed tables (on demand: of the columns fitted so far)."""
+        if self.fits is not None:
+            axes = self.depth.nbytes if isinstance(self.depth, ColumnDepthAxes) else 0
+            return self.fits.nbytes + axes
         if isinstance(self.depth, ColumnDepthAxes):
             return int(self._seg.nbytes) + self.depth.nbytes
         return int(self._pairs.nbytes + self._wpairs.nbytes)
@@ -76,26 +113,31 @@ class TableInterpolator(Interpolator):
                   j: np.ndarray, fx: np.ndarray, fy: np.ndarray, base: np.ndarray,
                   dz: np.ndarray, ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         dj = self.nx if self.ny > 1 else 0
+        north = base + dj
+        if self.fits is None:
+            pairs = [(np.take(self._pairs, b, axis=0), np.take(self._wpairs, b, axis=0))
+                     for b in (base, north)]
+        else:
+            pairs = self._fitted_pairs(base, north)
         gx, gy = 1.0 - fx, 1.0 - fy
         n = h.size
         order = self.order
         dzc = dz[:, None, None]
         num = np.zeros((n, 2))
         den = np.zeros(n)
-        for b, wy in ((base, gy), (base + dj, fy)):
+        for (rb, w), wy in zip(pairs, (gy, fy)):
             # (point, corner, component, coefficient): Horner over the last axis for both
             # corners and both components at once.
-            w = np.take(self._wpairs, b, axis=0)
             w[:, 0] *= gx * wy
             w[:, 1] *= fx * wy
             if order == 2:  # linear: c0 + dz c1, per corner and component
-                r2 = np.take(self._pairs, b, axis=0).reshape(n, 2, 4)
+                r2 = rb.reshape(n, 2, 4)
                 cu = r2[:, :, 0] + dz[:, None] * r2[:, :, 1]
                 cv = r2[:, :, 2] + dz[:, None] * r2[:, :, 3]
                 num[:, 0] += w[:, 0] * cu[:, 0] + w[:, 1] * cu[:, 1]
                 num[:, 1] += w[:, 0] * cv[:, 0] + w[:, 1] * cv[:, 1]
             else:
-                r = np.take(self._pairs, b, axis=0).reshape(n, 2, 2, order)
+                r = rb.reshape(n, 2, 2, order)
                 c = r[..., order - 1]
                 for q in range(order - 2, -1, -1):
                     c = r[..., q] + dzc * c
@@ -106,6 +148,21 @@ class TableInterpolator(Interpolator):
             u = np.where(valid, num[:, 0] / den, np.nan)
             v = np.where(valid, num[:, 1] / den, np.nan)
         return u, v
+
+    def _fitted_pairs(self, base: np.ndarray, north: np.ndarray
+                      ) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The rows ``_pairs`` and weights ``_wpairs`` would give at rows ``base`` and
+        ``north`` (a corner and its east neighbour side by side), from the fits on demand."""
+        assert self.fits is not None
+        nx, width = self.nx, 2 * self.order
+        east = []
+        for b in (base, north):
+            i = b % nx
+            east.append(b - i + self.grid.east(i))
+        r00, r10, r01, r11 = self.fits.take([base, east[0], north, east[1]])
+        return [(np.concatenate([w[:, :width], e[:, :width]], axis=1),
+                 np.stack([w[:, width], e[:, width]], axis=1))
+                for w, e in ((r00, r10), (r01, r11))]
 
     def _evaluate_columns(self, lat: np.ndarray, lon: np.ndarray, h: np.ndarray,
                           i: np.ndarray, j: np.ndarray, fx: np.ndarray, fy: np.ndarray,
@@ -121,6 +178,8 @@ class TableInterpolator(Interpolator):
         east = self.grid.east(i) - i
         north = np.where(j < self.ny - 1, nx, 0)
         gx, gy = 1.0 - fx, 1.0 - fy
+        if self.fits is not None:  # all four corners' columns fitted at once
+            self.fits.ensure(np.concatenate([c0, c0 + east, c0 + north, c0 + north + east]))
         k = axes.guess(h, c0)
         num_u, num_v, den = np.zeros(h.size), np.zeros(h.size), np.zeros(h.size)
         for col, wb in ((c0, gx * gy), (c0 + east, fx * gy), (c0 + north, gx * fy),
@@ -152,20 +211,31 @@ class TableInterpolator(Interpolator):
         axes = self.depth
         assert isinstance(axes, ColumnDepthAxes)
         ncol, last = axes.ncol, axes.nseg - 1
-        r = np.take(self._seg, k * ncol + col, axis=0)
+        r = self._segments(k * ncol + col)
         bad = np.nonzero(~(((k == 0) | (r[:, 0] < h)) & ((k == last) | (r[:, 1] >= h))))[0]
         if bad.size:
             k = k.copy()
             k[bad] = kb = axes.move(h[bad], col[bad], k[bad])
-            r[bad] = np.take(self._seg, kb * ncol + col[bad], axis=0)
+            r[bad] = self._segments(kb * ncol + col[bad])
         return r, k
+
+    def _segments(self, rows: np.ndarray) -> np.ndarray:
+        """Rows of per-column levels (``segment_rows``) at table rows ``rows``."""
+        if self.fits is None:
+            return np.take(self._seg, rows, axis=0)
+        return self.fits.take([rows])[0]
 
     def _evaluate_columns_scalar(self, lat: float, lon: float, depth: float, i: int, j: int,
                                  corners: list[tuple[int, float, float] | None]
                                  ) -> tuple[float, float]:
         num_u = num_v = den = 0.0
         order = self.order
-        seg = self._seg
+        if self.fits is None:
+            seg = self._seg
+        else:  # the corners' rows, fitted at once (others are not read: any row will do)
+            found = [0 if c is None else c[0] for c in corners]
+            seg = self.fits.take([np.array(found)])[0]
+            corners = [None if c is None else (k, c[1], c[2]) for k, c in enumerate(corners)]
         for corner in corners:
             if corner is None or corner[2] <= 0.0:
                 continue
@@ -189,13 +259,17 @@ class TableInterpolator(Interpolator):
     def _evaluate_scalar(self, lat: float, lon: float, depth: float, i: int, j: int, fx: float,
                          fy: float, base: int, di: int, dj: int, dz: float
                          ) -> tuple[float, float]:
-        rows = self.rows
         gx, gy = 1.0 - fx, 1.0 - fy
         num_u = num_v = den = 0.0
-        valid = self.valid
         linear = self.order == 2
-        for c, w in ((base, gx * gy), (base + di, fx * gy), (base + dj, gx * fy),
-                     (base + dj + di, fx * fy)):
+        cs = (base, base + di, base + dj, base + dj + di)
+        if self.fits is None:
+            rows, valid = self.rows, self.valid
+        else:  # the four corners' rows, fitted at once, at 0..3
+            found = self.fits.take([np.array(cs)])[0]
+            rows, valid = found[:, :2 * self.order], found[:, 2 * self.order] > 0.0
+            cs = (0, 1, 2, 3)
+        for c, w in zip(cs, (gx * gy, fx * gy, gx * fy, fx * fy)):
             if w > 0.0 and valid[c]:
                 if linear:
                     r0, r1, r4, r5 = rows[c].tolist()

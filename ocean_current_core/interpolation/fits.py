@@ -1,0 +1,127 @@
+"""Fits on demand: the table's rows of only the columns that queries touch (issue 23).
+
+The table path fits every column of a snapshot when its interpolator is built
+(:class:`~.columns.ColumnCoefficients` on one shared depth axis, :func:`~.levels.column_rows`
+on per-column levels). An interpolator built ``on_demand=True`` instead fits a column the first
+time a query's cell has it as a corner, with that same code (the columns to fit, taken as a
+snapshot of one row), and keeps the rows for later queries, tasks and calls on the snapshot.
+Its answers are the table's: the same rows, found through the column's slot instead of its
+index, and evaluated by the same code (``table``, ``nearest``).
+
+A batch of a few hundred points on a tile of 4096 columns then fits a few hundred columns, not
+4096; trilinear's rows (two numbers a segment and component) cost next to nothing to fit.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import replace
+
+import numpy as np
+
+from ..snapshot import Snapshot
+from .columns import ColumnCoefficients
+from .levels import column_rows
+from .methods import Method
+
+# (raw rows of the columns, s * nseg + k order; the columns) -> the rows as the method reads them
+Layout = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+class ColumnFits:
+    """The fitted rows of the columns fitted so far of one snapshot and method.
+
+    A row is addressed as in the whole table, ``k * ncol + col`` (segment ``k`` of column
+    ``col = row * nx + column``); it is held at ``slot[col] * nseg + k`` of ``rows``, in the
+    form ``layout`` gives it (the method's hot-path form). ``breaks`` are the per-column
+    breakpoints (None: the depth axis is shared). ``on_grow`` (set by whoever keeps the
+    interpolator in a memory budget) is called after columns were added, to count them.
+    """
+
+    def __init__(self, snapshot: Snapshot, method: Method, nseg: int,
+                 breaks: np.ndarray | None, layout: Layout) -> None:
+        nz, ny, nx = snapshot.u.shape
+        self.snapshot = snapshot
+        self.method = method
+        self.nseg = nseg
+        self.ncol = ny * nx
+        self.breaks = breaks
+        self.layout = layout
+        self._u = snapshot.u.reshape(nz, -1)
+        self._v = snapshot.v.reshape(nz, -1)
+        self._z = snapshot.depth.reshape(nz, -1) if breaks is not None else None
+        self.slot = np.full(self.ncol, -1, dtype=np.int64)
+        self.count = 0  # columns fitted
+        self.fit_s = 0.0  # seconds spent fitting them (a batch counts it as its precompute)
+        self.rows = np.empty((0, 0))
+        self.on_grow: Callable[[], None] | None = None
+        self._lock = threading.Lock()
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes held: the rows fitted (with the room reserved for more) and the slots."""
+        return int(self.rows.nbytes + self.slot.nbytes)
+
+    def ensure(self, cols: np.ndarray) -> None:
+        """Fit the columns of ``cols`` not fitted yet (all at once: one fit per pattern of
+        valid levels, as the whole table does)."""
+        with self._lock:
+            grew = self._ensure(np.asarray(cols, dtype=np.int64).ravel())
+        if grew and self.on_grow is not None:
+            self.on_grow()
+
+    def take(self, rows: list[np.ndarray]) -> list[np.ndarray]:
+        """The rows at whole-table addresses ``rows`` (one array of addresses per corner),
+        their columns fitted first where they are not yet."""
+        ncol = self.ncol
+        ks = [np.asarray(r, dtype=np.int64) // ncol for r in rows]
+        cols = [np.asarray(r, dtype=np.int64) - k * ncol for r, k in zip(rows, ks)]
+        with self._lock:
+            grew = self._ensure(np.concatenate(cols) if len(cols) > 1 else cols[0])
+            out = [np.take(self.rows, self.slot[c] * self.nseg + k, axis=0)
+                   for c, k in zip(cols, ks)]
+        if grew and self.on_grow is not None:
+            self.on_grow()
+        return out
+
+    def _ensure(self, cols: np.ndarray) -> bool:
+        if cols.size == 0:
+            return False
+        missing = cols[self.slot[cols] < 0]
+        if missing.size == 0:
+            return False
+        t0 = time.perf_counter()
+        missing = np.unique(missing)
+        fitted = self.layout(self._fit(missing), missing)
+        m, nseg = missing.size, self.nseg
+        start, end = self.count * nseg, (self.count + m) * nseg
+        if end > self.rows.shape[0]:  # room for twice as many: amortised growth
+            grown = np.empty((max(end, 2 * self.rows.shape[0]), fitted.shape[1]))
+            if start:
+                grown[:start] = self.rows[:start]
+            self.rows = grown
+        self.rows[start:end] = fitted
+        self.slot[missing] = self.count + np.arange(m)
+        self.count += m
+        self.fit_s += time.perf_counter() - t0
+        return True
+
+    def _fit(self, cols: np.ndarray) -> np.ndarray:
+        """The whole table's rows of columns ``cols``, in ``s * nseg + k`` order: the columns
+        fitted as a snapshot of one row of ``cols.size`` columns, by the table's own code."""
+        nz = self._u.shape[0]
+        m = cols.size
+        u = self._u[:, cols].reshape(nz, 1, m)
+        v = self._v[:, cols].reshape(nz, 1, m)
+        if self.breaks is None:
+            raw = ColumnCoefficients(replace(self.snapshot, u=u, v=v, region=None),
+                                     self.method).rows
+        else:
+            assert self._z is not None
+            part = replace(self.snapshot, u=u, v=v, depth=self._z[:, cols].reshape(nz, 1, m),
+                           region=None)
+            raw = column_rows(part, self.method, self.breaks[cols])
+        width = raw.shape[1]
+        return raw.reshape(self.nseg, m, width).transpose(1, 0, 2).reshape(m * self.nseg, width)
