@@ -171,3 +171,51 @@ class ColumnCoefficients:
         return res
 
 
+def linear_rows_at(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v: np.ndarray,
+                   k: np.ndarray, col: np.ndarray, method: Method) -> np.ndarray:
+    """Rows of :class:`ColumnCoefficients` for ``trilinear`` or ``nearest`` on a shared depth
+    axis (``depth`` its levels, ``axis`` their :func:`evaluation_axis`): the row of segment
+    ``k[p]`` of column ``col[p]`` of ``u``, ``v`` ``(levels, columns)`` for every ``p``, with the
+    table's arithmetic, computed for those rows alone (no table: the fits on demand). A
+    segment's breakpoints are levels (or the 0 m on top, never inside a column), so the valid
+    levels that bracket it are the valid level at or above its top and the one at or below its
+    bottom."""
+    nz = u.shape[0]
+    a, b = axis[:-1], axis[1:]
+    if axis.size == 1:  # a single level at 0 m: one degenerate segment
+        a = b = axis
+    width = 6 if method == "nearest" else 8
+    out = np.full((k.size, width), np.nan)
+    valid = np.isfinite(u) & np.isfinite(v)
+    level = np.arange(nz)[:, None]
+    above = np.maximum.accumulate(np.where(valid, level, -1), axis=0)  # valid level <= l
+    below = np.minimum.accumulate(np.where(valid, level, nz)[::-1], axis=0)[::-1]  # >= l
+    first = np.minimum(below[0], nz - 1)
+    has = valid.any(axis=0)
+    top = np.where(has, depth[first], np.inf)[col]
+    bottom = np.where(has, depth[np.maximum(above[-1], 0)], -np.inf)[col]
+    ak, bk = a[k], b[k]
+    hold = np.nonzero(bk <= top)[0]
+    inside = np.nonzero((ak >= top) & (bk <= bottom) & (ak < bk))[0]
+    ch, ci = col[hold], col[inside]
+    uh, vh = u[first[ch], ch], v[first[ch], ch]
+    if inside.size:
+        ai, bi = ak[inside], bk[inside]
+        ia = np.clip(above[np.clip(np.searchsorted(depth, ai), 0, nz - 1), ci], 0, nz - 1)
+        ib = np.clip(below[np.clip(np.searchsorted(depth, bi), 0, nz - 1), ci], 0, nz - 1)
+        za, zb = depth[ia], depth[ib]
+        ua, va, ub, vb = u[ia, ci], v[ia, ci], u[ib, ci], v[ib, ci]
+        if method == "nearest":
+            out[inside] = np.stack([za, ua, va, zb, ub, vb], axis=-1)
+        else:
+            su, sv = (ub - ua) / (zb - za), (vb - va) / (zb - za)
+            start = ai - za
+            out[inside, 0], out[inside, 4] = su * start + ua, sv * start + va
+            out[inside, 1], out[inside, 5] = su, sv
+            out[inside, 2:4] = out[inside, 6:8] = 0.0
+    if method == "nearest":
+        out[hold] = np.stack([top[hold], uh, vh, top[hold], uh, vh], axis=-1)
+    else:
+        out[hold] = 0.0
+        out[hold, 0], out[hold, 4] = uh, vh
+    return out

@@ -22,7 +22,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..snapshot import Snapshot
-from .columns import ColumnCoefficients
+from .columns import ColumnCoefficients, evaluation_axis, linear_rows_at
 from .levels import column_rows
 from .methods import Method
 
@@ -52,6 +52,10 @@ class ColumnFits:
         self._u = snapshot.u.reshape(nz, -1)
         self._v = snapshot.v.reshape(nz, -1)
         self._z = snapshot.depth.reshape(nz, -1) if breaks is not None else None
+        # trilinear and nearest on a shared axis: each row computed where it is read, from the
+        # levels, and nothing kept (linear_rows_at); the others fit and keep whole columns.
+        self._axis = evaluation_axis(snapshot.depth, method) \
+            if breaks is None and method in ("trilinear", "nearest") else None
         self.slot = np.full(self.ncol, -1, dtype=np.int64)
         self.count = 0  # columns fitted
         self.fit_s = 0.0  # seconds spent fitting them (a batch counts it as its precompute)
@@ -67,6 +71,8 @@ class ColumnFits:
     def ensure(self, cols: np.ndarray) -> None:
         """Fit the columns of ``cols`` not fitted yet (all at once: one fit per pattern of
         valid levels, as the whole table does)."""
+        if self._axis is not None:
+            return
         with self._lock:
             grew = self._ensure(np.asarray(cols, dtype=np.int64).ravel())
         if grew and self.on_grow is not None:
@@ -78,6 +84,8 @@ class ColumnFits:
         ncol = self.ncol
         ks = [np.asarray(r, dtype=np.int64) // ncol for r in rows]
         cols = [np.asarray(r, dtype=np.int64) - k * ncol for r, k in zip(rows, ks)]
+        if self._axis is not None:
+            return self._direct(ks, cols)
         with self._lock:
             grew = self._ensure(np.concatenate(cols) if len(cols) > 1 else cols[0])
             out = [np.take(self.rows, self.slot[c] * self.nseg + k, axis=0)
@@ -107,6 +115,19 @@ class ColumnFits:
         self.count += m
         self.fit_s += time.perf_counter() - t0
         return True
+
+    def _direct(self, ks: list[np.ndarray], cols: list[np.ndarray]) -> list[np.ndarray]:
+        """The rows at segments ``ks`` of columns ``cols``, computed from the levels of just
+        those columns (trilinear, nearest)."""
+        assert self._axis is not None
+        t0 = time.perf_counter()
+        sizes = np.cumsum([c.size for c in cols])[:-1]
+        used, where = np.unique(np.concatenate(cols), return_inverse=True)
+        raw = linear_rows_at(self.snapshot.depth, self._axis, self._u[:, used],
+                             self._v[:, used], np.concatenate(ks), where.ravel(), self.method)
+        out = np.split(self.layout(raw, used), sizes)
+        self.fit_s += time.perf_counter() - t0
+        return out
 
     def _fit(self, cols: np.ndarray) -> np.ndarray:
         """The whole table's rows of columns ``cols``, in ``s * nseg + k`` order: the columns
