@@ -6,7 +6,7 @@ from Parquet and writing the results to Parquet, as the command does. The scalin
 is an ESTIMATE from the measured task breakdown, labelled so.
 
 usage: python -m benchmarks.bench_batch OUT_DIR [--sizes 1000000,10000000]
-       [--method trilinear] [--json]
+       [--method trilinear] [--stores regional,global] [--workers 0,2] [--json]
 """
 
 from __future__ import annotations
@@ -51,9 +51,9 @@ def one(source: str, points: str, out: str, method: str, workers: int | None) ->
     pts = read_points(points)
     t_read = time.perf_counter() - t0
     with Engine(workers=workers) as eng, open_source(source) as src:
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.process_time()
         res = run_batch(src, pts, method, engine=eng)
-        t_run = time.perf_counter() - t1
+        t_run, c_run = time.perf_counter() - t1, time.process_time() - c1
         worker_rss = eng.worker_peak_rss_mb()
     t2 = time.perf_counter()
     write_results(out, pts, res.u, res.v, res.reason_code, res.reason_texts,
@@ -61,7 +61,7 @@ def one(source: str, points: str, out: str, method: str, workers: int | None) ->
     t_write = time.perf_counter() - t2
     os.remove(out)
     return {"points": pts.size, "workers": workers or 0, "method": method,
-            "read_points_s": t_read, "batch_s": t_run, "write_s": t_write,
+            "read_points_s": t_read, "batch_s": t_run, "batch_cpu_s": c_run, "write_s": t_write,
             "points_per_s": pts.size / t_run, "driver_peak_rss_mb": peak_rss_mb(),
             "worker_peak_rss_mb": sorted(worker_rss.values()) if workers else [],
             **{k: res.stats[k] for k in ("tasks", "invalid", "read_s", "precompute_s",
@@ -98,12 +98,19 @@ def main() -> int:
     p.add_argument("out", help="the bench-big directory (holds own.zarr)")
     p.add_argument("--sizes", default="1000000,10000000", help="point counts (default: 1e6,1e7)")
     p.add_argument("--method", default="trilinear", help="method (default: trilinear)")
+    p.add_argument("--stores", default="regional,global",
+                   help="which stores: regional (SQLite), global (own.zarr) (default: both)")
+    p.add_argument("--workers", default="0,2",
+                   help="engines: 0 = one process, N = a LocalCluster of N (default: 0,2)")
     p.add_argument("--json", action="store_true", help="print JSON (default: a table)")
     a = p.parse_args()
     sizes = [int(x) for x in a.sizes.split(",")]
+    engines = [int(x) or None for x in a.workers.split(",")]
     stores = {"regional (SQLite, default data)": os.path.join(ROOT, "data",
                                                               "default_cora_synthetic.db"),
               "global 1/12 deg archive (own.zarr)": os.path.join(a.out, "own.zarr")}
+    chosen = a.stores.split(",")
+    stores = {k: v for k, v in stores.items() if k.split()[0] in chosen}
     results = []
     for label, source in stores.items():
         if not os.path.exists(source):
@@ -113,14 +120,15 @@ def main() -> int:
         for n in sizes:
             pts = make_points(os.path.join(a.out, f"points_{os.path.basename(source)}_{n}"
                                            ".parquet"), source, n)
-            for workers in (None, 2):
+            for workers in engines:
                 r = run(source, pts, os.path.join(a.out, "result.parquet"), a.method, workers)
                 r["store"] = label
                 if workers is None:
                     r["estimate_N_workers"] = estimate(r)
                 results.append(r)
                 print(f"{label:36s} {n:>9d} pts  {'1 process' if not workers else '2 workers':9s}"
-                      f" {r['batch_s']:7.1f} s  {r['points_per_s']:10.3g} pts/s  tasks "
+                      f" {r['batch_s']:7.1f} s (cpu {r['batch_cpu_s']:6.1f} s) "
+                      f"{r['points_per_s']:10.3g} pts/s  tasks "
                       f"{r['tasks']:5d}  read {r['read_s']:6.1f} s  precompute "
                       f"{r['precompute_s']:6.1f} s  evaluate {r['evaluate_s']:5.1f} s  reasons "
                       f"{r['reasons_s']:5.1f} s  peak "

@@ -195,7 +195,7 @@ def linear_rows_at(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v: np.nda
     top = np.where(has, depth[first], np.inf)[col]
     bottom = np.where(has, depth[np.maximum(above[-1], 0)], -np.inf)[col]
     ak, bk = a[k], b[k]
-    hold = np.nonzero(bk <= top)[0]
+    hold = np.nonzero((bk <= top) & has[col])[0]
     inside = np.nonzero((ak >= top) & (bk <= bottom) & (ak < bk))[0]
     ch, ci = col[hold], col[inside]
     uh, vh = u[first[ch], ch], v[first[ch], ch]

@@ -1,0 +1,280 @@
+"""Fits on demand (issue 23): an interpolator that fits only the columns its queries touch gives
+the precomputed table's answers, for every method and grid, on the grid's edges, on land, below
+the seabed and across a global grid's seam; invalid points get the same reasons; the batch and
+the command line take it, the node's stream keeps the table."""
+
+from __future__ import annotations
+
+import glob
+import os
+from argparse import Namespace
+
+import numpy as np
+import pytest
+from nc_factory import global_file
+from test_interpolation import DEPTH, LAT, LON, make_snapshot
+
+from ocean_current_core import CurrentDatabase, MemoryBudget, Snapshot, current_field
+from ocean_current_core.archive import ZarrArchive
+from ocean_current_core.batch import run_batch
+from ocean_current_core.batch.points import Points
+from ocean_current_core.errors import OutOfDomainError
+from ocean_current_core.interpolation import METHODS, Interpolator
+from ocean_current_core.interpolation.columns import (ColumnCoefficients, evaluation_axis,
+                                                      linear_rows_at)
+from ocean_current_core.sources import open_source
+from ocean_current_core.tiles import TileSet, tiled_field
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+T0 = "2020-01-01T00:00:00Z"
+
+
+def wavy(x, y, z):
+    return 0.4 * np.sin(np.radians(40 * x)) * np.cos(np.radians(30 * y)) * np.exp(-z / 900.0) \
+        + 1e-4 * z
+
+
+def z_levels(held: bool = True) -> Snapshot:
+    """The test grid with land, a short column, a column with a gap, and seabeds of every
+    depth."""
+    mask = np.zeros((DEPTH.size, LAT.size, LON.size), bool)
+    mask[:, 1, 1] = True                    # land
+    mask[8:, 2, 3] = True                   # seabed at 300 m
+    mask[3:, 3, 4] = True                   # seabed at 7.5 m
+    mask[1:, 0, 5] = True                   # one level
+    mask[5, 3, 2] = True                    # a gap at 50 m
+    mask[10:, 4, :3] = True                 # seabed at 3000 m
+    snap = make_snapshot(wavy, mask=mask)
+    return snap if held else Snapshot(T0, snap.lon, snap.lat, snap.depth, snap.u, snap.v,
+                                      held_above=False)
+
+
+def s_levels(curvilinear: bool) -> Snapshot:
+    """Per-column level depths (terrain-following: each column stretched to its own floor),
+    on a regular grid given as 2-D positions or on a sheared (curvilinear) one."""
+    rng = np.random.default_rng(3)
+    lon, lat = np.linspace(10, 12, 9), np.linspace(60, 61, 7)
+    L, A = np.meshgrid(lon, lat)
+    if curvilinear:
+        L = L + 0.15 * (A - 60.0)
+    depth = np.array([1.0, 5, 12, 30, 60, 100, 200, 400, 800, 1500, 3000, 4000])
+    zz = depth[:, None, None] * (0.4 + rng.uniform(size=(1, 7, 9)))
+    u = np.sin(zz / 300.0) * np.cos(L)[None] + 0.05 * rng.standard_normal(zz.shape)
+    v = np.cos(zz / 500.0) * np.sin(A)[None]
+    u[6:, 2, 3] = v[6:, 2, 3] = np.nan   # a short column
+    u[:, 4, 4] = v[:, 4, 4] = np.nan     # land
+    return Snapshot(T0, L, A, zz, u, v)
+
+
+def global_grid() -> Snapshot:
+    """A global grid (periodic in longitude) with land across its seam."""
+    lon = np.arange(0.0, 360.0, 30.0)
+    lat = np.array([-20.0, 0.0, 15.0, 30.0])
+    depth = np.array([0.0, 20.0, 100.0, 500.0, 1500.0])
+    z, y, x = np.meshgrid(depth, lat, lon, indexing="ij")
+    u = np.cos(np.radians(x)) * (1 + 0.01 * y) * np.exp(-z / 700.0)
+    v = np.sin(np.radians(2 * x)) + 1e-3 * z
+    u[:, 1, -1] = v[:, 1, -1] = np.nan   # land at the last longitude, by the seam
+    u[3:, 2, 0] = v[3:, 2, 0] = np.nan   # a seabed at the first longitude
+    return Snapshot(T0, lon, lat, depth, u, v)
+
+
+GRIDS = {"z-levels": lambda: z_levels(), "z-levels not held above": lambda: z_levels(False),
+         "s-levels": lambda: s_levels(False), "curvilinear s-levels": lambda: s_levels(True),
+         "global": global_grid}
+
+
+def points(snap: Snapshot, n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Random points over the grid and a little beyond it, from above the surface to below the
+    deepest level, and points exactly on nodes, cell edges, levels and the bounds."""
+    rng = np.random.default_rng(seed)
+    lon = snap.lon if snap.lon.ndim == 1 else snap.lon[0]
+    lat = snap.lat if snap.lat.ndim == 1 else snap.lat[:, 0]
+    z = snap.depth if snap.depth.ndim == 1 else snap.depth[:, 0, 0]
+    zmax = float(np.nanmax(snap.depth))
+    pad = 0.02 * (lon[-1] - lon[0])
+    la = rng.uniform(lat[0] - pad, lat[-1] + pad, n)
+    lo = rng.uniform(lon[0] - pad, lon[-1] + 3 * pad, n)
+    h = rng.uniform(-0.5, 1.05 * zmax, n)
+    m = n // 4  # on the grid's lines and levels
+    la[:m] = rng.choice(lat, m)
+    lo[m:2 * m] = rng.choice(lon, m)
+    h[2 * m:3 * m] = rng.choice(np.r_[z, 0.0, zmax, zmax + 1e-7, -1e-7], m)
+    return la, lo, h
+
+
+def scalar(interp: Interpolator, lat: float, lon: float, depth: float) -> tuple | str:
+    try:
+        return interp.velocity_scalar(lat, lon, depth)
+    except OutOfDomainError as exc:
+        return str(exc)
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("grid", list(GRIDS))
+def test_on_demand_gives_the_tables_answers(grid, method):
+    snap = GRIDS[grid]()
+    table = Interpolator(snap, method)
+    lazy = Interpolator(snap, method, on_demand=True)
+    q = points(snap, 6000, seed=len(grid))
+    # in blocks, so that later queries reuse columns fitted by earlier ones
+    want = table.velocity(*q)
+    got = [np.concatenate(x) for x in zip(*(lazy.velocity(*(c[s:s + 1500] for c in q))
+                                            for s in range(0, q[0].size, 1500)))]
+    for w, g in zip(want, got):
+        assert np.array_equal(np.isnan(w), np.isnan(g))
+        assert np.nanmax(np.abs(w - g)) < 1e-12
+    assert 0.1 < np.isnan(want[0]).mean() < 0.7  # invalid points of every kind are among them
+    bad = np.isnan(want[0])
+    for a, b in zip(table.invalid_reasons(*(c[bad] for c in q)),
+                    lazy.invalid_reasons(*(c[bad] for c in q))):
+        assert np.array_equal(a, b) if isinstance(a, np.ndarray) else a == b
+    # one point at a time, on a fresh interpolator: the same value or the same error
+    one = Interpolator(snap, method, on_demand=True)
+    for p in range(0, q[0].size, 15):
+        a = scalar(table, q[0][p], q[1][p], q[2][p])
+        b = scalar(one, q[0][p], q[1][p], q[2][p])
+        if isinstance(a, str):
+            assert a == b
+        else:
+            assert not isinstance(b, str) and abs(a[0] - b[0]) < 1e-12 and \
+                abs(a[1] - b[1]) < 1e-12, (p, a, b)
+
+
+@pytest.mark.parametrize("method", ["trilinear", "nearest"])
+def test_rows_computed_where_read_are_the_tables_rows(method):
+    """trilinear and nearest compute each row read from its column's levels: every row of
+    every column, land, gaps, short columns and the segment held above included, is the
+    table's to the bit."""
+    snap = z_levels()
+    nz, ny, nx = snap.u.shape
+    rows = ColumnCoefficients(snap, method).rows
+    axis = evaluation_axis(snap.depth, method)
+    nseg = axis.size - 1
+    k, col = np.divmod(np.arange(nseg * ny * nx), ny * nx)
+    got = linear_rows_at(snap.depth, axis, snap.u.reshape(nz, -1), snap.v.reshape(nz, -1), k,
+                         col, method)
+    np.testing.assert_array_equal(got, rows)
+
+
+def test_fits_are_kept_counted_in_the_budget_and_reused():
+    snap = z_levels()
+    budget = MemoryBudget(2 ** 26)
+    lazy = Interpolator(snap, "spline", on_demand=True)
+    lazy.count_in(budget, "k", snap.nbytes)
+    assert lazy.fits is not None and lazy.fits.count == 0
+    assert budget.bytes == lazy.nbytes + snap.nbytes
+    lazy.velocity(np.array([20.2]), np.array([120.2]), np.array([30.0]))
+    assert lazy.fits.count == 4  # the corners of one cell
+    first = budget.bytes
+    assert first == lazy.nbytes + snap.nbytes and first > snap.nbytes
+    spent = lazy.fits.fit_s
+    lazy.velocity(np.array([20.3]), np.array([120.4]), np.array([300.0]))
+    assert lazy.fits.count == 4 and lazy.fits.fit_s == spent  # the same cell: nothing fitted
+    lazy.velocity(*points(snap, 2000, seed=1))
+    assert lazy.fits.count == snap.u.shape[1] * snap.u.shape[2]
+    assert budget.bytes == lazy.nbytes + snap.nbytes > first
+
+
+def test_resize_counts_an_entry_anew_and_evicts_others():
+    budget = MemoryBudget(100)
+    budget.put("a", 1, 40)
+    budget.put("b", 2, 40)
+    budget.resize("a", 70)  # "a" grew in use: it is kept, the least recently used goes
+    assert budget.keys() == ["a"] and budget.bytes == 70 and budget.evictions == 1
+    budget.resize("gone", 10)  # not held: nothing
+    assert budget.bytes == 70
+
+
+@pytest.fixture(scope="module")
+def archive(tmp_path_factory, default_db_path):
+    d = tmp_path_factory.mktemp("on-demand-arc")
+    files = sorted(glob.glob(os.path.join(ROOT, "data", "cora_synthetic_*.nc")))
+    ZarrArchive.ingest(str(d / "a.zarr"), files, tile=16)
+    return str(d / "a.zarr")
+
+
+def scattered(n, seed):
+    rng = np.random.default_rng(seed)
+    return rng.uniform(-10.0, 52.0, n), rng.uniform(99.0, 150.0, n), rng.uniform(0, 4000, n)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_tiles_on_demand_answer_as_the_whole_grids_table_across_tile_edges(
+        archive, default_db_path, method):
+    lat, lon, depth = scattered(4000, seed=11)
+    # a quarter of the points on tile edges (every 16th grid line) and their neighbours
+    with open_source(archive) as arc, open_source(default_db_path) as db:
+        axes = arc.grid(arc.times()[0])
+        lon[:1000] = np.random.default_rng(1).choice(axes.lon[::16], 1000)
+        lat[1000:2000] = np.random.default_rng(2).choice(axes.lat[15::16], 1000)
+        whole = current_field(db).velocity(lat, lon, depth, method)
+        tiles = tiled_field(arc, tile=arc.tile, on_demand=True)
+        got = tiles.velocity(lat, lon, depth, method)
+        keys = tiles.tiles.budget.keys()
+    assert np.array_equal(np.isnan(whole[0]), np.isnan(got[0]))
+    assert 0.2 < np.isnan(got[0]).mean() < 0.9
+    assert np.nanmax(np.abs(whole[0] - got[0])) < 1e-12
+    assert np.nanmax(np.abs(whole[1] - got[1])) < 1e-12
+    assert any(k[-1] == "on demand" for k in keys if k[0] == "tile")
+
+
+def test_a_global_archive_on_demand_answers_across_its_seam(tmp_path):
+    nc = global_file(tmp_path)
+    ZarrArchive.ingest(str(tmp_path / "g.zarr"), [str(nc)], tile=3)
+    rng = np.random.default_rng(2)
+    q = rng.uniform(-10, 20, 3000), rng.uniform(-180, 540, 3000), rng.uniform(0, 200, 3000)
+    with CurrentDatabase(tmp_path / "g.db", create=True) as db:
+        db.ingest([str(nc)])
+        want = {m: current_field(db).velocity(*q, m) for m in METHODS}
+    with open_source(str(tmp_path / "g.zarr")) as src:
+        field = tiled_field(src, tile=src.tile, on_demand=True)
+        for m in METHODS:
+            got = field.velocity(*q, m)
+            assert np.isfinite(got[0]).all(), m
+            assert np.abs(got[0] - want[m][0]).max() < 1e-12, m
+            assert np.abs(got[1] - want[m][1]).max() < 1e-12, m
+
+
+def test_the_batch_fits_on_demand_for_small_tasks_and_takes_the_table_for_large(
+        default_db_path):
+    """A task with fewer points than its snapshot has columns fits on demand; one with more
+    takes the precomputed table; both give the library's answers."""
+    from ocean_current_core.batch import tasks
+    tasks.close_all()
+    lat, lon, depth = scattered(30000, seed=4)
+    pts = Points(None, lat, lon, depth, None, False)
+    with open_source(default_db_path) as src:
+        _, ny, nx = src.grid(src.times()[0]).shape
+        want = current_field(src).velocity(lat, lon, depth, "pchip")
+        budget = tasks._budget()
+        assert 2 * ny * nx < lat.size
+        # tasks of one point fewer than the columns, and one task of all points (> columns)
+        for task_points, lazy in ((ny * nx - 1, True), (lat.size, False)):
+            budget.discard(lambda k: True)
+            res = run_batch(src, pts, "pchip", task_points=task_points)
+            keys = [k for k in budget.keys() if isinstance(k, tuple) and k[0] == "table"]
+            assert keys and all((k[-1] == "on demand") == lazy for k in keys), keys
+            assert np.array_equal(np.isnan(res.u), np.isnan(want[0]))
+            assert np.nanmax(np.abs(res.u - want[0])) < 1e-12
+            assert np.nanmax(np.abs(res.v - want[1])) < 1e-12
+            assert (res.stats["precompute_s"] > 0) and (res.stats["evaluate_s"] > 0)
+    tasks.close_all()
+
+
+def test_the_command_lines_query_fits_on_demand_and_the_node_does_not(default_db_path):
+    from ocean_current_core.apps.cli import _field
+    from ocean_current_core.entry import open_field
+    a = Namespace(db=default_db_path, time=None, time_interpolation="none", method="spline")
+    holder, field = _field(a)
+    try:
+        tables = field.inner.tables
+        assert tables.on_demand
+        u, v = field.velocity(30.0, 125.0, 10.0, "spline")
+        interp = field.inner.interpolators("spline")[0][1]
+        assert interp.fits is not None and 4 <= interp.fits.count <= 8
+    finally:
+        holder.close()
+    with open_field(default_db_path, method="spline") as whole:
+        assert (u, v) == pytest.approx(whole.velocity(30.0, 125.0, 10.0), abs=1e-12)
+        assert whole.inner.interpolators("spline")[0][1].fits is None
