@@ -400,10 +400,11 @@ def _field(a: argparse.Namespace) -> tuple[Field | _Sources, Field | LayeredFiel
             sources.close()
             raise
         return sources, layered
-    # The one door: whole on the SQLite store, on an archive only the tiles the points need;
-    # a query's few points fit only their cells' columns (on demand), not the whole snapshot.
+    # The one door: whole on the SQLite store, on an archive only the tiles the points need.
+    # One point fits only its cell's columns (on demand: 0.2 s less on the regional grid); a
+    # file of points is a stream, which the precomputed table serves fastest (docs/batch.md).
     field = open_field(a.db, a.time, time_interpolation=a.time_interpolation, method=a.method,
-                       on_demand=True)
+                       on_demand=getattr(a, "points", None) is None)
     try:
         field.prepare()  # a damaged snapshot is an error of the command, not of a point
     except BaseException:

@@ -109,6 +109,7 @@ class Interpolator:
     points that no query fitted before (:mod:`.fits`), with the same answers; for a few points
     on a large snapshot or tile (a batch's task, one command-line query). False (the default)
     fits every column now: the fastest for a stream of queries over the whole of it (a node).
+    (A class longer than 200 lines: both ways of fitting share its validation and locating.)
     """
 
     method: Method

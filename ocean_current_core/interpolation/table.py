@@ -46,7 +46,8 @@ class TableInterpolator(Interpolator):
     """The four polynomial methods. Per corner and component ``c0..c3`` (``c0, c1`` for
     trilinear) about the segment's top; invalid rows are zeros with a validity weight of 0,
     so the hot path needs no isfinite/where: an invalid corner just weighs nothing.
-    On demand (:mod:`.fits`), the same rows of the columns fitted so far."""
+    On demand (:mod:`.fits`), the same rows of the columns fitted so far.
+    (A class longer than 200 lines: the table and the fits on demand share one evaluation.)"""
 
     def __init__(self, snapshot: Snapshot, method: Method, grid: Grid | None = None,
                  on_demand: bool = False) -> None:

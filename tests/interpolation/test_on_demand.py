@@ -23,7 +23,7 @@ from ocean_current_core.interpolation import METHODS, Interpolator
 from ocean_current_core.interpolation.columns import (ColumnCoefficients, evaluation_axis,
                                                       linear_rows_at)
 from ocean_current_core.sources import open_source
-from ocean_current_core.tiles import TileSet, tiled_field
+from ocean_current_core.tiles import tiled_field
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 T0 = "2020-01-01T00:00:00Z"
@@ -262,10 +262,17 @@ def test_the_batch_fits_on_demand_for_small_tasks_and_takes_the_table_for_large(
     tasks.close_all()
 
 
-def test_the_command_lines_query_fits_on_demand_and_the_node_does_not(default_db_path):
+def test_the_command_lines_one_point_query_fits_on_demand_and_a_stream_does_not(
+        default_db_path):
     from ocean_current_core.apps.cli import _field
     from ocean_current_core.entry import open_field
-    a = Namespace(db=default_db_path, time=None, time_interpolation="none", method="spline")
+    many = Namespace(db=default_db_path, time=None, time_interpolation="none",
+                     method="spline", points="p.csv")
+    holder, field = _field(many)  # a file of points: a stream, the table
+    assert not field.inner.tables.on_demand
+    holder.close()
+    a = Namespace(db=default_db_path, time=None, time_interpolation="none", method="spline",
+                  points=None)
     holder, field = _field(a)
     try:
         tables = field.inner.tables
