@@ -182,7 +182,10 @@ class Interpolator:
         fits on demand are counted again as they grow."""
         budget.put(key, self, self.nbytes + extra_bytes)
         if self.fits is not None:
-            self.fits.on_grow = lambda: budget.resize(key, self.nbytes + extra_bytes)
+            # Told the fits' bytes; it holds no reference to this interpolator (a cycle
+            # would keep the evicted ones, and their data, until a full garbage collection).
+            rest = self.nbytes - self.fits.nbytes + extra_bytes
+            self.fits.on_grow = lambda fitted: budget.resize(key, fitted + rest)
 
     @property
     def nbytes(self) -> int:

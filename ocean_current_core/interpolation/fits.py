@@ -37,7 +37,8 @@ class ColumnFits:
     ``col = row * nx + column``); it is held at ``slot[col] * nseg + k`` of ``rows``, in the
     form ``layout`` gives it (the method's hot-path form). ``breaks`` are the per-column
     breakpoints (None: the depth axis is shared). ``on_grow`` (set by whoever keeps the
-    interpolator in a memory budget) is called after columns were added, to count them.
+    interpolator in a memory budget) is called with ``nbytes`` after columns were added, to count
+    them.
     """
 
     def __init__(self, snapshot: Snapshot, method: Method, nseg: int,
@@ -60,7 +61,7 @@ class ColumnFits:
         self.count = 0  # columns fitted
         self.fit_s = 0.0  # seconds spent fitting them (a batch counts it as its precompute)
         self.rows = np.empty((0, 0))
-        self.on_grow: Callable[[], None] | None = None
+        self.on_grow: Callable[[int], None] | None = None
         self._lock = threading.Lock()
 
     @property
@@ -76,7 +77,7 @@ class ColumnFits:
         with self._lock:
             grew = self._ensure(np.asarray(cols, dtype=np.int64).ravel())
         if grew and self.on_grow is not None:
-            self.on_grow()
+            self.on_grow(self.nbytes)
 
     def take(self, rows: list[np.ndarray]) -> list[np.ndarray]:
         """The rows at whole-table addresses ``rows`` (one array of addresses per corner),
@@ -91,7 +92,7 @@ class ColumnFits:
             out = [np.take(self.rows, self.slot[c] * self.nseg + k, axis=0)
                    for c, k in zip(cols, ks)]
         if grew and self.on_grow is not None:
-            self.on_grow()
+            self.on_grow(self.nbytes)
         return out
 
     def _ensure(self, cols: np.ndarray) -> bool:

@@ -285,3 +285,24 @@ def test_the_command_lines_one_point_query_fits_on_demand_and_a_stream_does_not(
     with open_field(default_db_path, method="spline") as whole:
         assert (u, v) == pytest.approx(whole.velocity(30.0, 125.0, 10.0), abs=1e-12)
         assert whole.inner.interpolators("spline")[0][1].fits is None
+
+
+def test_an_evicted_interpolator_is_freed_at_once():
+    """Nothing of the budget's bookkeeping refers back to an interpolator: once evicted it
+    is freed without waiting for the garbage collector (a batch goes through thousands of
+    tiles: kept in reference cycles, their data held 4 GB in one run)."""
+    import gc
+    import weakref
+    snap = z_levels()
+    budget = MemoryBudget(2 ** 26)
+    lazy = Interpolator(snap, "spline", on_demand=True)
+    lazy.count_in(budget, "k", 0)
+    lazy.velocity(np.array([20.2]), np.array([120.2]), np.array([30.0]))
+    held = weakref.ref(lazy)
+    gc.disable()
+    try:
+        del lazy
+        budget.discard(lambda k: True)
+        assert held() is None
+    finally:
+        gc.enable()
