@@ -82,6 +82,25 @@ def run(source: str, points: str, out: str, method: str, workers: int | None) ->
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
+def read_floor(source: str, points: str) -> dict:
+    """The read-only floor of a batch (in this process; :func:`run` style in a fresh one via
+    ``--floor``): the tiles the points fall in, each read and decoded once with its halo by the
+    batch's own read (``TileSet.read``), nothing fitted or evaluated."""
+    from ocean_current_core.tiles import TileSet
+
+    pts = read_points(points)
+    with open_source(source) as src:
+        t = src.times()[0]
+        tiles = TileSet(src, t, src.tile or (1 << 30, 1 << 30))
+        i, j, _, _, ok = tiles.grid.locate(pts.lat, pts.lon)
+        keys = np.unique(TileSet.keys(*tiles.tile_of(i[ok], j[ok])))
+        t0, c0 = time.perf_counter(), time.process_time()
+        for k in keys:
+            tiles.read(t, *TileSet.from_key(int(k)))
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return {"points": pts.size, "tiles": int(keys.size), "floor_s": wall, "floor_cpu_s": cpu}
+
+
 def estimate(single: dict, ns: tuple[int, ...] = (2, 4, 8, 16, 32)) -> dict:
     """ESTIMATED wall time on N workers: the parallel part (the tasks' read + precompute +
     evaluate, and the invalid points' reasons, which run in the tasks) divided by N, plus the
@@ -102,6 +121,8 @@ def main() -> int:
                    help="which stores: regional (SQLite), global (own.zarr) (default: both)")
     p.add_argument("--workers", default="0,2",
                    help="engines: 0 = one process, N = a LocalCluster of N (default: 0,2)")
+    p.add_argument("--floor", action="store_true",
+                   help="also the read-only floor: the tiles the points touch, read only")
     p.add_argument("--json", action="store_true", help="print JSON (default: a table)")
     a = p.parse_args()
     sizes = [int(x) for x in a.sizes.split(",")]
@@ -120,6 +141,18 @@ def main() -> int:
         for n in sizes:
             pts = make_points(os.path.join(a.out, f"points_{os.path.basename(source)}_{n}"
                                            ".parquet"), source, n)
+            if a.floor:
+                code = ("import json, sys; from benchmarks.bench_batch import read_floor; "
+                        "print(json.dumps(read_floor(*sys.argv[1:3])))")
+                path = os.pathsep.join(x for x in (ROOT, os.environ.get("PYTHONPATH")) if x)
+                r = json.loads(subprocess.run(
+                    [sys.executable, "-c", code, source, pts], capture_output=True, text=True,
+                    check=True, timeout=3600, env={**os.environ, "PYTHONPATH": path}
+                ).stdout.strip().splitlines()[-1])
+                r["store"] = label
+                results.append(r)
+                print(f"{label:36s} {n:>9d} pts  read-only floor {r['floor_s']:7.1f} s (cpu "
+                      f"{r['floor_cpu_s']:6.1f} s), {r['tiles']} tiles", flush=True)
             for workers in engines:
                 r = run(source, pts, os.path.join(a.out, "result.parquet"), a.method, workers)
                 r["store"] = label
