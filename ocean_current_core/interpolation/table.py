@@ -4,6 +4,8 @@ renormalised over the valid corners."""
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 import numpy as np
 
 from ..errors import OutOfDomainError
@@ -77,10 +79,10 @@ class TableInterpolator(Interpolator):
             del rows
             self.columns.rows = None  # type: ignore[assignment]
             return
-        weighed = weighed_rows(rows, order)
-        self.valid = weighed[:, 2 * order] > 0.0
-        zeroed = weighed[:, :2 * order]
-        weight = weighed[:, 2 * order]
+        # weighed_rows' values, made in place of the rows' own columns (no copy of the table)
+        self.valid = np.isfinite(rows[:, 0])
+        zeroed = np.where(self.valid[:, None], rows[:, np.r_[0:order, 4:4 + order]], 0.0)
+        weight = self.valid.astype(np.float64)
         # Corners (i, j) and its east neighbour side by side: row b of ``_pairs`` holds row b
         # and the row of the column east of it, so that one gather fetches both corners;
         # ``rows`` is a view of its first half.
@@ -97,7 +99,7 @@ class TableInterpolator(Interpolator):
         self.rows = self._pairs[:, :width]
         # The unpaired rows are in ``_pairs`` now: drop them, so that what the memory budget
         # counts (``nbytes``) is what is held.
-        del rows, zeroed, weighed, weight
+        del rows, zeroed, weight
         self.columns.rows = None  # type: ignore[assignment]
 
     @property
@@ -115,9 +117,10 @@ class TableInterpolator(Interpolator):
                   dz: np.ndarray, ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         dj = self.nx if self.ny > 1 else 0
         north = base + dj
-        if self.fits is None:
-            pairs = [(np.take(self._pairs, b, axis=0), np.take(self._wpairs, b, axis=0))
-                     for b in (base, north)]
+        pairs: Iterable[tuple[np.ndarray, np.ndarray]]
+        if self.fits is None:  # gathered as they are used (one pair of rows in cache)
+            pairs = ((np.take(self._pairs, b, axis=0), np.take(self._wpairs, b, axis=0))
+                     for b in (base, north))
         else:
             pairs = self._fitted_pairs(base, north)
         gx, gy = 1.0 - fx, 1.0 - fy
