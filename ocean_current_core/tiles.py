@@ -35,7 +35,7 @@ class TileSet:
     """The tiles of one source's grid and their interpolators (in a memory budget)."""
 
     def __init__(self, source: CurrentSource, time: str, tile: tuple[int, ...],
-                 budget: MemoryBudget | None = None) -> None:
+                 budget: MemoryBudget | None = None, on_demand: bool = False) -> None:
         if len(tile) != 2 or tile[0] < 1 or tile[1] < 1:
             raise InvalidQueryError(f"a tile must be at least 1 x 1 columns (got {tile})")
         self.source = source
@@ -52,6 +52,7 @@ class TileSet:
         self._failed: dict[tuple, tuple[float, float]] = {}
         self.timings = {"read_s": 0.0, "precompute_s": 0.0}  # spent on misses, for benchmarks
         self.tile_bytes = 0  # the largest tile (data and tables) loaded: what a read-ahead costs
+        self.on_demand = on_demand  # interpolators fit the columns queried only (see Tables)
 
     def region(self, tj: int, ti: int) -> Region:
         """Tile (tj, ti) with its halo (one row north, one column east, where there are)."""
@@ -80,17 +81,24 @@ class TileSet:
         ti = SEAM if (self.grid.periodic and i == self.nx - 1) else i // self.tx
         return j // self.ty, ti
 
-    def _key(self, time: str, token: Hashable, method: Method, tj: int, ti: int) -> tuple:
-        return ("tile", self._name, time, token, method, self.ty, self.tx, tj, ti)
+    def _key(self, time: str, token: Hashable, method: Method, tj: int, ti: int,
+             on_demand: bool = False) -> tuple:
+        return ("tile", self._name, time, token, method, self.ty, self.tx, tj, ti) + \
+            (("on demand",) if on_demand else ())
 
-    def is_loaded(self, time: str, token: Hashable, method: Method, tj: int, ti: int) -> bool:
-        """Whether that tile's interpolator is in the memory budget."""
-        return self.budget.contains(self._key(time, token, method, tj, ti))
+    def is_loaded(self, time: str, token: Hashable, method: Method, tj: int, ti: int,
+                  on_demand: bool | None = None) -> bool:
+        """Whether that tile's interpolator (on demand or not, as :meth:`interpolator` takes
+        ``on_demand``) is in the memory budget."""
+        lazy = self.on_demand if on_demand is None else on_demand
+        return self.budget.contains(self._key(time, token, method, tj, ti, lazy))
 
     def interpolator(self, time: str, token: Hashable, method: Method, tj: int,
-                     ti: int) -> Interpolator:
-        """The interpolator of tile (tj, ti) of snapshot ``time`` with ``method``."""
-        key = self._key(time, token, method, tj, ti)
+                     ti: int, on_demand: bool | None = None) -> Interpolator:
+        """The interpolator of tile (tj, ti) of snapshot ``time`` with ``method``, on demand
+        or not as ``on_demand`` says (None: as the tile set was made)."""
+        lazy = self.on_demand if on_demand is None else on_demand
+        key = self._key(time, token, method, tj, ti, lazy)
         found = self.budget.get(key)
         if found is not None:
             return found
@@ -110,11 +118,12 @@ class TileSet:
         self._failed.pop((time, tj, ti), None)
         self.reads += 1
         t1 = time_module.perf_counter()
-        interp = Interpolator(snap, method)
+        interp = Interpolator(snap, method, on_demand=lazy)
         self.timings["read_s"] += t1 - t0
         self.timings["precompute_s"] += time_module.perf_counter() - t1
         self.tile_bytes = max(self.tile_bytes, interp.nbytes + snap.nbytes)
-        return self.budget.put(key, interp, interp.nbytes + snap.nbytes)
+        interp.count_in(self.budget, key, snap.nbytes)
+        return interp
 
     def read(self, time: str, tj: int, ti: int) -> Snapshot:
         """The data of tile (tj, ti) of snapshot ``time``, with its halo (no budget, no
@@ -201,10 +210,10 @@ class TiledField:
 
 def tiled_field(source: CurrentSource, time: str | None = None, *,
                 time_interpolation: str = "none", tile: tuple[int, ...] = (64, 64),
-                budget: MemoryBudget | None = None) -> TiledField:
+                budget: MemoryBudget | None = None, on_demand: bool = False) -> TiledField:
     """The :class:`TiledField` of ``source`` at ``time`` (as ``current_field``)."""
     parts, instant = field_parts(source, time, time_interpolation)
-    return TiledField(TileSet(source, parts[0][1], tile, budget), parts, instant)
+    return TiledField(TileSet(source, parts[0][1], tile, budget, on_demand), parts, instant)
 
 
 class TiledTimeVaryingCurrent(TimeVaryingCurrent):

@@ -4,8 +4,15 @@ points on one tile (or the whole grid) of one snapshot, or run one float of an e
 A task carries its points with it (no shared state but the files), so that dask can run it
 again on another worker when the one running it dies. Each process keeps its open sources and
 its interpolators (in its memory budget), so that tasks on the same tile or snapshot that land on
-the same worker read and precompute it once. A snapshot replaced since the batch was planned is
-refused, not mixed in.
+the same worker read it once. A snapshot replaced since the batch was planned is refused, not
+mixed in.
+
+Which path a task takes (issue 23; the answers are the same): a task with fewer points than its
+tile (or snapshot) has columns fits only the corner columns of its points' cells, on demand,
+and keeps them for later tasks on the tile (a few hundred points on a global archive's tile of
+4096 columns: fitting all of them cost 3 times the read); a task with at least as many points
+as columns takes the precomputed table of the whole tile, whose evaluation is the faster one
+per point (the regional grid's 200 000-point tasks on 12 423 columns).
 """
 
 from __future__ import annotations
@@ -113,10 +120,17 @@ def _holder(task: PointTask, src: Any) -> Tables | TileSet:
 
 
 def _interpolator(task: PointTask, holder: Tables | TileSet) -> Any:
+    """The task's interpolator: fitting on demand when the task has fewer points than its
+    tile or snapshot has columns (docs/batch.md: which path each caller takes), else the
+    precomputed table; the read-ahead asks for the same one."""
     if isinstance(holder, TileSet):
         assert task.tile is not None
-        return holder.interpolator(task.time, task.token, task.method, *task.tile)
-    return holder.get(task.time, task.token, task.method)
+        lazy = task.lat.size < holder.ty * holder.tx
+        return holder.interpolator(task.time, task.token, task.method, *task.tile,
+                                   on_demand=lazy)
+    _, ny, nx = holder.source.grid(task.time).shape
+    lazy = task.lat.size < ny * nx
+    return holder.get(task.time, task.token, task.method, on_demand=lazy)
 
 
 def load_ahead(task: PointTask) -> tuple[int, float, float]:
@@ -147,9 +161,12 @@ def evaluate_points(task: PointTask) -> PointResult:
     holder = _holder(task, src)
     before = dict(holder.timings)
     interp = _interpolator(task, holder)
+    fitted = interp.fits.fit_s if interp.fits is not None else 0.0
     t0 = time_module.perf_counter()
     a, b = interp.velocity(task.lat, task.lon, task.depth)
     t1 = time_module.perf_counter()
+    # Fitting columns on demand is this task's precompute, not its evaluation.
+    fit_s = interp.fits.fit_s - fitted if interp.fits is not None else 0.0
     bad = ~(np.isfinite(a) & np.isfinite(b))
     codes = np.full(a.size, -1, dtype=np.int16)
     texts: list[str] = []
@@ -158,8 +175,8 @@ def evaluate_points(task: PointTask) -> PointResult:
                                                    task.depth[bad])
     return PointResult(task.index, task.weight * a, task.weight * b, codes, texts,
                        holder.timings["read_s"] - before["read_s"],
-                       holder.timings["precompute_s"] - before["precompute_s"],
-                       t1 - t0, time_module.perf_counter() - t1, os.getpid())
+                       holder.timings["precompute_s"] - before["precompute_s"] + fit_s,
+                       t1 - t0 - fit_s, time_module.perf_counter() - t1, os.getpid())
 
 
 @dataclass(frozen=True)

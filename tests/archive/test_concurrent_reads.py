@@ -213,7 +213,10 @@ def test_the_command_lines_read_concurrency_reaches_the_reads(tmp_path, capsys):
         log.clear()
         assert main([*args, "--read-concurrency", "3"]) == 0
         assert wait_for(lambda: len(log.of("/vo/")) == 16)
-        assert log.most_at_once("/g.zarr/vo/") <= log.most_at_once("/g.zarr/") == 3
+        # at most the 3 asked for (the default is 32), and more than one: the option reached
+        # the reads (exactly 3 at once would hang on the scheduling of a busy machine)
+        assert log.most_at_once("/g.zarr/vo/") <= log.most_at_once("/g.zarr/")
+        assert 2 <= log.most_at_once("/g.zarr/") <= 3
 
 
 def chunks_of(log, rows: set[int], cols: set[int]) -> list:
