@@ -76,10 +76,20 @@ bench-ingest: venv
 	$(PY) -m benchmarks.bench_ingest
 
 # The global 1/12 degree archives are generated once (a few GB, never committed, under out/).
+# Then, side by side in one run (benchmarks.bench_side): the batch of every method against its
+# read-only floor and xarray's Dataset.interp, which runs from a scratch venv of its own
+# (out/xarray-venv, from PyPI, the project's numpy/scipy/zarr/dask versions; never a dependency
+# of this project), and command start.
+XARRAY_VENV := out/xarray-venv
 bench-big: venv
 	$(PY) scripts/make_big_archive.py out/bench-big
 	scripts/isolated.sh $(PY) -m benchmarks.bench_big out/bench-big
 	scripts/isolated.sh $(PY) -m benchmarks.bench_batch out/bench-big
+	test -x $(XARRAY_VENV)/bin/python || $(PYTHON) -m venv $(XARRAY_VENV)
+	$(XARRAY_VENV)/bin/pip install --quiet --disable-pip-version-check xarray==2026.9.0 \
+	  numpy==2.4.6 scipy==1.17.1 zarr==3.1.6 dask==2026.8.0 2>&1 \
+	  | grep -v "^WARNING: Location 'file:" ; test $${PIPESTATUS[0]} -eq 0
+	$(PY) -m benchmarks.bench_side out/bench-big --xarray-python $(XARRAY_VENV)/bin/python
 
 # Model grids against regular ones and against OpenDrift's ROMS reader, which is installed into a
 # scratch venv of its own (out/opendrift-venv, from PyPI; never a dependency of this project).

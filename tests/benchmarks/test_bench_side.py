@@ -10,6 +10,8 @@ import importlib.util
 import json
 import os
 import stat
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -135,3 +137,26 @@ def test_an_xarray_run_past_its_bound_is_killed_and_said_so(tmp_path):
                    str(tmp_path / "x.npy"), 0.5, 4.0)
     assert r == {"points": 1, "finished": False, "why": "did not finish in 0.5 s (killed)"}
     assert not (tmp_path / "x.npy.points.npy").exists()
+
+
+@pytest.mark.slow  # runs the benchmark in a process of its own (and it starts more)
+def test_the_side_benchmark_runs_a_small_slice(small_global, tmp_path):
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([ROOT, os.environ.get("PYTHONPATH", "")]))
+
+    def side(*args: object) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "benchmarks.bench_side", small_global,
+                               "--work", str(tmp_path), *map(str, args)], capture_output=True,
+                              text=True, cwd=ROOT, env=env, timeout=280)
+    p = side("--sizes", 500, "--methods", "trilinear,spline", "--start-repeats", 0, "--json")
+    assert p.returncode == 0, p.stderr
+    r = json.loads(p.stdout)
+    assert [(b["points"], b["method"]) for b in r["batch"]] == [(500, "trilinear"),
+                                                              (500, "spline")]
+    (f,) = r["floor"]
+    assert f["points"] == 500 and f["chunks_decoded"] == 2 * f["distinct_chunks"] > 0
+    assert r["xarray"] == [] and r["start"] is None
+    with open(tmp_path / "bench_side.json") as fh:
+        assert json.load(fh)["batch"] == r["batch"]
+    p = side("--methods", "trilinear,cubic")
+    assert p.returncode == 2 and "unknown method 'cubic'" in p.stderr, p.stderr
+    assert "Traceback" not in p.stderr
