@@ -69,13 +69,18 @@ class MemoryBudget:
                 self.bytes -= old[1]
             self._items[key] = (value, int(nbytes))
             self.bytes += int(nbytes)
-            while self.bytes > self.max_bytes and len(self._items) > 1:
-                _, (_, n) = self._items.popitem(last=False)
-                self.bytes -= n
-                self.evictions += 1
-            if self.bytes > self.max_bytes:
-                self.over_budget += 1
+            self._evict()
         return value
+
+    def _evict(self) -> None:
+        """(Under the lock.) The least recently used evicted until the budget holds (the
+        newest entry is kept even if it alone is over: counted in ``over_budget``)."""
+        while self.bytes > self.max_bytes and len(self._items) > 1:
+            _, (_, n) = self._items.popitem(last=False)
+            self.bytes -= n
+            self.evictions += 1
+        if self.bytes > self.max_bytes:
+            self.over_budget += 1
 
     def resize(self, key: Hashable, nbytes: int) -> None:
         """Count the entry under ``key`` (if held) as ``nbytes`` now, and make it the most
@@ -88,12 +93,7 @@ class MemoryBudget:
             self._items[key] = (found[0], int(nbytes))
             self._items.move_to_end(key)
             self.bytes += int(nbytes) - found[1]
-            while self.bytes > self.max_bytes and len(self._items) > 1:
-                _, (_, n) = self._items.popitem(last=False)
-                self.bytes -= n
-                self.evictions += 1
-            if self.bytes > self.max_bytes:
-                self.over_budget += 1
+            self._evict()
 
     def get_or_make(self, key: Hashable, make: Callable[[], tuple[Any, int]]) -> Any:
         """The value under ``key``, made (``make() -> (value, nbytes)``) and kept if absent.
