@@ -54,14 +54,12 @@ def _slots_of(location: str, concurrency: int) -> asyncio.Semaphore:
 class BoundedStore(WrapperStore):
     """A read-only store whose ``get`` requests are at most ``concurrency`` in flight at
     once, with every other store this process opened on the same location; ``requests``
-    counts this one's, ``peak`` the most in flight at once."""
+    counts this one's."""
 
     def __init__(self, store: Any, concurrency: int, location: str = "") -> None:
         super().__init__(store)
         self.concurrency = concurrency
         self.location = location
-        self.in_flight = 0
-        self.peak = 0
         self.requests = 0
         self._slots = _slots_of(location, concurrency)
 
@@ -71,13 +69,8 @@ class BoundedStore(WrapperStore):
     async def get(self, key: str, prototype: Any, byte_range: Any = None) -> Any:
         """The value under ``key``, once a slot is free."""
         async with self._slots:
-            self.in_flight += 1
             self.requests += 1
-            self.peak = max(self.peak, self.in_flight)
-            try:
-                return await self._store.get(key, prototype, byte_range)
-            finally:
-                self.in_flight -= 1
+            return await self._store.get(key, prototype, byte_range)
 
 
 _cap_lock = threading.Lock()
