@@ -56,8 +56,9 @@ def is_archive(path: str) -> bool:
                                        for name in ("zarr.json", ".zmetadata", ".zgroup"))
 
 
-def open_group(path: str, mode: str) -> Any:
-    """An archive's group, through its consolidated metadata (the commit point). zarr warns that
+def open_group(path: Any, mode: str) -> Any:
+    """An archive's group (``path``: a path, or a zarr store such as the reader's bounded
+    one), through its consolidated metadata (the commit point). zarr warns that
     consolidated metadata is not yet part of the Zarr v3 specification: it is this format's
     choice, made knowingly (the module docstring), so the warning is not repeated here."""
     import warnings

@@ -19,18 +19,7 @@ from ..snapshot import Region, Snapshot
 from ..source import GridAxes, is_url
 from .. import times as _times
 from .concurrency import resolve_concurrency
-from .layout import FORMAT, FORMAT_VERSION, RECORDED_GRID_KEYS, is_archive
-
-
-def _open_for_reading(path: str, concurrency: int) -> Any:
-    """The archive's group through its consolidated metadata (the commit point, as
-    :func:`.layout.open_group`), its reads bounded to ``concurrency`` requests in flight."""
-    import warnings
-
-    from .fetch import open_read_group
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message="Consolidated metadata is currently not part")
-        return open_read_group(path, concurrency, use_consolidated=True)
+from .layout import FORMAT, FORMAT_VERSION, RECORDED_GRID_KEYS, is_archive, open_group
 
 
 class ArchiveReader:
@@ -50,7 +39,9 @@ class ArchiveReader:
         self._root_seen = None if self.remote else self._root_stat()
         try:
             # zarr's own types are exact JSON unions; what this module reads is checked here.
-            self._group: Any = cast(Any, _open_for_reading(self.path, self.concurrency))
+            from .fetch import bounded_store  # its reads bounded to concurrency in flight
+            self._group: Any = cast(Any, open_group(bounded_store(self.path, self.concurrency),
+                                                    "r"))
             attrs: dict[str, Any] = dict(self._group.attrs)
         except (OSError, ValueError, KeyError) as exc:
             what = "cannot reach the Zarr archive" if self.remote and isinstance(exc, OSError) \
