@@ -33,6 +33,7 @@ import rclpy
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
+from rclpy.client import Client
 from rclpy.node import Node
 from std_msgs.msg import String
 
@@ -67,8 +68,9 @@ class _FleetClient:
     """The node's process and this side of it: a publisher of poses per vehicle, the currents
     taken by a take loop, the node's ``~/status`` kept, the phases timed."""
 
-    def __init__(self, node: Node, proc: subprocess.Popen, names: list[str]) -> None:
-        self.node, self.proc, self.names = node, proc, names
+    def __init__(self, node: Node, proc: subprocess.Popen, names: list[str],
+                 setp: Client) -> None:
+        self.node, self.proc, self.names, self.setp = node, proc, names, setp
         self.lock = threading.Lock()
         self.latencies: dict[str, list[float]] = {n: [] for n in names}
         self.status: list[dict] = []
@@ -160,13 +162,10 @@ class _FleetClient:
                 "prefetch": after.get("prefetch")}
 
     def set_vehicles(self, names: list[str]) -> None:
-        setp = self.node.create_client(SetParameters, "/ocean_current/set_parameters")
-        if not setp.wait_for_service(timeout_sec=60):
-            raise RuntimeError("the node's parameter service did not come up")
         req = SetParameters.Request(parameters=[Parameter(name="vehicles", value=ParameterValue(
             type=ParameterType.PARAMETER_STRING_ARRAY, string_array_value=names))])
         done = threading.Event()
-        fut = setp.call_async(req)
+        fut = self.setp.call_async(req)
         fut.add_done_callback(lambda _f: done.set())
         if not done.wait(60) or not fut.result().results[0].successful:
             raise RuntimeError("the node did not take the fleet")
@@ -188,7 +187,7 @@ def _fleet(params: list[str], names: list[str]) -> Iterator[_FleetClient]:
         setp = node.create_client(SetParameters, "/ocean_current/set_parameters")
         if not setp.wait_for_service(timeout_sec=120):
             raise RuntimeError("the node did not come up in 120 s")
-        client = _FleetClient(node, proc, names)
+        client = _FleetClient(node, proc, names, setp)
         try:
             yield client
         finally:
