@@ -567,8 +567,7 @@ class OceanCurrentNode(Node):
                     serving.first_stamp = stamp
                 epoch = serving.start_epoch + stamp - serving.first_stamp
             if serving.prefetch is not None:
-                tile = serving.tile_ready(lat, lon, east, north, stamp, epoch, vehicle.name,
-                                          wait_s=0.0)
+                tile = serving.tile_ready(lat, lon, east, north, stamp, epoch, vehicle.name)
                 if tile is not None:
                     if may_wait and s.tile_wait_s > 0:
                         return False

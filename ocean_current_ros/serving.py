@@ -314,11 +314,11 @@ class Serving:
         return [(t, v.tokens[t]) for t in now], [(t, v.tokens[t]) for t in nxt]
 
     def tile_ready(self, lat: float, lon: float, east: float, north: float,
-                   stamp: float, epoch: float | None = None, vehicle: str = "",
-                   wait_s: float | None = None) -> tuple[int, int] | None:
-        """On an archive: None when the pose's tile is loaded (waiting for it at most
-        ``wait_s``, by default tile_wait_s), else the tile that is not (asked for first);
-        and the tiles ahead along the direction of
+                   stamp: float, epoch: float | None = None, vehicle: str = ""
+                   ) -> tuple[int, int] | None:
+        """On an archive: None when the pose's tile is loaded, else the tile that is not
+        (asked for first, never waited for here: the node parks the pose, at most
+        tile_wait_s); and the tiles ahead along the direction of
         travel requested from the prefetch worker, when the tile changes or the vehicle has
         moved a quarter of the lead (each vehicle, by name, on its own track; one worker and
         one memory budget for all). With follow_stamp, the snapshot after the current
@@ -332,8 +332,7 @@ class Serving:
         parts = [(1.0, t, tok) for t, tok in now + later]
         for t, tok in later:
             self.prefetch.request((t, tok, self.method, *tile))
-        wait = s.tile_wait_s if wait_s is None else wait_s
-        ready = all(self.prefetch.ready((t, tok, self.method, *tile), wait) for t, tok in now)
+        ready = all(self.prefetch.ready((t, tok, self.method, *tile), 0.0) for t, tok in now)
         track = self.tracks.get(vehicle)
         if track is None:
             track = self.tracks[vehicle] = Track()
