@@ -115,8 +115,8 @@ def cold_tiles(url: str, concurrency: int, tiles: int, method: str,
     for k in range(tiles):
         arc = ArcoArchive(url, budget=MemoryBudget(2 ** 28), concurrency=concurrency)
         if serial_arrays:  # as before: one array after the other
-            arc._read_selections = lambda reads: [fetch.read_selections([r])[0]  # noqa: SLF001
-                                                  for r in reads]
+            arc._read_regions = lambda reads, budget, key: [  # noqa: SLF001
+                fetch.read_regions([r], budget, key)[0] for r in reads]
         t = arc.times()[0]
         ts = TileSet(arc, t, arc.tile, arc.budget)
         store = arc._group.store  # noqa: SLF001 - the benchmark counts its requests

@@ -87,8 +87,9 @@ def tile_regions(tiles: TileSet, tj: int, ti: int) -> list[Region]:
 def planned_chunks(archive: str, points: Points) -> dict:
     """What the batch of ``points`` on ``archive`` reads, from its plan (no data read): per
     snapshot, its slot and the distinct chunks (chunk row, chunk column) of u and v its tasks'
-    regions lie in; the tiles; and the chunk reads of one variable the batch makes (a chunk
-    crossed by several tiles' regions is read again for each)."""
+    regions lie in; the tiles; and how many chunks of one variable the regions cross, counted
+    region by region (``chunk_reads``: what the batch would decode if a chunk that regions
+    share were not decoded once for all of them)."""
     group = _open_group(archive)
     chunk = tuple(int(c) for c in group["u"].chunks[2:4])
     slots = {t: int(s) for t, s in group.attrs["snapshots"].items()}
@@ -140,7 +141,7 @@ def floor_one(archive: str, points_path: str) -> dict:
     r = read_chunks(archive, chunks)
     return {"points": pts.size, "tiles": chunks["tiles"],
             "distinct_chunks": sum(len(s["chunks"]) for s in chunks["snapshots"].values()),
-            "batch_chunk_reads_per_variable": chunks["chunk_reads"], **r}
+            "region_chunk_crossings_per_variable": chunks["chunk_reads"], **r}
 
 
 def floor(archive: str, points_path: str) -> dict:
@@ -312,9 +313,9 @@ def table(doc: dict) -> list[str]:
                     f"{xs:>22} {ratio:>11}")
     for n, f in sorted(floors.items()):
         rows.append(f"floor at {n}: {f['tiles']} tiles, {f['distinct_chunks']} chunks of each "
-                    f"of u and v read once ({f['bytes_decoded'] / 1e9:.2f} GB decoded); the "
-                    f"batch reads {f['batch_chunk_reads_per_variable']} chunks a variable (its "
-                    "tiles' halos read a chunk again)")
+                    f"of u and v read once ({f['bytes_decoded'] / 1e9:.2f} GB decoded), as "
+                    "the batch reads them; its tiles' regions (with their halo) cross "
+                    f"{f['region_chunk_crossings_per_variable']} a variable")
     for x in doc["xarray"]:
         if x.get("agreement"):
             g = x["agreement"]

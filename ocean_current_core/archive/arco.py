@@ -31,7 +31,7 @@ import numpy as np
 from ..errors import DatabaseError, TimeSelectionError
 from ..memory import MemoryBudget, default_budget
 from ..snapshot import Region, Snapshot
-from ..source import GridAxes
+from ..source import GridAxes, path_location
 from .concurrency import resolve_concurrency
 from .. import times as _times
 
@@ -53,12 +53,13 @@ class ArcoArchive:
                  concurrency: int | None = None) -> None:
         import warnings
 
-        from .fetch import open_read_group, read_selections
+        from .fetch import open_read_group, read_regions
 
         self.path = location
         self.budget = budget or default_budget()
         self.concurrency = resolve_concurrency(concurrency)
-        self._read_selections = read_selections
+        self._read_regions = read_regions
+        self._chunk_key = ("arco chunk", path_location(location))  # a published store is fixed
         try:
             with warnings.catch_warnings():
                 warnings.filterwarnings("ignore", message="Consolidated metadata")
@@ -97,6 +98,7 @@ class ArcoArchive:
         self._index = {t: k for k, t in enumerate(self._times)}
         self._decode = {name: self._codec(arrays[name]) for name in (self.u_name, self.v_name)}
         self.tile = tuple(int(c) for c in u.chunks[2:4])
+        self._arrays = {n: arrays[n] for n in (self.u_name, self.v_name)}  # opened once
 
     def _pick(self, arrays: dict, standard: tuple[str, ...], names: tuple[str, ...],
               what: str) -> str:
@@ -182,8 +184,8 @@ class ArcoArchive:
             out = []
             names = (self.u_name, self.v_name)
             try:  # both variables' chunks requested together
-                raws = self._read_selections([(self._group[name], (k, slice(None), rows, cols))
-                                              for name in names])
+                raws = self._read_regions([(self._arrays[name], k, rows, cols)
+                                           for name in names], self.budget, self._chunk_key)
             except Exception as exc:  # a damaged chunk, a server gone or failing
                 raise DatabaseError(f"{self.path}: cannot read {'/'.join(names)} at {time} "
                                     f"({type(exc).__name__}: {exc})") from None

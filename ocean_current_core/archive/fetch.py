@@ -16,7 +16,14 @@ delay``. Here:
   concurrently; two arrays read one after the other would wait for each other);
 * zarr caps the chunks one ``array[...]`` fetches at once by its process-wide
   ``async.concurrency`` (10 by default): opening a store with a larger concurrency raises that
-  cap to it (never lowers it), so that each store's own bound is the one that holds.
+  cap to it (never lowers it), so that each store's own bound is the one that holds;
+* :func:`read_regions` does the same for regions of columns (every level, rows x columns of a
+  leading index) and decodes a chunk once for every region that crosses it: a tile's region is
+  the tile plus a halo of one row north and one column east, so it crosses up to four chunks
+  of which it needs all of one and a strip of the others. A chunk a region needs only part of
+  is decoded whole and kept in the memory budget (as stored, under the caller's key), and a
+  region that crosses a chunk already kept takes it from there: a batch that reads its tiles in
+  order then decodes each chunk once, not up to four times (and over HTTP requests it once).
 """
 
 from __future__ import annotations
@@ -112,4 +119,60 @@ def read_selections(reads: list[tuple[Any, tuple]]) -> list[np.ndarray]:
     return [np.asarray(x) for x in sync(all_of())]
 
 
-__all__ = ["BoundedStore", "bounded_store", "open_read_group", "read_selections"]
+def _spans(start: int, stop: int, size: int, extent: int) -> list[tuple[int, int, int, bool]]:
+    """The chunks (index, first, last + 1 of the part taken, whether that is the whole chunk)
+    that ``[start, stop)`` of an axis of ``extent`` cut in chunks of ``size`` crosses."""
+    out = []
+    for c in range(start // size, (stop - 1) // size + 1):
+        lo, hi = c * size, min((c + 1) * size, extent)
+        a, b = max(start, lo), min(stop, hi)
+        out.append((c, a, b, a == lo and b == hi))
+    return out
+
+
+def read_regions(reads: list[tuple[Any, int, slice, slice]], budget: Any,
+                 key: tuple) -> list[np.ndarray]:
+    """``[array[index, :, rows, cols] for array, index, rows, cols in reads]`` (the module
+    docstring): every chunk not already in ``budget`` requested together, as
+    :func:`read_selections`; a chunk the region needs only part of is read whole and kept in
+    ``budget`` under ``key + (array's name, index, chunk row, chunk column)`` (``key`` names
+    the store and its version: two stores never share one). The answers are those of
+    :func:`read_selections`, to the bit."""
+    parts: list[tuple[int, tuple[int, int], tuple, tuple[Any, ...] | None]] = []
+    jobs: list[tuple[Any, tuple]] = []  # (array, selection) still to read
+    found: dict[int, np.ndarray] = {}  # part number -> a kept chunk it takes from
+    shapes = []
+    for n, (array, index, rows, cols) in enumerate(reads):
+        *_, ny, nx = array.shape
+        *_, cy, cx = array.chunks
+        r0, r1, _ = rows.indices(ny)
+        c0, c1, _ = cols.indices(nx)
+        shapes.append((array.shape[1], r1 - r0, c1 - c0))
+        for cj, a, b, whole_j in _spans(r0, r1, cy, ny):
+            for ci, c, d, whole_i in _spans(c0, c1, cx, nx):
+                where = (a - r0, b - r0, c - c0, d - c0)
+                k = key + (array.path, index, cj, ci)
+                kept = budget.get(k)
+                if kept is not None:
+                    found[len(parts)] = kept
+                    parts.append((n, (a - cj * cy, c - ci * cx), where, None))
+                elif whole_j and whole_i:  # wholly in the region: read, not kept
+                    parts.append((n, (0, 0), where, None))
+                    jobs.append((array, (index, slice(None), slice(a, b), slice(c, d))))
+                else:  # a strip of it: the whole chunk read and kept for the others
+                    parts.append((n, (a - cj * cy, c - ci * cx), where, k))
+                    jobs.append((array, (index, slice(None), slice(cj * cy, min((cj + 1) * cy,
+                                                                                ny)),
+                                         slice(ci * cx, min((ci + 1) * cx, nx)))))
+    got = iter(read_selections(jobs) if jobs else [])
+    out = [np.empty(shape, dtype=array.dtype) for shape, (array, *_) in zip(shapes, reads)]
+    for p, (n, (oj, oi), (j0, j1, i0, i1), keep) in enumerate(parts):
+        block = found[p] if p in found else next(got)
+        if keep is not None:
+            budget.put(keep, block, block.nbytes)
+        out[n][:, j0:j1, i0:i1] = block[:, oj:oj + j1 - j0, oi:oi + i1 - i0]
+    return out
+
+
+__all__ = ["BoundedStore", "bounded_store", "open_read_group", "read_regions",
+           "read_selections"]

@@ -16,7 +16,7 @@ import numpy as np
 from ..errors import DatabaseError, TimeSelectionError
 from ..memory import MemoryBudget, default_budget
 from ..snapshot import Region, Snapshot
-from ..source import GridAxes, is_url
+from ..source import GridAxes, is_url, path_location as location
 from .. import times as _times
 from .concurrency import resolve_concurrency
 from .layout import FORMAT, FORMAT_VERSION, RECORDED_GRID_KEYS, is_archive, open_group
@@ -65,10 +65,17 @@ class ArchiveReader:
         self._catalog = attrs.get("catalog", {"sources": []})
         self._cells: dict[str, int] = dict(attrs.get("valid_cells", {}))
         self._depths: dict[str, list[float]] = dict(attrs.get("valid_depth_m", {}))
-        self.tile = tuple(self._group["u"].chunks[2:4])
+        # The arrays opened once (opening one reads its metadata: 0.4 ms a read on local
+        # disk, a request over HTTP); slots appended later are beyond what this reader reads.
+        self._arrays: dict[str, Any] = {n: self._group[n] for n in ("u", "v", "level_depth")
+                                        if n in self._group}
+        self.tile = tuple(self._arrays["u"].chunks[2:4])
         self._axes = GridAxes(*(np.asarray(self._group[n][:], dtype=np.float64)
                                 for n in ("lon", "lat", "depth")))
         self.format_version = int(attrs.get("format_version", 1))
+        # Chunks shared by regions are kept in the budget under this archive's identity (an
+        # archive written again at the path has another id; a compaction is a new version).
+        self._chunk_key = ("archive chunk", location(self.path), self._id, self._compactions)
         self.columns = attrs.get("levels") == "columns"
         self.held_above = bool(attrs.get("held_above", True))
 
@@ -103,7 +110,7 @@ class ArchiveReader:
         if time not in self._map:
             raise TimeSelectionError(f"no snapshot {time} in {self.path}")
         if self.columns:
-            depth = np.asarray(self._group["level_depth"][self._map[time]], dtype=np.float64)
+            depth = np.asarray(self._arrays["level_depth"][self._map[time]], dtype=np.float64)
             self._check_slot(time, self._map[time])
             return GridAxes(self._axes.lon, self._axes.lat, depth)
         return self._axes
@@ -162,11 +169,11 @@ class ArchiveReader:
 
         def read() -> tuple[Snapshot, int]:
             rows, cols = slice(region.j0, region.j1), slice(region.i0, region.i1)
-            from .fetch import read_selections
+            from .fetch import read_regions
             names = ("u", "v", "level_depth") if self.columns else ("u", "v")
-            try:  # every array's chunks requested together
-                got = read_selections([(self._group[n], (slot, slice(None), rows, cols))
-                                       for n in names])
+            try:  # every array's chunks requested together, a chunk shared decoded once
+                got = read_regions([(self._arrays[n], slot, rows, cols) for n in names],
+                                   self.budget, self._chunk_key)
             except (OSError, ValueError, RuntimeError) as exc:  # codecs raise RuntimeError
                 raise DatabaseError(f"{self.path}: cannot read snapshot {time}: a chunk is "
                                     f"damaged or missing ({exc})") from None

@@ -88,7 +88,9 @@ def test_the_floor_reads_the_chunks_the_batch_reads_each_once(small_global, monk
     assert np.isfinite(res.u).any()
     batch_u = [k for var, k in seen if var == "u"]
     assert set(batch_u) == chunks  # the chunks the batch asked for, as the plan says
-    assert len(batch_u) == planned["chunk_reads"]  # with its halo's repeats
+    # each once: a chunk that tiles' regions share is decoded once (fetch.read_regions),
+    # where the regions cross it more often
+    assert len(batch_u) == len(chunks) <= planned["chunk_reads"]
     assert {k for var, k in seen if var == "v"} == chunks
     seen.clear()
     r = read_chunks(small_global, planned)
