@@ -95,6 +95,13 @@ class MemoryBudget:
             self.bytes += int(nbytes) - found[1]
             self._evict()
 
+    def demote(self, key: Hashable) -> None:
+        """Make the entry under ``key`` (if held) the least recently used: the first evicted
+        when room is needed (a batch's tile after its last task), still there if it is not."""
+        with self._lock:
+            if key in self._items:
+                self._items.move_to_end(key, last=False)
+
     def get_or_make(self, key: Hashable, make: Callable[[], tuple[Any, int]]) -> Any:
         """The value under ``key``, made (``make() -> (value, nbytes)``) and kept if absent.
         Two threads may both make a missing value; the second one kept wins (both are equal)."""

@@ -93,6 +93,13 @@ class TileSet:
         lazy = self.on_demand if on_demand is None else on_demand
         return self.budget.contains(self._key(time, token, method, tj, ti, lazy))
 
+    def demote(self, time: str, token: Hashable, method: Method, tj: int, ti: int,
+               on_demand: bool | None = None) -> None:
+        """That tile's interpolator made the first to leave the memory budget (see
+        :meth:`~ocean_current_core.memory.MemoryBudget.demote`)."""
+        lazy = self.on_demand if on_demand is None else on_demand
+        self.budget.demote(self._key(time, token, method, tj, ti, lazy))
+
     def interpolator(self, time: str, token: Hashable, method: Method, tj: int,
                      ti: int, on_demand: bool | None = None) -> Interpolator:
         """The interpolator of tile (tj, ti) of snapshot ``time`` with ``method``, on demand

@@ -206,7 +206,8 @@ def plan(source: CurrentSource, points: Points, method: Method, time: str | None
                 r = run[s:s + task_points]
                 p = idx[r]
                 tasks.append(PointTask(where_it_is, t, token, method, tile, p, points.lat[p],
-                                       points.lon[p], points.depth[p], wts[r]))
+                                       points.lon[p], points.depth[p], wts[r],
+                                       last=s + task_points >= run.size))
     return tasks, outside
 
 

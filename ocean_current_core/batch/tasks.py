@@ -79,7 +79,9 @@ def close_all() -> None:
 @dataclass(frozen=True)
 class PointTask:
     """One group of points on one tile (``tile`` = (tj, ti)) or the whole grid (None) of one
-    snapshot, each point with its weight in the time blend."""
+    snapshot, each point with its weight in the time blend; ``last``: the last task of its tile
+    in the plan (its interpolator is then the first to leave the memory budget, before the
+    chunks the next tiles share)."""
 
     source: str
     time: str
@@ -91,6 +93,7 @@ class PointTask:
     lon: np.ndarray
     depth: np.ndarray
     weight: np.ndarray
+    last: bool = False
 
 
 @dataclass
@@ -125,12 +128,17 @@ def _interpolator(task: PointTask, holder: Tables | TileSet) -> Any:
     precomputed table; the read-ahead asks for the same one."""
     if isinstance(holder, TileSet):
         assert task.tile is not None
-        lazy = task.lat.size < holder.ty * holder.tx
         return holder.interpolator(task.time, task.token, task.method, *task.tile,
-                                   on_demand=lazy)
+                                   on_demand=_on_demand(task, holder))
+    return holder.get(task.time, task.token, task.method, on_demand=_on_demand(task, holder))
+
+
+def _on_demand(task: PointTask, holder: Tables | TileSet) -> bool:
+    """Whether the task's interpolator fits on demand: fewer points than columns."""
+    if isinstance(holder, TileSet):
+        return task.lat.size < holder.ty * holder.tx
     _, ny, nx = holder.source.grid(task.time).shape
-    lazy = task.lat.size < ny * nx
-    return holder.get(task.time, task.token, task.method, on_demand=lazy)
+    return task.lat.size < ny * nx
 
 
 def load_ahead(task: PointTask) -> tuple[int, float, float]:
@@ -173,6 +181,10 @@ def evaluate_points(task: PointTask) -> PointResult:
     if bad.any():
         codes[bad], texts = interp.invalid_reasons(task.lat[bad], task.lon[bad],
                                                    task.depth[bad])
+    if task.last and isinstance(holder, TileSet):
+        assert task.tile is not None
+        holder.demote(task.time, task.token, task.method, *task.tile,
+                      on_demand=_on_demand(task, holder))
     return PointResult(task.index, task.weight * a, task.weight * b, codes, texts,
                        holder.timings["read_s"] - before["read_s"],
                        holder.timings["precompute_s"] - before["precompute_s"] + fit_s,

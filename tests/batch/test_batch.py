@@ -157,6 +157,33 @@ def test_a_time_column_blends_each_point_at_its_own_instant(archive, tmp_path):
             assert np.array_equal(np.isnan(res.u[sel]), np.isnan(u))
 
 
+def test_a_finished_tile_leaves_the_budget_before_the_chunks_the_next_tiles_share(archive,
+                                                                                 tmp_path):
+    from ocean_current_core.batch import plan
+    from ocean_current_core.batch.tasks import close_all
+    from ocean_current_core.interpolation import Method
+    from ocean_current_core.memory import default_budget
+    lat, lon, depth = scattered(4000, seed=11)
+    pts = read_points(write_points(tmp_path / "p.csv", lat=lat, lon=lon, depth=depth))
+    with open_source(archive) as src:
+        tasks, _ = plan(src, pts, Method.SPLINE, task_points=40)
+        for a, b in zip(tasks, tasks[1:] + [None]):  # the last task of each tile says so
+            assert a.last == (b is None or (b.time, b.tile) != (a.time, a.tile))
+        assert sum(t.last for t in tasks) < len(tasks)  # tiles of several tasks among them
+        close_all()
+        budget = default_budget()
+        budget.discard(lambda k: True)
+        res = run_batch(src, pts, Method.SPLINE, task_points=40, read_ahead=False)
+    assert np.isfinite(res.u).any()
+    keys = budget.keys()
+    tiles = [k for k in keys if k[0] == "tile"]
+    chunks = [k for k in keys if k[0] == "archive chunk"]
+    assert tiles and chunks
+    # every tile was demoted after its last task: all of them ahead of every kept chunk in
+    # the order of eviction
+    assert set(keys[:len(tiles)]) == set(tiles)
+
+
 def test_a_global_archive_is_batched_across_its_seam(tmp_path):
     nc = global_file(tmp_path)
     ZarrArchive.ingest(str(tmp_path / "g.zarr"), [str(nc)], tile=3)
