@@ -59,6 +59,14 @@ def _linear_at(z: np.ndarray, y: np.ndarray, x: np.ndarray) -> tuple[np.ndarray,
     return slope[j] * (x - z[j])[:, None] + y[j], slope[j]
 
 
+def _on_breakpoint(z: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Which of ``starts`` (segment tops, each in [z[0], z[-1])) are breakpoints ``z`` of a
+    fit, and the fit's interval of each (None: none is)."""
+    j = np.clip(np.searchsorted(z, starts, side="right") - 1, 0, z.size - 2)
+    at = np.nonzero(z[j] == starts)[0]
+    return (at, j[at]) if at.size else None
+
+
 def _column_ppoly(method: Method, z: np.ndarray, y: np.ndarray) -> PPoly:
     from scipy.interpolate import CubicSpline, PchipInterpolator
     if method == "spline":
@@ -163,8 +171,18 @@ class ColumnCoefficients:
                 res[ks[lin], :, 2:4] = 0.0
                 res[ks[lin], :, 6:8] = 0.0
             if not lin.all():
-                poly, use = _column_ppoly(method, z, y), ~lin
-                for order in range(4):
+                poly, use = _column_ppoly(method, z, y), np.nonzero(~lin)[0]
+                # A segment that starts on a breakpoint of the fit (a valid level) has the
+                # polynomial's own coefficients there: taken, not evaluated (the same numbers:
+                # PPoly's derivative at its breakpoint is c * order!, divided again here).
+                at = _on_breakpoint(z, starts[use])
+                if at is not None:
+                    k_at, j_at = ks[use[at[0]]], at[1]
+                    c = poly.c[::-1, j_at]  # (order, segment, column): lowest power first
+                    res[k_at, :, 0:4] = c[:, :, :m].transpose(1, 2, 0)
+                    res[k_at, :, 4:8] = c[:, :, m:].transpose(1, 2, 0)
+                    use = np.delete(use, at[0])
+                for order in range(4) if use.size else ():
                     d = poly(starts[use], nu=order) / math.factorial(order)
                     res[ks[use], :, order] = d[:, :m]
                     res[ks[use], :, 4 + order] = d[:, m:]
