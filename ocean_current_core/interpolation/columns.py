@@ -189,50 +189,84 @@ class ColumnCoefficients:
         return res
 
 
-def linear_rows_at(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v: np.ndarray,
-                   k: np.ndarray, col: np.ndarray, method: Method) -> np.ndarray:
-    """Rows of :class:`ColumnCoefficients` for ``trilinear`` or ``nearest`` on a shared depth
-    axis (``depth`` its levels, ``axis`` their :func:`evaluation_axis`): the row of segment
-    ``k[p]`` of column ``col[p]`` of ``u``, ``v`` ``(levels, columns)`` for every ``p``, with the
-    table's arithmetic, computed for those rows alone (no table: the fits on demand). A
-    segment's breakpoints are levels (or the 0 m on top, never inside a column), so the valid
-    levels that bracket it are the valid level at or above its top and the one at or below its
-    bottom."""
+def spans(valid: np.ndarray) -> np.ndarray:
+    """Per column of ``valid`` ``(levels, columns)``: its first and last valid level and how
+    many are valid (``-1, -1, 0`` where none is), as an ``(columns, 3)`` int array."""
+    nz = valid.shape[0]
+    has = valid.any(axis=0)
+    first = np.where(has, np.argmax(valid, axis=0), -1)
+    last = np.where(has, nz - 1 - np.argmax(valid[::-1], axis=0), -1)
+    return np.stack([first, last, valid.sum(axis=0)], axis=1)
+
+
+def brackets(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v: np.ndarray,
+             span: np.ndarray, k: np.ndarray, col: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Where segments ``k`` of columns ``col`` of ``u``, ``v`` ``(levels, columns)`` (valid
+    levels spanning ``span[col]``, :func:`spans`) stand in their column, by the table's rule:
+    the rows held (the segment above the shallowest valid level) with that level, the rows
+    inside (between the shallowest and the deepest), and for those the valid levels at or above
+    the segment's top and at or below its bottom: ``hold, first level, inside, ia, ib``."""
     nz = u.shape[0]
     a, b = axis[:-1], axis[1:]
     if axis.size == 1:  # a single level at 0 m: one degenerate segment
         a = b = axis
+    first, last, count = (x[col] for x in span.T)
+    has = count > 0
+    top = np.where(has, depth[np.maximum(first, 0)], np.inf)
+    bottom = np.where(has, depth[np.maximum(last, 0)], -np.inf)
+    ak, bk = a[k], b[k]
+    hold = np.nonzero((bk <= top) & has)[0]
+    inside = np.nonzero((ak >= top) & (bk <= bottom) & (ak < bk))[0]
+    # A segment inside a column starts and ends on levels (0 m is above every valid level);
+    # the valid levels around it are those, unless the column has a gap there.
+    ia = np.clip(np.searchsorted(depth, ak[inside]), 0, nz - 1)
+    ib = np.clip(np.searchsorted(depth, bk[inside]), 0, nz - 1)
+    gaps = np.nonzero(count[inside] != last[inside] - first[inside] + 1)[0]
+    if gaps.size:  # the deepest valid level at or above, the shallowest at or below
+        cg = col[inside[gaps]]
+        valid = np.isfinite(u[:, cg]) & np.isfinite(v[:, cg])
+        level = np.arange(nz)[:, None]
+        above = np.maximum.accumulate(np.where(valid, level, -1), axis=0)
+        below = np.minimum.accumulate(np.where(valid, level, nz)[::-1], axis=0)[::-1]
+        n = np.arange(gaps.size)
+        ia[gaps] = np.clip(above[ia[gaps], n], 0, nz - 1)
+        ib[gaps] = np.clip(below[ib[gaps], n], 0, nz - 1)
+    return hold, first[hold], inside, ia, ib
+
+
+def linear_rows_at(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v: np.ndarray,
+                   k: np.ndarray, col: np.ndarray, method: Method,
+                   span: np.ndarray | None = None) -> np.ndarray:
+    """Rows of :class:`ColumnCoefficients` for ``trilinear`` or ``nearest`` on a shared depth
+    axis (``depth`` its levels, ``axis`` their :func:`evaluation_axis`): the row of segment
+    ``k[p]`` of column ``col[p]`` of ``u``, ``v`` ``(levels, columns)`` for every ``p``, with the
+    table's arithmetic, computed for those rows alone (no table: the fits on demand); ``span``:
+    :func:`spans` of the columns (None: found here). A segment's breakpoints are levels (or
+    the 0 m on top, never inside a column), so the valid levels that bracket it are the valid
+    level at or above its top and the one at or below its bottom (:func:`brackets`)."""
+    if span is None:
+        span = spans(np.isfinite(u) & np.isfinite(v))
     width = 6 if method == "nearest" else 8
     out = np.full((k.size, width), np.nan)
-    valid = np.isfinite(u) & np.isfinite(v)
-    level = np.arange(nz)[:, None]
-    above = np.maximum.accumulate(np.where(valid, level, -1), axis=0)  # valid level <= l
-    below = np.minimum.accumulate(np.where(valid, level, nz)[::-1], axis=0)[::-1]  # >= l
-    first = np.minimum(below[0], nz - 1)
-    has = valid.any(axis=0)
-    top = np.where(has, depth[first], np.inf)[col]
-    bottom = np.where(has, depth[np.maximum(above[-1], 0)], -np.inf)[col]
-    ak, bk = a[k], b[k]
-    hold = np.nonzero((bk <= top) & has[col])[0]
-    inside = np.nonzero((ak >= top) & (bk <= bottom) & (ak < bk))[0]
+    hold, fh, inside, ia, ib = brackets(depth, axis, u, v, span, k, col)
     ch, ci = col[hold], col[inside]
-    uh, vh = u[first[ch], ch], v[first[ch], ch]
+    uh, vh = u[fh, ch], v[fh, ch]
+    top = depth[fh]
     if inside.size:
-        ai, bi = ak[inside], bk[inside]
-        ia = np.clip(above[np.clip(np.searchsorted(depth, ai), 0, nz - 1), ci], 0, nz - 1)
-        ib = np.clip(below[np.clip(np.searchsorted(depth, bi), 0, nz - 1), ci], 0, nz - 1)
         za, zb = depth[ia], depth[ib]
         ua, va, ub, vb = u[ia, ci], v[ia, ci], u[ib, ci], v[ib, ci]
         if method == "nearest":
             out[inside] = np.stack([za, ua, va, zb, ub, vb], axis=-1)
         else:
+            a = axis[:-1] if axis.size > 1 else axis
             su, sv = (ub - ua) / (zb - za), (vb - va) / (zb - za)
-            start = ai - za
+            start = a[k[inside]] - za
             out[inside, 0], out[inside, 4] = su * start + ua, sv * start + va
             out[inside, 1], out[inside, 5] = su, sv
             out[inside, 2:4] = out[inside, 6:8] = 0.0
     if method == "nearest":
-        out[hold] = np.stack([top[hold], uh, vh, top[hold], uh, vh], axis=-1)
+        out[hold] = np.stack([top, uh, vh, top, uh, vh], axis=-1)
     else:
         out[hold] = 0.0
         out[hold, 0], out[hold, 4] = uh, vh

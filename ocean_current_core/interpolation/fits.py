@@ -22,7 +22,8 @@ from dataclasses import replace
 import numpy as np
 
 from ..snapshot import Snapshot
-from .columns import ColumnCoefficients, evaluation_axis, linear_rows_at
+from .columns import ColumnCoefficients, evaluation_axis, linear_rows_at, spans
+from .hermite import hermite_rows_at, slopes
 from .levels import column_rows
 from .methods import Method
 
@@ -57,6 +58,12 @@ class ColumnFits:
         # levels, and nothing kept (linear_rows_at); the others fit and keep whole columns.
         self._axis = evaluation_axis(snapshot.depth, method) \
             if breaks is None and method in ("trilinear", "nearest") else None
+        # spline and pchip on a shared axis: each column's derivatives at its levels kept
+        # (hermite), each row made from them where it is read
+        self._hermite = evaluation_axis(snapshot.depth, method) \
+            if breaks is None and method in ("spline", "pchip") else None
+        self._su = self._sv = np.empty((0, nz))  # per slot: the derivative at every level
+        self._span: np.ndarray | None = None  # hermite.spans of every column, at first use
         self.slot = np.full(self.ncol, -1, dtype=np.int64)
         self.count = 0  # columns fitted
         self.fit_s = 0.0  # seconds spent fitting them (a batch counts it as its precompute)
@@ -67,7 +74,8 @@ class ColumnFits:
     @property
     def nbytes(self) -> int:
         """Bytes held: the rows fitted (with the room reserved for more) and the slots."""
-        return int(self.rows.nbytes + self.slot.nbytes)
+        return int(self.rows.nbytes + self.slot.nbytes + self._su.nbytes + self._sv.nbytes
+                   + (self._span.nbytes if self._span is not None else 0))
 
     def ensure(self, cols: np.ndarray) -> None:
         """Fit the columns of ``cols`` not fitted yet (all at once: one fit per pattern of
@@ -75,7 +83,9 @@ class ColumnFits:
         if self._axis is not None:
             return
         with self._lock:
-            grew = self._ensure(np.asarray(cols, dtype=np.int64).ravel())
+            cols = np.asarray(cols, dtype=np.int64).ravel()
+            grew = self._ensure_slopes(cols) if self._hermite is not None else \
+                self._ensure(cols)
         if grew and self.on_grow is not None:
             self.on_grow(self.nbytes)
 
@@ -87,6 +97,8 @@ class ColumnFits:
         cols = [np.asarray(r, dtype=np.int64) - k * ncol for r, k in zip(rows, ks)]
         if self._axis is not None:
             return self._direct(ks, cols)
+        if self._hermite is not None:
+            return self._hermite_rows(ks, cols)
         with self._lock:
             grew = self._ensure(np.concatenate(cols) if len(cols) > 1 else cols[0])
             out = [np.take(self.rows, self.slot[c] * self.nseg + k, axis=0)
@@ -123,12 +135,86 @@ class ColumnFits:
         assert self._axis is not None
         t0 = time.perf_counter()
         sizes = np.cumsum([c.size for c in cols])[:-1]
-        used, where = np.unique(np.concatenate(cols), return_inverse=True)
-        raw = linear_rows_at(self.snapshot.depth, self._axis, self._u[:, used],
-                             self._v[:, used], np.concatenate(ks), where.ravel(), self.method)
-        out = np.split(self.layout(raw, used), sizes)
+        col = np.concatenate(cols)
+        raw = linear_rows_at(self.snapshot.depth, self._axis, self._u, self._v,
+                             np.concatenate(ks), col, self.method, self._spans())
+        out = np.split(self.layout(raw, col), sizes)
         self.fit_s += time.perf_counter() - t0
         return out
+
+    def _hermite_rows(self, ks: list[np.ndarray], cols: list[np.ndarray]) -> list[np.ndarray]:
+        """The rows at segments ``ks`` of columns ``cols`` (spline, pchip), made from the
+        columns' derivatives (found first where they are not yet)."""
+        assert self._hermite is not None
+        sizes = np.cumsum([c.size for c in cols])[:-1]
+        col = np.concatenate(cols)
+        with self._lock:
+            t0 = time.perf_counter()
+            grew = self._ensure_slopes(col)
+            if grew:  # the fit (the rows made of it are the evaluation's)
+                self.fit_s += time.perf_counter() - t0
+            su, sv, slot = self._su, self._sv, self.slot[col]
+        raw = hermite_rows_at(self.snapshot.depth, self._hermite, self._u, self._v, su, sv,
+                              self._spans(), np.concatenate(ks), col, slot)
+        out = np.split(self.layout(raw, col), sizes)
+        if grew and self.on_grow is not None:
+            self.on_grow(self.nbytes)
+        return out
+
+    def _spans(self) -> np.ndarray:
+        """:func:`~.hermite.spans` of every column (made at the first use)."""
+        if self._span is None:
+            self._span = spans(np.isfinite(self._u) & np.isfinite(self._v))
+        return self._span
+
+    def _ensure_slopes(self, cols: np.ndarray) -> bool:
+        """(Under the lock.) The derivatives of the columns of ``cols`` not found yet: one
+        solve per pattern of valid levels (as the table fits), each pattern's columns given
+        consecutive slots (only valid levels are ever read: the others are left unset)."""
+        missing = np.unique(cols[self.slot[cols] < 0])
+        if missing.size == 0:
+            return False
+        nz, m = self._u.shape[0], missing.size
+        start, end = self.count, self.count + m
+        if end > self._su.shape[0]:  # room for twice as many: amortised growth
+            cap = max(end, 2 * self._su.shape[0])
+            grown = [np.empty((cap, nz)), np.empty((cap, nz))]
+            grown[0][:start], grown[1][:start] = self._su[:start], self._sv[:start]
+            self._su, self._sv = grown
+        first, last, count = self._spans()[missing].T
+        gaps = count != last - first + 1
+        # a pattern of valid levels: its first and last (no gap), or every level's flag
+        key = first * (nz + 1) + last
+        if gaps.any():
+            valid = np.isfinite(self._u[:, missing[gaps]]) & np.isfinite(self._v[:, missing[gaps]])
+            packed = np.ascontiguousarray(np.packbits(valid.T, axis=1))
+            _, pattern = np.unique(packed.view(np.dtype((np.void, packed.shape[1]))).ravel(),
+                                   return_inverse=True)
+            key[gaps] = -1 - pattern.ravel()
+        order = np.argsort(key, kind="stable")
+        missing, key, first, last, count, gaps = (x[order] for x in (missing, key, first, last,
+                                                                     count, gaps))
+        bounds = np.concatenate([[0], np.nonzero(np.diff(key))[0] + 1, [m]])
+        for g0, g1 in zip(bounds[:-1], bounds[1:]):
+            if count[g0] < 2:
+                continue  # held or nothing: no derivative needed
+            c0, n, members = missing[g0], g1 - g0, missing[g0:g1]
+            levels: slice | np.ndarray = slice(first[g0], last[g0] + 1)
+            if gaps[g0]:
+                levels = np.nonzero(np.isfinite(self._u[:, c0]) & np.isfinite(self._v[:, c0]))[0]
+            y = np.concatenate([self._u[levels][:, members], self._v[levels][:, members]],
+                               axis=1)
+            d = slopes(self.method, self.snapshot.depth[levels], y)
+            block = slice(start + g0, start + g1)
+            if isinstance(levels, slice):
+                self._su[block, levels] = d[:, :n].T
+                self._sv[block, levels] = d[:, n:].T
+            else:
+                self._su[block][:, levels] = d[:, :n].T
+                self._sv[block][:, levels] = d[:, n:].T
+        self.slot[missing] = start + np.arange(m)
+        self.count = end
+        return True
 
     def _fit(self, cols: np.ndarray) -> np.ndarray:
         """The whole table's rows of columns ``cols``, in ``s * nseg + k`` order: the columns

@@ -157,6 +157,38 @@ def test_rows_computed_where_read_are_the_tables_rows(method):
     np.testing.assert_array_equal(got, rows)
 
 
+@pytest.mark.parametrize("held", [True, False])
+@pytest.mark.parametrize("method", ["spline", "pchip"])
+def test_hermite_fits_give_the_tables_answers_for_every_count_of_valid_levels(method, held):
+    # spline and pchip on demand find each column's derivatives (interpolation.hermite) where
+    # the table has scipy fit it: columns of 0 to 7 valid levels (2: linear, 3: scipy's
+    # parabola), some with gaps, some with the top level missing
+    rng = np.random.default_rng(3)
+    nz, ny, nx = 7, 9, 11
+    depth = np.array([0.5, 3.0, 10.0, 30.0, 80.0, 200.0, 600.0])
+    u, v = rng.normal(size=(nz, ny, nx)), rng.normal(size=(nz, ny, nx))
+    for c in range(ny * nx):
+        j, i = divmod(c, nx)
+        n = c % 8
+        u[n:, j, i] = np.nan
+        if c % 10 == 3 and n > 3:
+            u[1, j, i] = np.nan
+        if c % 10 == 5 and n > 2:
+            u[0, j, i] = np.nan
+        if c % 10 == 7 and n > 4:
+            u[2:4, j, i] = np.nan
+    v[np.isnan(u)] = np.nan
+    snap = Snapshot(time="2020-01-01T00:00:00Z", lon=np.arange(nx) * 0.1,
+                    lat=np.arange(ny) * 0.1, depth=depth, u=u, v=v, source="SYNTHETIC",
+                    snapshot_id=0, held_above=held)
+    table, lazy = Interpolator(snap, method), Interpolator(snap, method, on_demand=True)
+    la, lo, z = rng.uniform(0, 0.8, 20000), rng.uniform(0, 1.0, 20000), rng.uniform(0, 650, 20000)
+    (ua, va), (ub, vb) = table.velocity(la, lo, z), lazy.velocity(la, lo, z)
+    assert np.array_equal(np.isnan(ua), np.isnan(ub)) and np.isfinite(ua).sum() > 10000
+    np.testing.assert_allclose(ub, ua, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(vb, va, rtol=0, atol=1e-12)
+
+
 def test_fits_are_kept_counted_in_the_budget_and_reused():
     snap = z_levels()
     budget = MemoryBudget(2 ** 26)

@@ -1,0 +1,154 @@
+"""``spline`` and ``pchip`` on demand in Hermite form (issue 23): a column's fit is its
+derivative at each valid level, found once per column and kept; a segment's coefficients are
+made from the two levels around it only when a query's corner falls in it.
+
+Both methods are cubic Hermite interpolants through the valid levels: between levels ``z0`` and
+``z1`` the profile is fixed by the values and the derivatives there. scipy's ``CubicSpline``
+(not-a-knot) and ``PchipInterpolator`` find the derivatives (a tridiagonal solve; a weighted
+harmonic mean) and then make every interval's coefficients from them. :func:`slopes` finds
+the derivatives with the same arithmetic as scipy (the same banded system, solved by the same
+LAPACK call; the same harmonic means), so that :func:`hermite_rows_at` gives the rows of
+:class:`~.columns.ColumnCoefficients` (which uses scipy itself) to rounding: a batch of a few
+hundred points on a tile of 4096 columns then costs a solve per pattern of valid levels and a
+few operations per corner, not 50 segments' rows of every column it touches.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .columns import brackets
+from .methods import Method
+
+
+def _spline_slopes(z: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """The derivatives at the knots of scipy's not-a-knot ``CubicSpline`` (``z``: n >= 3
+    ascending knots, ``y``: (n, m) values), by scipy's own construction of the system."""
+    from scipy.linalg import solve
+    from scipy.linalg.lapack import dgtsv
+    n = z.size
+    dx = np.diff(z)
+    dxr = dx[:, None]
+    slope = np.diff(y, axis=0) / dxr
+    if n == 3:  # scipy's special case: the parabola through the three points
+        a = np.zeros((3, 3))
+        b = np.empty((3, y.shape[1]))
+        a[0, 0] = 1
+        a[0, 1] = 1
+        a[1, 0] = dx[1]
+        a[1, 1] = 2 * (dx[0] + dx[1])
+        a[1, 2] = dx[0]
+        a[2, 1] = 1
+        a[2, 2] = 1
+        b[0] = 2 * slope[0]
+        b[1] = 3 * (dxr[0] * slope[1] + dxr[1] * slope[0])
+        b[2] = 2 * slope[1]
+        return np.asarray(solve(a, b, overwrite_a=True, overwrite_b=True,
+                                check_finite=False))
+    a = np.zeros((3, n))
+    b = np.empty((y.shape[1], n)).T  # in LAPACK's (column) order: not copied for the call
+    a[1, 1:-1] = 2 * (dx[:-1] + dx[1:])
+    a[0, 2:] = dx[:-1]
+    a[-1, :-2] = dx[1:]
+    b[1:-1] = 3 * (dxr[1:] * slope[:-1] + dxr[:-1] * slope[1:])
+    a[1, 0] = dx[1]
+    a[0, 1] = z[2] - z[0]
+    d = z[2] - z[0]
+    b[0] = ((dxr[0] + 2 * d) * dxr[1] * slope[0] + dxr[0] ** 2 * slope[1]) / d
+    a[1, -1] = dx[-2]
+    a[-1, -2] = z[-1] - z[-3]
+    d = z[-1] - z[-3]
+    b[-1] = (dxr[-1] ** 2 * slope[-2] + (2 * d + dxr[-1]) * dxr[-2] * slope[-1]) / d
+    # scipy's solve_banded((1, 1), a, b) is LAPACK's gtsv on these diagonals: called as it
+    # calls it (its checks and copies cost more than the solve for a few hundred columns)
+    _, _, _, s, info = dgtsv(a[2, :-1], a[1, :], a[0, 1:], b, True, True, True, True)
+    if info:
+        raise np.linalg.LinAlgError(f"the spline's system is singular (LAPACK gtsv: {info})")
+    return np.asarray(s)
+
+
+def _pchip_edge(h0: np.ndarray, h1: np.ndarray, m0: np.ndarray, m1: np.ndarray) -> np.ndarray:
+    d = ((2 * h0 + h1) * m0 - h0 * m1) / (h0 + h1)
+    mask = np.sign(d) != np.sign(m0)
+    mask2 = (np.sign(m0) != np.sign(m1)) & (np.abs(d) > 3. * np.abs(m0))
+    mmm = (~mask) & mask2
+    d[mask] = 0.
+    d[mmm] = 3. * m0[mmm]
+    return d
+
+
+def _pchip_slopes(z: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """The derivatives at the knots of scipy's ``PchipInterpolator`` (n >= 3 knots)."""
+    x = z[:, None]
+    hk = x[1:] - x[:-1]
+    mk = (y[1:] - y[:-1]) / hk
+    smk = np.sign(mk)
+    condition = (smk[1:] != smk[:-1]) | (mk[1:] == 0) | (mk[:-1] == 0)
+    w1 = 2 * hk[1:] + hk[:-1]
+    w2 = hk[1:] + 2 * hk[:-1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        whmean = (w1 / mk[:-1] + w2 / mk[1:]) / (w1 + w2)
+    dk = np.zeros_like(y)
+    dk[1:-1][condition] = 0.0
+    dk[1:-1][~condition] = 1.0 / whmean[~condition]
+    dk[0] = _pchip_edge(hk[0], hk[1], mk[0], mk[1])
+    dk[-1] = _pchip_edge(hk[-1], hk[-2], mk[-1], mk[-2])
+    return dk
+
+
+def slopes(method: Method, z: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """The derivative at each knot ``z`` (ascending) of ``method``'s interpolant of ``y``
+    ``(knots, columns)``; with two knots, the chord's slope (the method is then linear)."""
+    if z.size == 2:
+        s = np.diff(y, axis=0) / (z[1] - z[0])
+        return np.concatenate([s, s])
+    if method == "spline":
+        return _spline_slopes(z, y)
+    if method == "pchip":
+        return _pchip_slopes(z, y)
+    raise AssertionError(method)
+
+
+def hermite_rows_at(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v: np.ndarray,
+                    su: np.ndarray, sv: np.ndarray, span: np.ndarray, k: np.ndarray,
+                    col: np.ndarray, slot: np.ndarray) -> np.ndarray:
+    """Rows of :class:`~.columns.ColumnCoefficients` (``u c0..c3, v c0..c3`` about the
+    segment's top; NaN where invalid) of segments ``k`` of columns ``col`` of ``u``, ``v``
+    ``(levels, columns)``, whose valid levels span ``span[col]`` (:func:`spans`) and whose
+    derivatives at the levels are ``su[slot]``, ``sv[slot]``: the table's rule
+    (:func:`brackets`; linear where a column has two valid levels: both derivatives are the
+    chord's slope, so the cubic terms are 0) with the coefficients scipy makes of the
+    derivatives (``CubicHermiteSpline``), taken about the segment's top."""
+    out = np.full((k.size, 8), np.nan)
+    hold, fh, inside, ia, ib = brackets(depth, axis, u, v, span, k, col)
+    ch = col[hold]
+    out[hold] = 0.0
+    out[hold, 0], out[hold, 4] = u[fh, ch], v[fh, ch]
+    if not inside.size:
+        return out
+    a = axis[:-1] if axis.size > 1 else axis
+    ci, si = col[inside], slot[inside]
+    z0 = depth[ia]
+    dx = depth[ib] - z0
+    delta = a[k[inside]] - z0  # 0 where the segment starts on a valid level (a gap: not)
+    shifted = np.nonzero(delta != 0)[0]
+    for values, ds, lo in ((u, su, 0), (v, sv, 4)):
+        y0, y1 = values[ia, ci], values[ib, ci]
+        chord = (y1 - y0) / dx
+        d0, d1 = ds[si, ia], ds[si, ib]
+        t = (d0 + d1 - 2 * chord) / dx
+        c = np.empty((inside.size, 4))  # about the interval's top: scipy's c[3], .., c[0]
+        c[:, 0] = y0
+        c[:, 1] = d0
+        c[:, 2] = (chord - d0) / dx - t
+        c[:, 3] = t / dx
+        if shifted.size:  # about the segment's top instead (a gap above it): the value and
+            # derivatives / order! PPoly gives at delta
+            d, (c0, c1, c2, c3) = delta[shifted], c[shifted].T
+            c[shifted] = np.stack([c0 + d * (c1 + d * (c2 + d * c3)),
+                                   c1 + d * (2 * c2 + 3 * d * c3), c2 + 3 * d * c3, c3], axis=1)
+        out[inside, lo:lo + 4] = c
+    return out
+
+
+__all__ = ["hermite_rows_at", "slopes"]
