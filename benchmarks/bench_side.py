@@ -122,7 +122,7 @@ def read_chunks(archive: str, chunks: dict) -> dict:
     cy, cx = chunks["chunk"]
     arrays = [group[name] for name in ("u", "v")]
     n = nbytes = 0
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for snap in chunks["snapshots"].values():
         slot = snap["slot"]
         for cj, ci in snap["chunks"]:
@@ -130,7 +130,8 @@ def read_chunks(archive: str, chunks: dict) -> dict:
                 block = a[slot, :, cj * cy:(cj + 1) * cy, ci * cx:(ci + 1) * cx]
                 nbytes += block.nbytes
                 n += 1
-    return {"floor_s": time.perf_counter() - t0, "chunks_decoded": n, "bytes_decoded": nbytes}
+    return {"floor_s": time.perf_counter() - t0, "floor_cpu_s": time.process_time() - c0,
+            "chunks_decoded": n, "bytes_decoded": nbytes}
 
 
 def floor_one(archive: str, points_path: str) -> dict:

@@ -131,13 +131,14 @@ def _spans(start: int, stop: int, size: int, extent: int) -> list[tuple[int, int
 
 
 def read_regions(reads: list[tuple[Any, int, slice, slice]], budget: Any,
-                 key: tuple) -> list[np.ndarray]:
+                 key: tuple, dtype: Any = None) -> list[np.ndarray]:
     """``[array[index, :, rows, cols] for array, index, rows, cols in reads]`` (the module
     docstring): every chunk not already in ``budget`` requested together, as
     :func:`read_selections`; a chunk the region needs only part of is read whole and kept in
     ``budget`` under ``key + (array's name, index, chunk row, chunk column)`` (``key`` names
     the store and its version: two stores never share one). The answers are those of
-    :func:`read_selections`, to the bit."""
+    :func:`read_selections`, to the bit (as ``dtype`` if given: put together in it, not
+    converted after)."""
     parts: list[tuple[int, tuple[int, int], tuple, tuple[Any, ...] | None]] = []
     jobs: list[tuple[Any, tuple]] = []  # (array, selection) still to read
     found: dict[int, np.ndarray] = {}  # part number -> a kept chunk it takes from
@@ -165,7 +166,8 @@ def read_regions(reads: list[tuple[Any, int, slice, slice]], budget: Any,
                                                                                 ny)),
                                          slice(ci * cx, min((ci + 1) * cx, nx)))))
     got = iter(read_selections(jobs) if jobs else [])
-    out = [np.empty(shape, dtype=array.dtype) for shape, (array, *_) in zip(shapes, reads)]
+    out = [np.empty(shape, dtype=dtype or array.dtype) for shape, (array, *_) in
+           zip(shapes, reads)]
     for p, (n, (oj, oi), (j0, j1, i0, i1), keep) in enumerate(parts):
         block = found[p] if p in found else next(got)
         if keep is not None:

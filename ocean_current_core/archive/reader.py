@@ -173,7 +173,7 @@ class ArchiveReader:
             names = ("u", "v", "level_depth") if self.columns else ("u", "v")
             try:  # every array's chunks requested together, a chunk shared decoded once
                 got = read_regions([(self._arrays[n], slot, rows, cols) for n in names],
-                                   self.budget, self._chunk_key)
+                                   self.budget, self._chunk_key, np.float64)
             except (OSError, ValueError, RuntimeError) as exc:  # codecs raise RuntimeError
                 raise DatabaseError(f"{self.path}: cannot read snapshot {time}: a chunk is "
                                     f"damaged or missing ({exc})") from None
@@ -187,8 +187,8 @@ class ArchiveReader:
             if not self.remote or has_empty_chunk(u, region, self.tile):
                 self._check_slot(time, slot)
             bad = ~(np.isfinite(u) & np.isfinite(v))
-            u[bad] = np.nan
-            v[bad] = np.nan
+            np.copyto(u, np.nan, where=bad)
+            np.copyto(v, np.nan, where=bad)
             whole = region == ax.whole
             if ax.curvilinear:
                 lon, lat = ax.lon[rows, cols], ax.lat[rows, cols]
