@@ -134,11 +134,17 @@ def _interpolator(task: PointTask, holder: Tables | TileSet) -> Any:
 
 
 def _on_demand(task: PointTask, holder: Tables | TileSet) -> bool:
-    """Whether the task's interpolator fits on demand: fewer points than columns."""
-    if isinstance(holder, TileSet):
-        return task.lat.size < holder.ty * holder.tx
-    _, ny, nx = holder.source.grid(task.time).shape
-    return task.lat.size < ny * nx
+    """Whether the task's interpolator fits on demand (docs/batch.md): where its points'
+    corners need fewer rows than the table would make. On a shared depth axis trilinear,
+    nearest, spline and pchip make 4 rows a point on demand against the table's row for every
+    segment of every column; newton, and every method on per-column levels, fit whole columns
+    on demand as the table does: fewer points than columns."""
+    axes = holder.axes if isinstance(holder, TileSet) else holder.source.grid(task.time)
+    columns = holder.ty * holder.tx if isinstance(holder, TileSet) else \
+        axes.shape[1] * axes.shape[2]
+    if task.method != "newton" and np.ndim(axes.depth) == 1:
+        return 4 * task.lat.size < columns * (axes.depth.size + 1)
+    return task.lat.size < columns
 
 
 def load_ahead(task: PointTask) -> tuple[int, float, float]:

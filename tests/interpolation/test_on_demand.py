@@ -291,19 +291,20 @@ def test_a_global_archive_on_demand_answers_across_its_seam(tmp_path):
 
 def test_the_batch_fits_on_demand_for_small_tasks_and_takes_the_table_for_large(
         default_db_path):
-    """A task with fewer points than its snapshot has columns fits on demand; one with more
-    takes the precomputed table; both give the library's answers."""
+    """A task whose points' corners need fewer rows than the table has (4 a point; the table
+    a row for every segment of every column) fits on demand; a larger one takes the
+    precomputed table; both give the library's answers."""
     from ocean_current_core.batch import tasks
     tasks.close_all()
-    lat, lon, depth = scattered(30000, seed=4)
-    pts = Points(None, lat, lon, depth, None, False)
     with open_source(default_db_path) as src:
-        _, ny, nx = src.grid(src.times()[0]).shape
+        nz, ny, nx = src.grid(src.times()[0]).shape
+        rows = ny * nx * (nz + 1)  # segments: the levels' and the one above the first
+        lat, lon, depth = scattered(rows // 2, seed=4)  # some beyond the grid: no task
+        pts = Points(None, lat, lon, depth, None, False)
         want = current_field(src).velocity(lat, lon, depth, "pchip")
         budget = tasks._budget()
-        assert 2 * ny * nx < lat.size
-        # tasks of one point fewer than the columns, and one task of all points (> columns)
-        for task_points, lazy in ((ny * nx - 1, True), (lat.size, False)):
+        # tasks just short of the table's size, and one task of all points (beyond it)
+        for task_points, lazy in ((rows // 4 - 1, True), (lat.size, False)):
             budget.discard(lambda k: True)
             res = run_batch(src, pts, "pchip", task_points=task_points)
             keys = [k for k in budget.keys() if isinstance(k, tuple) and k[0] == "table"]
