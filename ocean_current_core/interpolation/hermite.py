@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from .columns import brackets
+from .levels import pchip_derivatives
 from .methods import Method
 
 
@@ -67,33 +68,13 @@ def _spline_slopes(z: np.ndarray, y: np.ndarray) -> np.ndarray:
     return np.asarray(s)
 
 
-def _pchip_edge(h0: np.ndarray, h1: np.ndarray, m0: np.ndarray, m1: np.ndarray) -> np.ndarray:
-    d = ((2 * h0 + h1) * m0 - h0 * m1) / (h0 + h1)
-    mask = np.sign(d) != np.sign(m0)
-    mask2 = (np.sign(m0) != np.sign(m1)) & (np.abs(d) > 3. * np.abs(m0))
-    mmm = (~mask) & mask2
-    d[mask] = 0.
-    d[mmm] = 3. * m0[mmm]
-    return d
-
-
 def _pchip_slopes(z: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """The derivatives at the knots of scipy's ``PchipInterpolator`` (n >= 3 knots)."""
-    x = z[:, None]
-    hk = x[1:] - x[:-1]
-    mk = (y[1:] - y[:-1]) / hk
-    smk = np.sign(mk)
-    condition = (smk[1:] != smk[:-1]) | (mk[1:] == 0) | (mk[:-1] == 0)
-    w1 = 2 * hk[1:] + hk[:-1]
-    w2 = hk[1:] + 2 * hk[:-1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        whmean = (w1 / mk[:-1] + w2 / mk[1:]) / (w1 + w2)
-    dk = np.zeros_like(y)
-    dk[1:-1][condition] = 0.0
-    dk[1:-1][~condition] = 1.0 / whmean[~condition]
-    dk[0] = _pchip_edge(hk[0], hk[1], mk[0], mk[1])
-    dk[-1] = _pchip_edge(hk[-1], hk[-2], mk[-1], mk[-2])
-    return dk
+    """The derivatives at the knots of scipy's ``PchipInterpolator`` (n >= 3 knots ``z`` shared
+    by the columns of ``y``, u's then v's): :func:`~.levels.pchip_derivatives`'s arithmetic."""
+    n, m = y.shape[0], y.shape[1] // 2
+    pairs = y.reshape(n, 2, m).transpose(0, 2, 1)  # (knots, columns, u/v)
+    d = pchip_derivatives(np.broadcast_to(z[:, None], (n, m)), pairs)
+    return np.ascontiguousarray(d.transpose(0, 2, 1).reshape(n, 2 * m))
 
 
 def slopes(method: Method, z: np.ndarray, y: np.ndarray) -> np.ndarray:

@@ -245,8 +245,9 @@ def _edge(h0: np.ndarray, h1: np.ndarray, m0: np.ndarray, m1: np.ndarray) -> np.
     return np.where(mmm, 3.0 * m0, d)
 
 
-def _pchip_derivatives(z: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Knot derivatives of scipy's PchipInterpolator, per column."""
+def pchip_derivatives(z: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Knot derivatives of scipy's PchipInterpolator, per column (z (L, m), y (L, m, 2); n >= 3
+    knots): its harmonic means and its one-sided ends, the same arithmetic."""
     hk = np.diff(z, axis=0)[:, :, None] * np.ones((1, 1, y.shape[2]))
     mk = _slopes(z, y)
     smk = np.sign(mk)
@@ -304,7 +305,7 @@ def _piece_taylor(method: Method, z: np.ndarray, y: np.ndarray, p: np.ndarray, a
     if method in ("trilinear", "newton") or L == 2:
         c = [y0, slope, np.zeros_like(y0), np.zeros_like(y0)]
     else:
-        s = _spline_derivatives(z, y) if method == "spline" else _pchip_derivatives(z, y)
+        s = _spline_derivatives(z, y) if method == "spline" else pchip_derivatives(z, y)
         s0, s1 = s[p, cols], s[p + 1, cols]
         t = (s0 + s1 - 2 * slope) / h
         c = [y0, s0, (slope - s0) / h - t, t / h]
