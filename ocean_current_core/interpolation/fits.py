@@ -6,7 +6,11 @@ on per-column levels). An interpolator built ``on_demand=True`` instead fits a c
 time a query's cell has it as a corner, with that same code (the columns to fit, taken as a
 snapshot of one row), and keeps the rows for later queries, tasks and calls on the snapshot.
 Its answers are the table's: the same rows, found through the column's slot instead of its
-index, and evaluated by the same code (``table``, ``nearest``).
+index, and evaluated by the same code (``table``, ``nearest``). Three forms: ``trilinear`` and
+``nearest`` on a shared axis keep nothing (each row made from the levels where it is read,
+``columns.linear_rows_at``); ``spline`` and ``pchip`` on a shared axis keep each column's
+derivatives at its levels and make a row from them where it is read (:mod:`.hermite`, the same
+rows to rounding); ``newton``, and every method on per-column levels, keep whole columns' rows.
 
 A batch of a few hundred points on a tile of 4096 columns then fits a few hundred columns, not
 4096; trilinear's rows (two numbers a segment and component) cost next to nothing to fit.
@@ -63,7 +67,7 @@ class ColumnFits:
         self._hermite = evaluation_axis(snapshot.depth, method) \
             if breaks is None and method in ("spline", "pchip") else None
         self._su = self._sv = np.empty((0, nz))  # per slot: the derivative at every level
-        self._span: np.ndarray | None = None  # hermite.spans of every column, at first use
+        self._span: np.ndarray | None = None  # columns.spans of every column, at first use
         self.slot = np.full(self.ncol, -1, dtype=np.int64)
         self.count = 0  # columns fitted
         self.fit_s = 0.0  # seconds spent fitting them (a batch counts it as its precompute)
@@ -73,7 +77,8 @@ class ColumnFits:
 
     @property
     def nbytes(self) -> int:
-        """Bytes held: the rows fitted (with the room reserved for more) and the slots."""
+        """Bytes held: the rows or derivatives fitted (with the room reserved for more), the
+        slots and the columns' spans."""
         return int(self.rows.nbytes + self.slot.nbytes + self._su.nbytes + self._sv.nbytes
                    + (self._span.nbytes if self._span is not None else 0))
 
@@ -162,7 +167,7 @@ class ColumnFits:
         return out
 
     def _spans(self) -> np.ndarray:
-        """:func:`~.hermite.spans` of every column (made at the first use)."""
+        """:func:`~.columns.spans` of every column (made at the first use)."""
         if self._span is None:
             self._span = spans(np.isfinite(self._u) & np.isfinite(self._v))
         return self._span
