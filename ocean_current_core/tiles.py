@@ -82,23 +82,24 @@ class TileSet:
         return j // self.ty, ti
 
     def _key(self, time: str, token: Hashable, method: Method, tj: int, ti: int,
-             on_demand: bool = False) -> tuple:
+             on_demand: bool | None) -> tuple:
+        """The budget's key of that tile's interpolator, on demand or not (None: as the tile
+        set was made)."""
+        lazy = self.on_demand if on_demand is None else on_demand
         return ("tile", self._name, time, token, method, self.ty, self.tx, tj, ti) + \
-            (("on demand",) if on_demand else ())
+            (("on demand",) if lazy else ())
 
     def is_loaded(self, time: str, token: Hashable, method: Method, tj: int, ti: int,
                   on_demand: bool | None = None) -> bool:
         """Whether that tile's interpolator (on demand or not, as :meth:`interpolator` takes
         ``on_demand``) is in the memory budget."""
-        lazy = self.on_demand if on_demand is None else on_demand
-        return self.budget.contains(self._key(time, token, method, tj, ti, lazy))
+        return self.budget.contains(self._key(time, token, method, tj, ti, on_demand))
 
     def demote(self, time: str, token: Hashable, method: Method, tj: int, ti: int,
                on_demand: bool | None = None) -> None:
         """That tile's interpolator made the first to leave the memory budget (see
         :meth:`~ocean_current_core.memory.MemoryBudget.demote`)."""
-        lazy = self.on_demand if on_demand is None else on_demand
-        self.budget.demote(self._key(time, token, method, tj, ti, lazy))
+        self.budget.demote(self._key(time, token, method, tj, ti, on_demand))
 
     def interpolator(self, time: str, token: Hashable, method: Method, tj: int,
                      ti: int, on_demand: bool | None = None) -> Interpolator:
