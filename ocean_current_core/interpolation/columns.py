@@ -67,6 +67,15 @@ def _on_breakpoint(z: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, np.nd
     return (at, j[at]) if at.size else None
 
 
+def valid_patterns(valid: np.ndarray) -> np.ndarray:
+    """A group number for each column of ``valid`` ``(levels, columns)``, the same for the
+    columns with the same pattern of valid levels (a column's key is its mask packed into
+    bytes: exact for any number of levels)."""
+    packed = np.ascontiguousarray(np.packbits(valid.T, axis=1))
+    keys = packed.view(np.dtype((np.void, packed.shape[1]))).ravel()
+    return np.unique(keys, return_inverse=True)[1].ravel()
+
+
 def _column_ppoly(method: Method, z: np.ndarray, y: np.ndarray) -> PPoly:
     from scipy.interpolate import CubicSpline, PchipInterpolator
     if method == "spline":
@@ -113,11 +122,7 @@ class ColumnCoefficients:
         cols_v = snapshot.v.reshape(nz, -1)
         vflat = valid.reshape(nz, -1)
         # Group columns by their pattern of valid levels: one fit per group, vectorised.
-        # The key of a column is its mask packed into bytes: exact for any number of levels.
-        packed = np.ascontiguousarray(np.packbits(vflat.T, axis=1))
-        keys = packed.view(np.dtype((np.void, packed.shape[1]))).ravel()
-        _, group = np.unique(keys, return_inverse=True)
-        group = group.ravel()
+        group = valid_patterns(vflat)
         order = np.argsort(group, kind="stable")
         starts = np.searchsorted(group[order], np.arange(group.max() + 2))
         flat_out = out.reshape(nseg, ny * nx, width)
@@ -201,12 +206,13 @@ def spans(valid: np.ndarray) -> np.ndarray:
 
 def brackets(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v: np.ndarray,
              span: np.ndarray, k: np.ndarray, col: np.ndarray
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Where segments ``k`` of columns ``col`` of ``u``, ``v`` ``(levels, columns)`` (valid
     levels spanning ``span[col]``, :func:`spans`) stand in their column, by the table's rule:
     the rows held (the segment above the shallowest valid level) with that level, the rows
     inside (between the shallowest and the deepest), and for those the valid levels at or above
-    the segment's top and at or below its bottom: ``hold, first level, inside, ia, ib``."""
+    the segment's top and at or below its bottom, and those segments' tops:
+    ``hold, first level, inside, ia, ib, top``."""
     nz = u.shape[0]
     a, b = axis[:-1], axis[1:]
     if axis.size == 1:  # a single level at 0 m: one degenerate segment
@@ -232,7 +238,7 @@ def brackets(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v: np.ndarray,
         n = np.arange(gaps.size)
         ia[gaps] = np.clip(above[ia[gaps], n], 0, nz - 1)
         ib[gaps] = np.clip(below[ib[gaps], n], 0, nz - 1)
-    return hold, first[hold], inside, ia, ib
+    return hold, first[hold], inside, ia, ib, ak[inside]
 
 
 def linear_rows_at(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v: np.ndarray,
@@ -249,7 +255,7 @@ def linear_rows_at(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v: np.nda
         span = spans(np.isfinite(u) & np.isfinite(v))
     width = 6 if method == "nearest" else 8
     out = np.full((k.size, width), np.nan)
-    hold, fh, inside, ia, ib = brackets(depth, axis, u, v, span, k, col)
+    hold, fh, inside, ia, ib, ai = brackets(depth, axis, u, v, span, k, col)
     ch, ci = col[hold], col[inside]
     uh, vh = u[fh, ch], v[fh, ch]
     top = depth[fh]
@@ -259,9 +265,8 @@ def linear_rows_at(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v: np.nda
         if method == "nearest":
             out[inside] = np.stack([za, ua, va, zb, ub, vb], axis=-1)
         else:
-            a = axis[:-1] if axis.size > 1 else axis
             su, sv = (ub - ua) / (zb - za), (vb - va) / (zb - za)
-            start = a[k[inside]] - za
+            start = ai - za
             out[inside, 0], out[inside, 4] = su * start + ua, sv * start + va
             out[inside, 1], out[inside, 5] = su, sv
             out[inside, 2:4] = out[inside, 6:8] = 0.0

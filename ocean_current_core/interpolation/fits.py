@@ -26,7 +26,8 @@ from dataclasses import replace
 import numpy as np
 
 from ..snapshot import Snapshot
-from .columns import ColumnCoefficients, evaluation_axis, linear_rows_at, spans
+from .columns import (ColumnCoefficients, evaluation_axis, linear_rows_at, spans,
+                      valid_patterns)
 from .hermite import hermite_rows_at, slopes
 from .levels import column_rows
 from .methods import Method
@@ -192,10 +193,7 @@ class ColumnFits:
         key = first * (nz + 1) + last
         if gaps.any():
             valid = np.isfinite(self._u[:, missing[gaps]]) & np.isfinite(self._v[:, missing[gaps]])
-            packed = np.ascontiguousarray(np.packbits(valid.T, axis=1))
-            _, pattern = np.unique(packed.view(np.dtype((np.void, packed.shape[1]))).ravel(),
-                                   return_inverse=True)
-            key[gaps] = -1 - pattern.ravel()
+            key[gaps] = -1 - valid_patterns(valid)
         order = np.argsort(key, kind="stable")
         missing, key, first, last, count, gaps = (x[order] for x in (missing, key, first, last,
                                                                      count, gaps))

@@ -101,17 +101,16 @@ def hermite_rows_at(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v: np.nd
     chord's slope, so the cubic terms are 0) with the coefficients scipy makes of the
     derivatives (``CubicHermiteSpline``), taken about the segment's top."""
     out = np.full((k.size, 8), np.nan)
-    hold, fh, inside, ia, ib = brackets(depth, axis, u, v, span, k, col)
+    hold, fh, inside, ia, ib, ai = brackets(depth, axis, u, v, span, k, col)
     ch = col[hold]
     out[hold] = 0.0
     out[hold, 0], out[hold, 4] = u[fh, ch], v[fh, ch]
     if not inside.size:
         return out
-    a = axis[:-1] if axis.size > 1 else axis
     ci, si = col[inside], slot[inside]
     z0 = depth[ia]
     dx = depth[ib] - z0
-    delta = a[k[inside]] - z0  # 0 where the segment starts on a valid level (a gap: not)
+    delta = ai - z0  # 0 where the segment starts on a valid level (a gap: not)
     shifted = np.nonzero(delta != 0)[0]
     for values, ds, lo in ((u, su, 0), (v, sv, 4)):
         y0, y1 = values[ia, ci], values[ib, ci]

@@ -24,7 +24,7 @@ import numpy as np
 from ..errors import GridError, OutOfDomainError
 from ..grid import Grid, short
 from ..snapshot import Snapshot
-from .columns import NEWTON_LINEAR_ABOVE_M, NEWTON_LINEAR_BELOW_M
+from .columns import NEWTON_LINEAR_ABOVE_M, NEWTON_LINEAR_BELOW_M, valid_patterns
 from .depth import EDGE_TOL_M
 from .methods import Method
 
@@ -327,10 +327,7 @@ def column_rows(snapshot: Snapshot, method: Method, breaks: np.ndarray) -> np.nd
     zall = snapshot.depth.reshape(nz, ncol)
     uu, vv = snapshot.u.reshape(nz, ncol), snapshot.v.reshape(nz, ncol)
     valid = np.isfinite(uu) & np.isfinite(vv) & np.isfinite(zall)
-    packed = np.ascontiguousarray(np.packbits(valid.T, axis=1))
-    keys = packed.view(np.dtype((np.void, packed.shape[1]))).ravel()
-    _, group = np.unique(keys, return_inverse=True)
-    group = group.ravel()
+    group = valid_patterns(valid)
     for g in np.unique(group):
         cols = np.nonzero(group == g)[0]
         levels = np.nonzero(valid[:, cols[0]])[0]
