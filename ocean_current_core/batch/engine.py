@@ -29,6 +29,12 @@ from typing import Any
 from ..errors import ConfigError, InvalidQueryError
 
 IN_FLIGHT_PER_WORKER = 3
+# A LocalCluster on loopback only, every port ephemeral: without a dashboard the scheduler
+# still serves its health and metrics routes over HTTP, at port 8787 unless told otherwise.
+LOOPBACK_CLUSTER: dict[str, Any] = dict(
+    threads_per_worker=1, processes=True, host="127.0.0.1", scheduler_port=0,
+    dashboard_address="127.0.0.1:0", scheduler_kwargs={"dashboard": False},
+    worker_dashboard_address=None)
 
 
 def _check(workers: int | None, scheduler: str | None) -> None:
@@ -80,9 +86,8 @@ class Engine:
                 raise InvalidQueryError(f"--scheduler {self.scheduler}: cannot connect ({exc})"
                                         ) from None
             return self
-        kwargs = dict(n_workers=self.workers, threads_per_worker=1, processes=True,
-                      host="127.0.0.1", scheduler_port=0, dashboard_address=None,
-                      silence_logs=logging.ERROR, worker_dashboard_address=None)
+        kwargs: dict[str, Any] = dict(LOOPBACK_CLUSTER, n_workers=self.workers,
+                                      silence_logs=logging.ERROR)
         kwargs.update(self._cluster_kwargs)
         self.cluster = LocalCluster(**kwargs)
         self.client = Client(self.cluster)

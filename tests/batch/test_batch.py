@@ -58,8 +58,9 @@ def cluster():
     import logging
 
     from distributed import LocalCluster
-    c = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                     scheduler_port=0, dashboard_address=None, silence_logs=logging.ERROR)
+
+    from ocean_current_core.batch.engine import LOOPBACK_CLUSTER
+    c = LocalCluster(**LOOPBACK_CLUSTER, n_workers=2, silence_logs=logging.ERROR)
     yield c
     c.close()
 
@@ -234,8 +235,8 @@ def test_the_command_on_a_two_worker_cluster_keeps_order_and_marks_invalid(clust
 
 @pytest.mark.slow
 def test_workers_start_a_local_cluster_on_loopback_only(tmp_path):
-    """`--workers 2` starts its own cluster: every socket it listens on is on 127.0.0.1, and it
-    is gone when the command ends."""
+    """`--workers 2` starts its own cluster: every socket it listens on is on 127.0.0.1 at an
+    ephemeral port, and it is gone when the command ends."""
     import threading
     import time
 
@@ -269,6 +270,7 @@ def test_workers_start_a_local_cluster_on_loopback_only(tmp_path):
     assert "2 local worker(s)" in out
     assert len(seen) >= 3, seen  # scheduler, 2 workers (and their nannies)
     assert {ip for ip, _ in seen} == {"127.0.0.1"}, seen
+    assert 8787 not in {port for _, port in seen}, seen  # dask's fixed HTTP port: ephemeral
 
     def alive(pid: int, started: float) -> bool:
         """The very process (not a later one given its pid), and not a zombie."""
