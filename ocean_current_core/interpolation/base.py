@@ -22,7 +22,7 @@ from ..errors import GridError, InvalidQueryError, OutOfDomainError
 from ..grid import Grid, short
 from ..snapshot import Snapshot
 from .columns import ColumnCoefficients, evaluation_axis
-from .depth import EDGE_TOL_M, SharedDepthAxis
+from .depth import EDGE_TOL_M, SharedDepthAxis, shared_depth_axis
 from .fits import ColumnFits, Layout
 from .levels import ColumnDepthAxes, ColumnRows, checked_breaks, corners_scalar
 from .methods import Method, parse_method
@@ -161,10 +161,10 @@ class Interpolator:
                 raise GridError(f"snapshot {snapshot.time}: depths must be >= 0 (positive "
                                 "down)")
             if on_demand:
-                self.depth = SharedDepthAxis(evaluation_axis(snapshot.depth, self.method))
+                self.depth = shared_depth_axis(evaluation_axis(snapshot.depth, self.method))
             else:
                 coefficients = ColumnCoefficients(snapshot, self.method)
-                self.columns, self.depth = coefficients, SharedDepthAxis(coefficients.axis)
+                self.columns, self.depth = coefficients, shared_depth_axis(coefficients.axis)
         self.depth_max = self.depth.max
         self.nx, self.ny = self.grid.nx, self.grid.ny
         self.periodic = self.grid.periodic

@@ -8,6 +8,8 @@ column its own levels; it then supplies a depth axis of its own with the same tw
 from __future__ import annotations
 
 import bisect
+import threading
+from collections import OrderedDict
 
 import numpy as np
 
@@ -72,3 +74,26 @@ class SharedDepthAxis:
         ax = self._list
         k = min(max(bisect.bisect_left(ax, h) - 1, 0), self.nseg - 1)
         return k, h - ax[k], h
+
+
+_AXES: OrderedDict[bytes, SharedDepthAxis] = OrderedDict()
+_AXES_LOCK = threading.Lock()
+_AXES_MAX = 32
+
+
+def shared_depth_axis(axis: np.ndarray) -> SharedDepthAxis:
+    """The :class:`SharedDepthAxis` of ``axis``, made once for every snapshot and tile on the
+    same levels (a global archive's thousands of tiles share one; it is read-only)."""
+    a = np.ascontiguousarray(axis, dtype=np.float64)
+    key = a.tobytes()
+    with _AXES_LOCK:
+        found = _AXES.get(key)
+        if found is not None:
+            _AXES.move_to_end(key)
+            return found
+    made = SharedDepthAxis(a)
+    with _AXES_LOCK:
+        _AXES[key] = made
+        while len(_AXES) > _AXES_MAX:
+            _AXES.popitem(last=False)
+    return made
