@@ -11,6 +11,7 @@ of its own. Tiles and their tables live in the one memory budget, least recently
 from __future__ import annotations
 
 import time as time_module
+from contextlib import AbstractContextManager
 from collections.abc import Hashable, Sequence
 from dataclasses import replace
 from typing import Any
@@ -139,6 +140,33 @@ class TileSet:
         if ti == SEAM:
             return self._seam(time, tj)
         return self.source.read_region(time, self.region(tj, ti))
+
+    def read_ahead(self, time: str, tj: int, ti: int) -> list[tuple]:
+        """Start reading tile (tj, ti) of ``time`` for a later :meth:`read` of it, where the
+        source can (an archive: its chunks read and decoded on zarr's I/O loop meanwhile);
+        the keys of what was started, for :meth:`discard_ahead`."""
+        start = getattr(self.source, "read_ahead", None)
+        if start is None:
+            return []
+        if ti == SEAM:
+            rows = self.region(tj, 0)
+            return start(time, Region(rows.j0, rows.j1, self.nx - 1, self.nx)) + \
+                start(time, Region(rows.j0, rows.j1, 0, 1))
+        return list(start(time, self.region(tj, ti)))
+
+    @staticmethod
+    def read_ahead_together() -> AbstractContextManager:
+        """Within it, :meth:`read_ahead` of several tiles starts their reads at its end, all
+        together (chunks side by side read at once: :func:`.archive.fetch.started_together`)."""
+        from .archive.fetch import started_together
+        return started_together()
+
+    @staticmethod
+    def discard_ahead(keys: list[tuple]) -> None:
+        """Forget what :meth:`read_ahead` started under ``keys`` and no read took."""
+        if keys:
+            from .archive.fetch import discard_ahead
+            discard_ahead(keys)
 
     def stats(self) -> dict[str, int]:
         """Tiles read, reads that failed, tiles waiting for a retry."""

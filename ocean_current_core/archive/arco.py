@@ -177,10 +177,7 @@ class ArcoArchive:
         key = ("arco", self.path, time, region)
 
         def read() -> tuple[Snapshot, int]:
-            ny = ax.lat.size
-            rows = slice(ny - region.j1, ny - region.j0) if self._flip["y"] else \
-                slice(region.j0, region.j1)
-            cols = slice(region.i0, region.i1)
+            rows, cols = self._stored(region)
             out = []
             names = (self.u_name, self.v_name)
             try:  # both variables' chunks requested together
@@ -215,6 +212,24 @@ class ArcoArchive:
             # A tile: its interpolator holds it (in the budget), so it is not kept twice.
             return read()[0]
         return self.budget.get_or_make(key, read)
+
+    def _stored(self, region: Region) -> tuple[slice, slice]:
+        """The rows and columns of the stored arrays that hold ``region``."""
+        ny = self._axes.lat.size
+        rows = slice(ny - region.j1, ny - region.j0) if self._flip["y"] else \
+            slice(region.j0, region.j1)
+        return rows, slice(region.i0, region.i1)
+
+    def read_ahead(self, time: str, region: Region) -> list[tuple]:
+        """Start reading the chunks of ``region`` at ``time`` that a later
+        :meth:`read_region` of it will take (:func:`.fetch.read_ahead`); their keys."""
+        k = self._index.get(time)
+        if k is None:
+            return []
+        from .fetch import read_ahead
+        rows, cols = self._stored(region)
+        return read_ahead([(self._arrays[name], k, rows, cols)
+                           for name in (self.u_name, self.v_name)], self.budget, self._chunk_key)
 
     def snapshot(self, time: str | None = None) -> Snapshot:
         """A whole snapshot (decoded)."""

@@ -29,8 +29,10 @@ delay``. Here:
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import os
 import threading
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -130,17 +132,147 @@ def _spans(start: int, stop: int, size: int, extent: int) -> list[tuple[int, int
     return out
 
 
-def read_regions(reads: list[tuple[Any, int, slice, slice]], budget: Any,
-                 key: tuple, dtype: Any = None) -> list[np.ndarray]:
-    """``[array[index, :, rows, cols] for array, index, rows, cols in reads]`` (the module
-    docstring): every chunk not already in ``budget`` requested together, as
-    :func:`read_selections`; a chunk the region needs only part of is read whole and kept in
-    ``budget`` under ``key + (array's name, index, chunk row, chunk column)`` (``key`` names
-    the store and its version: two stores never share one). The answers are those of
-    :func:`read_selections`, to the bit (as ``dtype`` if given: put together in it, not
-    converted after)."""
-    parts: list[tuple[int, tuple[int, int], tuple, tuple[Any, ...] | None]] = []
-    jobs: list[tuple[Any, tuple]] = []  # (array, selection) still to read
+MERGE_CHUNKS = 8  # at most this many chunks side by side in one read started ahead
+
+
+class _Ahead:
+    """Chunk reads started ahead of the regions that will want them (:func:`read_ahead`):
+    futures of zarr's own I/O loop, each chunk under the key the budget would keep it by,
+    taken once by the :func:`read_regions` that wants it. The decode then runs on zarr's codec
+    threads while this thread does other work: no thread of ours, none holding the interpreter
+    lock for a whole tile's preparation. Chunks of one array side by side in a row (the next
+    tiles' along a batch's row) are read in one selection: zarr's own work for a read,
+    with the lock held, is then paid once for several chunks. At most ``limit`` bytes wait
+    (the oldest read is cancelled first)."""
+
+    def __init__(self, limit: int = 512 * 2**20) -> None:
+        self.limit = limit
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything (also in a forked child: its parent's loop is not its own)."""
+        self._lock = threading.Lock()
+        # key -> (future, columns of the future's answer that are this chunk, bytes)
+        self._chunks: dict[tuple, tuple[Any, slice, int]] = {}
+        self._users: dict[Any, int] = {}  # future -> chunks still to take from it
+        self.bytes = 0
+
+    def start(self, jobs: list[tuple[tuple, Any, tuple]]) -> list[tuple]:
+        """Start reading ``array[selection]`` under each ``(key, array, selection)`` (whole
+        chunks, :func:`_plan`'s) not started already; the keys started."""
+        from zarr.core.sync import _get_loop
+        groups: dict[tuple, list[tuple[tuple, Any, tuple, int]]] = {}
+        with self._lock:
+            for k, array, sel in jobs:
+                if k in self._chunks:
+                    continue
+                size = (sel[2].stop - sel[2].start) * (sel[3].stop - sel[3].start) * \
+                    array.shape[1] * array.dtype.itemsize
+                groups.setdefault((id(array), sel[0], sel[2].start, sel[2].stop), []).append(
+                    (k, array, sel, size))
+            started: list[tuple] = []
+            loop = _get_loop()
+            for members in groups.values():
+                members.sort(key=lambda m: m[2][3].start)
+                run: list[tuple[tuple, Any, tuple, int]] = []
+                seen: set[tuple] = set()
+                for m in members:
+                    if m[0] in seen:
+                        continue
+                    seen.add(m[0])
+                    if run and (m[2][3].start != run[-1][2][3].stop or
+                                len(run) == MERGE_CHUNKS):
+                        started += self._submit(run, loop)
+                        run = []
+                    run.append(m)
+                if run:
+                    started += self._submit(run, loop)
+            return started
+
+    def _submit(self, run: list[tuple[tuple, Any, tuple, int]], loop: Any) -> list[tuple]:
+        """(Under the lock.) One read of the chunks of ``run``, side by side in one row."""
+        total = sum(m[3] for m in run)
+        if total > self.limit:
+            return []
+        while self._chunks and self.bytes + total > self.limit:
+            self._drop(next(iter(self._chunks)))
+        _, array, first, _ = run[0]
+        c0 = first[3].start
+        selection = (first[0], slice(None), first[2], slice(c0, run[-1][2][3].stop))
+        future = asyncio.run_coroutine_threadsafe(array.async_array.getitem(selection), loop)
+        self._users[future] = len(run)
+        for k, _, sel, size in run:
+            self._chunks[k] = (future, slice(sel[3].start - c0, sel[3].stop - c0), size)
+        self.bytes += total
+        return [m[0] for m in run]
+
+    def take(self, k: tuple) -> np.ndarray | None:
+        """The chunk started under ``k`` once it is read (None: not started, or its read
+        failed or was cancelled: the caller reads it itself, and gets its own error). A chunk
+        read with others beside it is a view of that one read's answer."""
+        with self._lock:
+            found = self._chunks.pop(k, None)
+            if found is None:
+                return None
+            future, cols, size = found
+            self._release(future)
+            self.bytes -= size
+        try:
+            return np.asarray(future.result())[..., cols]
+        except BaseException:  # noqa: BLE001 - read again by the caller, who reports it
+            return None
+
+    def discard(self, keys: list[tuple]) -> None:
+        """Forget what was started under ``keys`` and not taken (cancelled where no other
+        chunk waits on the same read)."""
+        with self._lock:
+            for k in keys:
+                if k in self._chunks:
+                    self._drop(k)
+
+    def _drop(self, k: tuple) -> None:
+        future, _, size = self._chunks.pop(k)
+        self.bytes -= size
+        if self._release(future) == 0:
+            future.cancel()
+
+    def _release(self, future: Any) -> int:
+        left = self._users[future] - 1
+        if left:
+            self._users[future] = left
+        else:
+            del self._users[future]
+        return left
+
+
+_ahead = _Ahead()
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_ahead.reset)
+_together = threading.local()  # the jobs of :func:`started_together`, per thread
+
+
+@contextlib.contextmanager
+def started_together() -> Iterator[None]:
+    """Within it, :func:`read_ahead` collects what to start, and it all starts at the end:
+    the next tiles' chunks that lie side by side are then read in one selection."""
+    jobs: list[tuple[tuple, Any, tuple]] = []
+    _together.jobs = jobs
+    try:
+        yield
+    finally:
+        _together.jobs = None
+        _ahead.start(jobs)
+
+
+def _plan(reads: list[tuple[Any, int, slice, slice]], budget: Any, key: tuple) -> tuple[
+        list[tuple[int, tuple[int, int], tuple, tuple | None]], list[tuple[tuple, Any, tuple]],
+        dict[int, np.ndarray], list[tuple[int, int, int]]]:
+    """What :func:`read_regions` does for ``reads``: the parts of the regions (which region,
+    where in the chunk, where in the region, the budget key to keep the chunk under or None),
+    the chunk reads still to do (key, array, selection), the parts found in ``budget``, the
+    regions' shapes."""
+    parts: list[tuple[int, tuple[int, int], tuple, tuple | None]] = []
+    jobs: list[tuple[tuple, Any, tuple]] = []  # (key, array, selection) still to read
     found: dict[int, np.ndarray] = {}  # part number -> a kept chunk it takes from
     shapes = []
     for n, (array, index, rows, cols) in enumerate(reads):
@@ -155,26 +287,64 @@ def read_regions(reads: list[tuple[Any, int, slice, slice]], budget: Any,
                 k = key + (array.path, index, cj, ci)
                 kept = budget.get(k)
                 if kept is not None:
+                    if _ahead.bytes:  # kept meanwhile: a read of it started is not wanted
+                        _ahead.discard([k])
                     found[len(parts)] = kept
                     parts.append((n, (a - cj * cy, c - ci * cx), where, None))
                 elif whole_j and whole_i:  # wholly in the region: read, not kept
                     parts.append((n, (0, 0), where, None))
-                    jobs.append((array, (index, slice(None), slice(a, b), slice(c, d))))
+                    jobs.append((k, array, (index, slice(None), slice(a, b), slice(c, d))))
                 else:  # a strip of it: the whole chunk read and kept for the others
                     parts.append((n, (a - cj * cy, c - ci * cx), where, k))
-                    jobs.append((array, (index, slice(None), slice(cj * cy, min((cj + 1) * cy,
-                                                                                ny)),
-                                         slice(ci * cx, min((ci + 1) * cx, nx)))))
-    got = iter(read_selections(jobs) if jobs else [])
+                    jobs.append((k, array, (index, slice(None),
+                                            slice(cj * cy, min((cj + 1) * cy, ny)),
+                                            slice(ci * cx, min((ci + 1) * cx, nx)))))
+    return parts, jobs, found, shapes
+
+
+def read_ahead(reads: list[tuple[Any, int, slice, slice]], budget: Any,
+               key: tuple) -> list[tuple]:
+    """Start reading the chunks that ``read_regions(reads, budget, key)`` would read (those
+    not in ``budget`` nor started already), on zarr's I/O loop, and return at once with their
+    keys (for :func:`discard_ahead` if they may not be wanted; within
+    :func:`started_together`, they start at its end). That ``read_regions`` then takes them:
+    its answers are the same, to the bit."""
+    _, jobs, _, _ = _plan(reads, budget, key)
+    collecting = getattr(_together, "jobs", None)
+    if collecting is not None:
+        collecting += jobs
+        return [k for k, _, _ in jobs]
+    return _ahead.start(jobs)
+
+
+def discard_ahead(keys: list[tuple]) -> None:
+    """Forget the reads :func:`read_ahead` started under ``keys`` that were not taken."""
+    _ahead.discard(keys)
+
+
+def read_regions(reads: list[tuple[Any, int, slice, slice]], budget: Any,
+                 key: tuple, dtype: Any = None) -> list[np.ndarray]:
+    """``[array[index, :, rows, cols] for array, index, rows, cols in reads]`` (the module
+    docstring): every chunk not already in ``budget`` (nor started by :func:`read_ahead`)
+    requested together, as :func:`read_selections`; a chunk the region needs only part of is
+    read whole and kept in ``budget`` under ``key + (array's name, index, chunk row, chunk
+    column)`` (``key`` names the store and its version: two stores never share one). The
+    answers are those of :func:`read_selections`, to the bit (as ``dtype`` if given: put
+    together in it, not converted after)."""
+    parts, jobs, found, shapes = _plan(reads, budget, key)
+    early = [_ahead.take(k) for k, _, _ in jobs]
+    rest = [(array, sel) for (_, array, sel), e in zip(jobs, early) if e is None]
+    got = iter(read_selections(rest) if rest else [])
+    blocks = iter([e if e is not None else next(got) for e in early])
     out = [np.empty(shape, dtype=dtype or array.dtype) for shape, (array, *_) in
            zip(shapes, reads)]
     for p, (n, (oj, oi), (j0, j1, i0, i1), keep) in enumerate(parts):
-        block = found[p] if p in found else next(got)
+        block = found[p] if p in found else next(blocks)
         if keep is not None:
             budget.put(keep, block, block.nbytes)
         out[n][:, j0:j1, i0:i1] = block[:, oj:oj + j1 - j0, oi:oi + i1 - i0]
     return out
 
 
-__all__ = ["BoundedStore", "bounded_store", "open_read_group", "read_regions",
-           "read_selections"]
+__all__ = ["BoundedStore", "bounded_store", "discard_ahead", "open_read_group", "read_ahead",
+           "read_regions", "read_selections", "started_together"]

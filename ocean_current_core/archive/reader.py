@@ -203,6 +203,20 @@ class ArchiveReader:
             return read()[0]
         return self.budget.get_or_make(key, read)
 
+    def read_ahead(self, time: str, region: Region) -> list[tuple]:
+        """Start reading the chunks of ``region`` of snapshot ``time`` that a later
+        :meth:`read_region` of it will take (:func:`.fetch.read_ahead`); their keys, for
+        :func:`.fetch.discard_ahead`. Nothing for a time not in the archive (the read itself
+        says so)."""
+        slot = self._map.get(time)
+        if slot is None:
+            return []
+        from .fetch import read_ahead
+        rows, cols = slice(region.j0, region.j1), slice(region.i0, region.i1)
+        names = ("u", "v", "level_depth") if self.columns else ("u", "v")
+        return read_ahead([(self._arrays[n], slot, rows, cols) for n in names], self.budget,
+                          self._chunk_key)
+
     def snapshot(self, time: str | None = None) -> Snapshot:
         """A whole snapshot."""
         key = self.resolve_time(time)

@@ -13,7 +13,6 @@ on the same points.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
-from concurrent.futures import Future, wait
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -24,48 +23,41 @@ from ..field import field_parts
 from ..curvilinear import grid_of
 from ..grid import Grid
 from ..interpolation import Method
-from ..source import CurrentSource, is_url, location
+from ..source import CurrentSource, location
 from ..tiles import TileSet
 from ..times import epoch_seconds
 from .engine import Engine, using
 from .points import Points
-from .tasks import PointResult, PointTask, evaluate_points, load_ahead
+from .tasks import PointResult, PointTask, evaluate_points
+from .tasks import read_ahead as read_tile_ahead
 
 DEFAULT_TASK_POINTS = 200_000
-READ_AHEAD_TILES = 4  # tiles read ahead of the task evaluated (this process's tasks)
+READ_AHEAD_TILES = 8  # tiles read ahead of the task evaluated (this process's tasks)
 
 
 class ReadAhead:
-    """In this process: while a task is evaluated, the tiles of the next ones are read (and
-    prepared) on ``depth`` threads, so that a remote store's latency overlaps the work (each
-    tile's chunk requests concurrent in their turn). Never more tiles ahead than a third of
-    the memory budget holds (by the largest tile read so far), so that they are still there
-    when their task comes. A failed read ahead is left to the task itself, which reads again
-    and fails with its own error (as without reading ahead)."""
+    """In this process: while a task is evaluated, the chunks of the next tasks' tiles are
+    being read and decoded (:func:`~.tasks.read_ahead`: on zarr's own I/O loop and codec
+    threads, which leave the interpreter lock while they read and decompress), so that a
+    remote store's latency, and on local disk the decode, overlap the evaluation on this
+    thread. No thread of ours: threads that each read and prepared a tile contended for the
+    lock and were slower than none on local disk. Never more tiles ahead than a third of the
+    memory budget holds (by the largest tile read so far); what was started and not taken is
+    cancelled at the end. A read ahead that failed is read again by its task, which fails with
+    its own error (as without reading ahead)."""
 
     def __init__(self, tasks: list[PointTask], depth: int = READ_AHEAD_TILES) -> None:
-        from concurrent.futures import ThreadPoolExecutor
-
         from ..memory import default_budget
         self.tasks = tasks
         self.depth = depth
         self.budget = default_budget()  # the tasks' (tasks._budget)
         self.tile_bytes = 0
-        self.timings = {"read_s": 0.0, "precompute_s": 0.0}  # spent by the reads ahead
-        self._pool = ThreadPoolExecutor(depth, thread_name_prefix="batch read-ahead")
-        self._futures: dict[tuple, Future] = {}
-        self._next = 0  # the first task not yet submitted
+        self._started: list[tuple] = []
+        self._next = 0  # the first task whose tile was not yet started
 
     @staticmethod
     def _key(task: PointTask) -> tuple:
         return task.source, task.time, task.token, task.method, task.tile
-
-    def _done(self, f: Future) -> None:
-        if not f.cancelled() and f.exception() is None:
-            size, read_s, precompute_s = f.result()
-            self.tile_bytes = max(self.tile_bytes, size)
-            self.timings["read_s"] += read_s
-            self.timings["precompute_s"] += precompute_s
 
     def __iter__(self) -> Iterator[PointTask]:
         try:
@@ -73,21 +65,19 @@ class ReadAhead:
                 fits = self.depth if self.tile_bytes <= 0 else \
                     max(1, min(self.depth, self.budget.max_bytes // (3 * self.tile_bytes)))
                 ahead = {self._key(t) for t in self.tasks[k:self._next]}
-                while self._next < len(self.tasks) and len(ahead) <= fits:
-                    t = self.tasks[self._next]
-                    key = self._key(t)
-                    if key not in self._futures:
-                        f = self._pool.submit(load_ahead, t)
-                        f.add_done_callback(self._done)
-                        self._futures[key] = f
-                    ahead.add(key)
-                    self._next += 1
-                found = self._futures.pop(self._key(task), None)
-                if found is not None:
-                    wait([found])  # its tile is being read: not read twice
+                if len(ahead) <= max(1, fits // 2):  # half gone: the next ones together
+                    with TileSet.read_ahead_together():
+                        while self._next < len(self.tasks) and len(ahead) <= fits:
+                            t = self.tasks[self._next]
+                            if self._key(t) not in ahead:
+                                keys, size = read_tile_ahead(t)
+                                self._started += keys
+                                self.tile_bytes = max(self.tile_bytes, size)
+                                ahead.add(self._key(t))
+                            self._next += 1
                 yield task
         finally:
-            self._pool.shutdown(wait=True, cancel_futures=True)
+            TileSet.discard_ahead(self._started)
 
 
 @dataclass
@@ -207,7 +197,8 @@ def plan(source: CurrentSource, points: Points, method: Method, time: str | None
                 p = idx[r]
                 tasks.append(PointTask(where_it_is, t, token, method, tile, p, points.lat[p],
                                        points.lon[p], points.depth[p], wts[r],
-                                       last=s + task_points >= run.size))
+                                       last=s + task_points >= run.size,
+                                       tile_points=run.size))
     return tasks, outside
 
 
@@ -220,7 +211,7 @@ def run_batch(source: CurrentSource, points: Points, method: Method = Method.SPL
     """u, v at every point (see the module docstring); ``engine`` says where tasks run (this
     process when None); ``progress(points_done)``; ``on_result(result)`` after each task;
     ``read_ahead``: in this process, the next tasks' tiles read while a task is evaluated
-    (:class:`ReadAhead`; None: for a store given by URL)."""
+    (:class:`ReadAhead`; None: wherever the source can, False: never)."""
     tasks, outside = plan(source, points, method, time, time_interpolation, task_points, where)
     n = points.size
     u = np.zeros(n)
@@ -234,9 +225,9 @@ def run_batch(source: CurrentSource, points: Points, method: Method = Method.SPL
                              "precompute_s": 0.0, "evaluate_s": 0.0, "reasons_s": 0.0}
     pids: set[int] = set()
     with using(engine) as eng:
-        # In this process, a tiled source's tiles are read ahead of their tasks (by default
-        # over a URL, where the reads wait on the server; on local disk they wait on the CPU).
-        ahead = is_url(source.name) if read_ahead is None else read_ahead
+        # In this process, a tiled source's tiles are read ahead of their tasks: over a URL
+        # the reads wait on the server, on local disk the decode runs beside the evaluation.
+        ahead = read_ahead is not False
         feed = ReadAhead(tasks) if ahead and not eng.distributed and source.tile is not None \
             and len(tasks) > 1 else None
         results: Iterator[PointResult] = eng.map(evaluate_points,
@@ -255,9 +246,6 @@ def run_batch(source: CurrentSource, points: Points, method: Method = Method.SPL
                 progress(done)
             if on_result is not None:
                 on_result(res)
-    if feed is not None:
-        stats["read_s"] += feed.timings["read_s"]
-        stats["precompute_s"] += feed.timings["precompute_s"]
     bad = ~(np.isfinite(u) & np.isfinite(v))
     u[bad] = np.nan
     v[bad] = np.nan

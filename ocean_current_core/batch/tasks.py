@@ -7,10 +7,11 @@ its interpolators (in its memory budget), so that tasks on the same tile or snap
 the same worker read it once. A snapshot replaced since the batch was planned is refused, not
 mixed in.
 
-Which path a task takes (issue 23; the answers are the same): a task with fewer points than its
-tile (or snapshot) has columns fits only the corner columns of its points' cells, on demand,
-and keeps them for later tasks on the tile (a few hundred points on a global archive's tile of
-4096 columns: fitting all of them cost 3 times the read); a task with at least as many points
+Which path a task takes (issue 23; the answers are the same; decided by the points of its
+whole tile, so that a tile's tasks share one interpolator): a tile with fewer points than it
+has columns fits only the corner columns of its points' cells, on demand, and keeps them for
+later tasks on the tile (a few hundred points on a global archive's tile of
+4096 columns: fitting all of them cost 3 times the read); a tile with at least as many points
 as columns takes the precomputed table of the whole tile, whose evaluation is the faster one
 per point (the regional grid's 200 000-point tasks on 12 423 columns).
 """
@@ -94,6 +95,7 @@ class PointTask:
     depth: np.ndarray
     weight: np.ndarray
     last: bool = False
+    tile_points: int = 0  # the points of its tile (or snapshot) in all its tasks (0: its own)
 
 
 @dataclass
@@ -134,34 +136,36 @@ def _interpolator(task: PointTask, holder: Tables | TileSet) -> Any:
 
 
 def _on_demand(task: PointTask, holder: Tables | TileSet) -> bool:
-    """Whether the task's interpolator fits on demand (docs/batch.md): where its points'
-    corners need fewer rows than the table would make. On a shared depth axis trilinear,
+    """Whether the task's interpolator fits on demand (docs/batch.md): where the points of
+    its tile (all its tasks', so that they share one interpolator and one read) need fewer
+    rows than the table would make. On a shared depth axis trilinear,
     nearest, spline and pchip make 4 rows a point on demand against the table's row for every
     segment of every column; newton, and every method on per-column levels, fit whole columns
     on demand as the table does: fewer points than columns."""
     axes = holder.axes if isinstance(holder, TileSet) else holder.source.grid(task.time)
     columns = holder.ty * holder.tx if isinstance(holder, TileSet) else \
         axes.shape[1] * axes.shape[2]
+    points = task.tile_points or task.lat.size
     if task.method != "newton" and np.ndim(axes.depth) == 1:
-        return 4 * task.lat.size < columns * (axes.depth.size + 1)
-    return task.lat.size < columns
+        return 4 * points < columns * (axes.depth.size + 1)
+    return points < columns
 
 
-def load_ahead(task: PointTask) -> tuple[int, float, float]:
-    """Read (and prepare) the tile of a task to come into this process's memory budget, on
-    this thread's own open source, as :func:`evaluate_points` will want it; returns the
-    largest tile's bytes so far (what reading ahead costs the budget) and the seconds spent
-    reading and preparing it. A snapshot replaced meanwhile is left to
-    :func:`evaluate_points` to refuse."""
+def read_ahead(task: PointTask) -> tuple[list[tuple], int]:
+    """Start reading the tile of a task to come, on this thread's open source, where its
+    interpolator is not in the memory budget already (:meth:`TileSet.read_ahead`: an
+    archive's chunks read and decoded on zarr's I/O loop while this thread evaluates); the
+    keys of what was started and the largest tile's bytes so far (what reading ahead costs
+    the budget). A snapshot replaced meanwhile is left to :func:`evaluate_points` to refuse."""
     src = _source(task.source)
-    if src.change_token(task.time) != task.token:
-        return 0, 0.0, 0.0
+    if task.tile is None or src.change_token(task.time) != task.token:
+        return [], 0
     holder = _holder(task, src)
-    before = dict(holder.timings)
-    _interpolator(task, holder)
-    return (holder.tile_bytes if isinstance(holder, TileSet) else 0,
-            holder.timings["read_s"] - before["read_s"],
-            holder.timings["precompute_s"] - before["precompute_s"])
+    assert isinstance(holder, TileSet)
+    if holder.is_loaded(task.time, task.token, task.method, *task.tile,
+                        on_demand=_on_demand(task, holder)):
+        return [], holder.tile_bytes
+    return holder.read_ahead(task.time, *task.tile), holder.tile_bytes
 
 
 def evaluate_points(task: PointTask) -> PointResult:

@@ -119,3 +119,100 @@ def test_a_demoted_entry_leaves_the_budget_first():
     b.put("d", "d", 100)
     assert b.keys() == ["a", "b", "d"]
     assert b.get("c") is None
+
+
+# ------------------------------------------------------------------------- reads ahead
+def _nothing_waits() -> bool:
+    from ocean_current_core.archive import fetch
+    return fetch._ahead.bytes == 0 and not fetch._ahead._chunks and not fetch._ahead._users
+
+
+@settings(max_examples=40, deadline=None)
+@given(layout=st.sampled_from(sorted(LAYOUTS)), index=st.integers(0, 1), together=st.booleans(),
+       regions=st.lists(st.tuples(_axis(SHAPE[2]), _axis(SHAPE[3])), min_size=1, max_size=5))
+def test_regions_read_ahead_are_zarrs_own_to_the_bit_and_nothing_is_left_waiting(
+        arrays, layout, index, together, regions):
+    """Every region's chunks started ahead (one by one, or together: chunks side by side
+    then read in one selection), then the regions read in turn: each is zarr's own, and every
+    chunk started was taken (or dropped, where a region before had kept it)."""
+    from contextlib import nullcontext
+
+    from ocean_current_core.archive.fetch import read_ahead, started_together
+    a = arrays[layout]
+    budget = MemoryBudget(2 ** 24)
+    reads = [[(a, index, slice(j0, j1), slice(i0, i1))] for (j0, j1), (i0, i1) in regions]
+    with started_together() if together else nullcontext():
+        started = [k for r in reads for k in read_ahead(r, budget, ("ahead", layout))]
+    assert started or not regions
+    for r in reads:
+        (got,) = read_regions(r, budget, ("ahead", layout))
+        (want,) = read_selections([(a, (index, slice(None), r[0][2], r[0][3]))])
+        assert got.dtype == want.dtype and got.shape == want.shape
+        np.testing.assert_array_equal(got, want)
+    assert _nothing_waits()
+
+
+def test_a_batch_reading_ahead_gives_the_same_answers_and_asks_each_chunk_once(tmp_path):
+    """Over a loopback server, a batch of points in every tile: with its next tiles' chunks
+    read ahead (together, side by side in one selection) its answers are those without, to
+    the bit, each chunk is requested once, and nothing is left waiting at the end."""
+    from ocean_current_core.batch import run_batch
+    from ocean_current_core.batch.points import Points
+    from ocean_current_core.batch.tasks import close_all
+    write_geo(tmp_path / "g.zarr")
+    rng = np.random.default_rng(5)
+    n = 3000
+    local = ArcoArchive(str(tmp_path / "g.zarr"))
+    ax = local.grid(local.times()[0])
+    points = Points(table=None, lat=rng.uniform(ax.lat[0], ax.lat[-1], n),
+                    lon=rng.uniform(ax.lon[0], ax.lon[-1], n), depth=rng.uniform(0, 100, n),
+                    times=None, computed_latlon=False)
+    answers = {}
+    for ahead in (False, True):
+        with delaying(str(tmp_path), 0.0) as (url, log):  # another URL: nothing kept
+            arc = ArcoArchive(f"{url}/g.zarr")
+            log.clear()
+            try:
+                answers[ahead] = run_batch(arc, points, "spline", task_points=100,
+                                           read_ahead=ahead)
+            finally:
+                close_all()
+            seen = Counter(p for p, _, _ in log.of("/uo/")) + \
+                Counter(p for p, _, _ in log.of("/vo/"))
+            assert seen and max(seen.values()) == 1, [p for p, k in seen.items() if k > 1]
+    assert answers[True].stats["tasks"] > 16  # 16 tiles, several tasks in some
+    np.testing.assert_array_equal(answers[True].u, answers[False].u)
+    np.testing.assert_array_equal(answers[True].v, answers[False].v)
+    assert np.isfinite(answers[True].u).sum() > n // 2
+    assert _nothing_waits()
+
+
+def test_a_chunk_read_ahead_that_fails_is_read_again_by_its_task_which_says_so(tmp_path):
+    """A chunk whose request fails (HTTP 500) while it is read ahead: the task of its tile
+    reads it again, and the batch stops with the archive's one-line error naming the failed
+    request; nothing read ahead is left waiting."""
+    from ocean_current_core.batch import run_batch
+    from ocean_current_core.batch.points import Points
+    from ocean_current_core.batch.tasks import close_all
+    from ocean_current_core.errors import DatabaseError
+    write_geo(tmp_path / "g.zarr")
+    local = ArcoArchive(str(tmp_path / "g.zarr"))
+    ax = local.grid(local.times()[0])
+    # one point in each tile of the first two tile rows: the failing chunk is tile (1, 2)'s
+    # and in tile (1, 1)'s halo, both read ahead with the first tiles
+    cells = [(j, i) for j in (1, 5) for i in (2, 10, 18, 26)]
+    points = Points(table=None, lat=np.array([ax.lat[j] + 0.1 for j, _ in cells]),
+                    lon=np.array([ax.lon[i] + 0.1 for _, i in cells]),
+                    depth=np.full(len(cells), 10.0), times=None, computed_latlon=False)
+    with delaying(str(tmp_path), 0.0, fail=("/g.zarr/uo/0.0.1.2",)) as (url, log):
+        arc = ArcoArchive(f"{url}/g.zarr")
+        log.clear()
+        try:
+            with pytest.raises(DatabaseError, match="cannot read uo/vo at .*500") as err:
+                run_batch(arc, points, "trilinear")
+        finally:
+            close_all()
+        assert "\n" not in str(err.value)
+        # read ahead (with the first tiles), then once more by its own task
+        assert len(log.of("/g.zarr/uo/0.0.1.2")) == 2
+    assert _nothing_waits()

@@ -289,26 +289,30 @@ def test_a_global_archive_on_demand_answers_across_its_seam(tmp_path):
             assert np.abs(got[1] - want[m][1]).max() < 1e-12, m
 
 
-def test_the_batch_fits_on_demand_for_small_tasks_and_takes_the_table_for_large(
+def test_the_batch_fits_on_demand_for_few_points_a_tile_and_takes_the_table_for_many(
         default_db_path):
-    """A task whose points' corners need fewer rows than the table has (4 a point; the table
-    a row for every segment of every column) fits on demand; a larger one takes the
-    precomputed table; both give the library's answers."""
+    """A tile (here the SQLite store's one snapshot) whose points' corners, in all its tasks
+    together, need fewer rows than the table has (4 a point; the table a row for every segment
+    of every column) fits on demand; one with more takes the precomputed table, even in tasks
+    each below that size (its tasks share one interpolator: the snapshot is read once); both
+    give the library's answers."""
     from ocean_current_core.batch import tasks
     tasks.close_all()
     with open_source(default_db_path) as src:
         nz, ny, nx = src.grid(src.times()[0]).shape
         rows = ny * nx * (nz + 1)  # segments: the levels' and the one above the first
-        lat, lon, depth = scattered(rows // 2, seed=4)  # some beyond the grid: no task
-        pts = Points(None, lat, lon, depth, None, False)
-        want = current_field(src).velocity(lat, lon, depth, "pchip")
         budget = tasks._budget()
-        # tasks just short of the table's size, and one task of all points (beyond it)
-        for task_points, lazy in ((rows // 4 - 1, True), (lat.size, False)):
+        # just short of the table's size in three tasks; twice it in tasks each short of it
+        for n, task_points, lazy in ((rows // 4 - 1, rows // 12, True),
+                                     (rows // 2, rows // 4 - 1, False)):
+            lat, lon, depth = scattered(n, seed=4)  # some beyond the grid: no task
+            pts = Points(None, lat, lon, depth, None, False)
+            want = current_field(src).velocity(lat, lon, depth, "pchip")
             budget.discard(lambda k: True)
             res = run_batch(src, pts, "pchip", task_points=task_points)
+            assert res.stats["tasks"] >= 2
             keys = [k for k in budget.keys() if isinstance(k, tuple) and k[0] == "table"]
-            assert keys and all((k[-1] == "on demand") == lazy for k in keys), keys
+            assert len(keys) == 1 and (keys[0][-1] == "on demand") == lazy, keys
             assert np.array_equal(np.isnan(res.u), np.isnan(want[0]))
             assert np.nanmax(np.abs(res.u - want[0])) < 1e-12
             assert np.nanmax(np.abs(res.v - want[1])) < 1e-12
