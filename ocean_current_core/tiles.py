@@ -30,6 +30,9 @@ from .times import blend
 
 _SCALARS = (float, int, np.float64, np.float32, np.int64)
 SEAM = -1  # the tile column of a global grid's seam cell
+# On demand, these methods' rows take only their corners' values, converted as they are read
+# (columns.linear_rows_at): their tiles can be read as stored (float32), half the memory.
+COMPACT_METHODS = frozenset({"trilinear", "nearest"})
 
 
 class TileSet:
@@ -118,7 +121,7 @@ class TileSet:
                                 f"read; retrying in {failed[0] - now:.1f} s")
         t0 = time_module.perf_counter()
         try:
-            snap = self.read(time, tj, ti)
+            snap = self.read(time, tj, ti, compact=lazy and method in COMPACT_METHODS)
         except DatabaseError:
             self.read_failures += 1
             delay = min(2 * failed[1], 30.0) if failed else 0.5
@@ -134,11 +137,16 @@ class TileSet:
         interp.count_in(self.budget, key, snap.nbytes)
         return interp
 
-    def read(self, time: str, tj: int, ti: int) -> Snapshot:
+    def read(self, time: str, tj: int, ti: int, compact: bool = False) -> Snapshot:
         """The data of tile (tj, ti) of snapshot ``time``, with its halo (no budget, no
-        retry: :meth:`interpolator` adds those)."""
+        retry: :meth:`interpolator` adds those); ``compact``: as stored where the source can
+        (an archive's float32: ``read_region_compact``), for interpolators that convert what
+        they read (:data:`COMPACT_METHODS` on demand)."""
         if ti == SEAM:
             return self._seam(time, tj)
+        compact_read = getattr(self.source, "read_region_compact", None) if compact else None
+        if compact_read is not None:
+            return compact_read(time, self.region(tj, ti))
         return self.source.read_region(time, self.region(tj, ti))
 
     def read_ahead(self, time: str, tj: int, ti: int) -> list[tuple]:

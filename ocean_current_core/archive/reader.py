@@ -159,13 +159,26 @@ class ArchiveReader:
     def read_region(self, time: str, region: Region) -> Snapshot:
         """The columns of ``region`` of snapshot ``time``: only the chunks they lie in are
         read."""
+        return self._read_region(time, region, np.float64)
+
+    def read_region_compact(self, time: str, region: Region) -> Snapshot:
+        """:meth:`read_region` with u and v in float32, as stored (half the memory to build
+        and scan; converted exactly where they are read), for the fits on demand of
+        ``trilinear`` and ``nearest`` (their rows take the few values their corners need;
+        :func:`~ocean_current_core.interpolation.columns.linear_rows_at`). float64 where
+        they are not stored in float32, and for an archive of per-column levels."""
+        stored = {self._arrays[n].dtype for n in ("u", "v")}
+        compact = not self.columns and stored == {np.dtype(np.float32)}
+        return self._read_region(time, region, np.float32 if compact else np.float64)
+
+    def _read_region(self, time: str, region: Region, dtype: Any) -> Snapshot:
         slot = self._map.get(time)
         if slot is None:
             raise TimeSelectionError(f"no snapshot {time} in {self.path}")
         ax = self._axes
         region.check(*ax.shape[1:])
         key = ("archive", self.path if self.remote else os.path.abspath(self.path), time, slot,
-               region)
+               region, np.dtype(dtype).name)
 
         def read() -> tuple[Snapshot, int]:
             rows, cols = slice(region.j0, region.j1), slice(region.i0, region.i1)
@@ -173,7 +186,7 @@ class ArchiveReader:
             names = ("u", "v", "level_depth") if self.columns else ("u", "v")
             try:  # every array's chunks requested together, a chunk shared decoded once
                 got = read_regions([(self._arrays[n], slot, rows, cols) for n in names],
-                                   self.budget, self._chunk_key, np.float64)
+                                   self.budget, self._chunk_key, dtype)
             except (OSError, ValueError, RuntimeError) as exc:  # codecs raise RuntimeError
                 raise DatabaseError(f"{self.path}: cannot read snapshot {time}: a chunk is "
                                     f"damaged or missing ({exc})") from None
@@ -182,7 +195,7 @@ class ArchiveReader:
                     raise
                 raise DatabaseError(f"{self.path}: cannot read snapshot {time}: a chunk "
                                     f"request failed ({type(exc).__name__}: {exc})") from None
-            u, v = (np.asarray(x, dtype=np.float64) for x in got[:2])
+            u, v = got[:2]
             depth = np.asarray(got[2], dtype=np.float64) if self.columns else ax.depth
             if not self.remote or has_empty_chunk(u, region, self.tile):
                 self._check_slot(time, slot)

@@ -241,6 +241,10 @@ def brackets(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v: np.ndarray,
     return hold, first[hold], inside, ia, ib, ak[inside]
 
 
+def _f64(x: np.ndarray) -> np.ndarray:
+    return x.astype(np.float64, copy=False)
+
+
 def linear_rows_at(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v: np.ndarray,
                    k: np.ndarray, col: np.ndarray, method: Method,
                    span: np.ndarray | None = None) -> np.ndarray:
@@ -257,11 +261,13 @@ def linear_rows_at(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v: np.nda
     out = np.full((k.size, width), np.nan)
     hold, fh, inside, ia, ib, ai = brackets(depth, axis, u, v, span, k, col)
     ch, ci = col[hold], col[inside]
-    uh, vh = u[fh, ch], v[fh, ch]
+    # u, v may be as stored (float32, a tile read compact): the values taken are converted
+    # (exactly) before any arithmetic, so the rows are those of float64 data to the bit.
+    uh, vh = _f64(u[fh, ch]), _f64(v[fh, ch])
     top = depth[fh]
     if inside.size:
         za, zb = depth[ia], depth[ib]
-        ua, va, ub, vb = u[ia, ci], v[ia, ci], u[ib, ci], v[ib, ci]
+        ua, va, ub, vb = (_f64(x) for x in (u[ia, ci], v[ia, ci], u[ib, ci], v[ib, ci]))
         if method == "nearest":
             out[inside] = np.stack([za, ua, va, zb, ub, vb], axis=-1)
         else:

@@ -251,6 +251,29 @@ def test_tiles_on_demand_answer_as_the_whole_grids_table_across_tile_edges(
     assert any(k[-1] == "on demand" for k in keys if k[0] == "tile")
 
 
+@pytest.mark.parametrize("method", ["trilinear", "nearest"])
+def test_tiles_read_as_stored_for_rows_on_demand_give_the_tables_answers_to_the_bit(
+        archive, method):
+    """On demand, trilinear's and nearest's tiles are read as the archive stores them
+    (float32: half the memory to build and scan) and their rows convert the values they take:
+    the answers are the float64 table's to the bit. The other methods' tiles stay float64."""
+    from ocean_current_core.tiles import TileSet
+    lat, lon, depth = scattered(6000, seed=12)
+    with open_source(archive) as arc:
+        lazy = tiled_field(arc, tile=arc.tile, on_demand=True)
+        table = tiled_field(arc, tile=arc.tile, on_demand=False)
+        got, want = lazy.velocity(lat, lon, depth, method), table.velocity(lat, lon, depth, method)
+        t = arc.times()[0]
+        tiles = TileSet(arc, t, arc.tile, MemoryBudget(2 ** 27), on_demand=True)
+        tok = arc.change_token(t)
+        dtypes = {m: tiles.interpolator(t, tok, m, 1, 1).snapshot.u.dtype
+                  for m in (method, "spline")}
+    assert dtypes == {method: np.float32, "spline": np.float64}
+    assert 0.2 < np.isnan(got[0]).mean() < 0.9
+    np.testing.assert_array_equal(got[0], want[0])
+    np.testing.assert_array_equal(got[1], want[1])
+
+
 def test_an_on_demand_tile_set_says_its_tiles_are_loaded(archive):
     # The prefetcher asks is_loaded before it reads: a tile set on demand that answered
     # "not loaded" for its own tiles had the node's parked poses wait for them for ever.
