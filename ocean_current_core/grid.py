@@ -97,7 +97,9 @@ class RegularGrid:
         self._uniform: dict[str, tuple[float, float]] = {}
         for name, ax in (("lon", self.lon), ("lat", self.lat)):
             d = np.diff(ax)
-            if d.size and np.allclose(d, d[0], rtol=0, atol=1e-9 * max(1.0, abs(d[0]))):
+            # np.allclose(d, d[0], rtol=0, atol=...) on finite steps, without its overhead
+            # (a batch makes the grid of every tile it reads)
+            if d.size and np.abs(d - d[0]).max() <= 1e-9 * max(1.0, abs(d[0])):
                 self._uniform[name] = (float(ax[0]), float(d[0]))
         dlon = self._uniform.get("lon", (0.0, 0.0))[1]
         self.periodic = bool(self.nx > 2 and dlon > 0 and
