@@ -165,8 +165,10 @@ class ArchiveReader:
         """:meth:`read_region` with u and v in float32, as stored (half the memory to build
         and scan; converted exactly where they are read), for the fits on demand of
         ``trilinear`` and ``nearest`` (their rows take the few values their corners need;
-        :func:`~ocean_current_core.interpolation.columns.linear_rows_at`). float64 where
-        they are not stored in float32, and for an archive of per-column levels."""
+        :func:`~ocean_current_core.interpolation.columns.linear_rows_at`). Not masked: a
+        cell where one of u, v is invalid keeps the other, which those readers never take
+        (they read a level only where both are valid). float64 and masked where u, v are not
+        stored in float32, and for an archive of per-column levels."""
         stored = {self._arrays[n].dtype for n in ("u", "v")}
         compact = not self.columns and stored == {np.dtype(np.float32)}
         return self._read_region(time, region, np.float32 if compact else np.float64)
@@ -199,9 +201,10 @@ class ArchiveReader:
             depth = np.asarray(got[2], dtype=np.float64) if self.columns else ax.depth
             if not self.remote or has_empty_chunk(u, region, self.tile):
                 self._check_slot(time, slot)
-            bad = ~(np.isfinite(u) & np.isfinite(v))
-            np.copyto(u, np.nan, where=bad)
-            np.copyto(v, np.nan, where=bad)
+            if dtype != np.float32:  # compact: its readers take both valid or neither
+                bad = ~(np.isfinite(u) & np.isfinite(v))
+                np.copyto(u, np.nan, where=bad)
+                np.copyto(v, np.nan, where=bad)
             whole = region == ax.whole
             if ax.curvilinear:
                 lon, lat = ax.lon[rows, cols], ax.lat[rows, cols]

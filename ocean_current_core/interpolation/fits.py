@@ -68,20 +68,22 @@ class ColumnFits:
         self._hermite = evaluation_axis(snapshot.depth, method) \
             if breaks is None and method in ("spline", "pchip") else None
         self._su = self._sv = np.empty((0, nz))  # per slot: the derivative at every level
-        self._span: np.ndarray | None = None  # columns.spans of every column, at first use
+        self._span: np.ndarray | None = None  # columns.spans of the columns, as they are used
+        self._known = np.zeros(0, dtype=bool)  # the columns whose spans are in _span
         self.slot = np.full(self.ncol, -1, dtype=np.int64)
         self.count = 0  # columns fitted
         self.fit_s = 0.0  # seconds spent fitting them (a batch counts it as its precompute)
         self.rows = np.empty((0, 0))
         self.on_grow: Callable[[int], None] | None = None
         self._lock = threading.Lock()
+        self._span_lock = threading.Lock()
 
     @property
     def nbytes(self) -> int:
         """Bytes held: the rows or derivatives fitted (with the room reserved for more), the
         slots and the columns' spans."""
         return int(self.rows.nbytes + self.slot.nbytes + self._su.nbytes + self._sv.nbytes
-                   + (self._span.nbytes if self._span is not None else 0))
+                   + (self._span.nbytes + self._known.nbytes if self._span is not None else 0))
 
     def ensure(self, cols: np.ndarray) -> None:
         """Fit the columns of ``cols`` not fitted yet (all at once: one fit per pattern of
@@ -143,7 +145,7 @@ class ColumnFits:
         sizes = np.cumsum([c.size for c in cols])[:-1]
         col = np.concatenate(cols)
         raw = linear_rows_at(self.snapshot.depth, self._axis, self._u, self._v,
-                             np.concatenate(ks), col, self.method, self._spans())
+                             np.concatenate(ks), col, self.method, self._spans(col))
         out = np.split(self.layout(raw, col), sizes)
         self.fit_s += time.perf_counter() - t0
         return out
@@ -161,17 +163,31 @@ class ColumnFits:
                 self.fit_s += time.perf_counter() - t0
             su, sv, slot = self._su, self._sv, self.slot[col]
         raw = hermite_rows_at(self.snapshot.depth, self._hermite, self._u, self._v, su, sv,
-                              self._spans(), np.concatenate(ks), col, slot)
+                              self._spans(col), np.concatenate(ks), col, slot)
         out = np.split(self.layout(raw, col), sizes)
         if grew and self.on_grow is not None:
             self.on_grow(self.nbytes)
         return out
 
-    def _spans(self) -> np.ndarray:
-        """:func:`~.columns.spans` of every column (made at the first use)."""
-        if self._span is None:
-            self._span = spans(np.isfinite(self._u) & np.isfinite(self._v))
-        return self._span
+    def _spans(self, cols: np.ndarray) -> np.ndarray:
+        """:func:`~.columns.spans` of the columns, an ``(ncol, 3)`` array right at least at
+        ``cols``: found for those not found yet (a batch's few points a tile touch a few of
+        its columns), for all of them at once where that is a third of the tile or more."""
+        with self._span_lock:  # its own: the fits' lock may be held by the caller
+            if self._span is None:
+                self._span = np.zeros((self.ncol, 3), dtype=np.int64)
+                self._known = np.zeros(self.ncol, dtype=bool)
+            missing = cols[~self._known[cols]]
+            if missing.size:
+                missing = np.unique(missing)
+                if 3 * missing.size >= self.ncol:
+                    missing = np.nonzero(~self._known)[0]
+                    if missing.size == self.ncol:
+                        missing = slice(None)
+                found = spans(np.isfinite(self._u[:, missing]) & np.isfinite(self._v[:, missing]))
+                self._span[missing] = found
+                self._known[missing] = True
+            return self._span
 
     def _ensure_slopes(self, cols: np.ndarray) -> bool:
         """(Under the lock.) The derivatives of the columns of ``cols`` not found yet: one
@@ -187,7 +203,7 @@ class ColumnFits:
             grown = [np.empty((cap, nz)), np.empty((cap, nz))]
             grown[0][:start], grown[1][:start] = self._su[:start], self._sv[:start]
             self._su, self._sv = grown
-        first, last, count = self._spans()[missing].T
+        first, last, count = self._spans(missing)[missing].T
         gaps = count != last - first + 1
         # a pattern of valid levels: its first and last (no gap), or every level's flag
         key = first * (nz + 1) + last

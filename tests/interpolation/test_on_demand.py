@@ -11,7 +11,7 @@ from argparse import Namespace
 
 import numpy as np
 import pytest
-from nc_factory import global_file
+from nc_factory import global_file, write_grid
 from test_interpolation import DEPTH, LAT, LON, make_snapshot
 
 from ocean_current_core import CurrentDatabase, MemoryBudget, Snapshot, current_field
@@ -270,6 +270,43 @@ def test_tiles_read_as_stored_for_rows_on_demand_give_the_tables_answers_to_the_
                   for m in (method, "spline")}
     assert dtypes == {method: np.float32, "spline": np.float64}
     assert 0.2 < np.isnan(got[0]).mean() < 0.9
+    np.testing.assert_array_equal(got[0], want[0])
+    np.testing.assert_array_equal(got[1], want[1])
+
+
+@pytest.mark.parametrize("method", ["trilinear", "nearest"])
+def test_tiles_read_as_stored_where_u_and_v_disagree_on_validity_still_answer_as_the_table(
+        tmp_path, method):
+    """A compact tile is not masked: where one of u, v is invalid the other is left as it is
+    stored. Cells of u alone (NaN) and of v alone (inf) invalid, and a seabed: the rows read
+    only levels where both are valid, so the answers and the invalid points are the table's,
+    to the bit."""
+    import zarr
+
+    rng = np.random.default_rng(21)
+    shape = (1, 6, 18, 20)
+    u, v = rng.normal(0, 0.3, shape), rng.normal(0, 0.3, shape)
+    bottom = rng.integers(0, 7, shape[2:])
+    seabed = np.arange(6)[:, None, None] >= bottom[None]
+    u[:, seabed] = v[:, seabed] = np.nan
+    nc = write_grid(tmp_path / "g.nc", lon=np.arange(20.0), lat=40.0 + np.arange(18.0),
+                    depth=np.array([0.0, 5.0, 10.0, 20.0, 50.0, 100.0]), u=u, v=v)
+    ZarrArchive.ingest(str(tmp_path / "g.zarr"), [str(nc)], tile=4)
+    # The ingest stores both invalid or neither; a store written by other means may not (as
+    # scripts/make_big_archive.py's): u alone and v alone made invalid in place.
+    stored = zarr.open_group(str(tmp_path / "g.zarr"), mode="r+")
+    su, sv = stored["u"][0], stored["v"][0]
+    su[rng.random(su.shape) < 0.08] = np.nan
+    sv[rng.random(sv.shape) < 0.08] = np.inf
+    stored["u"][0], stored["v"][0] = su, sv
+    assert (np.isfinite(su) != np.isfinite(sv)).sum() > 50
+    n = 5000
+    lat, lon, depth = rng.uniform(40, 57, n), rng.uniform(0, 19, n), rng.uniform(0, 100, n)
+    with open_source(str(tmp_path / "g.zarr")) as arc:
+        got = tiled_field(arc, tile=arc.tile, on_demand=True).velocity(lat, lon, depth, method)
+        want = tiled_field(arc, tile=arc.tile, on_demand=False).velocity(lat, lon, depth,
+                                                                          method)
+    assert 0.1 < np.isnan(got[0]).mean() < 0.9
     np.testing.assert_array_equal(got[0], want[0])
     np.testing.assert_array_equal(got[1], want[1])
 
