@@ -219,7 +219,7 @@ class _Ahead:
             self.bytes -= size
         try:
             return np.asarray(future.result())[..., cols]
-        except BaseException:  # noqa: BLE001 - read again by the caller, who reports it
+        except Exception:  # noqa: BLE001 - read again by the caller, who reports it
             return None
 
     def discard(self, keys: list[tuple]) -> None:

@@ -177,47 +177,20 @@ class ArchiveReader:
         slot = self._map.get(time)
         if slot is None:
             raise TimeSelectionError(f"no snapshot {time} in {self.path}")
-        ax = self._axes
-        region.check(*ax.shape[1:])
+        region.check(*self._axes.shape[1:])
+        if region != self._axes.whole:
+            # A tile: its interpolator holds it (in the budget), so it is not kept twice.
+            return _read_snapshot(self, time, slot, region, dtype)
         key = ("archive", self.path if self.remote else os.path.abspath(self.path), time, slot,
                region, np.dtype(dtype).name)
+        return self.budget.get_or_make(key, lambda: _read_snapshot(self, time, slot, region,
+                                                                   dtype, sized=True))
 
-        def read() -> tuple[Snapshot, int]:
-            rows, cols = slice(region.j0, region.j1), slice(region.i0, region.i1)
-            from .fetch import read_regions
-            names = ("u", "v", "level_depth") if self.columns else ("u", "v")
-            try:  # every array's chunks requested together, a chunk shared decoded once
-                got = read_regions([(self._arrays[n], slot, rows, cols) for n in names],
-                                   self.budget, self._chunk_key, dtype)
-            except (OSError, ValueError, RuntimeError) as exc:  # codecs raise RuntimeError
-                raise DatabaseError(f"{self.path}: cannot read snapshot {time}: a chunk is "
-                                    f"damaged or missing ({exc})") from None
-            except Exception as exc:  # over HTTP: the server's error (aiohttp's, fsspec's)
-                if not self.remote:
-                    raise
-                raise DatabaseError(f"{self.path}: cannot read snapshot {time}: a chunk "
-                                    f"request failed ({type(exc).__name__}: {exc})") from None
-            u, v = got[:2]
-            depth = np.asarray(got[2], dtype=np.float64) if self.columns else ax.depth
-            if not self.remote or has_empty_chunk(u, region, self.tile):
-                self._check_slot(time, slot)
-            if dtype != np.float32:  # compact: its readers take both valid or neither
-                bad = ~(np.isfinite(u) & np.isfinite(v))
-                np.copyto(u, np.nan, where=bad)
-                np.copyto(v, np.nan, where=bad)
-            whole = region == ax.whole
-            if ax.curvilinear:
-                lon, lat = ax.lon[rows, cols], ax.lat[rows, cols]
-            else:
-                lon, lat = ax.lon[cols], ax.lat[rows]
-            snap = Snapshot(time=time, lon=lon, lat=lat, depth=depth,
-                            u=u, v=v, source=self._source_of(time), snapshot_id=slot,
-                            region=None if whole else region, held_above=self.held_above)
-            return snap, snap.nbytes
-        if region != ax.whole:
-            # A tile: its interpolator holds it (in the budget), so it is not kept twice.
-            return read()[0]
-        return self.budget.get_or_make(key, read)
+    def _reads(self, slot: int, region: Region) -> list[tuple[Any, int, slice, slice]]:
+        """What :func:`.fetch.read_regions` reads for ``region`` of ``slot``."""
+        rows, cols = slice(region.j0, region.j1), slice(region.i0, region.i1)
+        names = ("u", "v", "level_depth") if self.columns else ("u", "v")
+        return [(self._arrays[n], slot, rows, cols) for n in names]
 
     def read_ahead(self, time: str, region: Region) -> list[tuple]:
         """Start reading the chunks of ``region`` of snapshot ``time`` that a later
@@ -228,10 +201,7 @@ class ArchiveReader:
         if slot is None:
             return []
         from .fetch import read_ahead
-        rows, cols = slice(region.j0, region.j1), slice(region.i0, region.i1)
-        names = ("u", "v", "level_depth") if self.columns else ("u", "v")
-        return read_ahead([(self._arrays[n], slot, rows, cols) for n in names], self.budget,
-                          self._chunk_key)
+        return read_ahead(self._reads(slot, region), self.budget, self._chunk_key)
 
     def snapshot(self, time: str | None = None) -> Snapshot:
         """A whole snapshot."""
@@ -272,6 +242,42 @@ class ArchiveReader:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _read_snapshot(r: ArchiveReader, time: str, slot: int, region: Region, dtype: Any,
+                   sized: bool = False) -> Any:
+    """``region`` of snapshot ``time`` (in ``slot``) of ``r``, u and v in ``dtype`` (float32:
+    compact, not masked; :meth:`ArchiveReader.read_region_compact`); with its bytes if
+    ``sized`` (for the budget)."""
+    from .fetch import read_regions
+    ax = r._axes
+    try:  # every array's chunks requested together, a chunk shared decoded once
+        got = read_regions(r._reads(slot, region), r.budget, r._chunk_key, dtype)
+    except (OSError, ValueError, RuntimeError) as exc:  # codecs raise RuntimeError
+        raise DatabaseError(f"{r.path}: cannot read snapshot {time}: a chunk is "
+                            f"damaged or missing ({exc})") from None
+    except Exception as exc:  # over HTTP: the server's error (aiohttp's, fsspec's)
+        if not r.remote:
+            raise
+        raise DatabaseError(f"{r.path}: cannot read snapshot {time}: a chunk "
+                            f"request failed ({type(exc).__name__}: {exc})") from None
+    u, v = got[:2]
+    depth = np.asarray(got[2], dtype=np.float64) if r.columns else ax.depth
+    if not r.remote or has_empty_chunk(u, region, r.tile):
+        r._check_slot(time, slot)
+    if dtype != np.float32:  # compact: its readers take both valid or neither
+        bad = ~(np.isfinite(u) & np.isfinite(v))
+        np.copyto(u, np.nan, where=bad)
+        np.copyto(v, np.nan, where=bad)
+    rows, cols = slice(region.j0, region.j1), slice(region.i0, region.i1)
+    if ax.curvilinear:
+        lon, lat = ax.lon[rows, cols], ax.lat[rows, cols]
+    else:
+        lon, lat = ax.lon[cols], ax.lat[rows]
+    snap = Snapshot(time=time, lon=lon, lat=lat, depth=depth, u=u, v=v,
+                    source=r._source_of(time), snapshot_id=slot,
+                    region=None if region == ax.whole else region, held_above=r.held_above)
+    return (snap, snap.nbytes) if sized else snap
 
 
 def has_empty_chunk(u: np.ndarray, region: Region, tile: tuple[int, ...]) -> bool:
