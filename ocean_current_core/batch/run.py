@@ -182,10 +182,18 @@ def plan(source: CurrentSource, points: Points, method: Method, time: str | None
         if not ok.all():
             codes, texts = grid.outside_reasons(lat[~ok], lon[~ok])
             outside.add(idx[~ok], codes, texts)
-        key = TileSet.keys(*tiles.tile_of(i, j)) if tiles is not None else \
-            np.zeros(idx.size, dtype=np.int64)
+        if tiles is not None:
+            tj, ti = tiles.tile_of(i, j)
+            key, dense = TileSet.keys(tj, ti), tj * (tiles.nx // tiles.tx + 2) + ti + 1
+        else:
+            key = dense = np.zeros(idx.size, dtype=np.int64)
         key = np.where(ok, key, -1)
-        order = np.argsort(key, kind="stable")
+        dense = np.where(ok, dense, -1)
+        # Ordered as the keys (tile row, then column; a seam's column -1 first), by a dense
+        # code in 16 bits where the tiles allow: numpy's stable sort of them is a radix sort
+        # (10^7 points: a quarter of the time of sorting the int64 keys).
+        order = np.argsort(dense.astype(np.int16) if dense.max(initial=0) < 2**15 else dense,
+                           kind="stable")
         sk = key[order]
         cuts = np.nonzero(np.diff(sk))[0] + 1
         for run in np.split(order, cuts):
