@@ -135,12 +135,25 @@ def test_report_interrupted_while_writing_its_figures(small_db, tmp_path):
 
 @pytest.mark.slow
 def test_validate_interrupted_writes_no_output(small_db, tmp_path):
-    out = tmp_path / "val"
-    run = Running("validate", "--db", small_db, "--out", out)
-    run.wait_for(lambda: any(x.startswith("validat") or "hold-out" in x or "/" in x
-                             for x in run.err), "validation progress")
-    run.check_interrupted()
-    assert not out.exists() and staging(tmp_path) == []
+    # The validation of the small grid ends a few tenths of a second after its first
+    # progress line: on a busy machine the Ctrl-C can come after it ended (its output then
+    # written in full, as it should be). Such a run interrupted nothing: it is run again, up
+    # to 5 times, and every run the Ctrl-C did interrupt must leave nothing behind.
+    for attempt in range(5):
+        out = tmp_path / f"val{attempt}"
+        run = Running("validate", "--db", small_db, "--out", out)
+        run.wait_for(lambda: any(x.startswith("validat") or "hold-out" in x or "/" in x
+                                 for x in run.err), "validation progress")
+        if run.interrupt() in (0, -signal.SIGINT) and "ocean-current: interrupted" not in \
+                run.err:
+            assert out.is_dir() and (out / "validation.json").exists(), run.err
+            continue  # it had ended (or was ending) before the Ctrl-C
+        assert run.proc.returncode == 130, run.err
+        assert not any("Traceback" in x for x in run.err), "\n".join(run.err)
+        assert run.err[-1] == "ocean-current: interrupted", run.err
+        assert not out.exists() and staging(tmp_path) == []
+        return
+    pytest.fail("the validation ended before the Ctrl-C in 5 runs of 5")
 
 
 @pytest.mark.slow
