@@ -142,8 +142,8 @@ def test_validate_interrupted_writes_no_output(small_db, tmp_path):
     for attempt in range(5):
         out = tmp_path / f"val{attempt}"
         run = Running("validate", "--db", small_db, "--out", out)
-        run.wait_for(lambda: any(x.startswith("validat") or "hold-out" in x or "/" in x
-                                 for x in run.err), "validation progress")
+        run.wait_for(lambda err=run.err: any(x.startswith("validat") or "hold-out" in x or
+                                             "/" in x for x in err), "validation progress")
         if run.interrupt() in (0, -signal.SIGINT) and "ocean-current: interrupted" not in \
                 run.err:
             assert out.is_dir() and (out / "validation.json").exists(), run.err
