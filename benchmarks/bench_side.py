@@ -7,7 +7,8 @@ run and one table:
 * **the floor**: a read-only pass, in a fresh process too, that reads and decodes with zarr
   exactly the chunks of u and v the same points' batch reads (the tiles its plan holds, with
   their halo: one row north, one column east, so a tile's region crosses up to 4 chunks), each
-  chunk once, and interpolates nothing;
+  chunk once, and interpolates nothing; timed on its second pass, with the chunks in the page
+  cache as the batch runs after it find them;
 * **xarray**: ``xarray.open_zarr`` on the same store (dask-backed, its chunks the store's) and
   ``Dataset.interp(..., method="linear")`` with vectorised points (scripts/xarray_interp.py, run
   by the python of a scratch venv that has xarray: ``--xarray-python``), at sizes growing from
@@ -136,10 +137,15 @@ def read_chunks(archive: str, chunks: dict) -> dict:
 
 def floor_one(archive: str, points_path: str) -> dict:
     """The floor in this process (called in a fresh one by :func:`floor`): the plan's chunks
-    (not timed), then their read and decode (timed)."""
+    (not timed), then their read and decode, twice (the second timed: ``floor_s``; the first,
+    which may read from disk, as ``floor_cold_s``)."""
     pts = read_points(points_path)
     chunks = planned_chunks(archive, pts)
+    # Timed the second time: the first pass brings the chunks into the page cache, where the
+    # batch run after it finds them (a first pass read from disk took up to 1.5x as long).
+    cold = read_chunks(archive, chunks)
     r = read_chunks(archive, chunks)
+    r["floor_cold_s"] = cold["floor_s"]
     return {"points": pts.size, "tiles": chunks["tiles"],
             "distinct_chunks": sum(len(s["chunks"]) for s in chunks["snapshots"].values()),
             "region_chunk_crossings_per_variable": chunks["chunk_reads"], **r}
@@ -396,7 +402,8 @@ def main(argv: list[str] | None = None) -> int:
     def the_floor(n: int) -> None:
         f = floor(archive, points(n))
         doc["floor"].append(f)
-        say(f"floor {n}: {f['floor_s']:.1f} s, {f['distinct_chunks']} chunks")
+        say(f"floor {n}: {f['floor_s']:.1f} s (first pass {f['floor_cold_s']:.1f} s), "
+            f"{f['distinct_chunks']} chunks")
         save()
 
     if a.start_repeats > 0:
