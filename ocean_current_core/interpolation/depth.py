@@ -84,7 +84,8 @@ _AXES_MAX = 32
 def shared_depth_axis(axis: np.ndarray) -> SharedDepthAxis:
     """The :class:`SharedDepthAxis` of ``axis``, made once for every snapshot and tile on the
     same levels (a global archive's thousands of tiles share one; it is read-only)."""
-    a = np.ascontiguousarray(axis, dtype=np.float64)
+    a = np.array(axis, dtype=np.float64)  # its own copy, read-only: it is shared
+    a.setflags(write=False)
     key = a.tobytes()
     with _AXES_LOCK:
         found = _AXES.get(key)
