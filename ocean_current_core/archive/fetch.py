@@ -264,13 +264,15 @@ def started_together() -> Iterator[None]:
         _ahead.start(jobs)
 
 
-def _plan(reads: list[tuple[Any, int, slice, slice]], budget: Any, key: tuple) -> tuple[
+def _plan(reads: list[tuple[Any, int, slice, slice]], budget: Any, key: tuple,
+          ahead: bool = False) -> tuple[
         list[tuple[int, tuple[int, int], tuple, tuple | None]], list[tuple[tuple, Any, tuple]],
         dict[int, np.ndarray], list[tuple[int, int, int]]]:
     """What :func:`read_regions` does for ``reads``: the parts of the regions (which region,
     where in the chunk, where in the region, the budget key to keep the chunk under or None),
     the chunk reads still to do (key, array, selection), the parts found in ``budget``, the
-    regions' shapes."""
+    regions' shapes. ``ahead``: only the reads, for :func:`read_ahead` (the budget looked at,
+    not used: no hit or miss counted, nothing made recent; nothing found is returned)."""
     parts: list[tuple[int, tuple[int, int], tuple, tuple | None]] = []
     jobs: list[tuple[tuple, Any, tuple]] = []  # (key, array, selection) still to read
     found: dict[int, np.ndarray] = {}  # part number -> a kept chunk it takes from
@@ -285,6 +287,13 @@ def _plan(reads: list[tuple[Any, int, slice, slice]], budget: Any, key: tuple) -
             for ci, c, d, whole_i in _spans(c0, c1, cx, nx):
                 where = (a - r0, b - r0, c - c0, d - c0)
                 k = key + (array.path, index, cj, ci)
+                # the whole chunk (a part wholly in the region is the whole chunk too)
+                chunk = (index, slice(None), slice(cj * cy, min((cj + 1) * cy, ny)),
+                         slice(ci * cx, min((ci + 1) * cx, nx)))
+                if ahead:
+                    if not budget.contains(k):
+                        jobs.append((k, array, chunk))
+                    continue
                 kept = budget.get(k)
                 if kept is not None:
                     if _ahead.bytes:  # kept meanwhile: a read of it started is not wanted
@@ -293,12 +302,10 @@ def _plan(reads: list[tuple[Any, int, slice, slice]], budget: Any, key: tuple) -
                     parts.append((n, (a - cj * cy, c - ci * cx), where, None))
                 elif whole_j and whole_i:  # wholly in the region: read, not kept
                     parts.append((n, (0, 0), where, None))
-                    jobs.append((k, array, (index, slice(None), slice(a, b), slice(c, d))))
+                    jobs.append((k, array, chunk))
                 else:  # a strip of it: the whole chunk read and kept for the others
                     parts.append((n, (a - cj * cy, c - ci * cx), where, k))
-                    jobs.append((k, array, (index, slice(None),
-                                            slice(cj * cy, min((cj + 1) * cy, ny)),
-                                            slice(ci * cx, min((ci + 1) * cx, nx)))))
+                    jobs.append((k, array, chunk))
     return parts, jobs, found, shapes
 
 
@@ -309,7 +316,7 @@ def read_ahead(reads: list[tuple[Any, int, slice, slice]], budget: Any,
     keys (for :func:`discard_ahead` if they may not be wanted; within
     :func:`started_together`, they start at its end). That ``read_regions`` then takes them:
     its answers are the same, to the bit."""
-    _, jobs, _, _ = _plan(reads, budget, key)
+    _, jobs, _, _ = _plan(reads, budget, key, ahead=True)
     collecting = getattr(_together, "jobs", None)
     if collecting is not None:
         collecting += jobs

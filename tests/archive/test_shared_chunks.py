@@ -137,7 +137,8 @@ def test_regions_read_ahead_are_zarrs_own_to_the_bit_and_nothing_is_left_waiting
     chunk started was taken (or dropped, where a region before had kept it)."""
     from contextlib import nullcontext
 
-    from ocean_current_core.archive.fetch import read_ahead, started_together
+    from ocean_current_core.archive.fetch import (discard_ahead, read_ahead,
+                                                  started_together)
     a = arrays[layout]
     budget = MemoryBudget(2 ** 24)
     reads = [[(a, index, slice(j0, j1), slice(i0, i1))] for (j0, j1), (i0, i1) in regions]
@@ -149,6 +150,13 @@ def test_regions_read_ahead_are_zarrs_own_to_the_bit_and_nothing_is_left_waiting
         (want,) = read_selections([(a, (index, slice(None), r[0][2], r[0][3]))])
         assert got.dtype == want.dtype and got.shape == want.shape
         np.testing.assert_array_equal(got, want)
+    assert _nothing_waits()
+    # Reading ahead again, with chunks now kept: the budget is looked at, not used (no hit or
+    # miss counted, nothing made recent).
+    before = (budget.hits, budget.misses, budget.keys())
+    again = [k for r in reads for k in read_ahead(r, budget, ("ahead", layout))]
+    assert (budget.hits, budget.misses, budget.keys()) == before
+    discard_ahead(again)
     assert _nothing_waits()
 
 
