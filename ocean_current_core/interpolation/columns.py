@@ -4,6 +4,7 @@ of the column's profile about the segment's top, for each method (the precompute
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -241,6 +242,16 @@ def brackets(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v: np.ndarray,
     return hold, first[hold], inside, ia, ib, ak[inside]
 
 
+def weighed_rows(rows: np.ndarray, order: int) -> np.ndarray:
+    """Rows ``u c0..c3, v c0..c3`` (NaN: no data) as the hot path reads them:
+    ``u c0..c(order-1), v c0..c(order-1), valid``, zeros and a validity of 0 where invalid."""
+    valid = np.isfinite(rows[:, 0])
+    out = np.empty((rows.shape[0], 2 * order + 1))
+    out[:, :2 * order] = np.where(valid[:, None], rows[:, np.r_[0:order, 4:4 + order]], 0.0)
+    out[:, 2 * order] = valid
+    return out
+
+
 def _f64(x: np.ndarray) -> np.ndarray:
     return x.astype(np.float64, copy=False)
 
@@ -281,4 +292,46 @@ def linear_rows_at(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v: np.nda
     else:
         out[hold] = 0.0
         out[hold, 0], out[hold, 4] = uh, vh
+    return out
+
+
+def weighed_linear_rows_at(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v: np.ndarray,
+                           k: np.ndarray, col: np.ndarray,
+                           span_of: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+    """``weighed_rows(linear_rows_at(..., "trilinear", span), 2)`` (the rows trilinear reads on
+    demand), to the bit, made straight in that form: a segment that starts on a level and
+    whose two levels are valid in u and v (nearly every row read) is the line between them,
+    taken from those four values alone; only the others (the segment held above, the seabed,
+    gaps, land) go through :func:`linear_rows_at`, with ``span_of(cols)`` (:func:`spans`, right
+    at least at ``cols``) found for their columns alone."""
+    nz = depth.size
+    off = axis.size - nz  # 1 where 0 m was put on top of the levels
+    out = np.empty((k.size, 5))
+    if nz < 2 or off not in (0, 1):
+        slow = np.arange(k.size)
+    else:
+        ncol = u.shape[1]
+        lev = np.maximum(k - off, 0)
+        at = lev * ncol + col
+        uf, vf = u.reshape(-1), v.reshape(-1)
+        ua, va = _f64(uf[at]), _f64(vf[at])
+        at += ncol
+        ub, vb = _f64(uf[at]), _f64(vf[at])
+        za, zb, ai = depth[lev], depth[lev + 1], axis[k]
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            gap = zb - za
+            su, sv = (ub - ua) / gap, (vb - va) / gap
+            start = ai - za
+            out[:, 0] = su * start + ua
+            out[:, 2] = sv * start + va
+        out[:, 1], out[:, 3] = su, sv
+        fast = (k >= off) & np.isfinite(ua) & np.isfinite(ub) & np.isfinite(va) & np.isfinite(vb)
+        out[:, 4] = np.isfinite(out[:, 0])
+        bad = np.nonzero(fast & (out[:, 4] == 0.0))[0]  # a line that overflowed: no data
+        out[bad, :4] = 0.0
+        slow = np.nonzero(~fast)[0]
+    if slow.size:
+        cs = col[slow]
+        out[slow] = weighed_rows(linear_rows_at(depth, axis, u, v, k[slow], cs, Method.TRILINEAR,
+                                                span_of(cs)), 2)
     return out

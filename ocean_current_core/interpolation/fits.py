@@ -8,7 +8,8 @@ snapshot of one row), and keeps the rows for later queries, tasks and calls on t
 Its answers are the table's: the same rows, found through the column's slot instead of its
 index, and evaluated by the same code (``table``, ``nearest``). Three forms: ``trilinear`` and
 ``nearest`` on a shared axis keep nothing (each row made from the levels where it is read,
-``columns.linear_rows_at``); ``spline`` and ``pchip`` on a shared axis keep each column's
+``columns.linear_rows_at``; trilinear's straight in the form its evaluation reads,
+``columns.weighed_linear_rows_at``); ``spline`` and ``pchip`` on a shared axis keep each column's
 derivatives at its levels and make a row from them where it is read (:mod:`.hermite`, the same
 rows to rounding); ``newton``, and every method on per-column levels, keep whole columns' rows.
 
@@ -27,13 +28,19 @@ import numpy as np
 
 from ..snapshot import Snapshot
 from .columns import (ColumnCoefficients, evaluation_axis, linear_rows_at, spans,
-                      valid_patterns)
+                      valid_patterns, weighed_linear_rows_at, weighed_rows)
 from .hermite import hermite_rows_at, slopes
 from .levels import column_rows
 from .methods import Method
 
 # (raw rows of the columns, s * nseg + k order; the columns) -> the rows as the method reads them
 Layout = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+def weighed_linear_layout(rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """trilinear's layout on a shared axis (``weighed_rows`` of order 2), whose rows on demand
+    are made straight in it (``columns.weighed_linear_rows_at``)."""
+    return weighed_rows(rows, 2)
 
 
 class ColumnFits:
@@ -143,10 +150,15 @@ class ColumnFits:
         assert self._axis is not None
         t0 = time.perf_counter()
         sizes = np.cumsum([c.size for c in cols])[:-1]
-        col = np.concatenate(cols)
-        raw = linear_rows_at(self.snapshot.depth, self._axis, self._u, self._v,
-                             np.concatenate(ks), col, self.method, self._spans(col))
-        out = np.split(self.layout(raw, col), sizes)
+        col, k = np.concatenate(cols), np.concatenate(ks)
+        if self.method == "trilinear" and self.layout is weighed_linear_layout:
+            made = weighed_linear_rows_at(self.snapshot.depth, self._axis, self._u, self._v, k,
+                                          col, self._spans)
+        else:
+            made = self.layout(linear_rows_at(self.snapshot.depth, self._axis, self._u,
+                                              self._v, k, col, self.method, self._spans(col)),
+                               col)
+        out = np.split(made, sizes)
         self.fit_s += time.perf_counter() - t0
         return out
 

@@ -13,19 +13,11 @@ from ..grid import Grid, short
 from ..memory import aligned_zeros
 from ..snapshot import Snapshot
 from .base import Interpolator, register
+from .columns import weighed_rows
+from .fits import weighed_linear_layout
 from .depth import EDGE_TOL_M
 from .levels import ColumnDepthAxes
 from .methods import Method
-
-
-def weighed_rows(rows: np.ndarray, order: int) -> np.ndarray:
-    """Rows ``u c0..c3, v c0..c3`` (NaN: no data) as the hot path reads them:
-    ``u c0..c(order-1), v c0..c(order-1), valid``, zeros and a validity of 0 where invalid."""
-    valid = np.isfinite(rows[:, 0])
-    out = np.empty((rows.shape[0], 2 * order + 1))
-    out[:, :2 * order] = np.where(valid[:, None], rows[:, np.r_[0:order, 4:4 + order]], 0.0)
-    out[:, 2 * order] = valid
-    return out
 
 
 def segment_rows(rows: np.ndarray, order: int, top: np.ndarray, bottom: np.ndarray,
@@ -59,7 +51,8 @@ class TableInterpolator(Interpolator):
         if on_demand:
             found = self.breaks
             if found is None:
-                self._fits(lambda rows, cols: weighed_rows(rows, order))
+                self._fits(weighed_linear_layout if order == 2 else
+                           lambda rows, cols: weighed_rows(rows, order))
                 return
             breaks: np.ndarray = found
             self._fits(lambda rows, cols: segment_rows(

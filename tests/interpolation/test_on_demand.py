@@ -21,7 +21,8 @@ from ocean_current_core.batch.points import Points
 from ocean_current_core.errors import OutOfDomainError
 from ocean_current_core.interpolation import METHODS, Interpolator
 from ocean_current_core.interpolation.columns import (ColumnCoefficients, evaluation_axis,
-                                                      linear_rows_at)
+                                                      linear_rows_at, spans,
+                                                      weighed_linear_rows_at, weighed_rows)
 from ocean_current_core.sources import open_source
 from ocean_current_core.tiles import tiled_field
 
@@ -155,6 +156,39 @@ def test_rows_computed_where_read_are_the_tables_rows(method):
     got = linear_rows_at(snap.depth, axis, snap.u.reshape(nz, -1), snap.v.reshape(nz, -1), k,
                          col, method)
     np.testing.assert_array_equal(got, rows)
+
+
+@pytest.mark.parametrize("stored", [np.float32, np.float64])
+def test_trilinear_rows_made_in_their_weighed_form_are_the_tables_to_the_bit(stored):
+    """trilinear's rows on demand are made straight in the form its evaluation reads, the line
+    between two valid levels taken from those four values alone and every other row (held
+    above, seabed, gap, land, u and v invalid apart, a line that overflows) by the table's
+    rule: every row of every column is ``weighed_rows`` of the table's, sign of zero and all;
+    the others' spans are asked for their columns alone."""
+    snap = z_levels()
+    nz, ny, nx = snap.u.shape
+    u, v = snap.u.reshape(nz, -1).astype(stored), snap.v.reshape(nz, -1).astype(stored)
+    u[4, 7], v[6, 9] = np.nan, np.inf          # u alone, v alone invalid
+    u[2, 10], v[0, 11] = -0.0, -0.0
+    if stored == np.float64:
+        u[3:5, 12] = [-1e308, 1e308]              # a line whose slope overflows
+        depth = snap.depth.copy()
+        depth[4] = np.nextafter(depth[3], np.inf)
+    else:
+        depth = snap.depth
+    axis = evaluation_axis(depth, "trilinear")
+    k, col = np.divmod(np.arange((axis.size - 1) * ny * nx), ny * nx)
+    span = spans(np.isfinite(u) & np.isfinite(v))
+    asked = []
+
+    def span_of(cols):
+        asked.append(cols)
+        return span
+    got = weighed_linear_rows_at(depth, axis, u, v, k, col, span_of)
+    want = weighed_rows(linear_rows_at(depth, axis, u, v, k, col, "trilinear", span), 2)
+    np.testing.assert_array_equal(got.view(np.uint64), want.view(np.uint64))
+    slow = np.concatenate(asked)
+    assert 0 < slow.size < col.size / 3  # only the rows the line does not make
 
 
 @pytest.mark.parametrize("held", [True, False])
