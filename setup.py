@@ -18,6 +18,7 @@ INSTALL_REQUIRES = [
     "cftime>=1.6.6.1,<2",               # NetCDF and ARCO time axes, their calendars
     "pyproj>=3.7.2,<4",                 # projected grids (x/y in a CRS)
     "zarr>=3.1.6,<4",                   # the Zarr archive and ARCO stores
+    "numcodecs>=0.16.6,<0.17",          # a local archive's chunks decoded without zarr's loop
     "fsspec>=2026.9.0",                 # archives and ARCO stores at an http(s):// URL
     "aiohttp>=3.14.5,<4",               # fsspec's HTTP file system
     "PyYAML>=6.0.4,<7",                 # bag metadata, the float's configuration

@@ -41,6 +41,7 @@ from zarr.core.sync import sync
 from zarr.storage import FsspecStore, LocalStore, WrapperStore
 
 from ..source import is_url, path_location
+from .chunks import ChunkFiles, chunk_files, submit
 from .concurrency import resolve_concurrency
 
 
@@ -163,14 +164,23 @@ class _Ahead:
         from zarr.core.sync import _get_loop
         groups: dict[tuple, list[tuple[tuple, Any, tuple, int]]] = {}
         with self._lock:
+            started: list[tuple] = []
             for k, array, sel in jobs:
                 if k in self._chunks:
                     continue
                 size = (sel[2].stop - sel[2].start) * (sel[3].stop - sel[3].start) * \
                     array.shape[1] * array.dtype.itemsize
+                files = chunk_files(array)
+                if files is not None:  # a local chunk: decoded on our threads (.chunks)
+                    if self._make_room(size):
+                        future = submit(files, sel)
+                        self._users[future] = 1
+                        self._chunks[k] = (future, slice(None), size)
+                        self.bytes += size
+                        started.append(k)
+                    continue
                 groups.setdefault((id(array), sel[0], sel[2].start, sel[2].stop), []).append(
                     (k, array, sel, size))
-            started: list[tuple] = []
             loop = _get_loop()
             for members in groups.values():
                 members.sort(key=lambda m: m[2][3].start)
@@ -192,10 +202,8 @@ class _Ahead:
     def _submit(self, run: list[tuple[tuple, Any, tuple, int]], loop: Any) -> list[tuple]:
         """(Under the lock.) One read of the chunks of ``run``, side by side in one row."""
         total = sum(m[3] for m in run)
-        if total > self.limit:
+        if not self._make_room(total):
             return []
-        while self._chunks and self.bytes + total > self.limit:
-            self._drop(next(iter(self._chunks)))
         _, array, first, _ = run[0]
         c0 = first[3].start
         selection = (first[0], slice(None), first[2], slice(c0, run[-1][2][3].stop))
@@ -205,6 +213,15 @@ class _Ahead:
             self._chunks[k] = (future, slice(sel[3].start - c0, sel[3].stop - c0), size)
         self.bytes += total
         return [m[0] for m in run]
+
+    def _make_room(self, size: int) -> bool:
+        """(Under the lock.) Whether ``size`` more bytes may wait, the oldest reads
+        cancelled to make room."""
+        if size > self.limit:
+            return False
+        while self._chunks and self.bytes + size > self.limit:
+            self._drop(next(iter(self._chunks)))
+        return True
 
     def take(self, k: tuple) -> np.ndarray | None:
         """The chunk started under ``k`` once it is read (None: not started, or its read
@@ -218,9 +235,10 @@ class _Ahead:
             self._release(future)
             self.bytes -= size
         try:
-            return np.asarray(future.result())[..., cols]
+            got = future.result()
         except Exception:  # noqa: BLE001 - read again by the caller, who reports it
             return None
+        return None if got is None else np.asarray(got)[..., cols]
 
     def discard(self, keys: list[tuple]) -> None:
         """Forget what was started under ``keys`` and not taken (cancelled where no other
@@ -329,6 +347,15 @@ def discard_ahead(keys: list[tuple]) -> None:
     _ahead.discard(keys)
 
 
+def _decoded_here(files: ChunkFiles, sel: tuple) -> np.ndarray | None:
+    """A local chunk decoded in this thread (None: zarr reads it, and raises its own error
+    where it is damaged)."""
+    try:
+        return files.decode(sel)
+    except Exception:  # noqa: BLE001 - read again by zarr, which reports it
+        return None
+
+
 def read_regions(reads: list[tuple[Any, int, slice, slice]], budget: Any,
                  key: tuple, dtype: Any = None) -> list[np.ndarray]:
     """``[array[index, :, rows, cols] for array, index, rows, cols in reads]`` (the module
@@ -340,6 +367,9 @@ def read_regions(reads: list[tuple[Any, int, slice, slice]], budget: Any,
     together in it, not converted after)."""
     parts, jobs, found, shapes = _plan(reads, budget, key)
     early = [_ahead.take(k) for k, _, _ in jobs]
+    for n, (_, array, sel) in enumerate(jobs):  # a local chunk not read ahead: decoded here
+        if early[n] is None and (files := chunk_files(array)) is not None:
+            early[n] = _decoded_here(files, sel)
     rest = [(array, sel) for (_, array, sel), e in zip(jobs, early) if e is None]
     got = iter(read_selections(rest) if rest else [])
     blocks = iter([e if e is not None else next(got) for e in early])

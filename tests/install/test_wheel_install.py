@@ -167,7 +167,7 @@ def test_requirements_txt_pins_versions_the_ranges_allow(venv):
 # The install_requires with a rosdep key (rosdistro's rosdep/python.yaml), as package.xml must
 # list them for the colcon path; None: no key there (the README says to pip install those).
 ROSDEP = {"numpy": "python3-numpy", "scipy": "python3-scipy", "netcdf4": "python3-netcdf4",
-          "cftime": None, "pyproj": "python3-pyproj", "zarr": None, "fsspec": None,
+          "cftime": None, "pyproj": "python3-pyproj", "zarr": None, "numcodecs": None, "fsspec": None,
           "aiohttp": "python3-aiohttp", "pyyaml": "python3-yaml", "rosbags": None,
           "matplotlib": "python3-matplotlib", "pyarrow": None}
 
