@@ -8,7 +8,8 @@ run and one table:
   exactly the chunks of u and v the same points' batch reads (the tiles its plan holds, with
   their halo: one row north, one column east, so a tile's region crosses up to 4 chunks), each
   chunk once, and interpolates nothing; timed on its second pass, with the chunks in the page
-  cache as the batch runs after it find them;
+  cache as the batch runs after it find them; and the same chunks again through the library's
+  own decoder of a local chunk (``archive.chunks``, which the batch uses), the decode alone;
 * **xarray**: ``xarray.open_zarr`` on the same store (dask-backed, its chunks the store's) and
   ``Dataset.interp(..., method="linear")`` with vectorised points (scripts/xarray_interp.py, run
   by the python of a scratch venv that has xarray: ``--xarray-python``), at sizes growing from
@@ -115,20 +116,28 @@ def planned_chunks(archive: str, points: Points) -> dict:
     return out
 
 
-def read_chunks(archive: str, chunks: dict) -> dict:
+def read_chunks(archive: str, chunks: dict, direct: bool = False) -> dict:
     """Read and decode, with zarr, every chunk of u and v that :func:`planned_chunks` names,
-    each once (one selection a chunk, float32 as stored; nothing interpolated). Seconds and
-    bytes decoded."""
+    each once (one selection a chunk, float32 as stored; nothing interpolated); ``direct``:
+    with the library's own decoder of a local chunk instead (``archive.chunks``: the file read
+    and decompressed by numcodecs, in this thread; what the batch uses), zarr reading only
+    what it leaves (a chunk never written). Seconds and bytes decoded."""
+    from ocean_current_core.archive.chunks import chunk_files
     group = _open_group(archive)
     cy, cx = chunks["chunk"]
     arrays = [group[name] for name in ("u", "v")]
+    files = [chunk_files(a) if direct else None for a in arrays]
     n = nbytes = 0
     t0, c0 = time.perf_counter(), time.process_time()
     for snap in chunks["snapshots"].values():
         slot = snap["slot"]
         for cj, ci in snap["chunks"]:
-            for a in arrays:
-                block = a[slot, :, cj * cy:(cj + 1) * cy, ci * cx:(ci + 1) * cx]
+            for a, f in zip(arrays, files):
+                sel = (slot, slice(None), slice(cj * cy, min((cj + 1) * cy, a.shape[2])),
+                       slice(ci * cx, min((ci + 1) * cx, a.shape[3])))
+                block = f.decode(sel) if f is not None else None
+                if block is None:
+                    block = a[sel]
                 nbytes += block.nbytes
                 n += 1
     return {"floor_s": time.perf_counter() - t0, "floor_cpu_s": time.process_time() - c0,
@@ -146,6 +155,9 @@ def floor_one(archive: str, points_path: str) -> dict:
     cold = read_chunks(archive, chunks)
     r = read_chunks(archive, chunks)
     r["floor_cold_s"] = cold["floor_s"]
+    # The same chunks through the library's own decoder (the batch's): the decode alone.
+    d = read_chunks(archive, chunks, direct=True)
+    r["decode_floor_s"], r["decode_floor_cpu_s"] = d["floor_s"], d["floor_cpu_s"]
     return {"points": pts.size, "tiles": chunks["tiles"],
             "distinct_chunks": sum(len(s["chunks"]) for s in chunks["snapshots"].values()),
             "region_chunk_crossings_per_variable": chunks["chunk_reads"], **r}
@@ -300,10 +312,11 @@ def _fmt(s: float | None) -> str:
 def table(doc: dict) -> list[str]:
     """The side-by-side table (text) of a run's results."""
     rows = ["global archive (own layout), uniformly random points; ours = the batch in one "
-            "process; floor = reading and decoding the chunks it reads, once each",
+            "process; floor = reading and decoding the chunks it reads, once each, with "
+            "zarr; decode = the same chunks through the library's own decoder (one thread)",
             f"{'points':>9} {'method':9} {'ours':>9} {'pts/s':>9} {'read':>7} {'precomp':>8} "
-            f"{'eval':>7} {'floor':>8} {'ours/floor':>10} {'xarray interp':>22} "
-            f"{'xarray/ours':>11}"]
+            f"{'eval':>7} {'floor':>8} {'ours/floor':>10} {'decode':>8} {'ours/decode':>11} "
+            f"{'xarray interp':>22} {'xarray/ours':>11}"]
     floors = {f["points"]: f for f in doc["floor"]}
     xr = {x["points"]: x for x in doc["xarray"]}
     for b in doc["batch"]:
@@ -317,6 +330,8 @@ def table(doc: dict) -> list[str]:
                     f"{b['points_per_s']:9.3g} {b['read_s']:5.1f} s {b['precompute_s']:6.1f} s "
                     f"{b['evaluate_s']:5.1f} s {_fmt(f and f['floor_s']):>8} "
                     f"{(b['batch_s'] / f['floor_s']) if f else float('nan'):9.2f}x "
+                    f"{_fmt(f and f.get('decode_floor_s')):>8} "
+                    f"{(b['batch_s'] / f['decode_floor_s']) if f else float('nan'):10.2f}x "
                     f"{xs:>22} {ratio:>11}")
     for n, f in sorted(floors.items()):
         rows.append(f"floor at {n}: {f['tiles']} tiles, {f['distinct_chunks']} chunks of each "
@@ -402,8 +417,8 @@ def main(argv: list[str] | None = None) -> int:
     def the_floor(n: int) -> None:
         f = floor(archive, points(n))
         doc["floor"].append(f)
-        say(f"floor {n}: {f['floor_s']:.1f} s (first pass {f['floor_cold_s']:.1f} s), "
-            f"{f['distinct_chunks']} chunks")
+        say(f"floor {n}: {f['floor_s']:.1f} s (first pass {f['floor_cold_s']:.1f} s; the "
+            f"library's decoder {f['decode_floor_s']:.1f} s), {f['distinct_chunks']} chunks")
         save()
 
     if a.start_repeats > 0:

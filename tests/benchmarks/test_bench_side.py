@@ -20,6 +20,7 @@ from cli_helpers import ROOT
 
 from benchmarks.bench_side import agreement, planned_chunks, read_chunks, xarray_overlay, \
     xarray_run
+from ocean_current_core.archive.chunks import ChunkFiles
 from ocean_current_core.batch import Points, run_batch
 from ocean_current_core.interpolation import Method
 from ocean_current_core.sources import open_source
@@ -51,7 +52,9 @@ def _points(lat: np.ndarray, lon: np.ndarray, depth: np.ndarray) -> Points:
 
 
 def _recording(monkeypatch) -> list[tuple[str, tuple[int, ...]]]:
-    """Every chunk key of u and v that zarr asks the local store for, from now on."""
+    """Every chunk key of u and v read from now on: asked of the local store by zarr, or
+    decoded from its file by the library's own decoder (``archive.chunks``; a chunk it leaves
+    to zarr, never written, is zarr's to ask for)."""
     seen: list[tuple[str, tuple[int, ...]]] = []
     original = zarr.storage.LocalStore.get
 
@@ -61,6 +64,16 @@ def _recording(monkeypatch) -> list[tuple[str, tuple[int, ...]]]:
             seen.append((parts[0], tuple(int(x) for x in parts[2:])))
         return await original(self, key, *args, **kwargs)
     monkeypatch.setattr(zarr.storage.LocalStore, "get", get)
+    decode = ChunkFiles.decode
+
+    def decoded(self, selection):
+        got = decode(self, selection)
+        if got is not None:
+            index, _, rows, cols = selection
+            seen.append((os.path.basename(self.root), (index // self.chunks[0], 0,
+                         rows.start // self.chunks[2], cols.start // self.chunks[3])))
+        return got
+    monkeypatch.setattr(ChunkFiles, "decode", decoded)
     return seen
 
 
@@ -96,6 +109,10 @@ def test_the_floor_reads_the_chunks_the_batch_reads_each_once(small_global, monk
     r = read_chunks(small_global, planned)
     assert sorted(seen) == sorted((var, k) for var in ("u", "v") for k in chunks)  # once each
     assert r["chunks_decoded"] == 2 * len(chunks)
+    seen.clear()  # and through the library's decoder: the same chunks, once each
+    d = read_chunks(small_global, planned, direct=True)
+    assert sorted(seen) == sorted((var, k) for var in ("u", "v") for k in chunks)
+    assert d["chunks_decoded"] == 2 * len(chunks) and d["bytes_decoded"] == r["bytes_decoded"]
     columns = {ci for _, _, _, ci in chunks}
     if name == "box":  # one tile, its halo a row and a column into three more chunks
         assert planned["tiles"] == 1 and columns == {0, 1} and len(chunks) == 4
