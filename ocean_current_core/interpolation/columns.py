@@ -301,13 +301,15 @@ def weighed_linear_rows_at(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v
     """``weighed_rows(linear_rows_at(..., "trilinear", span), 2)`` (the rows trilinear reads on
     demand), to the bit, made straight in that form: a segment that starts on a level and
     whose two levels are valid in u and v (nearly every row read) is the line between them,
-    taken from those four values alone; only the others (the segment held above, the seabed,
-    gaps, land) go through :func:`linear_rows_at`, with ``span_of(cols)`` (:func:`spans`, right
-    at least at ``cols``) found for their columns alone."""
+    taken from those four values alone; of the others, a row on land or below its column's
+    deepest valid level has no data (zeros), and only the rest (the segment held above, gaps)
+    go through :func:`linear_rows_at`; ``span_of(cols)`` (:func:`spans`, right at least at
+    ``cols``) is asked for the columns of the rows the line does not make."""
     nz = depth.size
     off = axis.size - nz  # 1 where 0 m was put on top of the levels
     out = np.empty((k.size, 5))
-    if nz < 2 or off not in (0, 1):
+    lines = nz >= 2 and off in (0, 1)
+    if not lines:
         slow = np.arange(k.size)
     else:
         ncol = u.shape[1]
@@ -331,7 +333,14 @@ def weighed_linear_rows_at(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v
         out[bad, :4] = 0.0
         slow = np.nonzero(~fast)[0]
     if slow.size:
-        cs = col[slow]
-        out[slow] = weighed_rows(linear_rows_at(depth, axis, u, v, k[slow], cs, Method.TRILINEAR,
-                                                span_of(cs)), 2)
+        span = span_of(col[slow])
+        if lines:  # no data: land, or a segment below the column's deepest valid level
+            _, last, count = span[col[slow]].T
+            ks = k[slow]
+            dead = (count == 0) | ((ks >= off) & (ks - off + 1 > last))
+            out[slow[dead]] = 0.0
+            slow = slow[~dead]
+        if slow.size:
+            out[slow] = weighed_rows(linear_rows_at(depth, axis, u, v, k[slow], col[slow],
+                                                    Method.TRILINEAR, span), 2)
     return out
