@@ -307,29 +307,40 @@ def weighed_linear_rows_at(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v
     ``cols``) is asked for the columns of the rows the line does not make."""
     nz = depth.size
     off = axis.size - nz  # 1 where 0 m was put on top of the levels
-    out = np.empty((k.size, 5))
+    # Made as five arrays (u c0, u c1, v c0, v c1, valid), each contiguous; the rows are its
+    # transpose.
+    o = np.empty((5, k.size))
+    out = o.T
     lines = nz >= 2 and off in (0, 1)
     if not lines:
         slow = np.arange(k.size)
     else:
         ncol = u.shape[1]
-        lev = np.maximum(k - off, 0)
-        at = lev * ncol + col
+        # per segment: its upper level, the gap to the next and its top's offset from that
+        # level (the same subtractions as per row, made once a segment)
+        lev_of = np.maximum(np.arange(axis.size - 1) - off, 0)
+        gap_of = depth[lev_of + 1] - depth[lev_of]
+        start_of = axis[:-1] - depth[lev_of]
+        at = lev_of[k] * ncol + col
         uf, vf = u.reshape(-1), v.reshape(-1)
         ua, va = _f64(uf[at]), _f64(vf[at])
         at += ncol
         ub, vb = _f64(uf[at]), _f64(vf[at])
-        za, zb, ai = depth[lev], depth[lev + 1], axis[k]
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            gap = zb - za
-            su, sv = (ub - ua) / gap, (vb - va) / gap
-            start = ai - za
-            out[:, 0] = su * start + ua
-            out[:, 2] = sv * start + va
-        out[:, 1], out[:, 3] = su, sv
-        fast = (k >= off) & np.isfinite(ua) & np.isfinite(ub) & np.isfinite(va) & np.isfinite(vb)
-        out[:, 4] = np.isfinite(out[:, 0])
-        bad = np.nonzero(fast & (out[:, 4] == 0.0))[0]  # a line that overflowed: no data
+            # all four finite where their sum is (a sum that overflows only sends a row the
+            # slow way, which makes the same row)
+            total = ua + ub
+            total += va
+            total += vb
+            fast = np.isfinite(total)
+            fast &= k >= off
+            gap, start = gap_of[k], start_of[k]
+            np.divide(np.subtract(ub, ua, out=ub), gap, out=o[1])
+            np.divide(np.subtract(vb, va, out=vb), gap, out=o[3])
+            np.add(np.multiply(o[1], start, out=o[0]), ua, out=o[0])
+            np.add(np.multiply(o[3], start, out=o[2]), va, out=o[2])
+        o[4] = np.isfinite(o[0])
+        bad = np.nonzero(fast & (o[4] == 0.0))[0]  # a line that overflowed: no data
         out[bad, :4] = 0.0
         slow = np.nonzero(~fast)[0]
     if slow.size:

@@ -130,7 +130,7 @@ class ColumnFits:
             return False
         t0 = time.perf_counter()
         missing = np.unique(missing)
-        fitted = self.layout(self._fit(missing), missing)
+        fitted = self.layout(table_rows(self, missing), missing)
         m, nseg = missing.size, self.nseg
         start, end = self.count * nseg, (self.count + m) * nseg
         if end > self.rows.shape[0]:  # room for twice as many: amortised growth
@@ -148,17 +148,30 @@ class ColumnFits:
         """The rows at segments ``ks`` of columns ``cols``, computed from the levels of just
         those columns (trilinear, nearest)."""
         assert self._axis is not None
-        t0 = time.perf_counter()
         sizes = np.cumsum([c.size for c in cols])[:-1]
         col, k = np.concatenate(cols), np.concatenate(ks)
-        if self.method == "trilinear" and self.layout is weighed_linear_layout:
-            made = weighed_linear_rows_at(self.snapshot.depth, self._axis, self._u, self._v, k,
-                                          col, self._spans)
-        else:
-            made = self.layout(linear_rows_at(self.snapshot.depth, self._axis, self._u,
-                                              self._v, k, col, self.method, self._spans(col)),
-                               col)
+        if self.lines_made_here:  # (which counts its own time)
+            return np.split(self.lines(k, col), sizes)
+        t0 = time.perf_counter()
+        made = self.layout(linear_rows_at(self.snapshot.depth, self._axis, self._u, self._v,
+                                          k, col, self.method, self._spans(col)), col)
         out = np.split(made, sizes)
+        self.fit_s += time.perf_counter() - t0
+        return out
+
+    @property
+    def lines_made_here(self) -> bool:
+        """Whether the rows are trilinear's on a shared axis, made by :meth:`lines`."""
+        return self._axis is not None and self.method == "trilinear" and \
+            self.layout is weighed_linear_layout
+
+    def lines(self, k: np.ndarray, col: np.ndarray) -> np.ndarray:
+        """trilinear's rows (in its layout) at segments ``k`` of columns ``col``, made from
+        those columns' levels (``columns.weighed_linear_rows_at``)."""
+        assert self._axis is not None
+        t0 = time.perf_counter()
+        out = weighed_linear_rows_at(self.snapshot.depth, self._axis, self._u, self._v, k, col,
+                                     self._spans)
         self.fit_s += time.perf_counter() - t0
         return out
 
@@ -247,20 +260,21 @@ class ColumnFits:
         self.count = end
         return True
 
-    def _fit(self, cols: np.ndarray) -> np.ndarray:
-        """The whole table's rows of columns ``cols``, in ``s * nseg + k`` order: the columns
-        fitted as a snapshot of one row of ``cols.size`` columns, by the table's own code."""
-        nz = self._u.shape[0]
-        m = cols.size
-        u = self._u[:, cols].reshape(nz, 1, m)
-        v = self._v[:, cols].reshape(nz, 1, m)
-        if self.breaks is None:
-            raw = ColumnCoefficients(replace(self.snapshot, u=u, v=v, region=None),
-                                     self.method).rows
-        else:
-            assert self._z is not None
-            part = replace(self.snapshot, u=u, v=v, depth=self._z[:, cols].reshape(nz, 1, m),
-                           region=None)
-            raw = column_rows(part, self.method, self.breaks[cols])
-        width = raw.shape[1]
-        return raw.reshape(self.nseg, m, width).transpose(1, 0, 2).reshape(m * self.nseg, width)
+
+def table_rows(fits: ColumnFits, cols: np.ndarray) -> np.ndarray:
+    """The whole table's rows of columns ``cols`` of ``fits``' snapshot, in ``s * nseg + k``
+    order: the columns fitted as a snapshot of one row of ``cols.size`` columns, by the table's
+    own code."""
+    nz = fits._u.shape[0]
+    m = cols.size
+    u = fits._u[:, cols].reshape(nz, 1, m)
+    v = fits._v[:, cols].reshape(nz, 1, m)
+    if fits.breaks is None:
+        raw = ColumnCoefficients(replace(fits.snapshot, u=u, v=v, region=None), fits.method).rows
+    else:
+        assert fits._z is not None
+        part = replace(fits.snapshot, u=u, v=v, depth=fits._z[:, cols].reshape(nz, 1, m),
+                       region=None)
+        raw = column_rows(part, fits.method, fits.breaks[cols])
+    width = raw.shape[1]
+    return raw.reshape(fits.nseg, m, width).transpose(1, 0, 2).reshape(m * fits.nseg, width)

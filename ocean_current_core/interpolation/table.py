@@ -108,6 +108,8 @@ class TableInterpolator(Interpolator):
     def _evaluate(self, lat: np.ndarray, lon: np.ndarray, h: np.ndarray, i: np.ndarray,
                   j: np.ndarray, fx: np.ndarray, fy: np.ndarray, base: np.ndarray,
                   dz: np.ndarray, ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if self.fits is not None and self.fits.lines_made_here:
+            return self._evaluate_lines(base, fx, fy, dz, ok)
         dj = self.nx if self.ny > 1 else 0
         north = base + dj
         pairs: Iterable[tuple[np.ndarray, np.ndarray]]
@@ -145,6 +147,33 @@ class TableInterpolator(Interpolator):
             u = np.where(valid, num[:, 0] / den, np.nan)
             v = np.where(valid, num[:, 1] / den, np.nan)
         return u, v
+
+    def _evaluate_lines(self, base: np.ndarray, fx: np.ndarray, fy: np.ndarray,
+                        dz: np.ndarray, ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """trilinear on demand on a shared axis (:meth:`.fits.ColumnFits.lines`): the four
+        corners' rows made in one call, as five contiguous arrays each, and weighed as
+        :meth:`_evaluate` weighs the table's pairs, operation for operation (the same answers
+        to the bit), without putting pairs together."""
+        assert self.fits is not None
+        ncol, nx = self.fits.ncol, self.nx
+        k = base // ncol
+        c00 = base - k * ncol
+        i = c00 % nx
+        c10 = c00 - i + self.grid.east(i)
+        dj = nx if self.ny > 1 else 0
+        n = base.size
+        r = self.fits.lines(np.tile(k, 4), np.concatenate([c00, c10, c00 + dj, c10 + dj]))
+        r = r.T.reshape(5, 4, n)  # (u c0, u c1, v c0, v c1, valid) x corner x point
+        gx, gy = 1.0 - fx, 1.0 - fy
+        num_u, num_v, den = np.zeros(n), np.zeros(n), np.zeros(n)
+        for a, b, wy in ((0, 1, gy), (2, 3, fy)):  # the south pair, then the north
+            w0, w1 = r[4, a] * (gx * wy), r[4, b] * (fx * wy)
+            num_u += w0 * (r[0, a] + dz * r[1, a]) + w1 * (r[0, b] + dz * r[1, b])
+            num_v += w0 * (r[2, a] + dz * r[3, a]) + w1 * (r[2, b] + dz * r[3, b])
+            den += w0 + w1
+        valid = ok & (den > 0.0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(valid, num_u / den, np.nan), np.where(valid, num_v / den, np.nan)
 
     def _fitted_pairs(self, base: np.ndarray, north: np.ndarray
                       ) -> list[tuple[np.ndarray, np.ndarray]]:
