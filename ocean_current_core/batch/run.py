@@ -156,19 +156,23 @@ def plan(source: CurrentSource, points: Points, method: Method, time: str | None
     parts, which = resolve_parts(source, points, time, time_interpolation, where)
     per_time: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     for k, pk in enumerate(parts):
-        sel = np.nonzero(which == k)[0]
+        sel = np.arange(points.size) if len(parts) == 1 else np.nonzero(which == k)[0]
         for w, t in pk:
             per_time.setdefault(t, []).append((sel, np.full(sel.size, w)))
     tiled = source.tile is not None  # served by tiles: a task per tile
     tasks: list[PointTask] = []
     outside = _Reasons(points.size)
     for t, groups in per_time.items():
-        idx = np.concatenate([g[0] for g in groups])
-        wts = np.concatenate([g[1] for g in groups])
+        # the input's order within each task (one group is in it already)
+        idx, wts = groups[0]
+        if len(groups) > 1:
+            idx = np.concatenate([g[0] for g in groups])
+            wts = np.concatenate([g[1] for g in groups])
+            order = np.argsort(idx, kind="stable")
+            idx, wts = idx[order], wts[order]
         if idx.size == 0:
             continue
-        order = np.argsort(idx, kind="stable")  # the input's order within each task
-        idx, wts = idx[order], wts[order]
+        every = idx.size == points.size  # every point, in order: idx is 0..n-1
         token = source.change_token(t)
         tiles = TileSet(source, t, source.tile) if source.tile is not None else None
         grid: Grid
@@ -177,7 +181,7 @@ def plan(source: CurrentSource, points: Points, method: Method, time: str | None
         else:
             axes = source.grid(t)
             grid = grid_of(axes.lon, axes.lat)
-        lat, lon = points.lat[idx], points.lon[idx]
+        lat, lon = (points.lat, points.lon) if every else (points.lat[idx], points.lon[idx])
         i, j, _, _, ok = grid.locate(lat, lon)
         if not ok.all():
             codes, texts = grid.outside_reasons(lat[~ok], lon[~ok])
@@ -202,7 +206,7 @@ def plan(source: CurrentSource, points: Points, method: Method, time: str | None
             tile = TileSet.from_key(int(key[run[0]])) if tiled else None
             for s in range(0, run.size, task_points):
                 r = run[s:s + task_points]
-                p = idx[r]
+                p = r if every else idx[r]
                 tasks.append(PointTask(where_it_is, t, token, method, tile, p, points.lat[p],
                                        points.lon[p], points.depth[p], wts[r],
                                        last=s + task_points >= run.size,
