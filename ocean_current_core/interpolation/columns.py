@@ -205,6 +205,23 @@ def spans(valid: np.ndarray) -> np.ndarray:
     return np.stack([first, last, valid.sum(axis=0)], axis=1)
 
 
+def placed(depth: np.ndarray, axis: np.ndarray, span: np.ndarray, k: np.ndarray,
+           col: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple]:
+    """Whether segment ``k[p]`` of column ``col[p]`` (valid levels spanning ``span[col]``) is
+    held (above the shallowest valid level) or inside (between the shallowest and the
+    deepest), by the table's rule; the segments' tops and bottoms, and the columns' spans."""
+    a, b = axis[:-1], axis[1:]
+    if axis.size == 1:  # a single level at 0 m: one degenerate segment
+        a = b = axis
+    first, last, count = (x[col] for x in span.T)
+    has = count > 0
+    top = np.where(has, depth[np.maximum(first, 0)], np.inf)
+    bottom = np.where(has, depth[np.maximum(last, 0)], -np.inf)
+    ak, bk = a[k], b[k]
+    return (bk <= top) & has, (ak >= top) & (bk <= bottom) & (ak < bk), ak, bk, \
+        (first, last, count)
+
+
 def brackets(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v: np.ndarray,
              span: np.ndarray, k: np.ndarray, col: np.ndarray
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -215,16 +232,8 @@ def brackets(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v: np.ndarray,
     the segment's top and at or below its bottom, and those segments' tops:
     ``hold, first level, inside, ia, ib, top``."""
     nz = u.shape[0]
-    a, b = axis[:-1], axis[1:]
-    if axis.size == 1:  # a single level at 0 m: one degenerate segment
-        a = b = axis
-    first, last, count = (x[col] for x in span.T)
-    has = count > 0
-    top = np.where(has, depth[np.maximum(first, 0)], np.inf)
-    bottom = np.where(has, depth[np.maximum(last, 0)], -np.inf)
-    ak, bk = a[k], b[k]
-    hold = np.nonzero((bk <= top) & has)[0]
-    inside = np.nonzero((ak >= top) & (bk <= bottom) & (ak < bk))[0]
+    held, within, ak, bk, (first, last, count) = placed(depth, axis, span, k, col)
+    hold, inside = np.nonzero(held)[0], np.nonzero(within)[0]
     # A segment inside a column starts and ends on levels (0 m is above every valid level);
     # the valid levels around it are those, unless the column has a gap there.
     ia = np.clip(np.searchsorted(depth, ak[inside]), 0, nz - 1)

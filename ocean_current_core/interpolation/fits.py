@@ -27,7 +27,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..snapshot import Snapshot
-from .columns import (ColumnCoefficients, evaluation_axis, linear_rows_at, spans,
+from .columns import (ColumnCoefficients, evaluation_axis, linear_rows_at, placed, spans,
                       valid_patterns, weighed_linear_rows_at, weighed_rows)
 from .hermite import hermite_rows_at, slopes
 from .levels import column_rows
@@ -181,14 +181,18 @@ class ColumnFits:
         assert self._hermite is not None
         sizes = np.cumsum([c.size for c in cols])[:-1]
         col = np.concatenate(cols)
+        k = np.concatenate(ks)
         with self._lock:
             t0 = time.perf_counter()
-            grew = self._ensure_slopes(col)
+            # only the columns some corner reads inside their valid levels need derivatives
+            # (a corner held above, below the seabed or on land reads none)
+            inside = placed(self.snapshot.depth, self._hermite, self._spans(col), k, col)[1]
+            grew = self._ensure_slopes(col[inside])
             if grew:  # the fit (the rows made of it are the evaluation's)
                 self.fit_s += time.perf_counter() - t0
             su, sv, slot = self._su, self._sv, self.slot[col]
         raw = hermite_rows_at(self.snapshot.depth, self._hermite, self._u, self._v, su, sv,
-                              self._spans(col), np.concatenate(ks), col, slot)
+                              self._spans(col), k, col, slot)
         out = np.split(self.layout(raw, col), sizes)
         if grew and self.on_grow is not None:
             self.on_grow(self.nbytes)

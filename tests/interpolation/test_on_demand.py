@@ -231,15 +231,45 @@ def test_fits_are_kept_counted_in_the_budget_and_reused():
     assert lazy.fits is not None and lazy.fits.count == 0
     assert budget.bytes == lazy.nbytes + snap.nbytes
     lazy.velocity(np.array([20.2]), np.array([120.2]), np.array([30.0]))
-    assert lazy.fits.count == 4  # the corners of one cell
+    assert lazy.fits.count == 3  # the corners of one cell, but (1, 1): land reads nothing
     first = budget.bytes
     assert first == lazy.nbytes + snap.nbytes and first > snap.nbytes
     spent = lazy.fits.fit_s
     lazy.velocity(np.array([20.3]), np.array([120.4]), np.array([300.0]))
-    assert lazy.fits.count == 4 and lazy.fits.fit_s == spent  # the same cell: nothing fitted
+    assert lazy.fits.count == 3 and lazy.fits.fit_s == spent  # the same cell: nothing fitted
     lazy.velocity(*points(snap, 2000, seed=1))
-    assert lazy.fits.count == snap.u.shape[1] * snap.u.shape[2]
+    # every column that has two valid levels or more (a corner can read it inside them):
+    # not the land column nor the column of one level
+    two = (np.isfinite(snap.u).sum(axis=0) >= 2).sum()
+    assert lazy.fits.count == two == snap.u.shape[1] * snap.u.shape[2] - 2
     assert budget.bytes == lazy.nbytes + snap.nbytes > first
+
+
+@pytest.mark.parametrize("method", ["spline", "pchip"])
+def test_a_column_no_corner_reads_inside_its_valid_levels_is_not_fitted(method):
+    """spline and pchip on demand find derivatives only for the columns some corner reads
+    between their shallowest and deepest valid levels: corners below the seabed or held above
+    read none (and the answers stay the table's)."""
+    snap = z_levels()
+    nz = snap.depth.size
+    u, v = snap.u.copy(), snap.v.copy()
+    u[6:], v[6:] = np.nan, np.nan  # every column's seabed at the sixth level
+    snap = Snapshot(T0, snap.lon, snap.lat, snap.depth, u, v)
+    table, lazy = Interpolator(snap, method), Interpolator(snap, method, on_demand=True)
+    lat, lon = np.array([20.2, 21.7]), np.array([120.2, 121.4])
+    # the shallow points' corners, cells (0, 0) and (2, 2): those valid at both levels
+    # around 11 m (level 3 and 4) are read inside
+    corners = [(0, 0), (0, 1), (1, 0), (1, 1), (2, 2), (2, 3), (3, 2), (3, 3)]
+    inside = sum(bool(np.isfinite(u[3:5, j, i]).all()) for j, i in corners)
+    assert 0 < inside < len(corners)  # land among them
+    for depth, fitted in ((snap.depth[7] + 1.0, 0), (snap.depth[0] / 2, 0),
+                          (snap.depth[3] + 1.0, inside)):
+        h = np.full(2, depth)
+        (ua, va), (ub, vb) = table.velocity(lat, lon, h), lazy.velocity(lat, lon, h)
+        np.testing.assert_allclose(ub, ua, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(vb, va, rtol=0, atol=1e-12)
+        assert lazy.fits is not None and lazy.fits.count == fitted, (depth, lazy.fits.count)
+    assert nz > 8
 
 
 def test_resize_counts_an_entry_anew_and_evicts_others():
