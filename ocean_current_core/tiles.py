@@ -30,9 +30,11 @@ from .times import blend
 
 _SCALARS = (float, int, np.float64, np.float32, np.int64)
 SEAM = -1  # the tile column of a global grid's seam cell
-# On demand, these methods' rows take only their corners' values, converted as they are read
-# (columns.linear_rows_at): their tiles can be read as stored (float32), half the memory.
-COMPACT_METHODS = frozenset({"trilinear", "nearest"})
+# On demand, these methods take only the values of levels valid in both u and v, converted
+# as they are read (columns.linear_rows_at; spline's and pchip's derivatives and Hermite rows,
+# interpolation.fits and .hermite): their tiles can be read as stored (float32), half the
+# memory, and need no masking.
+COMPACT_METHODS = frozenset({"trilinear", "nearest", "spline", "pchip"})
 
 
 class TileSet:

@@ -164,13 +164,16 @@ class ArchiveReader:
     def read_region_compact(self, time: str, region: Region) -> Snapshot:
         """:meth:`read_region` with u and v in float32, as stored (half the memory to build
         and scan; converted exactly where they are read), for the fits on demand of
-        ``trilinear`` and ``nearest`` (their rows take the few values their corners need;
-        :func:`~ocean_current_core.interpolation.columns.linear_rows_at`). Not masked: a
-        cell where one of u, v is invalid keeps the other, which those readers never take
-        (they read a level only where both are valid). float64 and masked where u, v are not
-        stored in float32, and for an archive of per-column levels."""
+        ``trilinear``, ``nearest``, ``spline`` and ``pchip`` on a shared depth axis (their rows
+        and derivatives take only the values they need;
+        :func:`~ocean_current_core.interpolation.columns.linear_rows_at`,
+        :mod:`~ocean_current_core.interpolation.hermite`). Not masked: a cell where one of u,
+        v is invalid keeps the other, which those readers never take (they read a level only
+        where both are valid). float64 and masked where u, v are not stored in float32, for an
+        archive of per-column levels, and where the data is not held above the first level
+        (its columns are then read as per-column levels, whose fits take whole columns)."""
         stored = {self._arrays[n].dtype for n in ("u", "v")}
-        compact = not self.columns and stored == {np.dtype(np.float32)}
+        compact = not self.columns and self.held_above and stored == {np.dtype(np.float32)}
         return self._read_region(time, region, np.float32 if compact else np.float64)
 
     def _read_region(self, time: str, region: Region, dtype: Any) -> Snapshot:

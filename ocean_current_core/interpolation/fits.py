@@ -250,8 +250,9 @@ class ColumnFits:
             levels: slice | np.ndarray = slice(first[g0], last[g0] + 1)
             if gaps[g0]:
                 levels = np.nonzero(np.isfinite(self._u[:, c0]) & np.isfinite(self._v[:, c0]))[0]
+            # (a compact tile's float32 values converted exactly before any arithmetic)
             y = np.concatenate([self._u[levels][:, members], self._v[levels][:, members]],
-                               axis=1)
+                               axis=1, dtype=np.float64)
             d = slopes(self.method, self.snapshot.depth[levels], y)
             block = slice(start + g0, start + g1)
             if isinstance(levels, slice):

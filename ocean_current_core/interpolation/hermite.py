@@ -113,7 +113,8 @@ def hermite_rows_at(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v: np.nd
     delta = ai - z0  # 0 where the segment starts on a valid level (a gap: not)
     shifted = np.nonzero(delta != 0)[0]
     for values, ds, lo in ((u, su, 0), (v, sv, 4)):
-        y0, y1 = values[ia, ci], values[ib, ci]
+        # (a compact tile's float32 values converted exactly before any arithmetic)
+        y0, y1 = values[ia, ci].astype(np.float64), values[ib, ci].astype(np.float64)
         chord = (y1 - y0) / dx
         d0, d1 = ds[si, ia], ds[si, ib]
         t = (d0 + d1 - 2 * chord) / dx

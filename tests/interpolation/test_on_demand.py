@@ -24,7 +24,7 @@ from ocean_current_core.interpolation.columns import (ColumnCoefficients, evalua
                                                       linear_rows_at, spans,
                                                       weighed_linear_rows_at, weighed_rows)
 from ocean_current_core.sources import open_source
-from ocean_current_core.tiles import tiled_field
+from ocean_current_core.tiles import TileSet, tiled_field
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 T0 = "2020-01-01T00:00:00Z"
@@ -320,7 +320,7 @@ def test_tiles_read_as_stored_for_rows_on_demand_give_the_tables_answers_to_the_
         archive, method):
     """On demand, trilinear's and nearest's tiles are read as the archive stores them
     (float32: half the memory to build and scan) and their rows convert the values they take:
-    the answers are the float64 table's to the bit. The other methods' tiles stay float64."""
+    the answers are the float64 table's to the bit. newton's tiles stay float64."""
     from ocean_current_core.tiles import TileSet
     lat, lon, depth = scattered(6000, seed=12)
     with open_source(archive) as arc:
@@ -331,14 +331,62 @@ def test_tiles_read_as_stored_for_rows_on_demand_give_the_tables_answers_to_the_
         tiles = TileSet(arc, t, arc.tile, MemoryBudget(2 ** 27), on_demand=True)
         tok = arc.change_token(t)
         dtypes = {m: tiles.interpolator(t, tok, m, 1, 1).snapshot.u.dtype
-                  for m in (method, "spline")}
-    assert dtypes == {method: np.float32, "spline": np.float64}
+                  for m in (method, "newton")}
+    assert dtypes == {method: np.float32, "newton": np.float64}
     assert 0.2 < np.isnan(got[0]).mean() < 0.9
     np.testing.assert_array_equal(got[0], want[0])
     np.testing.assert_array_equal(got[1], want[1])
 
 
-@pytest.mark.parametrize("method", ["trilinear", "nearest"])
+@pytest.mark.parametrize("method", ["spline", "pchip"])
+def test_hermite_fits_of_tiles_read_as_stored_are_those_of_float64_tiles_to_the_bit(
+        archive, method):
+    """spline's and pchip's tiles on demand are read as stored too (float32, unmasked): their
+    derivatives and rows convert the values they take, so the answers are those of the same
+    fits on the float64, masked tile, to the bit (and the table's to 1e-12, above)."""
+    lat, lon, depth = scattered(20000, seed=13)
+    answered = 0
+    with open_source(archive) as arc:
+        t = arc.times()[0]
+        axes = arc.grid(t)
+        for tj, ti in ((0, 0), (1, 2), (2, 1), (1, 1), (2, 2)):
+            region = TileSet(arc, t, arc.tile).region(tj, ti)
+            compact, full = arc.read_region_compact(t, region), arc.read_region(t, region)
+            assert compact.u.dtype == np.float32 and full.u.dtype == np.float64
+            inside = (lat >= axes.lat[region.j0]) & (lat <= axes.lat[region.j1 - 1]) & \
+                (lon >= axes.lon[region.i0]) & (lon <= axes.lon[region.i1 - 1])
+            q = lat[inside], lon[inside], depth[inside]
+            got = Interpolator(compact, method, on_demand=True).velocity(*q)
+            want = Interpolator(full, method, on_demand=True).velocity(*q)
+            answered += int(np.isfinite(want[0]).sum())
+            np.testing.assert_array_equal(got[0], want[0])
+            np.testing.assert_array_equal(got[1], want[1])
+    assert answered > 200
+
+
+def test_a_tile_whose_data_is_not_held_above_the_first_level_is_read_as_float64(tmp_path):
+    """Data not held above its first level is read as per-column levels, whose fits on demand
+    take whole columns by the table's code (not converting as they read): such a tile is read
+    float64 and masked, for every method, and answers as the table."""
+    import zarr
+    files = sorted(glob.glob(os.path.join(ROOT, "data", "cora_synthetic_*.nc")))[:1]
+    ZarrArchive.ingest(str(tmp_path / "a.zarr"), files, tile=16)
+    zarr.open_group(str(tmp_path / "a.zarr"), mode="r+").attrs["held_above"] = False
+    lat, lon, depth = scattered(3000, seed=14)
+    with open_source(str(tmp_path / "a.zarr")) as arc:
+        t = arc.times()[0]
+        assert arc.read_region_compact(t, TileSet(arc, t, arc.tile).region(1, 1)).u.dtype \
+            == np.float64
+        for method in ("trilinear", "spline"):
+            got = tiled_field(arc, tile=arc.tile, on_demand=True).velocity(lat, lon, depth,
+                                                                            method)
+            want = tiled_field(arc, tile=arc.tile, on_demand=False).velocity(lat, lon, depth,
+                                                                              method)
+            assert np.array_equal(np.isnan(got[0]), np.isnan(want[0]))
+            assert np.nanmax(np.abs(got[0] - want[0])) < 1e-12
+
+
+@pytest.mark.parametrize("method", ["trilinear", "nearest", "spline", "pchip"])
 def test_tiles_read_as_stored_where_u_and_v_disagree_on_validity_still_answer_as_the_table(
         tmp_path, method):
     """A compact tile is not masked: where one of u, v is invalid the other is left as it is
@@ -371,8 +419,11 @@ def test_tiles_read_as_stored_where_u_and_v_disagree_on_validity_still_answer_as
         want = tiled_field(arc, tile=arc.tile, on_demand=False).velocity(lat, lon, depth,
                                                                           method)
     assert 0.1 < np.isnan(got[0]).mean() < 0.9
-    np.testing.assert_array_equal(got[0], want[0])
-    np.testing.assert_array_equal(got[1], want[1])
+    assert np.array_equal(np.isnan(got[0]), np.isnan(want[0]))
+    exact = method in ("trilinear", "nearest")  # spline's and pchip's fits: to rounding
+    tol = 0.0 if exact else 1e-12
+    np.testing.assert_allclose(got[0], want[0], rtol=0, atol=tol)
+    np.testing.assert_allclose(got[1], want[1], rtol=0, atol=tol)
 
 
 def test_an_on_demand_tile_set_says_its_tiles_are_loaded(archive):
