@@ -63,8 +63,12 @@ class ChunkFiles:
                      q0:q0 + cols.stop - cols.start]
 
 
-_found: dict[tuple[str, str], ChunkFiles | None] = {}
+# (root, path, id of the array's metadata) -> its decoder; each entry holds the metadata it
+# was made from (so the id is not reused): an archive written again at the same path is opened
+# with metadata of its own and gets a decoder of its own.
+_found: dict[tuple[str, str, int], tuple[Any, ChunkFiles | None]] = {}
 _found_lock = threading.Lock()
+_FOUND_MAX = 256  # arrays opened (a process that opens archives again and again forgets)
 
 
 def _local_root(store: Any) -> str | None:
@@ -99,17 +103,20 @@ def chunk_files(array: Any) -> ChunkFiles | None:
     root = _local_root(array.store)
     if root is None:
         return None
-    key = (root, array.path)
+    meta = array.metadata
+    key = (root, array.path, id(meta))
     with _found_lock:
         if key in _found:
-            return _found[key]
+            return _found[key][1]
     found = None
-    if len(array.shape) == 4 and array.metadata.chunks[1] == array.shape[1]:
+    if len(array.shape) == 4 and meta.chunks[1] == array.shape[1]:
         ok, codec = _codec(array)
         if ok:
             found = ChunkFiles(os.path.join(root, array.path), array, codec)
     with _found_lock:
-        _found[key] = found
+        if len(_found) >= _FOUND_MAX:
+            _found.clear()
+        _found[key] = (meta, found)
     return found
 
 

@@ -121,3 +121,17 @@ def test_a_damaged_chunk_is_left_to_zarr_which_says_so(tmp_path):
     # what the read raises is zarr's own error for the chunk, not ours, nor an answer
     assert type(via_zarr.value) is type(direct.value) or "zstd" in str(via_zarr.value).lower() \
         or "decompress" in str(via_zarr.value).lower(), via_zarr.value
+
+
+def test_an_array_written_again_at_the_same_path_gets_a_decoder_of_its_own(tmp_path):
+    """The decoder of an array is kept for the array's metadata as opened: an archive written
+    again at the same path with chunks of another shape but the same size (what a decoder
+    kept by path alone would have cut wrongly) is read as it now is."""
+    first = _write(tmp_path / "a.zarr", dict(zarr_format=3, chunks=(1, 5, 4, 8)))
+    files = chunk_files(first)
+    assert files is not None and files.chunks == (1, 5, 4, 8)
+    again = _write(tmp_path / "a.zarr", dict(zarr_format=3, chunks=(1, 5, 8, 4)))
+    files = chunk_files(again)
+    assert files is not None and files.chunks == (1, 5, 8, 4)
+    got = read_regions([(again, 2, slice(0, 13), slice(0, 21))], MemoryBudget(2**26), ("k2",))
+    np.testing.assert_array_equal(got[0], _data()[2])
