@@ -162,16 +162,11 @@ class ArchiveReader:
         return self._read_region(time, region, np.float64)
 
     def read_region_compact(self, time: str, region: Region) -> Snapshot:
-        """:meth:`read_region` with u and v in float32, as stored (half the memory to build
-        and scan; converted exactly where they are read), for the fits on demand of
-        ``trilinear``, ``nearest``, ``spline`` and ``pchip`` on a shared depth axis (their rows
-        and derivatives take only the values they need;
-        :func:`~ocean_current_core.interpolation.columns.linear_rows_at`,
-        :mod:`~ocean_current_core.interpolation.hermite`). Not masked: a cell where one of u,
-        v is invalid keeps the other, which those readers never take (they read a level only
-        where both are valid). float64 and masked where u, v are not stored in float32, for an
-        archive of per-column levels, and where the data is not held above the first level
-        (its columns are then read as per-column levels, whose fits take whole columns)."""
+        """:meth:`read_region` with u and v in float32 as stored, for the fits on demand that
+        convert what they read (``tiles.COMPACT_METHODS``). Not masked: where one of u, v is
+        invalid the other is kept, which those fits never take (they read a level only where
+        both are valid). float64 and masked where u, v are not float32, on per-column levels,
+        and where the data is not held above its first level (read as per-column levels)."""
         stored = {self._arrays[n].dtype for n in ("u", "v")}
         compact = not self.columns and self.held_above and stored == {np.dtype(np.float32)}
         return self._read_region(time, region, np.float32 if compact else np.float64)

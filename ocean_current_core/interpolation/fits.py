@@ -74,6 +74,9 @@ class ColumnFits:
         # (hermite), each row made from them where it is read
         self._hermite = evaluation_axis(snapshot.depth, method) \
             if breaks is None and method in ("spline", "pchip") else None
+        # trilinear's rows on a shared axis: made by lines() in its layout
+        self.lines_made_here = self._axis is not None and method == "trilinear" and \
+            layout is weighed_linear_layout
         self._su = self._sv = np.empty((0, nz))  # per slot: the derivative at every level
         self._span: np.ndarray | None = None  # columns.spans of the columns, as they are used
         self._known = np.zeros(0, dtype=bool)  # the columns whose spans are in _span
@@ -158,12 +161,6 @@ class ColumnFits:
         out = np.split(made, sizes)
         self.fit_s += time.perf_counter() - t0
         return out
-
-    @property
-    def lines_made_here(self) -> bool:
-        """Whether the rows are trilinear's on a shared axis, made by :meth:`lines`."""
-        return self._axis is not None and self.method == "trilinear" and \
-            self.layout is weighed_linear_layout
 
     def lines(self, k: np.ndarray, col: np.ndarray) -> np.ndarray:
         """trilinear's rows (in its layout) at segments ``k`` of columns ``col``, made from
