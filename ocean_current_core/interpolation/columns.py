@@ -310,18 +310,18 @@ def weighed_linear_rows_at(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v
     """``weighed_rows(linear_rows_at(..., "trilinear", span), 2)`` (the rows trilinear reads on
     demand), to the bit, made straight in that form: a segment that starts on a level and
     whose two levels are valid in u and v (nearly every row read) is the line between them,
-    taken from those four values alone; of the others, a row on land or below its column's
-    deepest valid level has no data (zeros), and only the rest (the segment held above, gaps)
-    go through :func:`linear_rows_at`; ``span_of(cols)`` (:func:`spans`, right at least at
-    ``cols``) is asked for the columns of the rows the line does not make."""
+    taken from those four values alone; of the others, a row neither held nor inside its
+    column's valid levels (:func:`placed`: land, below the seabed) has no data (zeros), and
+    only the rest (the segment held above, gaps) go through :func:`linear_rows_at`;
+    ``span_of(cols)`` (:func:`spans`, right at least at ``cols``) is asked for the columns of
+    the rows the line does not make."""
     nz = depth.size
     off = axis.size - nz  # 1 where 0 m was put on top of the levels
     # Made as five arrays (u c0, u c1, v c0, v c1, valid), each contiguous; the rows are its
     # transpose.
     o = np.empty((5, k.size))
     out = o.T
-    lines = nz >= 2 and off in (0, 1)
-    if not lines:
+    if nz < 2 or off not in (0, 1):  # no line between two levels: every row the table's way
         slow = np.arange(k.size)
     else:
         ncol = u.shape[1]
@@ -354,12 +354,12 @@ def weighed_linear_rows_at(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v
         slow = np.nonzero(~fast)[0]
     if slow.size:
         span = span_of(col[slow])
-        if lines:  # no data: land, or a segment below the column's deepest valid level
-            _, last, count = span[col[slow]].T
-            ks = k[slow]
-            dead = (count == 0) | ((ks >= off) & (ks - off + 1 > last))
-            out[slow[dead]] = 0.0
-            slow = slow[~dead]
+        # neither held nor inside by the table's rule (land, below the column's deepest valid
+        # level): no data
+        held, within = placed(depth, axis, span, k[slow], col[slow])[:2]
+        dead = ~(held | within)
+        out[slow[dead]] = 0.0
+        slow = slow[~dead]
         if slow.size:
             out[slow] = weighed_rows(linear_rows_at(depth, axis, u, v, k[slow], col[slow],
                                                     Method.TRILINEAR, span), 2)
