@@ -173,11 +173,7 @@ class _Ahead:
                 files = chunk_files(array)
                 if files is not None:  # a local chunk: decoded on our threads (.chunks)
                     if self._make_room(size):
-                        future = submit(files, sel)
-                        self._users[future] = 1
-                        self._chunks[k] = (future, slice(None), size)
-                        self.bytes += size
-                        started.append(k)
+                        started += self._track(submit(files, sel), [(k, slice(None), size)])
                     continue
                 groups.setdefault((id(array), sel[0], sel[2].start, sel[2].stop), []).append(
                     (k, array, sel, size))
@@ -208,11 +204,17 @@ class _Ahead:
         c0 = first[3].start
         selection = (first[0], slice(None), first[2], slice(c0, run[-1][2][3].stop))
         future = asyncio.run_coroutine_threadsafe(array.async_array.getitem(selection), loop)
-        self._users[future] = len(run)
-        for k, _, sel, size in run:
-            self._chunks[k] = (future, slice(sel[3].start - c0, sel[3].stop - c0), size)
-        self.bytes += total
-        return [m[0] for m in run]
+        return self._track(future, [(k, slice(sel[3].start - c0, sel[3].stop - c0), size)
+                                    for k, _, sel, size in run])
+
+    def _track(self, future: Any, chunks: list[tuple[tuple, slice, int]]) -> list[tuple]:
+        """(Under the lock.) ``future`` reads ``chunks`` (key, its columns in the answer,
+        bytes), waiting to be taken; their keys."""
+        self._users[future] = len(chunks)
+        for k, cols, size in chunks:
+            self._chunks[k] = (future, cols, size)
+            self.bytes += size
+        return [k for k, _, _ in chunks]
 
     def _make_room(self, size: int) -> bool:
         """(Under the lock.) Whether ``size`` more bytes may wait, the oldest reads
