@@ -36,7 +36,6 @@ class ChunkFiles:
     def __init__(self, root: str, array: Any, codec: Any) -> None:
         self.root = root
         self.metadata = array.metadata
-        self.shape = tuple(array.shape)
         self.chunks = tuple(self.metadata.chunks)
         self.dtype = np.dtype(array.dtype)
         self.codec = codec
