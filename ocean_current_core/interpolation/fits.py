@@ -37,6 +37,17 @@ from .methods import Method
 Layout = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
+def distinct(cols: np.ndarray, ncol: int) -> np.ndarray:
+    """``np.unique(cols)`` of column numbers below ``ncol``, by marking them where they are
+    many against ``ncol`` (a tile's few thousand corners: a fortieth of the time of sorting
+    them), else by sorting."""
+    if cols.size < 64 or ncol > 64 * cols.size:
+        return np.unique(cols)
+    seen = np.zeros(ncol, dtype=bool)
+    seen[cols] = True
+    return np.flatnonzero(seen)
+
+
 def weighed_linear_layout(rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
     """trilinear's layout on a shared axis (``weighed_rows`` of order 2), whose rows on demand
     are made straight in it (``columns.weighed_linear_rows_at``)."""
@@ -132,7 +143,7 @@ class ColumnFits:
         if missing.size == 0:
             return False
         t0 = time.perf_counter()
-        missing = np.unique(missing)
+        missing = distinct(missing, self.ncol)
         fitted = self.layout(table_rows(self, missing), missing)
         m, nseg = missing.size, self.nseg
         start, end = self.count * nseg, (self.count + m) * nseg
@@ -205,7 +216,7 @@ class ColumnFits:
                 self._known = np.zeros(self.ncol, dtype=bool)
             missing = cols[~self._known[cols]]
             if missing.size:
-                missing = np.unique(missing)
+                missing = distinct(missing, self.ncol)
                 if 3 * missing.size >= self.ncol:
                     missing = np.nonzero(~self._known)[0]
                     if missing.size == self.ncol:
@@ -219,7 +230,7 @@ class ColumnFits:
         """(Under the lock.) The derivatives of the columns of ``cols`` not found yet: one
         solve per pattern of valid levels (as the table fits), each pattern's columns given
         consecutive slots (only valid levels are ever read: the others are left unset)."""
-        missing = np.unique(cols[self.slot[cols] < 0])
+        missing = distinct(cols[self.slot[cols] < 0], self.ncol)
         if missing.size == 0:
             return False
         nz, m = self._u.shape[0], missing.size

@@ -20,6 +20,7 @@ from ocean_current_core.batch import run_batch
 from ocean_current_core.batch.points import Points
 from ocean_current_core.errors import OutOfDomainError
 from ocean_current_core.interpolation import METHODS, Interpolator
+from ocean_current_core.interpolation.fits import distinct
 from ocean_current_core.interpolation.columns import (ColumnCoefficients, evaluation_axis,
                                                       linear_rows_at, spans,
                                                       weighed_linear_rows_at, weighed_rows)
@@ -539,3 +540,27 @@ def test_an_evicted_interpolator_is_freed_at_once():
         assert held() is None
     finally:
         gc.enable()
+
+
+@pytest.mark.parametrize("nz", [1, 2, 50, 254, 255, 300])
+def test_spans_are_the_first_and_last_valid_levels_and_their_count(nz):
+    """spans (by reductions in small integers) against the definition, for every level count
+    its integer widths change at: random gaps, columns all valid, none valid, one level."""
+    rng = np.random.default_rng(nz)
+    valid = rng.random((nz, 400)) > rng.random(400)  # each column its own fraction valid
+    valid[:, :20] = False
+    valid[:, 20:40] = True
+    valid[:, 40:60] = False
+    valid[rng.integers(0, nz, 20), np.arange(40, 60)] = True  # a single valid level
+    want = np.array([[int(np.nonzero(c)[0][0]), int(np.nonzero(c)[0][-1]), int(c.sum())]
+                     if c.any() else [-1, -1, 0] for c in valid.T])
+    assert np.array_equal(spans(valid), want)
+    assert np.array_equal(spans(valid[:, ::3]), want[::3])  # a strided view
+
+
+def test_distinct_columns_are_numpys_unique():
+    rng = np.random.default_rng(5)
+    for n, ncol in ((0, 10), (10, 4096), (7000, 4225), (5000, 10**7)):
+        cols = rng.integers(0, ncol, n)
+        got = distinct(cols, ncol)
+        assert got.dtype == np.unique(cols).dtype and np.array_equal(got, np.unique(cols))
