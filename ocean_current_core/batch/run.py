@@ -32,6 +32,7 @@ from .tasks import PointResult, PointTask, evaluate_points
 from .tasks import read_ahead as read_tile_ahead
 
 DEFAULT_TASK_POINTS = 200_000
+PLAN_BLOCK = 1 << 18  # points located at a time in the plan
 READ_AHEAD_TILES = 8  # tiles read ahead of the task evaluated (this process's tasks)
 
 
@@ -154,64 +155,87 @@ def plan(source: CurrentSource, points: Points, method: Method, time: str | None
         raise OceanCurrentError(f"task_points must be at least 1 (got {task_points})")
     where_it_is = location(source)
     parts, which = resolve_parts(source, points, time, time_interpolation, where)
-    per_time: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    # per snapshot: its groups of points (None: every point, in order) and their weights
+    per_time: dict[str, list[tuple[np.ndarray | None, float]]] = {}
     for k, pk in enumerate(parts):
-        sel = np.arange(points.size) if len(parts) == 1 else np.nonzero(which == k)[0]
+        sel = None if len(parts) == 1 else np.nonzero(which == k)[0]
         for w, t in pk:
-            per_time.setdefault(t, []).append((sel, np.full(sel.size, w)))
-    tiled = source.tile is not None  # served by tiles: a task per tile
+            per_time.setdefault(t, []).append((sel, w))
     tasks: list[PointTask] = []
     outside = _Reasons(points.size)
     for t, groups in per_time.items():
-        # the input's order within each task (one group is in it already)
-        idx, wts = groups[0]
-        if len(groups) > 1:
-            idx = np.concatenate([g[0] for g in groups])
-            wts = np.concatenate([g[1] for g in groups])
+        idx, w = groups[0]  # idx None: every point, in order
+        wts: np.ndarray | None = None  # per point where the groups' weights differ, else w
+        if len(groups) > 1:  # the input's order within each task
+            sels = [np.arange(points.size) if g is None else g for g, _ in groups]
+            idx = np.concatenate(sels)
+            wts = np.concatenate([np.full(g.size, gw) for g, (_, gw) in zip(sels, groups)])
             order = np.argsort(idx, kind="stable")
             idx, wts = idx[order], wts[order]
-        if idx.size == 0:
+        if idx is not None and idx.size == 0:
             continue
-        every = idx.size == points.size  # every point, in order: idx is 0..n-1
-        token = source.change_token(t)
-        tiles = TileSet(source, t, source.tile) if source.tile is not None else None
-        grid: Grid
-        if tiles is not None:
-            grid = tiles.grid
-        else:
-            axes = source.grid(t)
-            grid = grid_of(axes.lon, axes.lat)
-        lat, lon = (points.lat, points.lon) if every else (points.lat[idx], points.lon[idx])
-        i, j, _, _, ok = grid.locate(lat, lon)
-        if not ok.all():
-            codes, texts = grid.outside_reasons(lat[~ok], lon[~ok])
-            outside.add(idx[~ok], codes, texts)
+        tasks += _tasks_of(source, points, t, idx, w, wts, method, task_points, where_it_is,
+                           outside)
+    return tasks, outside
+
+
+def _tasks_of(source: CurrentSource, points: Points, t: str, idx: np.ndarray | None, w: float,
+              wts: np.ndarray | None, method: Method, task_points: int, where_it_is: str,
+              outside: _Reasons) -> list[PointTask]:
+    """The tasks of snapshot ``t`` for points ``idx`` (None: every point, in order), each
+    with weight ``w`` (or ``wts``, per point): located in blocks of :data:`PLAN_BLOCK`
+    points (a few megabytes of temporaries, used again block after block: this machine's
+    first touch of fresh memory cost more than the arithmetic), grouped by tile."""
+    token = source.change_token(t)
+    tiles = TileSet(source, t, source.tile) if source.tile is not None else None
+    grid: Grid
+    if tiles is not None:
+        grid = tiles.grid
+    else:
+        axes = source.grid(t)
+        grid = grid_of(axes.lon, axes.lat)
+    lat, lon = (points.lat, points.lon) if idx is None else (points.lat[idx], points.lon[idx])
+    # A dense code per point, ordered as the tiles' keys (tile row, then column; a seam's
+    # column -1 first), -1 outside the grid.
+    width = tiles.nx // tiles.tx + 2 if tiles is not None else 1
+    rows = tiles.ny // tiles.ty + 1 if tiles is not None else 1
+    dense = np.empty(lat.size, dtype=np.int32 if rows * width < 2**31 else np.int64)
+    out: list[np.ndarray] = []
+    for s in range(0, lat.size, PLAN_BLOCK):
+        e = min(s + PLAN_BLOCK, lat.size)
+        i, j, _, _, ok = grid.locate(lat[s:e], lon[s:e])
         if tiles is not None:
             tj, ti = tiles.tile_of(i, j)
-            key, dense = TileSet.keys(tj, ti), tj * (tiles.nx // tiles.tx + 2) + ti + 1
+            np.copyto(dense[s:e], tj * width + ti + 1)
         else:
-            key = dense = np.zeros(idx.size, dtype=np.int64)
-        key = np.where(ok, key, -1)
-        dense = np.where(ok, dense, -1)
-        # Ordered as the keys (tile row, then column; a seam's column -1 first), by a dense
-        # code in 16 bits where the tiles allow: numpy's stable sort of them is a radix sort
-        # (10^7 points: a quarter of the time of sorting the int64 keys).
-        order = np.argsort(dense.astype(np.int16) if dense.max(initial=0) < 2**15 else dense,
-                           kind="stable")
-        sk = key[order]
-        cuts = np.nonzero(np.diff(sk))[0] + 1
-        for run in np.split(order, cuts):
-            if run.size == 0 or key[run[0]] < 0:
-                continue
-            tile = TileSet.from_key(int(key[run[0]])) if tiled else None
-            for s in range(0, run.size, task_points):
-                r = run[s:s + task_points]
-                p = r if every else idx[r]
-                tasks.append(PointTask(where_it_is, t, token, method, tile, p, points.lat[p],
-                                       points.lon[p], points.depth[p], wts[r],
-                                       last=s + task_points >= run.size,
-                                       tile_points=run.size))
-    return tasks, outside
+            dense[s:e] = 0
+        if not ok.all():
+            bad = np.flatnonzero(~ok)
+            dense[s:e][bad] = -1
+            out.append(bad + s)
+    if out:
+        bad = np.concatenate(out)
+        codes, texts = grid.outside_reasons(lat[bad], lon[bad])
+        outside.add(bad if idx is None else idx[bad], codes, texts)
+    # numpy's stable sort of 16-bit codes is a radix sort (10^7 points: a quarter of the time
+    # of sorting int64 keys)
+    order = np.argsort(dense.astype(np.int16) if rows * width < 2**15 - 1 else dense,
+                       kind="stable")
+    cuts = np.flatnonzero(np.diff(dense[order])) + 1
+    tasks: list[PointTask] = []
+    for run in np.split(order, cuts):
+        code = int(dense[run[0]]) if run.size else -1
+        if code < 0:
+            continue
+        tile = (code // width, code % width - 1) if tiles is not None else None
+        for s in range(0, run.size, task_points):
+            r = run[s:s + task_points]
+            p = r if idx is None else idx[r]
+            tasks.append(PointTask(where_it_is, t, token, method, tile, p, points.lat[p],
+                                   points.lon[p], points.depth[p],
+                                   np.full(r.size, w) if wts is None else wts[r],
+                                   last=s + task_points >= run.size, tile_points=run.size))
+    return tasks
 
 
 def run_batch(source: CurrentSource, points: Points, method: Method = Method.SPLINE,

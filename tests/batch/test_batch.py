@@ -137,6 +137,42 @@ def test_batch_answers_are_the_librarys(store, method, archive, tmp_path):
     assert len(kinds) >= 4, kinds  # outside in lat and lon, below the deepest level, no data
 
 
+@pytest.mark.parametrize("timed", [False, True])
+def test_the_plan_located_block_by_block_is_the_plan_located_at_once(archive, timed,
+                                                                     monkeypatch, tmp_path):
+    """The plan locates its points a block at a time; blocks of 97 points give the tasks
+    (tiles, points, weights, in order) and the outside reasons of one block for all: with a
+    time column (a snapshot's points gathered from several instants, each with its weight)
+    and without (two snapshots blended, every point in each)."""
+    from ocean_current_core.batch import run as run_module
+    lat, lon, depth = scattered(5000, seed=11)
+    with open_source(DB) as src:
+        times = src.times()
+    cols = dict(lat=lat, lon=lon, depth=depth)
+    if timed:
+        e0, e1 = epoch_seconds(times[0]), epoch_seconds(times[-1])
+        instants = [iso_from_epoch(e0 + f * (e1 - e0)) for f in (0.0, 0.3, 0.61, 1.0)]
+        cols["time"] = [instants[k % 4] for k in range(lat.size)]
+    pts = read_points(write_points(tmp_path / "p.csv", **cols))
+    when = None if timed else iso_from_epoch(0.4 * epoch_seconds(times[0]) +
+                                             0.6 * epoch_seconds(times[1]))
+
+    def planned(block):
+        monkeypatch.setattr(run_module, "PLAN_BLOCK", block)
+        with open_source(archive) as src:
+            return run_module.plan(src, pts, "trilinear", when, "linear", task_points=300)
+
+    whole, blocks = planned(10**9), planned(97)
+    assert len(whole[0]) == len(blocks[0]) > 20
+    for a, b in zip(*(x[0] for x in (whole, blocks))):
+        assert (a.time, a.tile, a.last, a.tile_points) == (b.time, b.tile, b.last, b.tile_points)
+        for name in ("index", "lat", "lon", "depth", "weight"):
+            assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert np.array_equal(whole[1].code, blocks[1].code) and whole[1].texts == blocks[1].texts
+    assert (whole[1].code >= 0).sum() > 200
+    assert len({t.time for t in whole[0]}) >= 2
+
+
 @pytest.mark.slow
 def test_a_time_column_blends_each_point_at_its_own_instant(archive, tmp_path):
     lat, lon, depth = scattered(3000, seed=5)
