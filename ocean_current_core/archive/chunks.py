@@ -39,11 +39,18 @@ class ChunkFiles:
         self.chunks = tuple(self.metadata.chunks)
         self.dtype = np.dtype(array.dtype)
         self.codec = codec
+        # a chunk never written reads as the array's fill value (zarr's rule; land, on a
+        # global grid a fifth of the chunks): one read-only chunk of it, shared (None: zarr
+        # reads those, where the metadata names no fill value)
+        fill = self.metadata.fill_value
+        self._fill_value = None if fill is None else np.asarray(fill, dtype=self.dtype)
+        self._fill: np.ndarray | None = None
 
     def decode(self, selection: tuple) -> np.ndarray | None:
         """``array[selection]`` for a selection ``(index, :, rows, cols)`` within one chunk
-        (:func:`~.fetch._plan`'s jobs), or None where zarr must read it (the file missing:
-        its fill value is zarr's to give; a size that is not the chunk's)."""
+        (:func:`~.fetch._plan`'s jobs), or None where zarr must read it (a size that is not
+        the chunk's; the file missing where the metadata names no fill value). A chunk never
+        written is a read-only view of one chunk of the fill value, as zarr gives it."""
         index, _, rows, cols = selection
         c0, c2, c3 = index // self.chunks[0], rows.start // self.chunks[2], \
             cols.start // self.chunks[3]
@@ -52,14 +59,26 @@ class ChunkFiles:
             with open(os.path.join(self.root, key), "rb") as f:
                 data = f.read()
         except FileNotFoundError:
-            return None
-        raw = self.codec.decode(data) if self.codec is not None else data
-        if memoryview(raw).nbytes != int(np.prod(self.chunks)) * self.dtype.itemsize:
-            return None
-        block = np.frombuffer(raw, dtype=self.dtype).reshape(self.chunks)
+            if self._fill_value is None:
+                return None
+            block = self._fill_block()
+        else:
+            raw = self.codec.decode(data) if self.codec is not None else data
+            if memoryview(raw).nbytes != int(np.prod(self.chunks)) * self.dtype.itemsize:
+                return None
+            block = np.frombuffer(raw, dtype=self.dtype).reshape(self.chunks)
         r0, q0 = rows.start - c2 * self.chunks[2], cols.start - c3 * self.chunks[3]
         return block[index - c0 * self.chunks[0], :, r0:r0 + rows.stop - rows.start,
                      q0:q0 + cols.stop - cols.start]
+
+    def _fill_block(self) -> np.ndarray:
+        """The chunk of the fill value (made once; read-only, as decoded chunks are)."""
+        if self._fill is None:
+            assert self._fill_value is not None
+            fill = np.full(self.chunks, self._fill_value, dtype=self.dtype)
+            fill.flags.writeable = False
+            self._fill = fill
+        return self._fill
 
 
 # (root, path, id of the array's metadata) -> its decoder; each entry holds the metadata it

@@ -2,8 +2,9 @@
 :mod:`ocean_current_core.archive.chunks`): for every plain layout (Zarr v3 with each
 compressor or none, Zarr v2 with a compressor, chunks holding several times, edge chunks
 partial on both horizontal axes) every chunk is zarr's own to the bit; a chunk missing (land,
-never written) is left to zarr, which gives its fill value; a damaged chunk is left to zarr,
-which says so; every layout this reader does not know is left to zarr whole."""
+never written) is the array's fill value, as zarr gives it (left to zarr where the metadata
+names none); a damaged chunk is left to zarr, which says so; every layout this reader does
+not know is left to zarr whole."""
 
 from __future__ import annotations
 
@@ -78,13 +79,29 @@ def test_every_chunk_of_a_plain_layout_is_zarrs_own_to_the_bit(tmp_path, layout)
     for sel in _chunk_selections(a.metadata.chunks):
         got = files.decode(sel)
         want = a[sel]
-        if got is None:  # never written: zarr's fill value, from zarr
-            missing += 1
-            assert np.isnan(want).all(), sel
-            continue
+        key = a.metadata.encode_chunk_key((sel[0] // a.metadata.chunks[0], 0,
+                                           sel[2].start // a.metadata.chunks[2],
+                                           sel[3].start // a.metadata.chunks[3]))
+        if not os.path.exists(os.path.join(str(tmp_path / "a.zarr"), "u", key)):
+            missing += 1  # never written: the fill value, read-only (a chunk shared)
+            assert not got.flags.writeable
         assert got.dtype == want.dtype and got.shape == want.shape, sel
         np.testing.assert_array_equal(got.view(np.uint32), want.view(np.uint32))
-    assert missing >= 1  # the chunk of fill was not written, and was left to zarr
+    assert missing >= 1  # the chunk of fill was not written
+
+
+def test_a_missing_chunk_of_an_array_without_a_fill_value_is_left_to_zarr(tmp_path):
+    g = zarr.open_group(str(tmp_path / "a.zarr"), mode="w", zarr_format=2)
+    a = g.create_array("u", shape=SHAPE, dtype="f4", fill_value=None, chunks=(1, 5, 4, 8),
+                       compressors=numcodecs.Zstd())
+    a[1] = _data()[1]
+    a = zarr.open_group(str(tmp_path / "a.zarr"), mode="r")["u"]
+    files = chunk_files(a)
+    assert files is not None
+    assert files.decode((0, slice(None), slice(0, 4), slice(0, 8))) is None  # zarr's to fill
+    got = read_regions([(a, 0, slice(1, 12), slice(3, 20))], MemoryBudget(2**26), ("k",))[0]
+    np.testing.assert_array_equal(got, a[0, :, 1:12, 3:20])
+    assert files.decode((1, slice(None), slice(4, 8), slice(8, 16))) is not None
 
 
 @pytest.mark.parametrize("layout", sorted(OTHER))
