@@ -28,7 +28,7 @@ from ..tiles import TileSet
 from ..times import epoch_seconds
 from .engine import Engine, using
 from .points import Points
-from .tasks import PointResult, PointTask, evaluate_points
+from .tasks import PlannedTask, PointResult, PointTask, evaluate_points
 from .tasks import read_ahead as read_tile_ahead
 
 DEFAULT_TASK_POINTS = 200_000
@@ -47,7 +47,7 @@ class ReadAhead:
     cancelled at the end. A read ahead that failed is read again by its task, which fails with
     its own error (as without reading ahead)."""
 
-    def __init__(self, tasks: list[PointTask], depth: int = READ_AHEAD_TILES) -> None:
+    def __init__(self, tasks: list[PlannedTask], depth: int = READ_AHEAD_TILES) -> None:
         from ..memory import default_budget
         self.tasks = tasks
         self.depth = depth
@@ -57,7 +57,7 @@ class ReadAhead:
         self._next = 0  # the first task whose tile was not yet started
 
     @staticmethod
-    def _key(task: PointTask) -> tuple:
+    def _key(task: PlannedTask) -> tuple:
         return task.source, task.time, task.token, task.method, task.tile
 
     def __iter__(self) -> Iterator[PointTask]:
@@ -76,7 +76,7 @@ class ReadAhead:
                                 self.tile_bytes = max(self.tile_bytes, size)
                                 ahead.add(self._key(t))
                             self._next += 1
-                yield task
+                yield task.task()
         finally:
             TileSet.discard_ahead(self._started)
 
@@ -151,6 +151,15 @@ def plan(source: CurrentSource, points: Points, method: Method, time: str | None
          where: str = "points") -> tuple[list[PointTask], _Reasons]:
     """The tasks of a batch, and the reasons of the points that need none (outside the grid).
     ``method`` was parsed at the edge (the command line, the caller)."""
+    planned, outside = _planned(source, points, method, time, time_interpolation, task_points,
+                                where)
+    return [p.task() for p in planned], outside
+
+
+def _planned(source: CurrentSource, points: Points, method: Method, time: str | None,
+             time_interpolation: str, task_points: int, where: str
+             ) -> tuple[list[PlannedTask], _Reasons]:
+    """:func:`plan`'s tasks, their points not gathered yet (:class:`~.tasks.PlannedTask`)."""
     if task_points < 1:
         raise OceanCurrentError(f"task_points must be at least 1 (got {task_points})")
     where_it_is = location(source)
@@ -161,7 +170,7 @@ def plan(source: CurrentSource, points: Points, method: Method, time: str | None
         sel = None if len(parts) == 1 else np.nonzero(which == k)[0]
         for w, t in pk:
             per_time.setdefault(t, []).append((sel, w))
-    tasks: list[PointTask] = []
+    tasks: list[PlannedTask] = []
     outside = _Reasons(points.size)
     for t, groups in per_time.items():
         idx, w = groups[0]  # idx None: every point, in order
@@ -181,7 +190,7 @@ def plan(source: CurrentSource, points: Points, method: Method, time: str | None
 
 def _tasks_of(source: CurrentSource, points: Points, t: str, idx: np.ndarray | None, w: float,
               wts: np.ndarray | None, method: Method, task_points: int, where_it_is: str,
-              outside: _Reasons) -> list[PointTask]:
+              outside: _Reasons) -> list[PlannedTask]:
     """The tasks of snapshot ``t`` for points ``idx`` (None: every point, in order), each
     with weight ``w`` (or ``wts``, per point): located in blocks of :data:`PLAN_BLOCK`
     points (a few megabytes of temporaries, used again block after block: this machine's
@@ -222,19 +231,16 @@ def _tasks_of(source: CurrentSource, points: Points, t: str, idx: np.ndarray | N
     order = np.argsort(dense.astype(np.int16) if rows * width < 2**15 - 1 else dense,
                        kind="stable")
     cuts = np.flatnonzero(np.diff(dense[order])) + 1
-    tasks: list[PointTask] = []
+    tasks: list[PlannedTask] = []
     for run in np.split(order, cuts):
         code = int(dense[run[0]]) if run.size else -1
         if code < 0:
             continue
         tile = (code // width, code % width - 1) if tiles is not None else None
         for s in range(0, run.size, task_points):
-            r = run[s:s + task_points]
-            p = r if idx is None else idx[r]
-            tasks.append(PointTask(where_it_is, t, token, method, tile, p, points.lat[p],
-                                   points.lon[p], points.depth[p],
-                                   np.full(r.size, w) if wts is None else wts[r],
-                                   last=s + task_points >= run.size, tile_points=run.size))
+            tasks.append(PlannedTask(where_it_is, t, token, method, tile,
+                                     run[s:s + task_points], idx, points, w, wts,
+                                     last=s + task_points >= run.size, tile_points=run.size))
     return tasks
 
 
@@ -248,7 +254,8 @@ def run_batch(source: CurrentSource, points: Points, method: Method = Method.SPL
     process when None); ``progress(points_done)``; ``on_result(result)`` after each task;
     ``read_ahead``: in this process, the next tasks' tiles read while a task is evaluated
     (:class:`ReadAhead`; None: wherever the source can, False: never)."""
-    tasks, outside = plan(source, points, method, time, time_interpolation, task_points, where)
+    tasks, outside = _planned(source, points, method, time, time_interpolation, task_points,
+                              where)
     n = points.size
     u = np.zeros(n)
     v = np.zeros(n)
@@ -266,8 +273,8 @@ def run_batch(source: CurrentSource, points: Points, method: Method = Method.SPL
         ahead = read_ahead is not False
         feed = ReadAhead(tasks) if ahead and not eng.distributed and source.tile is not None \
             and len(tasks) > 1 else None
-        results: Iterator[PointResult] = eng.map(evaluate_points,
-                                                 tasks if feed is None else feed)
+        results: Iterator[PointResult] = eng.map(
+            evaluate_points, (t.task() for t in tasks) if feed is None else feed)
         for res in results:
             u[res.index] += res.u
             v[res.index] += res.v

@@ -98,6 +98,38 @@ class PointTask:
     tile_points: int = 0  # the points of its tile (or snapshot) in all its tasks (0: its own)
 
 
+@dataclass(frozen=True)
+class PlannedTask:
+    """A :class:`PointTask` as planned, its points not gathered yet: the rows ``rows`` of the
+    snapshot's points ``at`` (None: every point, in order) of ``points``, weighed ``weight``
+    (or ``weights[rows]``). :meth:`task` gathers them; a batch does so as each task is about
+    to run, so that its tasks' copies of the points (40 bytes a point) are never all made at
+    once."""
+
+    source: str
+    time: str
+    token: Hashable
+    method: Method
+    tile: tuple[int, int] | None
+    rows: np.ndarray
+    at: np.ndarray | None
+    points: Any  # batch.points.Points
+    weight: float
+    weights: np.ndarray | None
+    last: bool
+    tile_points: int
+
+    def task(self) -> PointTask:
+        """The task, its points gathered."""
+        p = self.rows if self.at is None else self.at[self.rows]
+        pts = self.points
+        w = np.full(self.rows.size, self.weight) if self.weights is None else \
+            self.weights[self.rows]
+        return PointTask(self.source, self.time, self.token, self.method, self.tile, p,
+                         pts.lat[p], pts.lon[p], pts.depth[p], w, last=self.last,
+                         tile_points=self.tile_points)
+
+
 @dataclass
 class PointResult:
     """A task's answer: weighted u, v at its points, the reasons of its invalid points, and
@@ -116,7 +148,7 @@ class PointResult:
     pid: int
 
 
-def _holder(task: PointTask, src: Any) -> Tables | TileSet:
+def _holder(task: PointTask | PlannedTask, src: Any) -> Tables | TileSet:
     """This thread's tables (whole grid) or tile set (a tiled source) for the task."""
     if task.tile is None:
         return _kept(_tables, (task.source,), lambda: Tables(src, _budget()))
@@ -135,7 +167,7 @@ def _interpolator(task: PointTask, holder: Tables | TileSet) -> Any:
     return holder.get(task.time, task.token, task.method, on_demand=_on_demand(task, holder))
 
 
-def _on_demand(task: PointTask, holder: Tables | TileSet) -> bool:
+def _on_demand(task: PointTask | PlannedTask, holder: Tables | TileSet) -> bool:
     """Whether the task's interpolator fits on demand (docs/batch.md): where the points of
     its tile (all its tasks', so that they share one interpolator and one read) need fewer
     rows than the table would make. On a shared depth axis trilinear,
@@ -145,13 +177,14 @@ def _on_demand(task: PointTask, holder: Tables | TileSet) -> bool:
     axes = holder.axes if isinstance(holder, TileSet) else holder.source.grid(task.time)
     columns = holder.ty * holder.tx if isinstance(holder, TileSet) else \
         axes.shape[1] * axes.shape[2]
-    points = task.tile_points or task.lat.size
+    points = task.tile_points or (task.lat.size if isinstance(task, PointTask) else
+                                  task.rows.size)
     if task.method != "newton" and np.ndim(axes.depth) == 1:
         return 4 * points < columns * (axes.depth.size + 1)
     return points < columns
 
 
-def read_ahead(task: PointTask) -> tuple[list[tuple], int]:
+def read_ahead(task: PointTask | PlannedTask) -> tuple[list[tuple], int]:
     """Start reading the tile of a task to come, on this thread's open source, where its
     interpolator is not in the memory budget already (:meth:`TileSet.read_ahead`: an
     archive's chunks read and decoded on zarr's I/O loop while this thread evaluates); the
