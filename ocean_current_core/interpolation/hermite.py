@@ -68,6 +68,29 @@ def _spline_slopes(z: np.ndarray, y: np.ndarray) -> np.ndarray:
     return np.asarray(s)
 
 
+# knots (their bytes) -> the spline's derivative operator at them; a tile's patterns of valid
+# levels are runs of one depth axis, so a few hundred at most, shared by every tile
+_OPERATORS: dict[bytes, np.ndarray] = {}
+_OPERATORS_MAX = 4096
+
+
+def spline_operator(z: np.ndarray) -> np.ndarray:
+    """``K`` ``(n, n)`` such that ``K @ y`` is :func:`_spline_slopes` ``(z, y)`` (to rounding)
+    for values ``y`` ``(n, m)`` at the knots ``z`` (n >= 3): the not-a-knot spline's
+    derivatives are linear in the values (the system's matrix depends on the knots alone, its
+    right-hand side is linear in the values), so they are one matrix product, found once per
+    set of knots by that construction applied to the identity."""
+    key = np.ascontiguousarray(z, dtype=np.float64).tobytes()
+    found = _OPERATORS.get(key)
+    if found is None:
+        found = np.ascontiguousarray(_spline_slopes(np.asarray(z, dtype=np.float64),
+                                                    np.eye(z.size)))
+        if len(_OPERATORS) >= _OPERATORS_MAX:
+            _OPERATORS.clear()
+        _OPERATORS[key] = found
+    return found
+
+
 def _pchip_slopes(z: np.ndarray, y: np.ndarray) -> np.ndarray:
     """The derivatives at the knots of scipy's ``PchipInterpolator`` (n >= 3 knots ``z`` shared
     by the columns of ``y``, u's then v's): :func:`~.levels.pchip_derivatives`'s arithmetic."""
@@ -84,7 +107,7 @@ def slopes(method: Method, z: np.ndarray, y: np.ndarray) -> np.ndarray:
         s = np.diff(y, axis=0) / (z[1] - z[0])
         return np.concatenate([s, s])
     if method == "spline":
-        return _spline_slopes(z, y)
+        return spline_operator(z) @ y
     if method == "pchip":
         return _pchip_slopes(z, y)
     raise AssertionError(method)

@@ -564,3 +564,22 @@ def test_distinct_columns_are_numpys_unique():
         cols = rng.integers(0, ncol, n)
         got = distinct(cols, ncol)
         assert got.dtype == np.unique(cols).dtype and np.array_equal(got, np.unique(cols))
+
+
+def test_the_splines_derivatives_as_one_matrix_product_are_its_solve_to_rounding():
+    """spline on demand finds a pattern's derivatives as ``K @ y`` (hermite.spline_operator,
+    the not-a-knot construction applied to the identity once per set of knots): the solve's
+    answers to rounding, for 3 knots (scipy's parabola) to a GLORYS-like 50."""
+    from ocean_current_core.interpolation.hermite import _spline_slopes, spline_operator
+    rng = np.random.default_rng(8)
+    glorys = np.array([0.494, 1.54, 2.65, 3.82, 5.08, 6.44, 7.93, 9.57, 11.4, 13.5, 15.8, 18.5,
+                       21.6, 25.2, 29.4, 34.4, 40.3, 47.4, 55.8, 65.8, 77.9, 92.3, 109.7, 130.7,
+                       155.9, 186.1, 222.5, 266.0, 318.1, 380.2, 453.9, 541.1, 643.6, 763.3,
+                       902.3, 1062.4, 1245.3, 1452.3, 1684.3, 1941.9, 2225.1, 2533.3, 2865.7,
+                       3220.8, 3597.0, 3992.5, 4405.2, 4833.3, 5274.8, 5727.9])
+    for z in (glorys[:3], glorys[:4], glorys[3:17], glorys):
+        y = rng.normal(scale=0.3, size=(z.size, 500))
+        want = _spline_slopes(z, y)
+        got = spline_operator(z) @ y
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-13 * np.abs(want).max() + 1e-15)
+        assert spline_operator(z.copy()) is spline_operator(z)  # found once per set of knots
