@@ -22,11 +22,11 @@
   <exec_depend>python3-aiohttp</exec_depend>
   <!-- setup.py's install_requires, where rosdep has a key. These have none in rosdistro's
        rosdep/python.yaml (checked: no python3-cftime, python3-zarr, python3-numcodecs,
-       python3-fsspec, python3-pyarrow nor a rosbags key there; nor python3-dask / distributed
-       for the [dask] extra), so rosdep cannot install them:
-       `pip install cftime zarr numcodecs fsspec pyarrow rosbags`
-       (see the README's workspace section). Debian/Ubuntu ship python3-cftime as an apt
-       package. -->
+       python3-fsspec, python3-pyarrow, python3-threadpoolctl nor a rosbags key there; nor
+       python3-dask / distributed for the [dask] extra), so rosdep cannot install them:
+       `pip install cftime zarr numcodecs fsspec pyarrow rosbags threadpoolctl`
+       (see the README's workspace section). Debian/Ubuntu ship python3-cftime and
+       python3-threadpoolctl as apt packages. -->
 
   <test_depend>python3-pytest</test_depend>
 

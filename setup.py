@@ -25,6 +25,7 @@ INSTALL_REQUIRES = [
     "rosbags>=0.11.9,<0.12",            # current_recorder, bag-summary, bag-repair
     "matplotlib>=3.11.2,<4",            # the float's plots, the report's figures, bag plots
     "pyarrow>=26.0.1",                  # batch and ensembles: Parquet and CSV points in and out
+    "threadpoolctl>=3.7.0,<4",          # batch tasks: BLAS on the task's own thread
 ]
 EXTRAS_REQUIRE = {
     "dask": ["dask>=2026.8.0", "distributed>=2026.8.0"],  # batch --workers / --scheduler

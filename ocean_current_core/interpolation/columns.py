@@ -239,21 +239,26 @@ def placed(depth: np.ndarray, axis: np.ndarray, span: np.ndarray, k: np.ndarray,
 
 
 def brackets(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v: np.ndarray,
-             span: np.ndarray, k: np.ndarray, col: np.ndarray
+             span: np.ndarray, k: np.ndarray, col: np.ndarray, where: tuple | None = None
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Where segments ``k`` of columns ``col`` of ``u``, ``v`` ``(levels, columns)`` (valid
     levels spanning ``span[col]``, :func:`spans`) stand in their column, by the table's rule:
     the rows held (the segment above the shallowest valid level) with that level, the rows
     inside (between the shallowest and the deepest), and for those the valid levels at or above
     the segment's top and at or below its bottom, and those segments' tops:
-    ``hold, first level, inside, ia, ib, top``."""
+    ``hold, first level, inside, ia, ib, top``; ``where``: :func:`placed`'s answer for these
+    rows, where the caller has it already."""
     nz = u.shape[0]
-    held, within, ak, bk, (first, last, count) = placed(depth, axis, span, k, col)
+    held, within, ak, bk, (first, last, count) = \
+        placed(depth, axis, span, k, col) if where is None else where
     hold, inside = np.nonzero(held)[0], np.nonzero(within)[0]
     # A segment inside a column starts and ends on levels (0 m is above every valid level);
-    # the valid levels around it are those, unless the column has a gap there.
-    ia = np.clip(np.searchsorted(depth, ak[inside]), 0, nz - 1)
-    ib = np.clip(np.searchsorted(depth, bk[inside]), 0, nz - 1)
+    # the valid levels around it are those, unless the column has a gap there: found once a
+    # segment of the axis, taken for each row
+    a, b = (axis[:-1], axis[1:]) if axis.size > 1 else (axis, axis)
+    ka = k[inside]
+    ia = np.clip(np.searchsorted(depth, a), 0, nz - 1)[ka]
+    ib = np.clip(np.searchsorted(depth, b), 0, nz - 1)[ka]
     gaps = np.nonzero(count[inside] != last[inside] - first[inside] + 1)[0]
     if gaps.size:  # the deepest valid level at or above, the shallowest at or below
         cg = col[inside[gaps]]

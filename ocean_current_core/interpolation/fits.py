@@ -194,13 +194,14 @@ class ColumnFits:
             t0 = time.perf_counter()
             # only the columns some corner reads inside their valid levels need derivatives
             # (a corner held above, below the seabed or on land reads none)
-            inside = placed(self.snapshot.depth, self._hermite, self._spans(col), k, col)[1]
-            grew = self._ensure_slopes(col[inside])
+            span = self._spans(col)
+            where = placed(self.snapshot.depth, self._hermite, span, k, col)
+            grew = self._ensure_slopes(col[where[1]])
             if grew:  # the fit (the rows made of it are the evaluation's)
                 self.fit_s += time.perf_counter() - t0
             su, sv, slot = self._su, self._sv, self.slot[col]
         raw = hermite_rows_at(self.snapshot.depth, self._hermite, self._u, self._v, su, sv,
-                              self._spans(col), k, col, slot)
+                              span, k, col, slot, where)
         out = np.split(self.layout(raw, col), sizes)
         if grew and self.on_grow is not None:
             self.on_grow(self.nbytes)

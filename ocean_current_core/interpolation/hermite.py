@@ -6,11 +6,13 @@ Both methods are cubic Hermite interpolants through the valid levels: between le
 ``z1`` the profile is fixed by the values and the derivatives there. scipy's ``CubicSpline``
 (not-a-knot) and ``PchipInterpolator`` find the derivatives (a tridiagonal solve; a weighted
 harmonic mean) and then make every interval's coefficients from them. :func:`slopes` finds
-the derivatives with the same arithmetic as scipy (the same banded system, solved by the same
-LAPACK call; the same harmonic means), so that :func:`hermite_rows_at` gives the rows of
-:class:`~.columns.ColumnCoefficients` (which uses scipy itself) to rounding: a batch of a few
-hundred points on a tile of 4096 columns then costs a solve per pattern of valid levels and a
-few operations per corner, not 50 segments' rows of every column it touches.
+the derivatives with scipy's construction (spline: the same banded system, solved by the same
+LAPACK call, applied once per set of knots to the identity, which gives the operator whose
+product with the values is the derivatives, :func:`spline_operator`; pchip: the same harmonic
+means), so that :func:`hermite_rows_at` gives the rows of :class:`~.columns.ColumnCoefficients`
+(which uses scipy itself) to rounding: a batch of a few hundred points on a tile of 4096
+columns then costs a matrix product per pattern of valid levels and a few operations per
+corner, not 50 segments' rows of every column it touches.
 """
 
 from __future__ import annotations
@@ -115,16 +117,18 @@ def slopes(method: Method, z: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 def hermite_rows_at(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v: np.ndarray,
                     su: np.ndarray, sv: np.ndarray, span: np.ndarray, k: np.ndarray,
-                    col: np.ndarray, slot: np.ndarray) -> np.ndarray:
+                    col: np.ndarray, slot: np.ndarray, where: tuple | None = None
+                    ) -> np.ndarray:
     """Rows of :class:`~.columns.ColumnCoefficients` (``u c0..c3, v c0..c3`` about the
     segment's top; NaN where invalid) of segments ``k`` of columns ``col`` of ``u``, ``v``
     ``(levels, columns)``, whose valid levels span ``span[col]`` (:func:`spans`) and whose
     derivatives at the levels are ``su[slot]``, ``sv[slot]``: the table's rule
     (:func:`brackets`; linear where a column has two valid levels: both derivatives are the
     chord's slope, so the cubic terms are 0) with the coefficients scipy makes of the
-    derivatives (``CubicHermiteSpline``), taken about the segment's top."""
+    derivatives (``CubicHermiteSpline``), taken about the segment's top; ``where``:
+    :func:`~.columns.placed` of these rows, where the caller has it."""
     out = np.full((k.size, 8), np.nan)
-    hold, fh, inside, ia, ib, ai = brackets(depth, axis, u, v, span, k, col)
+    hold, fh, inside, ia, ib, ai = brackets(depth, axis, u, v, span, k, col, where)
     ch = col[hold]
     out[hold] = 0.0
     out[hold, 0], out[hold, 4] = u[fh, ch], v[fh, ch]
@@ -135,11 +139,17 @@ def hermite_rows_at(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v: np.nd
     dx = depth[ib] - z0
     delta = ai - z0  # 0 where the segment starts on a valid level (a gap: not)
     shifted = np.nonzero(delta != 0)[0]
+    # the values and derivatives taken by flat index (one gather each, the same elements)
+    ncol, nz = u.shape[1], su.shape[1]
+    va, vb = ia * ncol + ci, ib * ncol + ci
+    da, db = si * nz + ia, si * nz + ib
     for values, ds, lo in ((u, su, 0), (v, sv, 4)):
         # (a compact tile's float32 values converted exactly before any arithmetic)
-        y0, y1 = values[ia, ci].astype(np.float64), values[ib, ci].astype(np.float64)
+        flat = values.reshape(-1)
+        y0, y1 = flat[va].astype(np.float64), flat[vb].astype(np.float64)
         chord = (y1 - y0) / dx
-        d0, d1 = ds[si, ia], ds[si, ib]
+        dflat = ds.reshape(-1)
+        d0, d1 = dflat[da], dflat[db]
         t = (d0 + d1 - 2 * chord) / dx
         c = np.empty((inside.size, 4))  # about the interval's top: scipy's c[3], .., c[0]
         c[:, 0] = y0

@@ -104,7 +104,10 @@ def test_cli_query(default_db_path, tmp_path):
     r = json.loads(p.stdout)
     db = CurrentDatabase(default_db_path)
     u, v = current_field(db, "2020-02").velocity(30.2, 131.3, 55.0, "spline")
-    assert r["u"] == u and r["v"] == v and r["valid"] and r["method"] == "spline"
+    # the command's one point fits on demand, whose spline derivatives are one matrix product
+    # (hermite.spline_operator): the table's answer to rounding, not to the bit
+    assert abs(r["u"] - u) <= 1e-15 and abs(r["v"] - v) <= 1e-15
+    assert r["valid"] and r["method"] == "spline"
     assert r["time"] == "2020-02-15T00:00:00Z"
     assert r["speed"] == pytest.approx(np.hypot(u, v))
     assert r["direction_deg"] == pytest.approx(np.degrees(np.arctan2(u, v)) % 360)

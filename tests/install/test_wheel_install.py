@@ -169,7 +169,7 @@ def test_requirements_txt_pins_versions_the_ranges_allow(venv):
 ROSDEP = {"numpy": "python3-numpy", "scipy": "python3-scipy", "netcdf4": "python3-netcdf4",
           "cftime": None, "pyproj": "python3-pyproj", "zarr": None, "numcodecs": None, "fsspec": None,
           "aiohttp": "python3-aiohttp", "pyyaml": "python3-yaml", "rosbags": None,
-          "matplotlib": "python3-matplotlib", "pyarrow": None}
+          "matplotlib": "python3-matplotlib", "pyarrow": None, "threadpoolctl": None}
 
 
 def test_package_xml_lists_the_requirements_that_rosdep_has(venv):
