@@ -275,9 +275,16 @@ def run_batch(source: CurrentSource, points: Points, method: Method = Method.SPL
             and len(tasks) > 1 else None
         results: Iterator[PointResult] = eng.map(
             evaluate_points, (t.task() for t in tasks) if feed is None else feed)
+        # One snapshot: every point is in one task at most, whose answer is put in place
+        # (0.0 + x, as the sum of several snapshots' parts starts, without reading u first).
+        once = len({t.time for t in tasks}) <= 1
         for res in results:
-            u[res.index] += res.u
-            v[res.index] += res.v
+            if once:
+                u[res.index] = res.u + 0.0  # (a worker's answer may be read-only)
+                v[res.index] = res.v + 0.0
+            else:
+                u[res.index] += res.u
+                v[res.index] += res.v
             reasons.add(res.index, res.codes, res.texts)
             stats["read_s"] += res.read_s
             stats["precompute_s"] += res.precompute_s

@@ -18,9 +18,7 @@ per point (the regional grid's 200 000-point tasks on 12 423 columns).
 
 from __future__ import annotations
 
-import contextlib
 import os
-import sys
 import threading
 import time as time_module
 from collections.abc import Callable, Hashable
@@ -203,32 +201,9 @@ def read_ahead(task: PointTask | PlannedTask) -> tuple[list[tuple], int]:
     return holder.read_ahead(task.time, *task.tile), holder.tile_bytes
 
 
-_blas: tuple[int, Any] = (-1, None)  # (modules loaded then, this process's BLAS libraries)
-
-
-def _one_blas_thread() -> contextlib.AbstractContextManager:
-    """BLAS on the calling thread alone while a task runs: its matrix products are small (a
-    spline's derivatives, one product per pattern of valid levels), and BLAS's own threads,
-    which spin between calls, took the cores the chunks' decoder and the other workers need
-    (10^6 points, spline: 17.6 s of CPU in 9.0 s, against 10.2 in 7.4 s on one thread). The
-    libraries are looked for again when modules were imported since (scipy brings its own)."""
-    global _blas
-    loaded, controller = _blas
-    if loaded != len(sys.modules):
-        from threadpoolctl import ThreadpoolController
-        _blas = (len(sys.modules), ThreadpoolController())
-        controller = _blas[1]
-    return controller.limit(limits=1, user_api="blas")
-
-
 def evaluate_points(task: PointTask) -> PointResult:
     """Evaluate one :class:`PointTask`; every invalid point gets its reason (the bound the
     scalar query would name)."""
-    with _one_blas_thread():
-        return _evaluate_points(task)
-
-
-def _evaluate_points(task: PointTask) -> PointResult:
     src = _source(task.source)
     now = src.change_token(task.time)
     if now != task.token:

@@ -29,12 +29,14 @@ import numpy as np
 from ..snapshot import Snapshot
 from .columns import (ColumnCoefficients, evaluation_axis, linear_rows_at, placed, spans,
                       valid_patterns, weighed_linear_rows_at, weighed_rows)
-from .hermite import hermite_rows_at, slopes
+from .hermite import hermite_rows_at, hermite_values_at, slopes
 from .levels import column_rows
 from .methods import Method
 
 # (raw rows of the columns, s * nseg + k order; the columns) -> the rows as the method reads them
 Layout = Callable[[np.ndarray, np.ndarray], np.ndarray]
+# what Hermite rows at (k, col) are made of: su, sv, spans, k, col, slots, columns.placed's answer
+Found = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple]
 
 
 def distinct(cols: np.ndarray, ncol: int) -> np.ndarray:
@@ -88,6 +90,9 @@ class ColumnFits:
         # trilinear's rows on a shared axis: made by lines() in its layout
         self.lines_made_here = self._axis is not None and method == "trilinear" and \
             layout is weighed_linear_layout
+        # spline's and pchip's values on a shared axis: made by hermite_values() for the
+        # table's evaluation
+        self.hermite_made_here = self._hermite is not None
         self._su = self._sv = np.empty((0, nz))  # per slot: the derivative at every level
         self._span: np.ndarray | None = None  # columns.spans of the columns, as they are used
         self._known = np.zeros(0, dtype=bool)  # the columns whose spans are in _span
@@ -186,10 +191,35 @@ class ColumnFits:
     def _hermite_rows(self, ks: list[np.ndarray], cols: list[np.ndarray]) -> list[np.ndarray]:
         """The rows at segments ``ks`` of columns ``cols`` (spline, pchip), made from the
         columns' derivatives (found first where they are not yet)."""
-        assert self._hermite is not None
         sizes = np.cumsum([c.size for c in cols])[:-1]
         col = np.concatenate(cols)
         k = np.concatenate(ks)
+        assert self._hermite is not None
+        found, grew = self._slopes_at(k, col)
+        raw = hermite_rows_at(self.snapshot.depth, self._hermite, self._u, self._v, *found)
+        out = np.split(self.layout(raw, col), sizes)
+        if grew and self.on_grow is not None:
+            self.on_grow(self.nbytes)
+        return out
+
+    def hermite_values(self, k: np.ndarray, col: np.ndarray, dz: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """spline's or pchip's u, v at ``dz`` below the top of segment ``k`` of columns
+        ``col`` and each row's weight (``hermite.hermite_values_at``: what the table's
+        evaluation makes of the rows :meth:`take` gives, to the bit, without making them)."""
+        assert self._hermite is not None
+        found, grew = self._slopes_at(k, col)
+        out = hermite_values_at(self.snapshot.depth, self._hermite, self._u, self._v, *found,
+                                dz)
+        if grew and self.on_grow is not None:
+            self.on_grow(self.nbytes)
+        return out
+
+    def _slopes_at(self, k: np.ndarray, col: np.ndarray) -> tuple[Found, bool]:
+        """The derivatives the rows at segments ``k`` of columns ``col`` need, found first
+        where they are not yet: (``su, sv, spans, k, col, slots, placed``, whether any were
+        found now)."""
+        assert self._hermite is not None
         with self._lock:
             t0 = time.perf_counter()
             # only the columns some corner reads inside their valid levels need derivatives
@@ -199,13 +229,7 @@ class ColumnFits:
             grew = self._ensure_slopes(col[where[1]])
             if grew:  # the fit (the rows made of it are the evaluation's)
                 self.fit_s += time.perf_counter() - t0
-            su, sv, slot = self._su, self._sv, self.slot[col]
-        raw = hermite_rows_at(self.snapshot.depth, self._hermite, self._u, self._v, su, sv,
-                              span, k, col, slot, where)
-        out = np.split(self.layout(raw, col), sizes)
-        if grew and self.on_grow is not None:
-            self.on_grow(self.nbytes)
-        return out
+            return (self._su, self._sv, span, k, col, self.slot[col], where), grew
 
     def _spans(self, cols: np.ndarray) -> np.ndarray:
         """:func:`~.columns.spans` of the columns, an ``(ncol, 3)`` array right at least at

@@ -17,6 +17,10 @@ corner, not 50 segments' rows of every column it touches.
 
 from __future__ import annotations
 
+import contextlib
+import sys
+from typing import Any
+
 import numpy as np
 
 from .columns import brackets
@@ -93,6 +97,25 @@ def spline_operator(z: np.ndarray) -> np.ndarray:
     return found
 
 
+_blas: tuple[int, Any] = (-1, None)  # (modules loaded then, this process's BLAS libraries)
+
+
+def one_blas_thread() -> contextlib.AbstractContextManager:
+    """BLAS on the calling thread alone (threadpoolctl), for the spline's products: they are
+    small (one a pattern of valid levels), BLAS's own threads spin between calls and took the
+    cores a batch's decoder needs (10^6 points, spline: 17.6 s of CPU in 9.0 s, against 10.2
+    in 7.4 s on one thread), and the products' last bits depend on how many threads share
+    them: on one, the same answers wherever they are made. The libraries are looked for
+    again when modules were imported since (scipy brings its own)."""
+    global _blas
+    loaded, controller = _blas
+    if loaded != len(sys.modules):
+        from threadpoolctl import ThreadpoolController
+        controller = ThreadpoolController()
+        _blas = (len(sys.modules), controller)
+    return controller.limit(limits=1, user_api="blas")
+
+
 def _pchip_slopes(z: np.ndarray, y: np.ndarray) -> np.ndarray:
     """The derivatives at the knots of scipy's ``PchipInterpolator`` (n >= 3 knots ``z`` shared
     by the columns of ``y``, u's then v's): :func:`~.levels.pchip_derivatives`'s arithmetic."""
@@ -109,7 +132,9 @@ def slopes(method: Method, z: np.ndarray, y: np.ndarray) -> np.ndarray:
         s = np.diff(y, axis=0) / (z[1] - z[0])
         return np.concatenate([s, s])
     if method == "spline":
-        return spline_operator(z) @ y
+        operator = spline_operator(z)
+        with one_blas_thread():
+            return operator @ y
     if method == "pchip":
         return _pchip_slopes(z, y)
     raise AssertionError(method)
@@ -128,12 +153,55 @@ def hermite_rows_at(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v: np.nd
     derivatives (``CubicHermiteSpline``), taken about the segment's top; ``where``:
     :func:`~.columns.placed` of these rows, where the caller has it."""
     out = np.full((k.size, 8), np.nan)
+    hold, yu, yv, inside, cu, cv = _coefficients(depth, axis, u, v, su, sv, span, k, col,
+                                                 slot, where)
+    out[hold] = 0.0
+    out[hold, 0], out[hold, 4] = yu, yv
+    if inside.size:
+        out[inside, 0:4], out[inside, 4:8] = cu, cv
+    return out
+
+
+def hermite_values_at(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v: np.ndarray,
+                      su: np.ndarray, sv: np.ndarray, span: np.ndarray, k: np.ndarray,
+                      col: np.ndarray, slot: np.ndarray, where: tuple | None,
+                      dz: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """u and v at ``dz`` below the top of segment ``k[p]`` of column ``col[p]``, and the row's
+    weight (1 valid, 0 not: then u and v are 0), as the table's evaluation makes them of
+    ``weighed_rows(hermite_rows_at(...), 4)`` (Horner's rule on each row's coefficients, zeros
+    where the row is invalid), to the bit, without the rows: each coefficient one contiguous
+    array."""
+    m = k.size
+    hold, yu, yv, inside, cu, cv = _coefficients(depth, axis, u, v, su, sv, span, k, col,
+                                                 slot, where)
+    ru, rv = np.zeros((4, m)), np.zeros((4, m))
+    ru[0, hold], rv[0, hold] = yu, yv
+    valid = np.zeros(m, dtype=bool)
+    valid[hold] = np.isfinite(ru[0, hold])
+    if inside.size:
+        ru[:, inside], rv[:, inside] = cu.T, cv.T
+        valid[inside] = np.isfinite(cu[:, 0])
+    bad = np.flatnonzero(~valid)
+    if bad.size:  # (a row of no data, or one whose value overflowed: zeros, weighing nothing)
+        ru[:, bad] = 0.0
+        rv[:, bad] = 0.0
+    return (ru[0] + dz * (ru[1] + dz * (ru[2] + dz * ru[3])),
+            rv[0] + dz * (rv[1] + dz * (rv[2] + dz * rv[3])), valid.astype(np.float64))
+
+
+def _coefficients(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v: np.ndarray,
+                  su: np.ndarray, sv: np.ndarray, span: np.ndarray, k: np.ndarray,
+                  col: np.ndarray, slot: np.ndarray, where: tuple | None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                             np.ndarray]:
+    """What :func:`hermite_rows_at` puts in its rows: the rows held (their u and v, as
+    float64) and the rows inside (their u and v coefficients, ``(inside, 4)`` each)."""
     hold, fh, inside, ia, ib, ai = brackets(depth, axis, u, v, span, k, col, where)
     ch = col[hold]
-    out[hold] = 0.0
-    out[hold, 0], out[hold, 4] = u[fh, ch], v[fh, ch]
+    yu, yv = u[fh, ch].astype(np.float64), v[fh, ch].astype(np.float64)
+    coefficients = []
     if not inside.size:
-        return out
+        return hold, yu, yv, inside, np.empty((0, 4)), np.empty((0, 4))
     ci, si = col[inside], slot[inside]
     z0 = depth[ia]
     dx = depth[ib] - z0
@@ -143,7 +211,7 @@ def hermite_rows_at(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v: np.nd
     ncol, nz = u.shape[1], su.shape[1]
     va, vb = ia * ncol + ci, ib * ncol + ci
     da, db = si * nz + ia, si * nz + ib
-    for values, ds, lo in ((u, su, 0), (v, sv, 4)):
+    for values, ds in ((u, su), (v, sv)):
         # (a compact tile's float32 values converted exactly before any arithmetic)
         flat = values.reshape(-1)
         y0, y1 = flat[va].astype(np.float64), flat[vb].astype(np.float64)
@@ -161,8 +229,8 @@ def hermite_rows_at(depth: np.ndarray, axis: np.ndarray, u: np.ndarray, v: np.nd
             d, (c0, c1, c2, c3) = delta[shifted], c[shifted].T
             c[shifted] = np.stack([c0 + d * (c1 + d * (c2 + d * c3)),
                                    c1 + d * (2 * c2 + 3 * d * c3), c2 + 3 * d * c3, c3], axis=1)
-        out[inside, lo:lo + 4] = c
-    return out
+        coefficients.append(c)
+    return hold, yu, yv, inside, coefficients[0], coefficients[1]
 
 
-__all__ = ["hermite_rows_at", "slopes"]
+__all__ = ["hermite_rows_at", "hermite_values_at", "slopes", "spline_operator"]

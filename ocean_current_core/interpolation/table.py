@@ -110,6 +110,8 @@ class TableInterpolator(Interpolator):
                   dz: np.ndarray, ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self.fits is not None and self.fits.lines_made_here:
             return self._evaluate_lines(base, fx, fy, dz, ok)
+        if self.fits is not None and self.fits.hermite_made_here:
+            return self._evaluate_corners(base, fx, fy, dz, ok)
         dj = self.nx if self.ny > 1 else 0
         north = base + dj
         pairs: Iterable[tuple[np.ndarray, np.ndarray]]
@@ -155,14 +157,9 @@ class TableInterpolator(Interpolator):
         :meth:`_evaluate` weighs the table's pairs, operation for operation (the same answers
         to the bit), without putting pairs together."""
         assert self.fits is not None
-        ncol, nx = self.fits.ncol, self.nx
-        k = base // ncol
-        c00 = base - k * ncol
-        i = c00 % nx
-        c10 = c00 - i + self.grid.east(i)
-        dj = nx if self.ny > 1 else 0
         n = base.size
-        r = self.fits.lines(np.tile(k, 4), np.concatenate([c00, c10, c00 + dj, c10 + dj]))
+        k, corners = self._corners(base)
+        r = self.fits.lines(np.tile(k, 4), corners)
         r = r.T.reshape(5, 4, n)  # (u c0, u c1, v c0, v c1, valid) x corner x point
         gx, gy = 1.0 - fx, 1.0 - fy
         num_u, num_v, den = np.zeros(n), np.zeros(n), np.zeros(n)
@@ -174,6 +171,40 @@ class TableInterpolator(Interpolator):
         valid = ok & (den > 0.0)
         with np.errstate(invalid="ignore", divide="ignore"):
             return np.where(valid, num_u / den, np.nan), np.where(valid, num_v / den, np.nan)
+
+    def _evaluate_corners(self, base: np.ndarray, fx: np.ndarray, fy: np.ndarray,
+                          dz: np.ndarray, ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """spline and pchip on demand on a shared axis: the four corners' values made in one
+        call (:meth:`.fits.ColumnFits.hermite_values`, Horner's rule on each row as
+        :meth:`_evaluate` applies it) and weighed as it weighs them, operation for operation
+        (the same answers to the bit), without rows, pairs or their copies."""
+        assert self.fits is not None
+        n = base.size
+        k, corners = self._corners(base)
+        vu, vv, w = (x.reshape(4, n) for x in
+                     self.fits.hermite_values(np.tile(k, 4), corners, np.tile(dz, 4)))
+        gx, gy = 1.0 - fx, 1.0 - fy
+        num_u, num_v, den = np.zeros(n), np.zeros(n), np.zeros(n)
+        for a, b, wy in ((0, 1, gy), (2, 3, fy)):  # the south pair, then the north
+            w0, w1 = w[a] * (gx * wy), w[b] * (fx * wy)
+            num_u += w0 * vu[a] + w1 * vu[b]
+            num_v += w0 * vv[a] + w1 * vv[b]
+            den += w0 + w1
+        valid = ok & (den > 0.0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(valid, num_u / den, np.nan), np.where(valid, num_v / den, np.nan)
+
+    def _corners(self, base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The segment of rows ``base`` and their four corner columns, (i, j), (i+1, j),
+        (i, j+1), (i+1, j+1), one after the other."""
+        assert self.fits is not None
+        ncol, nx = self.fits.ncol, self.nx
+        k = base // ncol
+        c00 = base - k * ncol
+        i = c00 % nx
+        c10 = c00 - i + self.grid.east(i)
+        dj = nx if self.ny > 1 else 0
+        return k, np.concatenate([c00, c10, c00 + dj, c10 + dj])
 
     def _fitted_pairs(self, base: np.ndarray, north: np.ndarray
                       ) -> list[tuple[np.ndarray, np.ndarray]]:

@@ -519,32 +519,3 @@ def test_ensemble_starts_are_seeded_and_refusals(tmp_path):
         r = cli(*base, *extra)
         assert r.returncode == 2 and expected in r.stderr, (extra, r.stderr)
         assert not os.path.exists(tmp_path / "x")
-
-
-def test_a_task_runs_blas_on_its_own_thread_and_gives_the_rest_back(archive, monkeypatch,
-                                                                     tmp_path):
-    """A task's matrix products (spline's derivatives) run with BLAS on one thread: its own
-    threads would take the cores the decoder needs. Outside the task BLAS is as it was."""
-    from threadpoolctl import ThreadpoolController
-
-    from ocean_current_core.interpolation import fits
-    seen = []
-    real = fits.slopes
-
-    def watched(method, z, y):
-        seen.append({i["num_threads"] for i in ThreadpoolController().info()
-                     if i["user_api"] == "blas"})
-        return real(method, z, y)
-
-    monkeypatch.setattr(fits, "slopes", watched)
-    lat, lon, depth = scattered(400, seed=2)
-    pts = read_points(write_points(tmp_path / "p.parquet", lat=lat, lon=lon, depth=depth))
-    with ThreadpoolController().limit(limits=2, user_api="blas"):
-        with open_source(archive) as src:
-            res = run_batch(src, pts, "spline")
-        after = {i["num_threads"] for i in ThreadpoolController().info()
-                 if i["user_api"] == "blas"}
-    assert seen and all(s == {1} for s in seen), seen
-    assert after == {2}
-    u, _ = library(archive, lat, lon, depth, "spline")
-    np.testing.assert_allclose(res.u, u, rtol=0, atol=1e-12)

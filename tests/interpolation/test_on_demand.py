@@ -583,3 +583,69 @@ def test_the_splines_derivatives_as_one_matrix_product_are_its_solve_to_rounding
         got = spline_operator(z) @ y
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-13 * np.abs(want).max() + 1e-15)
         assert spline_operator(z.copy()) is spline_operator(z)  # found once per set of knots
+
+
+@pytest.mark.parametrize("method", ["spline", "pchip"])
+def test_hermite_values_made_without_rows_are_the_rows_evaluation_to_the_bit(method):
+    """spline and pchip on demand evaluate their corners straight from the coefficients
+    (fits.hermite_values), without rows, pairs or copies: the answers of evaluating the rows
+    the fits give (take, the path before), to the bit, for columns of every count of valid
+    levels, with gaps and the top level missing."""
+    rng = np.random.default_rng(4)
+    nz, ny, nx = 7, 9, 11
+    depth = np.array([0.5, 3.0, 10.0, 30.0, 80.0, 200.0, 600.0])
+    u, v = rng.normal(size=(nz, ny, nx)), rng.normal(size=(nz, ny, nx))
+    for c in range(ny * nx):
+        j, i = divmod(c, nx)
+        n = c % 8
+        u[n:, j, i] = np.nan
+        if c % 10 == 3 and n > 3:
+            u[1, j, i] = np.nan
+        if c % 10 == 5 and n > 2:
+            u[0, j, i] = np.nan
+        if c % 10 == 7 and n > 4:
+            u[2:4, j, i] = np.nan
+    v[np.isnan(u)] = np.nan
+    u[2, 4, 5] = -0.0
+    snap = Snapshot(time=T0, lon=np.arange(nx) * 0.1, lat=np.arange(ny) * 0.1, depth=depth,
+                    u=u, v=v, source="SYNTHETIC", snapshot_id=0)
+    la, lo, z = rng.uniform(0, 0.8, 20000), rng.uniform(0, 1.0, 20000), rng.uniform(0, 650, 20000)
+    fused = Interpolator(snap, method, on_demand=True)
+    assert fused.fits.hermite_made_here
+    rows = Interpolator(snap, method, on_demand=True)
+    rows.fits.hermite_made_here = False  # the rows' path: take, pairs, Horner over the rows
+    (ua, va), (ub, vb) = fused.velocity(la, lo, z), rows.velocity(la, lo, z)
+    assert np.isfinite(ua).sum() > 10000
+    for a, b in ((ua, ub), (va, vb)):
+        np.testing.assert_array_equal(a.view(np.uint64), b.view(np.uint64))
+
+
+def test_the_splines_products_run_blas_on_one_thread_and_give_the_rest_back():
+    """spline's derivative products run with BLAS on the calling thread alone (BLAS's own
+    threads would take the cores a batch's decoder needs, and the products' last bits depend
+    on their number): the same derivatives to the bit whatever the caller's BLAS threads,
+    and the caller's setting as it was after."""
+    from threadpoolctl import ThreadpoolController
+
+    from ocean_current_core.interpolation import hermite
+    seen = []
+    real = hermite.one_blas_thread
+
+    def watched():
+        limit = real()
+        seen.append(limit)
+        return limit
+
+    rng = np.random.default_rng(9)
+    z = np.cumsum(rng.uniform(0.5, 40.0, 40))
+    y = rng.normal(size=(40, 3000))
+    answers = []
+    for threads in (1, 2):
+        with ThreadpoolController().limit(limits=threads, user_api="blas"):
+            with pytest.MonkeyPatch.context() as mp:
+                mp.setattr(hermite, "one_blas_thread", watched)
+                answers.append(hermite.slopes("spline", z, y))
+            assert {i["num_threads"] for i in ThreadpoolController().info()
+                    if i["user_api"] == "blas"} == {threads}
+    assert len(seen) == 2
+    np.testing.assert_array_equal(answers[0].view(np.uint64), answers[1].view(np.uint64))
