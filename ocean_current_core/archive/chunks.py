@@ -7,9 +7,10 @@ batch evaluating beside it waits for. For a chunk of a local store whose codecs 
 bytes codec in this machine's order and one compressor, or a Zarr v2 compressor with no
 filters, C order) the same bytes are decompressed here by the same codec (numcodecs', which
 zarr's own codecs call) on a thread of this module, which holds the lock only to open the file
-and make the array; the answers are zarr's, to the bit. Anything else (a remote store, a
-sharded or transposed array, a chunk missing or damaged or of another size) is left to zarr,
-which reads it as ever and raises its own error.
+and make the array; the answers are zarr's, to the bit. A chunk never written is the array's
+fill value, as zarr gives it (one read-only chunk of it, shared). Anything else (a remote
+store, a sharded or transposed array, a chunk damaged or of another size, a missing chunk of an
+array with no fill value) is left to zarr, which reads it as ever and raises its own error.
 """
 
 from __future__ import annotations

@@ -252,9 +252,8 @@ class ColumnFits:
             return self._span
 
     def _ensure_slopes(self, cols: np.ndarray) -> bool:
-        """(Under the lock.) The derivatives of the columns of ``cols`` not found yet: one
-        solve per pattern of valid levels (as the table fits), each pattern's columns given
-        consecutive slots (only valid levels are ever read: the others are left unset)."""
+        """(Under the lock.) The derivatives of the columns of ``cols`` not found yet, given
+        the next slots (:func:`fit_patterns`)."""
         missing = distinct(cols[self.slot[cols] < 0], self.ncol)
         if missing.size == 0:
             return False
@@ -265,38 +264,49 @@ class ColumnFits:
             grown = [np.empty((cap, nz)), np.empty((cap, nz))]
             grown[0][:start], grown[1][:start] = self._su[:start], self._sv[:start]
             self._su, self._sv = grown
-        first, last, count = self._spans(missing)[missing].T
-        gaps = count != last - first + 1
-        # a pattern of valid levels: its first and last (no gap), or every level's flag
-        key = first * (nz + 1) + last
-        if gaps.any():
-            valid = np.isfinite(self._u[:, missing[gaps]]) & np.isfinite(self._v[:, missing[gaps]])
-            key[gaps] = -1 - valid_patterns(valid)
-        order = np.argsort(key, kind="stable")
-        missing, key, first, last, count, gaps = (x[order] for x in (missing, key, first, last,
-                                                                     count, gaps))
-        bounds = np.concatenate([[0], np.nonzero(np.diff(key))[0] + 1, [m]])
-        for g0, g1 in zip(bounds[:-1], bounds[1:]):
-            if count[g0] < 2:
-                continue  # held or nothing: no derivative needed
-            c0, n, members = missing[g0], g1 - g0, missing[g0:g1]
-            levels: slice | np.ndarray = slice(first[g0], last[g0] + 1)
-            if gaps[g0]:
-                levels = np.nonzero(np.isfinite(self._u[:, c0]) & np.isfinite(self._v[:, c0]))[0]
-            # (a compact tile's float32 values converted exactly before any arithmetic)
-            y = np.concatenate([self._u[levels][:, members], self._v[levels][:, members]],
-                               axis=1, dtype=np.float64)
-            d = slopes(self.method, self.snapshot.depth[levels], y)
-            block = slice(start + g0, start + g1)
-            if isinstance(levels, slice):
-                self._su[block, levels] = d[:, :n].T
-                self._sv[block, levels] = d[:, n:].T
-            else:
-                self._su[block][:, levels] = d[:, :n].T
-                self._sv[block][:, levels] = d[:, n:].T
+        missing = fit_patterns(self, missing, start)
         self.slot[missing] = start + np.arange(m)
         self.count = end
         return True
+
+
+def fit_patterns(fits: ColumnFits, missing: np.ndarray, start: int) -> np.ndarray:
+    """(Under the fits' lock.) The derivatives of columns ``missing`` (sorted, distinct) of
+    ``fits`` put at slots ``start`` on: one fit per pattern of valid levels (as the table
+    fits; :func:`.hermite.slopes`), each pattern's columns given consecutive slots (only
+    valid levels are ever read: the others are left unset); the columns in their slots'
+    order."""
+    nz, m = fits._u.shape[0], missing.size
+    first, last, count = fits._spans(missing)[missing].T
+    gaps = count != last - first + 1
+    # a pattern of valid levels: its first and last (no gap), or every level's flag
+    key = first * (nz + 1) + last
+    if gaps.any():
+        valid = np.isfinite(fits._u[:, missing[gaps]]) & np.isfinite(fits._v[:, missing[gaps]])
+        key[gaps] = -1 - valid_patterns(valid)
+    order = np.argsort(key, kind="stable")
+    missing, key, first, last, count, gaps = (x[order] for x in (missing, key, first, last,
+                                                                 count, gaps))
+    bounds = np.concatenate([[0], np.nonzero(np.diff(key))[0] + 1, [m]])
+    for g0, g1 in zip(bounds[:-1], bounds[1:]):
+        if count[g0] < 2:
+            continue  # held or nothing: no derivative needed
+        c0, n, members = missing[g0], g1 - g0, missing[g0:g1]
+        levels: slice | np.ndarray = slice(first[g0], last[g0] + 1)
+        if gaps[g0]:
+            levels = np.nonzero(np.isfinite(fits._u[:, c0]) & np.isfinite(fits._v[:, c0]))[0]
+        # (a compact tile's float32 values converted exactly before any arithmetic)
+        y = np.concatenate([fits._u[levels][:, members], fits._v[levels][:, members]],
+                           axis=1, dtype=np.float64)
+        d = slopes(fits.method, fits.snapshot.depth[levels], y)
+        block = slice(start + g0, start + g1)
+        if isinstance(levels, slice):
+            fits._su[block, levels] = d[:, :n].T
+            fits._sv[block, levels] = d[:, n:].T
+        else:
+            fits._su[block][:, levels] = d[:, :n].T
+            fits._sv[block][:, levels] = d[:, n:].T
+    return missing
 
 
 def table_rows(fits: ColumnFits, cols: np.ndarray) -> np.ndarray:

@@ -192,13 +192,9 @@ def test_trilinear_rows_made_in_their_weighed_form_are_the_tables_to_the_bit(sto
     assert 0 < slow.size < col.size / 3  # only the rows the line does not make
 
 
-@pytest.mark.parametrize("held", [True, False])
-@pytest.mark.parametrize("method", ["spline", "pchip"])
-def test_hermite_fits_give_the_tables_answers_for_every_count_of_valid_levels(method, held):
-    # spline and pchip on demand find each column's derivatives (interpolation.hermite) where
-    # the table has scipy fit it: columns of 0 to 7 valid levels (2: linear, 3: scipy's
-    # parabola), some with gaps, some with the top level missing
-    rng = np.random.default_rng(3)
+def every_count_of_valid_levels(rng, held, signed_zero=False):
+    """A snapshot whose columns have 0 to 7 valid levels (2: linear, 3: scipy's parabola),
+    some with gaps, some with the top level missing (``signed_zero``: one value -0.0)."""
     nz, ny, nx = 7, 9, 11
     depth = np.array([0.5, 3.0, 10.0, 30.0, 80.0, 200.0, 600.0])
     u, v = rng.normal(size=(nz, ny, nx)), rng.normal(size=(nz, ny, nx))
@@ -213,9 +209,19 @@ def test_hermite_fits_give_the_tables_answers_for_every_count_of_valid_levels(me
         if c % 10 == 7 and n > 4:
             u[2:4, j, i] = np.nan
     v[np.isnan(u)] = np.nan
-    snap = Snapshot(time="2020-01-01T00:00:00Z", lon=np.arange(nx) * 0.1,
-                    lat=np.arange(ny) * 0.1, depth=depth, u=u, v=v, source="SYNTHETIC",
-                    snapshot_id=0, held_above=held)
+    if signed_zero:
+        u[2, 4, 5] = -0.0
+    return Snapshot(time=T0, lon=np.arange(nx) * 0.1, lat=np.arange(ny) * 0.1, depth=depth,
+                    u=u, v=v, source="SYNTHETIC", snapshot_id=0, held_above=held)
+
+
+@pytest.mark.parametrize("held", [True, False])
+@pytest.mark.parametrize("method", ["spline", "pchip"])
+def test_hermite_fits_give_the_tables_answers_for_every_count_of_valid_levels(method, held):
+    # spline and pchip on demand find each column's derivatives (interpolation.hermite) where
+    # the table has scipy fit it
+    rng = np.random.default_rng(3)
+    snap = every_count_of_valid_levels(rng, held)
     table, lazy = Interpolator(snap, method), Interpolator(snap, method, on_demand=True)
     la, lo, z = rng.uniform(0, 0.8, 20000), rng.uniform(0, 1.0, 20000), rng.uniform(0, 650, 20000)
     (ua, va), (ub, vb) = table.velocity(la, lo, z), lazy.velocity(la, lo, z)
@@ -592,23 +598,7 @@ def test_hermite_values_made_without_rows_are_the_rows_evaluation_to_the_bit(met
     the fits give (take, the path before), to the bit, for columns of every count of valid
     levels, with gaps and the top level missing."""
     rng = np.random.default_rng(4)
-    nz, ny, nx = 7, 9, 11
-    depth = np.array([0.5, 3.0, 10.0, 30.0, 80.0, 200.0, 600.0])
-    u, v = rng.normal(size=(nz, ny, nx)), rng.normal(size=(nz, ny, nx))
-    for c in range(ny * nx):
-        j, i = divmod(c, nx)
-        n = c % 8
-        u[n:, j, i] = np.nan
-        if c % 10 == 3 and n > 3:
-            u[1, j, i] = np.nan
-        if c % 10 == 5 and n > 2:
-            u[0, j, i] = np.nan
-        if c % 10 == 7 and n > 4:
-            u[2:4, j, i] = np.nan
-    v[np.isnan(u)] = np.nan
-    u[2, 4, 5] = -0.0
-    snap = Snapshot(time=T0, lon=np.arange(nx) * 0.1, lat=np.arange(ny) * 0.1, depth=depth,
-                    u=u, v=v, source="SYNTHETIC", snapshot_id=0)
+    snap = every_count_of_valid_levels(rng, True, signed_zero=True)
     la, lo, z = rng.uniform(0, 0.8, 20000), rng.uniform(0, 1.0, 20000), rng.uniform(0, 650, 20000)
     fused = Interpolator(snap, method, on_demand=True)
     assert fused.fits.hermite_made_here
