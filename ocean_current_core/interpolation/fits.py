@@ -12,7 +12,8 @@ index, and evaluated by the same code (``table``, ``nearest``). Three forms: ``t
 ``columns.weighed_linear_rows_at``); ``spline`` and ``pchip`` on a shared axis keep each column's
 derivatives at its levels and make a row from them where it is read (:mod:`.hermite`, the same
 rows to rounding; the table's evaluation takes the corners' values straight from the rows'
-coefficients, ``hermite_values``); ``newton``, and every method on per-column levels, keep whole columns' rows.
+coefficients, ``hermite_values``); ``newton``, and every method on per-column levels, keep
+whole columns' rows.
 
 A batch of a few hundred points on a tile of 4096 columns then fits a few hundred columns, not
 4096; trilinear's rows (two numbers a segment and component) cost next to nothing to fit.
