@@ -35,6 +35,25 @@ def segment_rows(rows: np.ndarray, order: int, top: np.ndarray, bottom: np.ndarr
     return out
 
 
+
+def _weighed(vu: np.ndarray, vv: np.ndarray, w: np.ndarray, fx: np.ndarray, fy: np.ndarray,
+             ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """u, v of points from their four corners' values ``vu``, ``vv`` and weights ``w`` (1
+    valid, 0 not), ``(corner, point)`` in the order (i, j), (i+1, j), (i, j+1), (i+1, j+1):
+    weighed as :meth:`TableInterpolator._evaluate` weighs the table's pairs, operation for
+    operation (the south pair, then the north); NaN where no corner weighs or not ``ok``."""
+    n = fx.size
+    gx, gy = 1.0 - fx, 1.0 - fy
+    num_u, num_v, den = np.zeros(n), np.zeros(n), np.zeros(n)
+    for a, b, wy in ((0, 1, gy), (2, 3, fy)):
+        w0, w1 = w[a] * (gx * wy), w[b] * (fx * wy)
+        num_u += w0 * vu[a] + w1 * vu[b]
+        num_v += w0 * vv[a] + w1 * vv[b]
+        den += w0 + w1
+    valid = ok & (den > 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(valid, num_u / den, np.nan), np.where(valid, num_v / den, np.nan)
+
 @register("trilinear", "newton", "spline", "pchip")
 class TableInterpolator(Interpolator):
     """The four polynomial methods. Per corner and component ``c0..c3`` (``c0, c1`` for
@@ -161,16 +180,7 @@ class TableInterpolator(Interpolator):
         k, corners = self._corners(base)
         r = self.fits.lines(np.tile(k, 4), corners)
         r = r.T.reshape(5, 4, n)  # (u c0, u c1, v c0, v c1, valid) x corner x point
-        gx, gy = 1.0 - fx, 1.0 - fy
-        num_u, num_v, den = np.zeros(n), np.zeros(n), np.zeros(n)
-        for a, b, wy in ((0, 1, gy), (2, 3, fy)):  # the south pair, then the north
-            w0, w1 = r[4, a] * (gx * wy), r[4, b] * (fx * wy)
-            num_u += w0 * (r[0, a] + dz * r[1, a]) + w1 * (r[0, b] + dz * r[1, b])
-            num_v += w0 * (r[2, a] + dz * r[3, a]) + w1 * (r[2, b] + dz * r[3, b])
-            den += w0 + w1
-        valid = ok & (den > 0.0)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            return np.where(valid, num_u / den, np.nan), np.where(valid, num_v / den, np.nan)
+        return _weighed(r[0] + dz * r[1], r[2] + dz * r[3], r[4], fx, fy, ok)
 
     def _evaluate_corners(self, base: np.ndarray, fx: np.ndarray, fy: np.ndarray,
                           dz: np.ndarray, ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -183,16 +193,7 @@ class TableInterpolator(Interpolator):
         k, corners = self._corners(base)
         vu, vv, w = (x.reshape(4, n) for x in
                      self.fits.hermite_values(np.tile(k, 4), corners, np.tile(dz, 4)))
-        gx, gy = 1.0 - fx, 1.0 - fy
-        num_u, num_v, den = np.zeros(n), np.zeros(n), np.zeros(n)
-        for a, b, wy in ((0, 1, gy), (2, 3, fy)):  # the south pair, then the north
-            w0, w1 = w[a] * (gx * wy), w[b] * (fx * wy)
-            num_u += w0 * vu[a] + w1 * vu[b]
-            num_v += w0 * vv[a] + w1 * vv[b]
-            den += w0 + w1
-        valid = ok & (den > 0.0)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            return np.where(valid, num_u / den, np.nan), np.where(valid, num_v / den, np.nan)
+        return _weighed(vu, vv, w, fx, fy, ok)
 
     def _corners(self, base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The segment of rows ``base`` and their four corner columns, (i, j), (i+1, j),
